@@ -1,0 +1,242 @@
+"""The gain-set document: what the supervisor writes and the local unit runs.
+
+Schema ``modal-pid/gainset/1`` (JSON, UTF-8). Every coefficient is an int32
+``q`` with a binary point ``shift`` (value = q / 2**shift) chosen by the
+supervisor; see ``contract/CONTRACT.md`` for the full table. Integrity:
+
+    checksum  = "sha256:"      + hex(SHA-256(canonical(doc - {checksum, signature})))
+    signature = "hmac-sha256:" + hex(HMAC-SHA256(key, canonical(doc - {signature})))
+
+``canonical`` is ``json.dumps(sort_keys=True, separators=(",", ":"), ensure_ascii=True)``,
+so the signature covers the version and the checksum.
+"""
+from __future__ import annotations
+
+import hashlib
+import hmac
+import json
+from dataclasses import dataclass
+
+from .errors import GainSetError
+
+SCHEMA = "modal-pid/gainset/1"
+N_MAX = 8                 # largest plant order the chip's arrays hold
+SHIFT_MAX = 30            # a Q-format beyond this cannot hold a useful int32
+INT32_MIN, INT32_MAX = -(1 << 31), (1 << 31) - 1
+VERSION_MAX = (1 << 63) - 1
+
+
+def _fail(reason: str, message: str) -> GainSetError:
+    err = GainSetError(message)
+    err.reason = reason
+    return err
+
+
+@dataclass(frozen=True)
+class GainSet:
+    """The integer content of a gain set, as the chip stores it (tuples of ints, row-major A)."""
+
+    node: int
+    version: int
+    n: int
+    A: tuple            # n*n, row-major, Q sA
+    sA: int
+    B: tuple            # n, Q sB (state counts per DAC count)
+    sB: int
+    C: tuple            # n, Q sC
+    sC: int
+    F: tuple            # n, Q sF (observer gain)
+    sF: int
+    K: tuple            # n+1, Q sK: K1 integral (DAC counts per ADC count), K2.. (per state count)
+    sK: int
+    sX: int             # Q-format of the state estimate (ADC counts * 2**sX)
+    sU: int             # Q-format of the output accumulator (DAC counts * 2**sU)
+    adc_bits: int
+    adc_zero: int
+    dac_bits: int
+    dac_zero: int
+    u_min: int          # output limits, DAC counts (absolute)
+    u_max: int
+    u_safe: int         # safe output, DAC counts (absolute)
+    y_lsb: float        # engineering units per ADC count (edge conversion only, never in the loop)
+    u_lsb: float        # engineering units per DAC count (edge conversion only)
+    checksum: str
+    doc: dict           # the whole parsed document, for traceability and the queryable
+
+
+def canonical(doc: dict) -> bytes:
+    """The canonical byte form that checksum and signature are computed over."""
+    return json.dumps(doc, sort_keys=True, separators=(",", ":"), ensure_ascii=True,
+                      allow_nan=False).encode("ascii")
+
+
+def compute_checksum(doc: dict) -> str:
+    body = {k: v for k, v in doc.items() if k not in ("checksum", "signature")}
+    return "sha256:" + hashlib.sha256(canonical(body)).hexdigest()
+
+
+def compute_signature(doc: dict, key: bytes) -> str:
+    body = {k: v for k, v in doc.items() if k != "signature"}
+    return "hmac-sha256:" + hmac.new(key, canonical(body), hashlib.sha256).hexdigest()
+
+
+def seal(doc: dict, key: bytes | None = None) -> dict:
+    """Return ``doc`` with its checksum (and, given a key, its signature) filled in."""
+    out = {k: v for k, v in doc.items() if k not in ("checksum", "signature")}
+    out["checksum"] = compute_checksum(out)
+    if key is not None:
+        out["signature"] = compute_signature(out, key)
+    return out
+
+
+def dumps(doc: dict) -> str:
+    """Human-readable JSON of a sealed document (the file format)."""
+    return json.dumps(doc, indent=2, sort_keys=True, allow_nan=False) + "\n"
+
+
+def _int(doc, key, lo, hi, where=None):
+    v = doc.get(key) if isinstance(doc, dict) else None
+    name = f"{where}.{key}" if where else key
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise _fail("malformed", f"gain set: expected integer '{name}', found {type(v).__name__} {v!r}"[:200])
+    if not lo <= v <= hi:
+        raise _fail("overflow", f"gain set: '{name}' must be in [{lo}, {hi}], found {v}")
+    return v
+
+
+def _coeffs(doc, key, length, rows=None):
+    """Read a {"q": [...], "shift": s} block; ``rows`` means a rows x length matrix, flattened."""
+    blk = doc.get(key)
+    if not isinstance(blk, dict):
+        raise _fail("malformed", f"gain set: expected object '{key}' with 'q' and 'shift', found {type(blk).__name__}")
+    shift = _int(blk, "shift", 0, SHIFT_MAX, key)
+    q = blk.get("q")
+    flat = q
+    if rows is not None:
+        if not isinstance(q, list) or len(q) != rows or not all(isinstance(r, list) for r in q):
+            raise _fail("dimensions", f"gain set: '{key}.q' must be {rows} rows, found {_shape(q)}")
+        flat = [v for r in q for v in r]
+        if any(len(r) != length for r in q):
+            raise _fail("dimensions", f"gain set: '{key}.q' must be {rows}x{length}, found {_shape(q)}")
+        length = rows * length
+    if not isinstance(flat, list) or len(flat) != length:
+        raise _fail("dimensions", f"gain set: '{key}.q' must have {length} entries, found {_shape(q)}")
+    for v in flat:
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise _fail("malformed", f"gain set: '{key}.q' must hold integers, found {v!r}"[:200])
+        if not INT32_MIN <= v <= INT32_MAX:
+            raise _fail("overflow", f"gain set: '{key}.q' entry {v} does not fit int32")
+    return tuple(flat), shift
+
+
+def _shape(q):
+    if isinstance(q, list):
+        return f"{len(q)}x{len(q[0])}" if q and isinstance(q[0], list) else f"{len(q)} entries"
+    return type(q).__name__
+
+
+def _check_accumulators(name, rows, width_bits=31):
+    """Worst case of an int64 sum of int32 operands times these coefficients must not overflow."""
+    for row in rows:
+        if sum(abs(c) for c in row) << width_bits >= (1 << 63):
+            raise _fail("overflow", f"gain set: '{name}' row sum |q| = {sum(abs(c) for c in row)} could overflow "
+                                    f"an int64 accumulator (limit {(1 << (63 - width_bits)) - 1})")
+
+
+def parse(raw, *, node: int | None = None, key: bytes | None = None,
+          active_version: int | None = None) -> GainSet:
+    """Parse and check a gain set; raise :class:`GainSetError` (with ``.reason``) on the first fault.
+
+    ``raw`` is bytes/str (a payload or file) or an already-decoded dict. Checks, in order:
+    malformed, schema, checksum, signature (only when ``key`` is given), node, dimensions,
+    overflow (int32 values, int64 accumulators, Q-formats), replay (``version <= active_version``).
+    """
+    if isinstance(raw, (bytes, bytearray, memoryview, str)):
+        try:
+            doc = json.loads(bytes(raw) if not isinstance(raw, str) else raw)
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise _fail("malformed", f"gain set: expected a JSON object, found invalid JSON ({exc})"[:200]) from None
+    else:
+        doc = raw
+    if not isinstance(doc, dict):
+        raise _fail("malformed", f"gain set: expected a JSON object, found {type(doc).__name__}")
+    if doc.get("schema") != SCHEMA:
+        raise _fail("schema", f"gain set: expected schema '{SCHEMA}', found {doc.get('schema')!r}"[:200])
+    try:
+        expected = compute_checksum(doc)
+    except (TypeError, ValueError) as exc:
+        raise _fail("malformed", f"gain set: cannot be canonicalised ({exc})"[:200]) from None
+    found = doc.get("checksum")
+    if not isinstance(found, str) or not hmac.compare_digest(found, expected):
+        raise _fail("checksum", f"gain set: checksum mismatch, expected {expected[:19]}..., found {str(found)[:19]}...")
+    if key is not None:
+        sig = doc.get("signature")
+        if not isinstance(sig, str):
+            raise _fail("signature", "gain set: expected an 'hmac-sha256:' signature, found none")
+        if not hmac.compare_digest(sig.encode(), compute_signature(doc, key).encode()):
+            raise _fail("signature", "gain set: signature does not match the unit's key")
+    doc_node = _int(doc, "node", 1, 127)
+    if node is not None and doc_node != node:
+        raise _fail("node", f"gain set: for node {doc_node}, this unit is node {node}")
+    version = _int(doc, "version", 1, VERSION_MAX)
+    n = doc.get("n")
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= N_MAX:
+        raise _fail("dimensions", f"gain set: expected 'n' in 1..{N_MAX}, found {n!r}"[:200])
+    A, sA = _coeffs(doc, "A", n, rows=n)
+    B, sB = _coeffs(doc, "B", n)
+    C, sC = _coeffs(doc, "C", n)
+    F, sF = _coeffs(doc, "F", n)
+    K, sK = _coeffs(doc, "K", n + 1)
+    q = doc.get("q_format")
+    if not isinstance(q, dict):
+        raise _fail("malformed", "gain set: expected object 'q_format' with 'x' and 'u'")
+    sX = _int(q, "x", 0, 24, "q_format")
+    sU = _int(q, "u", 0, 24, "q_format")
+    io = doc.get("io")
+    if not isinstance(io, dict) or not isinstance(io.get("adc"), dict) or not isinstance(io.get("dac"), dict):
+        raise _fail("malformed", "gain set: expected object 'io' with 'adc' and 'dac'")
+    adc_bits = _int(io["adc"], "bits", 2, 16, "io.adc")
+    dac_bits = _int(io["dac"], "bits", 2, 16, "io.dac")
+    adc_zero = _int(io["adc"], "zero", 0, (1 << adc_bits) - 1, "io.adc")
+    dac_max = (1 << dac_bits) - 1
+    dac_zero = _int(io["dac"], "zero", 0, dac_max, "io.dac")
+    u_min = _int(io, "u_min_counts", 0, dac_max, "io")
+    u_max = _int(io, "u_max_counts", u_min, dac_max, "io")
+    u_safe = _int(io, "u_safe_counts", u_min, u_max, "io")
+    lsbs = []
+    for side in ("adc", "dac"):
+        v = io[side].get("lsb")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+            raise _fail("malformed", f"gain set: expected 'io.{side}.lsb' > 0, found {v!r}"[:200])
+        lsbs.append(float(v))
+    # the loop's own int32 quantities must have headroom in their Q-formats
+    if ((1 << adc_bits) << sX) > INT32_MAX >> 1:
+        raise _fail("overflow", f"gain set: q_format.x = {sX} leaves no int32 headroom for {adc_bits}-bit ADC counts")
+    if ((1 << dac_bits) << sU) > INT32_MAX >> 1:
+        raise _fail("overflow", f"gain set: q_format.u = {sU} leaves no int32 headroom for {dac_bits}-bit DAC counts")
+    _check_accumulators("A", [A[i * n:(i + 1) * n] for i in range(n)])
+    _check_accumulators("C", [C])
+    _check_accumulators("K", [K])
+    if sK + sX < sU:
+        raise _fail("overflow", f"gain set: K.shift + q_format.x = {sK + sX} must be >= q_format.u = {sU}")
+    if active_version is not None and version <= active_version:
+        raise _fail("replay", f"gain set: version {version} is not newer than the active version {active_version}")
+    return GainSet(node=doc_node, version=version, n=n, A=A, sA=sA, B=B, sB=sB, C=C, sC=sC, F=F, sF=sF,
+                   K=K, sK=sK, sX=sX, sU=sU, adc_bits=adc_bits, adc_zero=adc_zero, dac_bits=dac_bits,
+                   dac_zero=dac_zero, u_min=u_min, u_max=u_max, u_safe=u_safe, y_lsb=lsbs[0], u_lsb=lsbs[1],
+                   checksum=doc["checksum"], doc=doc)
+
+
+def load(path, **checks) -> GainSet:
+    """Read and :func:`parse` a gain-set file; errors name the file."""
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read()
+    except OSError as exc:
+        raise _fail("missing", f"gain set {path}: cannot be read ({exc.strerror})") from None
+    try:
+        return parse(raw, **checks)
+    except GainSetError as exc:
+        err = GainSetError(f"{path}: {exc}")
+        err.reason = exc.reason
+        raise err from None

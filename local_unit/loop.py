@@ -1,0 +1,150 @@
+"""The local unit's control loop: velocity form of (2.14) with the observer (3.4), integers only.
+
+Per sample l, with the ADC count ``adc`` of y(l) and the DAC count applied over the
+last sample (``dac_prev``, relative to ``dac_zero``), all in the Q-formats of the gain set:
+
+    x0(l)   = A xhat(l-1) + B u(l-1)                      prediction       (3.4)
+    xhat(l) = x0(l) + F (y(l) - C x0(l))                  current estimate (3.4)
+    du(l)   = K1 (y0 - y(l)) - sum_i K(i+1) (xhat_i(l) - xhat_i(l-1))      (2.12)
+    u(l)    = sat(u(l-1) + du(l))                         velocity form    (2.13)
+
+Q-formats: y, x0, xhat, y0 are ADC counts in Q sX (int32); u is DAC counts in Q sU
+(int32); every sum of products is an int64 accumulator shifted once and saturated.
+Storing the saturated u is the anti-windup: the integral never runs past the limits.
+
+The instance struct (``LoopQ31``) holds coefficients and state as a C struct would;
+``init`` / ``reset`` / ``step`` are the verbs (``arm_pid_init_q31`` shape).
+"""
+from __future__ import annotations
+
+from array import array
+
+from contract.gainset import N_MAX, GainSet
+
+from .fixed import align, clamp, mac, rshift_round, sat32
+
+
+class LoopQ31:
+    """Coefficients and state of one loop (int32 arrays sized for ``N_MAX``, like a C struct)."""
+
+    __slots__ = ("n", "A", "sA", "B", "sB", "C", "sC", "F", "sF", "K", "sK", "sX", "sU",
+                 "adc_zero", "dac_zero", "u_min_q", "u_max_q", "u_safe",
+                 "xhat", "x0", "u_q", "dac_prev", "y0_q", "version")
+
+    def __init__(self):
+        self.A = array("i", [0] * (N_MAX * N_MAX))
+        self.B = array("i", [0] * N_MAX)
+        self.C = array("i", [0] * N_MAX)
+        self.F = array("i", [0] * N_MAX)
+        self.K = array("i", [0] * (N_MAX + 1))
+        self.xhat = array("i", [0] * N_MAX)
+        self.x0 = array("i", [0] * N_MAX)      # scratch for the prediction
+        self.n = self.sA = self.sB = self.sC = self.sF = self.sK = self.sX = self.sU = 0
+        self.adc_zero = self.dac_zero = self.u_min_q = self.u_max_q = self.u_safe = 0
+        self.u_q = self.dac_prev = self.y0_q = self.version = 0
+
+
+def _load_coefficients(s: LoopQ31, gs: GainSet) -> None:
+    n = gs.n
+    s.n = n
+    for i in range(n):
+        for j in range(n):
+            s.A[i * N_MAX + j] = gs.A[i * n + j]
+    for i in range(n):
+        s.B[i], s.C[i], s.F[i] = gs.B[i], gs.C[i], gs.F[i]
+    for i in range(n + 1):
+        s.K[i] = gs.K[i]
+    s.sA, s.sB, s.sC, s.sF, s.sK, s.sX, s.sU = gs.sA, gs.sB, gs.sC, gs.sF, gs.sK, gs.sX, gs.sU
+    s.adc_zero, s.dac_zero = gs.adc_zero, gs.dac_zero
+    s.u_min_q = (gs.u_min - gs.dac_zero) << gs.sU
+    s.u_max_q = (gs.u_max - gs.dac_zero) << gs.sU
+    s.u_safe = gs.u_safe
+    s.version = gs.version
+
+
+def init(gs: GainSet) -> LoopQ31:
+    """A loop struct loaded with the gain set ``gs`` and reset at rest (xhat = 0, u = 0)."""
+    s = LoopQ31()
+    _load_coefficients(s, gs)
+    reset(s)
+    return s
+
+
+def reset(s: LoopQ31, dac: int | None = None) -> None:
+    """Zero the estimate; put the output at ``dac`` (absolute DAC counts, default the zero count)."""
+    for i in range(N_MAX):
+        s.xhat[i] = 0
+    hold(s, s.dac_zero if dac is None else dac)
+
+
+def hold(s: LoopQ31, dac: int) -> None:
+    """Make ``dac`` (absolute counts) the current output; velocity form resumes from it (bumpless)."""
+    rel = dac - s.dac_zero
+    s.u_q = clamp(rel << s.sU, s.u_min_q, s.u_max_q)
+    s.dac_prev = rshift_round(s.u_q, s.sU)
+
+
+def set_setpoint(s: LoopQ31, y0_counts: int, frac_q: int = 0) -> None:
+    """Set y0 in ADC counts (absolute), plus an optional fraction in Q sX."""
+    s.y0_q = sat32(((y0_counts - s.adc_zero) << s.sX) + frac_q)
+
+
+def switch(s: LoopQ31, gs: GainSet) -> None:
+    """Load a new gain set between two samples, bumplessly.
+
+    The output u(l-1) and the estimate are kept (re-expressed in the new Q-formats),
+    so the next sample moves u only by the new gains' own increment. A change of
+    plant order resets the estimate (there is no state to carry over).
+    """
+    u_abs_q = s.u_q + (s.dac_zero << s.sU)
+    old_sX, old_sU, old_n = s.sX, s.sU, s.n
+    y0_abs = s.y0_q + (s.adc_zero << old_sX)
+    _load_coefficients(s, gs)
+    if gs.n == old_n:
+        for i in range(gs.n):
+            s.xhat[i] = sat32(align(s.xhat[i], old_sX, s.sX))
+    else:
+        for i in range(N_MAX):
+            s.xhat[i] = 0
+    u_rel = align(u_abs_q, old_sU, s.sU) - (s.dac_zero << s.sU)
+    s.u_q = clamp(u_rel, s.u_min_q, s.u_max_q)
+    s.dac_prev = rshift_round(s.u_q, s.sU)
+    s.y0_q = sat32(align(y0_abs, old_sX, s.sX) - (s.adc_zero << s.sX))
+
+
+def predict(s: LoopQ31) -> None:
+    """x0 = A xhat + B u(l-1), in Q sX (the prediction half of (3.4))."""
+    n, sA, sX = s.n, s.sA, s.sX
+    for i in range(n):
+        acc = 0
+        row = i * N_MAX
+        for j in range(n):
+            acc = mac(acc, s.A[row + j], s.xhat[j])                 # Q(sA + sX)
+        acc = acc + align(s.B[i] * s.dac_prev, s.sB, sA + sX)      # Q(sA + sX)
+        s.x0[i] = sat32(rshift_round(acc, sA))                     # Q sX
+
+
+def coast(s: LoopQ31) -> None:
+    """A sample with no valid measurement: run the model open loop, output held."""
+    predict(s)
+    for i in range(s.n):
+        s.xhat[i] = s.x0[i]
+
+
+def step(s: LoopQ31, adc: int) -> int:
+    """One sample: ADC count of y(l) in, DAC count of u(l) out (absolute counts)."""
+    n, sX = s.n, s.sX
+    yq = sat32((adc - s.adc_zero) << sX)                            # Q sX
+    predict(s)
+    acc = 0
+    for j in range(n):
+        acc = mac(acc, s.C[j], s.x0[j])                             # Q(sC + sX)
+    innov = sat32(yq - rshift_round(acc, s.sC))                     # Q sX
+    du = mac(0, s.K[0], sat32(s.y0_q - yq))                         # Q(sK + sX)
+    for i in range(n):
+        x_new = sat32(s.x0[i] + rshift_round(s.F[i] * innov, s.sF))  # Q sX
+        du = mac(du, -s.K[i + 1], sat32(x_new - s.xhat[i]))
+        s.xhat[i] = x_new
+    s.u_q = clamp(s.u_q + rshift_round(du, s.sK + sX - s.sU), s.u_min_q, s.u_max_q)  # Q sU
+    s.dac_prev = rshift_round(s.u_q, s.sU)
+    return s.dac_prev + s.dac_zero

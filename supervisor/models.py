@@ -1,0 +1,292 @@
+"""Discrete SISO plant models (1.1): x(l+1) = A x(l) + B u(l), y(l) = C x(l).
+
+* :func:`paper_model` -- the model (3.2) exactly as the paper prints it;
+* :func:`sopdt_model` -- the exact zero-order-hold (ZOH) discretisation of the
+  plant (3.1), K e^(-tau s) / ((T1 s + 1)(T2 s + 1)), with dead time of any length;
+* :func:`load_toml` -- a model from a TOML file with keys ``A``, ``B``, ``C``, ``dt``.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from numbers import Real
+
+import numpy as np
+import scipy.linalg
+
+from .errors import ModelError
+
+__all__ = ["Model", "check_model", "paper_model", "sopdt_model", "load_toml", "dc_gain"]
+
+#: A dead time within this fraction of a sample of a whole number of samples is rounded to it.
+DELAY_SNAP = 1e-9
+
+
+def _as_matrix(value, key: str, source: str) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ModelError(f"{source}: {key}: expected numbers, found {value!r}") from None
+    if arr.dtype == object:
+        raise ModelError(f"{source}: {key}: expected numbers, found {value!r}")
+    return arr
+
+
+def check_model(A, B, C, dt_s, source: str = "model"):
+    """Validate and normalise a SISO model (1.1).
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    B : array_like, shape (n, 1) or (n,)
+        The single input column.
+    C : array_like, shape (1, n) or (n,)
+        The single output row.
+    dt_s : float
+        Sample time in seconds, finite and > 0.
+    source : str
+        Where the model came from (a file name); starts every error message.
+
+    Returns
+    -------
+    A, B, C, dt_s : ndarray (n, n), ndarray (n, 1), ndarray (1, n), float
+
+    Raises
+    ------
+    ModelError
+        Naming the culprit, e.g. ``"m.toml: B: expected shape (3, 1) (one input), found (3, 2)"``.
+    """
+    A = _as_matrix(A, "A", source)
+    B = _as_matrix(B, "B", source)
+    C = _as_matrix(C, "C", source)
+    if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] == 0:
+        raise ModelError(f"{source}: A: expected a square matrix (n, n), found shape {A.shape}")
+    n = A.shape[0]
+    if B.ndim == 1:
+        B = B.reshape(-1, 1)
+    if B.shape != (n, 1):
+        raise ModelError(f"{source}: B: expected shape ({n}, 1) (one input), found {B.shape}")
+    if C.ndim == 1:
+        C = C.reshape(1, -1)
+    if C.shape != (1, n):
+        raise ModelError(f"{source}: C: expected shape (1, {n}) (one output), found {C.shape}")
+    for key, arr in (("A", A), ("B", B), ("C", C)):
+        if not np.all(np.isfinite(arr)):
+            raise ModelError(f"{source}: {key}: expected finite numbers, found {arr.tolist()}")
+    if isinstance(dt_s, bool) or not isinstance(dt_s, Real) or not math.isfinite(dt_s) or dt_s <= 0:
+        raise ModelError(f"{source}: dt: expected a finite number of seconds > 0, found {dt_s!r}")
+    return A, B, C, float(dt_s)
+
+
+@dataclass(frozen=True, eq=False)
+class Model:
+    """A discrete SISO plant (1.1), validated on construction (arrays become read-only).
+
+    Attributes
+    ----------
+    A : ndarray (n, n)
+    B : ndarray (n, 1)
+    C : ndarray (1, n)
+    dt_s : float
+        Sample time, seconds.
+    name, note : str
+        A short label and a free-text remark (provenance, caveats).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    dt_s: float
+    name: str = "model"
+    note: str = field(default="")
+
+    def __post_init__(self):
+        A, B, C, dt_s = check_model(self.A, self.B, self.C, self.dt_s, self.name)
+        for key, arr in (("A", A), ("B", B), ("C", C)):
+            arr.setflags(write=False)
+            object.__setattr__(self, key, arr)
+        object.__setattr__(self, "dt_s", dt_s)
+
+    @property
+    def n(self) -> int:
+        """Number of states."""
+        return self.A.shape[0]
+
+    def as_dict(self) -> dict:
+        """JSON-able dict in the :func:`load_toml` layout: A rows, B column and C row as flat lists, dt."""
+        return {"A": self.A.tolist(), "B": self.B[:, 0].tolist(), "C": self.C[0].tolist(), "dt": self.dt_s}
+
+
+def dc_gain(model: Model) -> float:
+    """Static gain C (I - A)^-1 B of the discrete model (condition 3 of section 2 needs it != 0)."""
+    try:
+        return float(model.C @ np.linalg.solve(np.eye(model.n) - model.A, model.B))
+    except np.linalg.LinAlgError:
+        raise ModelError(f"{model.name}: DC gain: expected I - A invertible, found a pole at z = 1") from None
+
+
+def paper_model() -> Model:
+    """The discrete model (3.2) exactly as printed in the paper (dt = 1 s).
+
+    A = [[0, 1, 0], [0, 0, 1], [0, 0, 0.632]], b = [0.968, 0.264, 0.235]^T, c = (1 0 0).
+    This is *not* the ZOH model of (3.1): its eigenvalues are 0, 0, 0.632 and its
+    DC gain is 1.8706 (see :func:`sopdt_model` for the exact discretisation).
+    """
+    return Model(
+        A=np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.632]]),
+        B=np.array([[0.968], [0.264], [0.235]]),
+        C=np.array([[1.0, 0.0, 0.0]]),
+        dt_s=1.0,
+        name="paper (3.2)",
+        note="the paper's model (3.2) as printed; NOT the ZOH model of (3.1): "
+             "eigenvalues 0, 0, 0.632, DC gain 1.8706 (the ZOH model has DC gain 1)",
+    )
+
+
+def _zoh_integral(Ac: np.ndarray, Bc: np.ndarray, t_s: float):
+    """(e^(Ac t), int_0^t e^(Ac s) ds Bc) from one block matrix exponential."""
+    n = Ac.shape[0]
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n], M[:n, n:] = Ac, Bc
+    E = scipy.linalg.expm(M * t_s)
+    return E[:n, :n], E[:n, n:]
+
+
+def sopdt_model(gain: float, delay_s: float, T1_s: float, T2_s: float = 0.0, dt_s: float = 1.0) -> Model:
+    """Exact ZOH discretisation of (3.1): W(s) = K e^(-tau s) / ((T1 s + 1)(T2 s + 1)).
+
+    ``T2_s = 0`` gives first order plus dead time; ``T1_s == T2_s`` is allowed.
+    The dead time tau = d dt + theta (d whole samples, 0 <= theta < dt) is handled by
+    the modified z-transform / augmented-state method: over one sample the lag sees
+    u(l-d-1) for theta seconds and u(l-d) for the remaining dt - theta, so
+
+        xc(l+1) = Phi xc(l) + Gamma0 u(l-d) + Gamma1 u(l-d-1),
+        Phi = e^(Ac dt), Gamma0 = int_0^(dt-theta) e^(Ac s) ds Bc,
+        Gamma1 = e^(Ac (dt-theta)) int_0^theta e^(Ac s) ds Bc,
+
+    and the delayed inputs u(l-1), ..., u(l-m) (m = d + [theta > 0]) are extra states
+    (a shift register, eigenvalues 0). State order: [x1 (= y), x2 (if T2 > 0), u(l-1), ..., u(l-m)].
+
+    Parameters
+    ----------
+    gain : float
+        Static gain K (nonzero).
+    delay_s : float
+        Dead time tau >= 0, seconds.
+    T1_s, T2_s : float
+        Time constants, seconds; T1 > 0, T2 >= 0.
+    dt_s : float
+        Sample time, seconds.
+    """
+    for key, v in (("gain", gain), ("delay_s", delay_s), ("T1_s", T1_s), ("T2_s", T2_s), ("dt_s", dt_s)):
+        if isinstance(v, bool) or not isinstance(v, Real) or not math.isfinite(v):
+            raise ModelError(f"sopdt: {key}: expected a finite number, found {v!r}")
+    if gain == 0:
+        raise ModelError("sopdt: gain: expected K != 0, found 0")
+    if delay_s < 0 or T1_s <= 0 or T2_s < 0 or dt_s <= 0:
+        raise ModelError(f"sopdt: expected delay_s >= 0, T1_s > 0, T2_s >= 0, dt_s > 0, "
+                         f"found {delay_s}, {T1_s}, {T2_s}, {dt_s}")
+    if T2_s > 0:   # x1' = (-x1 + x2)/T1, x2' = (-x2 + K u)/T2, y = x1
+        Ac = np.array([[-1.0 / T1_s, 1.0 / T1_s], [0.0, -1.0 / T2_s]])
+        Bc = np.array([[0.0], [gain / T2_s]])
+    else:          # x1' = (-x1 + K u)/T1
+        Ac = np.array([[-1.0 / T1_s]])
+        Bc = np.array([[gain / T1_s]])
+    nc = Ac.shape[0]
+    d = math.floor(delay_s / dt_s)
+    theta = delay_s - d * dt_s
+    if theta < DELAY_SNAP * dt_s:
+        theta = 0.0
+    elif dt_s - theta < DELAY_SNAP * dt_s:
+        d, theta = d + 1, 0.0
+    Phi, _ = _zoh_integral(Ac, Bc, dt_s)
+    _, Gamma0 = _zoh_integral(Ac, Bc, dt_s - theta)
+    Gamma1 = np.zeros((nc, 1))
+    if theta > 0:
+        Phi_rest, _ = _zoh_integral(Ac, Bc, dt_s - theta)
+        _, G_theta = _zoh_integral(Ac, Bc, theta)
+        Gamma1 = Phi_rest @ G_theta
+    m = d + (1 if theta > 0 else 0)
+    n = nc + m
+    A = np.zeros((n, n))
+    B = np.zeros((n, 1))
+    A[:nc, :nc] = Phi
+    if d == 0:
+        B[:nc] = Gamma0
+    else:
+        A[:nc, nc + d - 1:nc + d] = Gamma0           # u(l-d) is register d
+    if theta > 0:
+        A[:nc, nc + d:nc + d + 1] += Gamma1          # u(l-d-1) is register d+1
+    if m:
+        B[nc, 0] = 1.0                               # register 1 <- u(l)
+        for i in range(1, m):
+            A[nc + i, nc + i - 1] = 1.0              # register i+1 <- register i
+    C = np.zeros((1, n))
+    C[0, 0] = 1.0
+    order = "second" if T2_s > 0 else "first"
+    return Model(A=A, B=B, C=C, dt_s=float(dt_s),
+                 name=f"sopdt K={gain:g} tau={delay_s:g}s T1={T1_s:g}s T2={T2_s:g}s dt={dt_s:g}s",
+                 note=f"exact ZOH discretisation of a {order}-order lag with {delay_s:g} s dead time "
+                      f"({d} whole samples + {theta:g} s fractional, {m} delayed-input states)")
+
+
+def _toml_number(value, key: str, source: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ModelError(f"{source}: {key}: expected a number, found {value!r}")
+    return float(value)
+
+
+def _toml_vector(doc: dict, key: str, source: str) -> list:
+    value = doc[key]
+    if not isinstance(value, list) or not value:
+        raise ModelError(f"{source}: {key}: expected a non-empty list of numbers, found {value!r}")
+    if all(isinstance(v, list) and len(v) == 1 for v in value):     # [[b1], [b2], ...]
+        value = [v[0] for v in value]
+    elif len(value) == 1 and isinstance(value[0], list):               # [[c1, c2, ...]]
+        value = value[0]
+    return [_toml_number(v, f"{key}[{i}]", source) for i, v in enumerate(value)]
+
+
+def load_toml(path) -> Model:
+    """Read a model from a TOML file.
+
+    Layout::
+
+        name = "paper (3.2)"          # optional
+        dt = 1.0                      # seconds
+        A = [[0, 1, 0], [0, 0, 1], [0, 0, 0.632]]   # list of rows
+        B = [0.968, 0.264, 0.235]     # the input column
+        C = [1, 0, 0]                 # the output row
+
+    Raises
+    ------
+    ModelError
+        Naming the file and the key: unreadable file, TOML syntax error, missing key,
+        a value that is not a number, or wrong shapes (via :func:`check_model`).
+    """
+    source = str(path)
+    try:
+        with open(path, "rb") as fh:
+            doc = tomllib.load(fh)
+    except OSError as exc:
+        raise ModelError(f"{source}: expected a readable TOML file, found {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ModelError(f"{source}: TOML syntax error: {exc}") from None
+    for key in ("A", "B", "C", "dt"):
+        if key not in doc:
+            raise ModelError(f"{source}: expected key {key!r}, found keys {sorted(doc)}")
+    rows = doc["A"]
+    if not isinstance(rows, list) or not rows or not all(isinstance(r, list) for r in rows):
+        raise ModelError(f"{source}: A: expected a list of rows (lists of numbers), found {rows!r}")
+    if len({len(r) for r in rows}) != 1:
+        raise ModelError(f"{source}: A: expected rows of equal length, found lengths {[len(r) for r in rows]}")
+    A = [[_toml_number(v, f"A[{i}][{j}]", source) for j, v in enumerate(r)] for i, r in enumerate(rows)]
+    B = _toml_vector(doc, "B", source)
+    C = _toml_vector(doc, "C", source)
+    dt_s = _toml_number(doc["dt"], "dt", source)
+    name = doc.get("name", source)
+    if not isinstance(name, str):
+        raise ModelError(f"{source}: name: expected a string, found {name!r}")
+    A, B, C, dt_s = check_model(A, B, C, dt_s, source)
+    return Model(A=A, B=B, C=C, dt_s=dt_s, name=name, note=f"loaded from {source}")
