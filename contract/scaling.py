@@ -75,3 +75,13 @@ class Converter:
 
     def as_dict(self) -> dict:
         return {"bits": self.bits, "lsb": self.lsb, "zero": self.zero}
+
+
+def setpoint_q(y0: float, y_lsb: float, x_shift: int) -> int:
+    """A set-point in engineering units as the loop holds it: ADC counts from zero, Q ``x_shift``.
+
+    Converted once at the edge (start-up or a set-point message), never in the loop path.
+    """
+    if not math.isfinite(y0):
+        raise ContractError(f"set-point: expected a finite number, found {y0!r}")
+    return round_half_away(y0 / y_lsb * (1 << x_shift))

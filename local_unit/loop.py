@@ -84,9 +84,9 @@ def hold(s: LoopQ31, dac: int) -> None:
     s.dac_prev = rshift_round(s.u_q, s.sU)
 
 
-def set_setpoint(s: LoopQ31, y0_counts: int, frac_q: int = 0) -> None:
-    """Set y0 in ADC counts (absolute), plus an optional fraction in Q sX."""
-    s.y0_q = sat32(((y0_counts - s.adc_zero) << s.sX) + frac_q)
+def set_setpoint(s: LoopQ31, y0_q: int) -> None:
+    """Set y0: ADC counts relative to ``adc_zero``, in Q sX (see ``contract.scaling.setpoint_q``)."""
+    s.y0_q = sat32(y0_q)
 
 
 def switch(s: LoopQ31, gs: GainSet) -> None:

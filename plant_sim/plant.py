@@ -35,3 +35,38 @@ class LinearPlant:
     def step(self, u: float, disturbance: float = 0.0) -> None:
         """Advance one sample with ``u`` held over it: x <- A x + B (u + d)."""
         self.x = self.A @ self.x + self.B * (float(u) + float(disturbance))
+
+
+class PlantIO:
+    """A plant behind its ADC/DAC, as the I/O node runs it and the supervisor simulates it.
+
+    Per sample l: ``sample(l)`` returns the ADC count of y(l) (+ seeded Gaussian noise);
+    ``apply(l, dac)`` holds the DAC value over the sample and advances the plant.
+    The bus node and the supervisor's integer simulation both call exactly these, so
+    their numbers agree bit for bit.
+    """
+
+    def __init__(self, plant: LinearPlant, adc, dac, noise_std: float = 0.0, seed: int = 0,
+                 disturbance=None):
+        self.plant, self.adc, self.dac = plant, adc, dac
+        self.noise_std = float(noise_std)
+        self.rng = np.random.default_rng(seed)
+        self.disturbance = sorted(disturbance or [])     # [(sample, d)]: a step load from that sample on
+        self.u = 0.0
+
+    def load(self, l: int) -> float:
+        d = 0.0
+        for start, value in self.disturbance:
+            if l >= start:
+                d = float(value)
+        return d
+
+    def sample(self, l: int) -> int:
+        y = self.plant.output()
+        if self.noise_std > 0.0:
+            y += float(self.rng.normal(0.0, self.noise_std))
+        return self.adc.to_counts(y)
+
+    def apply(self, l: int, dac_counts: int) -> None:
+        self.u = self.dac.to_value(dac_counts)
+        self.plant.step(self.u, self.load(l))

@@ -121,7 +121,7 @@ class Model:
 def dc_gain(model: Model) -> float:
     """Static gain C (I - A)^-1 B of the discrete model (condition 3 of section 2 needs it != 0)."""
     try:
-        return float(model.C @ np.linalg.solve(np.eye(model.n) - model.A, model.B))
+        return float((model.C @ np.linalg.solve(np.eye(model.n) - model.A, model.B))[0, 0])
     except np.linalg.LinAlgError:
         raise ModelError(f"{model.name}: DC gain: expected I - A invertible, found a pole at z = 1") from None
 

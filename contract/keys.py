@@ -1,0 +1,63 @@
+"""Zenoh key expressions of the supervisor <-> local unit link (contract ``modal-pid/zenoh/1``).
+
+Per node N (1..127), under the prefix ``modal-pid/v1``:
+
+=================================  ==================  ===========================================
+key expression                     direction           payload (JSON, UTF-8)
+=================================  ==================  ===========================================
+modal-pid/v1/node/N/gainset        supervisor -> unit  {"request": id, "apply_at": sample|null,
+                                                        "gainset": <gain-set document>}
+modal-pid/v1/node/N/setpoint       supervisor -> unit  {"request": id, "apply_at": sample|null, "y0": float}
+modal-pid/v1/node/N/ack            unit -> supervisor  {"request": id, "kind": "gainset"|"setpoint",
+                                                        "ok": bool, "version": int|null,
+                                                        "reason": str|null, "sample": int|null}
+modal-pid/v1/node/N/telemetry      unit -> supervisor  {"node", "sample", "y0", "y", "u", "adc", "dac",
+                                                        "mode", "version", "faults": {kind: count},
+                                                        "time_unix_s"}
+modal-pid/v1/node/N/state          queryable (unit)    {"node", "version", "gainset": <document>,
+                                                        "mode", "sample", "faults"}
+modal-pid/v1/alive/unit/N          liveliness token    (no payload)
+=================================  ==================  ===========================================
+"""
+from __future__ import annotations
+
+PREFIX = "modal-pid/v1"
+VERSION = "modal-pid/zenoh/1"
+
+
+def gainset(node: int) -> str:
+    return f"{PREFIX}/node/{node}/gainset"
+
+
+def setpoint(node: int) -> str:
+    return f"{PREFIX}/node/{node}/setpoint"
+
+
+def ack(node: int) -> str:
+    return f"{PREFIX}/node/{node}/ack"
+
+
+def telemetry(node: int | str) -> str:
+    return f"{PREFIX}/node/{node}/telemetry"
+
+
+def state(node: int | str) -> str:
+    return f"{PREFIX}/node/{node}/state"
+
+
+def alive(node: int | str) -> str:
+    return f"{PREFIX}/alive/unit/{node}"
+
+
+ALL_TELEMETRY = telemetry("*")
+ALL_STATE = state("*")
+ALL_ALIVE = alive("*")
+
+
+def node_of(key: str) -> int:
+    """The node number in a key expression of this contract."""
+    parts = str(key).split("/")
+    for i, p in enumerate(parts[:-1]):
+        if p in ("node", "unit") and parts[i + 1].isdigit():
+            return int(parts[i + 1])
+    raise ValueError(f"key expression: expected .../node/N/... or .../unit/N, found {key!r}")

@@ -1,0 +1,91 @@
+"""The incremental (velocity) state of size n+1, (2.1)-(2.2), and its solvability conditions.
+
+    xbar_1 = y - y0,   xbar_(i+1) = x_i(l) - x_i(l-1)                          (2.1)
+    xbar(l+1) = Abar xbar(l) + Bbar du(l),
+    Abar = [[1, C A], [0, A]],   Bbar = [[C B], [B]]                            (2.2)
+
+(Abar, Bbar) is controllable iff (A, B) is controllable, rank(A - I) = n and
+C (A - I)^-1 B != 0 (section 2); :func:`check_solvable` tests the three in turn.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import SolvabilityError
+
+__all__ = ["augment", "check_solvable", "controllable"]
+
+
+def augment(A, B, C):
+    """Augmented matrices (2.2) of the incremental state (2.1).
+
+    Parameters
+    ----------
+    A : array_like (n, n)
+    B : array_like (n, 1) or (n,)
+    C : array_like (1, n) or (n,)
+
+    Returns
+    -------
+    Abar : ndarray (n+1, n+1)
+        [[1, C A], [0, A]].
+    Bbar : ndarray (n+1, 1)
+        [[C B], [B]].
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float).reshape(-1, 1)
+    C = np.asarray(C, dtype=float).reshape(1, -1)
+    n = A.shape[0]
+    Abar = np.block([[np.ones((1, 1)), C @ A], [np.zeros((n, 1)), A]])
+    Bbar = np.vstack([C @ B, B])
+    return Abar, Bbar
+
+
+def controllable(A, B, tol: float = 1e-9) -> bool:
+    """PBH test: rank [A - lambda I, B] = n for every eigenvalue lambda of A.
+
+    The rank is judged by the smallest singular value relative to max(1, ||[A, B]||).
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
+    n = A.shape[0]
+    scale = max(1.0, np.linalg.norm(np.hstack([A, B]), 2))
+    for lam in np.linalg.eigvals(A):
+        M = np.hstack([A - lam * np.eye(n), B])
+        if np.linalg.svd(M, compute_uv=False)[-1] <= tol * scale:
+            return False
+    return True
+
+
+def check_solvable(A, B, C, tol: float = 1e-9) -> None:
+    """Raise unless (Abar, Bbar) of (2.2) is controllable (section 2's three conditions).
+
+    Parameters
+    ----------
+    A, B, C : array_like
+        The SISO model (1.1).
+    tol : float
+        Relative tolerance of the rank and zero tests.
+
+    Raises
+    ------
+    SolvabilityError
+        Naming the first failing condition: ``"(A, B) not controllable"``,
+        ``"rank(A - I) < n (a pole at z = 1)"`` or ``"C (A - I)^-1 B = 0 (zero DC gain)"``.
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float).reshape(-1, 1)
+    C = np.asarray(C, dtype=float).reshape(1, -1)
+    n = A.shape[0]
+    if not controllable(A, B, tol):
+        raise SolvabilityError("solvability: expected (A, B) controllable, found (A, B) not controllable")
+    AmI = A - np.eye(n)
+    sv = np.linalg.svd(AmI, compute_uv=False)
+    if sv[-1] <= tol * max(1.0, sv[0]):
+        raise SolvabilityError(
+            f"solvability: expected rank(A - I) = {n}, found rank(A - I) < n (a pole at z = 1)")
+    g = np.linalg.solve(AmI, B)
+    dc = float((C @ g)[0, 0])
+    if abs(dc) <= tol * max(1e-300, np.linalg.norm(C) * np.linalg.norm(g)):
+        raise SolvabilityError(
+            f"solvability: expected C (A - I)^-1 B != 0, found C (A - I)^-1 B = 0 (zero DC gain, {dc:.3g})")
