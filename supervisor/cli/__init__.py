@@ -1,0 +1,40 @@
+"""``supervisor``: the PC side's command line (one module per subcommand, like cantools)."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+SUBCOMMANDS = ("design", "plot", "bench", "demo", "push", "setpoint", "status", "watch")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="supervisor",
+        description="Level 1 of the two-level optimal PID with a modal (pole-disk) constraint: "
+                    "design, quantise, publish and watch gain sets.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name in SUBCOMMANDS:
+        try:
+            mod = importlib.import_module(f"supervisor.cli.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"supervisor.cli.{name}":
+                raise
+            continue
+        mod.add_subparser(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,179 @@
+"""One design from flags to a verified, sealed integer gain set.
+
+model -> (2.2)/(2.6)/(2.10) design -> observer (3.4) -> float simulation ->
+quantisation -> verification of the quantised design (poles still in the disk,
+integer loop within one DAC count of the float loop) -> gain-set document.
+A design that fails a check is refused with the reason (:class:`QuantisationError`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from contract import gainset
+from contract.scaling import Converter
+
+from .design import Design, closed_loop_poles, design, poles_in_disk
+from .augment import augment
+from .errors import ModelError, QuantisationError
+from .intsim import simulate_integer
+from .models import Model, dc_gain, load_toml, paper_model, sopdt_model
+from .observer import observer_gain, observer_poles, paper_observer_gain
+from .quantise import dequantised_K, quantise
+from .simulate import metrics, simulate
+
+FIDELITY_STEPS = 60
+FIDELITY_COUNTS = 1
+
+
+def model_from_args(args) -> Model:
+    """``--model paper | sopdt | PATH.toml`` (with the sopdt flags) -> Model."""
+    if args.model == "paper":
+        return paper_model()
+    if args.model == "sopdt":
+        return sopdt_model(args.gain, args.delay, args.T1, args.T2, args.dt)
+    if args.model.endswith(".toml") or Path(args.model).exists():
+        return load_toml(args.model)
+    raise ModelError(f"--model: expected 'paper', 'sopdt' or a PATH.toml, found {args.model!r}")
+
+
+def model_from_dict(d: dict, name: str = "model") -> Model:
+    """A Model from a gain set's ``design.model`` record (keys A, B, C, dt)."""
+    try:
+        return Model(np.array(d["A"], float), np.array(d["B"], float).reshape(-1, 1),
+                     np.array(d["C"], float).reshape(1, -1), float(d["dt"]), name=name)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelError(f"gain set design.model: expected A, B, C, dt, found {exc}") from None
+
+
+def observer_for(model: Model, method: str, damping: float = 0.632) -> tuple[np.ndarray, str]:
+    """The observer gain f and a label; 'paper' means f = [1, s, s^2] on the paper's model."""
+    if method == "paper":
+        if model.name.startswith("paper"):
+            return paper_observer_gain(damping), f"paper f = [1, s, s^2], s = {damping:g}"
+        method = "deadbeat"
+    return observer_gain(model.A, model.C, method=method), method
+
+
+def zoh_comparison() -> str:
+    """Both models of the paper's plant side by side: (3.2) as printed and the exact ZOH of (3.1)."""
+    p, z = paper_model(), sopdt_model(1.0, 0.3, 1.5, 1.2, 1.0)
+    fmt = lambda m: ", ".join(f"{v.real:.4f}" for v in sorted(np.linalg.eigvals(m.A), key=lambda v: -v.real))
+    return (f"(3.2) as printed has eigenvalues {fmt(p)} and DC gain {dc_gain(p):.4f}; the exact ZOH model of "
+            f"(3.1) (K=1, tau=0.3, T1=1.5, T2=1.2, dt=1; --model sopdt) has {fmt(z)} and DC gain {dc_gain(z):.4f}")
+
+
+def _step_for(adc: Converter) -> float:
+    return 1.0 if adc.hi > 1.5 else 0.5 * adc.hi
+
+
+@dataclass
+class Result:
+    model: Model
+    plant: Model
+    design: Design
+    f: np.ndarray
+    observer: str
+    observer_poles: np.ndarray
+    adc: Converter
+    dac: Converter
+    u_min: float
+    u_max: float
+    doc: dict
+    gainset: gainset.GainSet
+    float_run: dict
+    int_run: dict
+    max_du_counts: int
+    quantised_poles: np.ndarray
+    notes: list = field(default_factory=list)
+
+    def report(self) -> dict:
+        """The JSON object of ``supervisor design --json`` (keys are a contract)."""
+        m = metrics(self.float_run, self.design.q, self.design.h, self.model.dt_s)
+        return {
+            "model": {**self.model.as_dict(), "name": self.model.name, "note": self.model.note},
+            "K": self.design.K.tolist(),
+            "poles": [[float(p.real), float(p.imag)] for p in self.design.poles],
+            "in_disk": [bool(b) for b in self.design.in_disk],
+            "disk": {"r": self.design.r, "alpha": self.design.alpha},
+            "observer": self.observer,
+            "f": self.f.tolist(),
+            "observer_poles": [[float(p.real), float(p.imag)] for p in self.observer_poles],
+            "metrics": {k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in m.items()},
+            "solver": self.design.solver,
+            "solver_requested": self.design.solver_requested,
+            "iterations": self.design.iterations,
+            "notes": list(self.design.notes) + list(self.notes),
+            "quantised": {"poles": [[float(p.real), float(p.imag)] for p in self.quantised_poles],
+                          "max_du_counts": int(self.max_du_counts), "version": self.gainset.version,
+                          "q_format": self.doc["q_format"], "checksum": self.doc["checksum"]},
+        }
+
+
+def design_record(d: Design, model: Model, plant: Model, f, observer: str, obs_poles) -> dict:
+    """The ``design`` section of a gain set: inputs and outcome, for traceability."""
+    return {"model": {**model.as_dict(), "name": model.name}, "plant_model": {**plant.as_dict(), "name": plant.name},
+            "q": d.q, "h": d.h, "r": d.r, "alpha": d.alpha, "solver": d.solver, "iterations": d.iterations,
+            "K": d.K.tolist(), "poles": [[float(p.real), float(p.imag)] for p in d.poles],
+            "observer": observer, "f": np.asarray(f).tolist(),
+            "observer_poles": [[float(p.real), float(p.imag)] for p in obs_poles], "notes": list(d.notes)}
+
+
+def verify(gs: gainset.GainSet, model: Model, plant: Model, K, f, r: float, alpha: float,
+           adc: Converter, dac: Converter, u_min: float, u_max: float, steps: int = FIDELITY_STEPS):
+    """Check a quantised set; returns (problems, quantised poles, float run, int run, max |du| counts)."""
+    problems = []
+    Abar, Bbar = augment(model.A, model.B, model.C)
+    qpoles = closed_loop_poles(Abar, Bbar, dequantised_K(gs))
+    inside = poles_in_disk(qpoles, r, alpha)
+    if not inside.all():
+        worst = qpoles[np.argmax(np.abs(qpoles - alpha))]
+        problems.append(f"quantised gains put pole {worst:.4g} outside the disk |z - {alpha:g}| < {r:g}")
+    y0 = _step_for(adc)
+    fl = simulate(model, K, f, steps, setpoint=y0, u_min=u_min, u_max=u_max, adc=adc, dac=dac, plant_model=plant)
+    it = simulate_integer(gs, plant.A, plant.B, plant.C, adc, dac, steps, setpoint=y0)
+    du = int(np.max(np.abs(np.array([dac.to_counts(u) for u in fl["u"]]) - it["dac"])))
+    if du > FIDELITY_COUNTS:
+        problems.append(f"integer loop differs from the float loop by {du} DAC counts "
+                        f"(at most {FIDELITY_COUNTS} allowed) over a {steps}-sample step")
+    return problems, qpoles, fl, it, du
+
+
+def build(args, key: bytes | None = None) -> Result:
+    """Design from parsed ``supervisor design`` flags; raise a SupervisorError if anything fails."""
+    from .cli.common import converters
+    model = model_from_args(args)
+    plant = model
+    d = design(model, q=args.q, h=args.h, r=args.r, alpha=args.alpha, solver=args.solver,
+               tol=args.tol, max_iter=args.max_iter)
+    f, obs = observer_for(model, args.observer, args.damping)
+    opoles = observer_poles(model.A, model.C, f)
+    adc, dac = converters(args)
+    u_min, u_max = args.u_limits if args.u_limits else (dac.lo, dac.hi)
+    doc = quantise(model.A, model.B, model.C, d.K, f, adc=adc, dac=dac, u_min=u_min, u_max=u_max,
+                   u_safe=args.u_safe, node=args.node, version=args.version,
+                   design=design_record(d, model, plant, f, obs, opoles), key=key)
+    gs = gainset.parse(doc)
+    problems, qpoles, fl, it, du = verify(gs, model, plant, d.K, f, d.r, d.alpha, adc, dac, u_min, u_max)
+    if problems:
+        raise QuantisationError("design refused: " + "; ".join(problems))
+    notes = [zoh_comparison()] if model.name.startswith("paper") else []
+    return Result(model, plant, d, f, obs, opoles, adc, dac, u_min, u_max, doc, gs, fl, it, du, qpoles, notes)
+
+
+def verify_document(doc: dict) -> list[str]:
+    """Level 1's verification of a gain-set document (for ``push``): [] when it passes."""
+    try:
+        gs = gainset.parse(doc)
+        des = doc.get("design") or {}
+        model = model_from_dict(des["model"], des["model"].get("name", "model"))
+        plant = model_from_dict(des.get("plant_model", des["model"]), "plant")
+        io = doc["io"]
+        adc, dac = Converter(**io["adc"]), Converter(**io["dac"])
+        problems, *_ = verify(gs, model, plant, des["K"], des["f"], float(des["r"]), float(des["alpha"]), adc, dac,
+                              dac.to_value(io["u_min_counts"]), dac.to_value(io["u_max_counts"]))
+        return problems
+    except (KeyError, TypeError, ValueError) as exc:
+        return [f"cannot verify: {type(exc).__name__}: {exc}"[:200]]
