@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from contract import gainset
+from contract.frames import check_node
 from contract.scaling import Converter
 
 from .design import Design, closed_loop_poles, design, poles_in_disk
@@ -144,6 +145,7 @@ def verify(gs: gainset.GainSet, model: Model, plant: Model, K, f, r: float, alph
 def build(args, key: bytes | None = None) -> Result:
     """Design from parsed ``supervisor design`` flags; raise a SupervisorError if anything fails."""
     from .cli.common import converters
+    check_node(args.node)
     model = model_from_args(args)
     plant = model
     d = design(model, q=args.q, h=args.h, r=args.r, alpha=args.alpha, solver=args.solver,

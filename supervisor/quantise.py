@@ -24,8 +24,9 @@ from .errors import QuantisationError
 SHIFT_CAP = 28
 
 
-def choose_shift(rows, cap: int = SHIFT_CAP) -> int:
-    """The largest shift s <= cap with every row's sum |v| 2**s < 2**31 (rows: 2-D array)."""
+def choose_shift(rows, cap: int | None = None) -> int:
+    """The largest shift s <= cap (default SHIFT_CAP) with every row's sum |v| 2**s < 2**31 (rows: 2-D)."""
+    cap = SHIFT_CAP if cap is None else cap
     worst = float(np.max(np.sum(np.abs(np.atleast_2d(rows)), axis=1)))
     if not math.isfinite(worst):
         raise QuantisationError(f"quantise: expected finite coefficients, found {worst}")

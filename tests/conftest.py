@@ -1,0 +1,38 @@
+"""Shared fixtures: the paper's model and designs as gain sets (built by the real pipeline)."""
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+
+from contract.scaling import Converter
+
+PAPER_A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.632]])
+PAPER_B = np.array([0.968, 0.264, 0.235])
+PAPER_C = np.array([1.0, 0.0, 0.0])
+PAPER_F = np.array([1.0, 0.632, 0.632 ** 2])
+
+
+def design_args(*argv):
+    from supervisor.cli.common import add_design_args
+    p = argparse.ArgumentParser()
+    add_design_args(p)
+    return p.parse_args(list(argv))
+
+
+@pytest.fixture(scope="session")
+def converters():
+    return Converter.from_range(12, -2.0, 4.0), Converter.from_range(12, -2.0, 2.0)
+
+
+@pytest.fixture(scope="session")
+def paper_unconstrained():
+    from supervisor.pipeline import build
+    return build(design_args("--r", "1", "--alpha", "0", "--version", "1"))
+
+
+@pytest.fixture(scope="session")
+def paper_disk():
+    from supervisor.pipeline import build
+    return build(design_args("--r", "0.2", "--alpha", "0.8", "--version", "2"))

@@ -1,0 +1,94 @@
+"""``supervisor design`` and ``supervisor plot`` as a user runs them (in process)."""
+import json
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from contract import gainset
+from supervisor.cli import main
+
+
+def _run(capsys, *argv):
+    rc = main(list(argv))
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_design_json_has_the_contract_keys_and_matches_an_independent_dare(capsys):
+    rc, out, _ = _run(capsys, "design", "--model", "paper", "--r", "1", "--alpha", "0", "--json")
+    assert rc == 0
+    rep = json.loads(out)
+    for key in ("model", "K", "poles", "in_disk", "observer_poles", "metrics", "solver", "iterations"):
+        assert key in rep
+    A, B, C = (np.array(rep["model"][k], float) for k in ("A", "B", "C"))
+    A, B, C = A, B.reshape(-1, 1), C.reshape(1, -1)
+    Abar = np.block([[np.ones((1, 1)), C @ A], [np.zeros((3, 1)), A]])
+    Bbar = np.vstack([C @ B, B])
+    Q = np.diag([1.0, 0, 0, 0])
+    P = scipy.linalg.solve_discrete_are(Abar, Bbar, Q, np.array([[1.0]]))
+    K = np.linalg.solve(1.0 + Bbar.T @ P @ Bbar, Bbar.T @ P @ Abar).ravel()
+    assert np.allclose(rep["K"], K, atol=1e-6)
+    assert all(rep["in_disk"]) and all(len(p) == 2 for p in rep["poles"])
+
+
+def test_design_writes_a_gain_set_that_parses_and_is_signed_with_a_key_file(capsys, tmp_path):
+    key = tmp_path / "key.hex"
+    key.write_text("ab" * 32 + "\n")
+    out_file = tmp_path / "g.json"
+    rc, out, _ = _run(capsys, "design", "--r", "0.2", "--alpha", "0.8", "-o", str(out_file),
+                      "--key-file", str(key), "--node", "5", "--version", "12")
+    assert rc == 0 and "wrote" in out
+    gs = gainset.load(out_file, key=bytes.fromhex("ab" * 32), node=5)
+    assert gs.version == 12
+    assert "(3.2) as printed" in out and "ZOH model of (3.1)" in out
+
+
+def test_design_iterate_reports_the_trap_and_the_fallback(capsys):
+    rc, out, _ = _run(capsys, "design", "--r", "0.2", "--alpha", "0.8", "--solver", "iterate", "--json")
+    rep = json.loads(out)
+    assert rc == 0 and rep["solver_requested"] == "iterate" and rep["solver"] == "schur"
+    assert any("outside the disk" in n for n in rep["notes"])
+    assert all(abs(complex(*p) - 0.8) < 0.2 for p in rep["poles"])
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--r", "0"], "expected a radius r > 0, found 0.0"),
+    (["--r", "-0.5"], "expected a radius r > 0"),
+    (["--r", "0.5", "--alpha", "0.7"], "inside the unit circle"),
+    (["--r", "1.5"], "inside the unit circle"),
+    (["--q", "nan"], "q: expected a finite number > 0, found nan"),
+    (["--h", "0"], "h: expected a finite number > 0"),
+    (["--model", "sopdt", "--T1", "-1"], "T1"),
+    (["--model", "nosuch"], "expected 'paper', 'sopdt' or a PATH.toml"),
+    (["--node", "0"], "node id: expected an integer 1..127, found 0"),
+])
+def test_each_bad_input_gives_one_error_line_and_exit_2(capsys, argv, match):
+    rc, out, err = _run(capsys, "design", *argv)
+    assert rc == 2 and out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ")
+    assert match in lines[0]
+
+
+@pytest.mark.parametrize("text, match", [
+    ("A = [[1.0, 2.0]]\nB = [1.0]\nC = [1.0]\ndt = 1\n", "A"),                       # non-square
+    ("A = [[0.5, 0.0], [0.0, 0.5]]\nB = [1.0, 0.0]\nC = [1.0, 1.0]\ndt = 1\n", "controllable"),
+    ("A = [[1.0]]\nB = [1.0]\nC = [1.0]\ndt = 1\n", "z = 1"),
+    ("A = [[0.5, 0.0], [0.0, 0.5]]\nB = [[1.0, 0.0], [0.0, 1.0]]\nC = [1.0, 0.0]\ndt = 1\n", "B"),
+    ("A = [[0.5]]\nB = [0.0]\nC = [1.0]\ndt = 1\n", "controllable"),
+    ("A = [[0.5]]\nB = [1.0]\nC = [1.0]\n", "dt"),
+    ("A = [[0.5]\n", "TOML"),
+])
+def test_bad_model_files_are_named_in_the_error(capsys, tmp_path, text, match):
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    rc, _, err = _run(capsys, "design", "--model", str(p))
+    assert rc == 2 and err.startswith("error: ") and len(err.strip().splitlines()) == 1
+    assert match in err
+
+
+def test_plot_writes_a_png_of_both_paper_cases(capsys, tmp_path):
+    png = tmp_path / "fig.png"
+    rc, out, _ = _run(capsys, "plot", "-o", str(png))
+    assert rc == 0 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20000
