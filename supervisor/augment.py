@@ -4,8 +4,11 @@
     xbar(l+1) = Abar xbar(l) + Bbar du(l),
     Abar = [[1, C A], [0, A]],   Bbar = [[C B], [B]]                            (2.2)
 
-(Abar, Bbar) is controllable iff (A, B) is controllable, rank(A - I) = n and
-C (A - I)^-1 B != 0 (section 2); :func:`check_solvable` tests the three in turn.
+Section 2 asks for (A, B) controllable, rank(A - I) = n and C (A - I)^-1 B != 0;
+:func:`check_solvable` tests the three in turn. (Strictly, (Abar, Bbar) is controllable
+iff (A, B) is and z = 1 is not a zero of [[A - I, B], [C, 0]]; a plant with a pole
+at z = 1 can pass that, but the paper excludes it, and the steady state (2.5) of the
+velocity form needs I - A invertible.)
 """
 from __future__ import annotations
 

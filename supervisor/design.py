@@ -199,14 +199,14 @@ def design(model: Model, q: float = 1.0, h: float = 1.0, r: float = 1.0, alpha: 
                           notes=notes)
         out = poles[~inside]
         why = " (mode invisible to Q~)" if all(_unseen(Abar, Qk, p) for p in out) else ""
-        how = f"converged in {iterations} iterations" if iterations is not None else "(stabilising solution)"
+        how = f"converged in {iterations} iterations to" if iterations is not None else "(stabilising solution) gave"
         if k + 1 < len(attempts):
             nxt, _, nxt_text = attempts[k + 1]
             label = "the stabilising (Schur) solution" if nxt == "schur" else nxt
             instead = f"; trying {label} with {nxt_text} instead"
         else:
             instead = ""
-        notes.append(f"{method} with {qk_text} {how} to a gain with pole(s) {_fmt(out)} outside the disk "
+        notes.append(f"{method} with {qk_text} {how} a gain with pole(s) {_fmt(out)} outside the disk "
                      f"{disk}{why}{instead}")
     raise DesignError(f"design: expected a gain with all poles in {disk}, found none "
                       f"(tried {', '.join(a[0] for a in attempts)}): {notes[-1]}")

@@ -140,4 +140,11 @@ def riccati_schur(At, Bt, Q, h: float):
         raise DesignError(f"riccati schur: expected a stabilising solution, found none ({exc})") from None
     if not np.all(np.isfinite(P)):
         raise DesignError("riccati schur: expected a finite stabilising solution, found non-finite P")
-    return lq_gain(At, Bt, P, h), P
+    K = lq_gain(At, Bt, P, h)
+    Acl = At - Bt @ K[None, :]
+    residual = np.max(np.abs(np.asarray(Q, dtype=float) + h * np.outer(K, K) + Acl.T @ P @ Acl - P))
+    rho = float(np.max(np.abs(np.linalg.eigvals(Acl))))
+    if residual > 1e-6 * max(1.0, float(np.max(np.abs(P)))) or rho >= 1.0:
+        raise DesignError(f"riccati schur: expected a stabilising solution, found none "
+                          f"(spectral radius of At - Bt K {rho:.6g}, residual {residual:.3g})")
+    return K, P

@@ -1,0 +1,42 @@
+"""One full design (model, Riccati, checks, quantisation, verification) vs a bare scipy DARE.
+
+Run: ``python -m bench.bench_design``. Prints the ratio; no absolute times are asserted anywhere.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+import scipy.linalg
+
+from bench.common import median_time_s, print_table, row
+from supervisor.augment import augment
+from supervisor.cli.common import add_design_args
+from supervisor.models import paper_model
+from supervisor.pipeline import build
+from supervisor.riccati import disk_transform
+
+
+def rows(repeat: int = 10) -> list[dict]:
+    p = argparse.ArgumentParser()
+    add_design_args(p)
+    out = []
+    for r, alpha in ((1.0, 0.0), (0.2, 0.8)):
+        args = p.parse_args(["--r", str(r), "--alpha", str(alpha), "--version", "1"])
+        m = paper_model()
+        At, Bt = disk_transform(*augment(m.A, m.B, m.C), r, alpha)
+        Q, R = np.diag([1.0, 0, 0, 0]), np.array([[1.0]])
+        bare = median_time_s(lambda: scipy.linalg.solve_discrete_are(At, Bt, Q, R), repeat=repeat * 10)
+        full = median_time_s(lambda: build(args), repeat=repeat)
+        out.append(row(f"full design r={r:g} alpha={alpha:g}", full, bare, "bare solve_discrete_are"))
+    return out
+
+
+def main(argv=None) -> int:
+    print_table(rows())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

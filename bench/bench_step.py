@@ -1,0 +1,47 @@
+"""The local unit's integer step (per sample) vs the float reference step, same inputs, same run.
+
+Run: ``python -m bench.bench_step``.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from bench.common import print_table, row
+from contract.scaling import setpoint_q
+from local_unit import loop
+from supervisor.cli.common import add_design_args
+from supervisor.pipeline import build
+from supervisor.simulate import FloatController
+
+
+def rows(samples: int = 20000) -> list[dict]:
+    p = argparse.ArgumentParser()
+    add_design_args(p)
+    res = build(p.parse_args(["--version", "1"]))
+    gs, adc = res.gainset, res.adc
+    counts = [adc.to_counts(0.5 + 0.4 * ((l * 37) % 11 - 5) / 5) for l in range(samples)]
+    ys = [adc.to_value(c) for c in counts]
+    s = loop.init(gs)
+    loop.set_setpoint(s, setpoint_q(1.0, gs.y_lsb, gs.sX))
+    t0 = time.perf_counter()
+    for c in counts:
+        loop.step(s, c)
+    t_int = (time.perf_counter() - t0) / samples
+    ctrl = FloatController(res.design.K, res.model.A, res.model.B, res.model.C, res.f, res.u_min, res.u_max)
+    u = 0.0
+    t0 = time.perf_counter()
+    for y in ys:
+        u = ctrl.step(y, 1.0, u)
+    t_float = (time.perf_counter() - t0) / samples
+    return [row("local-unit integer step (per sample)", t_int, t_float, "float reference step (numpy)")]
+
+
+def main(argv=None) -> int:
+    print_table(rows())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,68 @@
+"""One PNG comparing designs: responses on the left, the z-plane on the right (figure 1)."""
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+__all__ = ["plot_designs"]
+
+
+def _label(design) -> str:
+    return f"r={design.r:g}, alpha={design.alpha:g}"
+
+
+def plot_designs(path, runs, designs, observer_poles=None, title: str | None = None) -> None:
+    """Write a PNG: y, y0 (dashed) and u against time per design; the unit circle, each
+    design's disk |z - alpha| < r, its controller poles (x) and observer poles (o).
+
+    Parameters
+    ----------
+    path : str or path-like
+        Output PNG file.
+    runs : list of dict
+        Results of :func:`supervisor.simulate.simulate`, one per design.
+    designs : list of Design
+    observer_poles : list of array_like, optional
+        Observer poles per design (default: each run's ``observer_poles``).
+    title : str, optional
+    """
+    if len(runs) != len(designs):
+        raise ValueError(f"plot: expected one run per design, found {len(runs)} runs and {len(designs)} designs")
+    if observer_poles is None:
+        observer_poles = [run.get("observer_poles", np.array([])) for run in runs]
+    fig = plt.figure(figsize=(12, 6))
+    ax_y = fig.add_subplot(2, 2, 1)
+    ax_u = fig.add_subplot(2, 2, 3, sharex=ax_y)
+    ax_z = fig.add_subplot(1, 2, 2)
+    theta = np.linspace(0.0, 2.0 * np.pi, 400)
+    ax_z.plot(np.cos(theta), np.sin(theta), color="black", lw=0.8, label="unit circle")
+    for k, (run, des, obs) in enumerate(zip(runs, designs, observer_poles)):
+        color = f"C{k}"
+        t = run["t_s"]
+        ax_y.step(t, run["y"], where="post", color=color, label=_label(des))
+        ax_y.step(t, run["y0"], where="post", color=color, ls="--", lw=0.8)
+        ax_u.step(t, run["u"], where="post", color=color)
+        ax_z.plot(des.alpha + des.r * np.cos(theta), des.r * np.sin(theta), color=color, ls=":",
+                  label=f"disk {_label(des)}")
+        ax_z.plot(des.poles.real, des.poles.imag, "x", color=color, ms=9)
+        obs = np.asarray(obs, dtype=complex)
+        ax_z.plot(obs.real, obs.imag, "o", color=color, mfc="none", ms=8)
+    ax_y.set_ylabel("y (y0 dashed)")
+    ax_y.legend(loc="best", fontsize=8)
+    ax_u.set_ylabel("u")
+    ax_u.set_xlabel("t [s]")
+    ax_z.set_aspect("equal")
+    ax_z.axhline(0.0, color="grey", lw=0.5)
+    ax_z.axvline(0.0, color="grey", lw=0.5)
+    ax_z.set_xlabel("Re z")
+    ax_z.set_ylabel("Im z")
+    ax_z.set_title("controller poles (x), observer poles (o)")
+    ax_z.legend(loc="lower left", fontsize=7)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, format="png", dpi=100)
+    plt.close(fig)

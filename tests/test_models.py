@@ -1,0 +1,191 @@
+import math
+
+import numpy as np
+import pytest
+
+from supervisor.errors import ModelError
+from supervisor.models import Model, check_model, dc_gain, load_toml, paper_model, sopdt_model
+
+
+def continuous_response(u_seq, gain, delay_s, T1_s, T2_s, dt_s, h_s=1e-3):
+    """y at the sampling instants of T1 T2 y'' + (T1 + T2) y' + y = K u(t - tau), u held (ZOH), by RK4."""
+    if T2_s > 0:
+        Ac = np.array([[0.0, 1.0], [-1.0 / (T1_s * T2_s), -(T1_s + T2_s) / (T1_s * T2_s)]])
+        Bc = np.array([0.0, gain / (T1_s * T2_s)])
+    else:
+        Ac, Bc = np.array([[-1.0 / T1_s]]), np.array([gain / T1_s])
+    sub = int(round(dt_s / h_s))
+    x = np.zeros(Ac.shape[0])
+    ys = []
+    for k in range(len(u_seq)):
+        ys.append(x[0])
+        for j in range(sub):
+            idx = math.floor((k * dt_s + (j + 0.5) * h_s - delay_s) / dt_s)   # fine steps never straddle a switch
+            v = u_seq[idx] if idx >= 0 else 0.0
+
+            def rhs(z):
+                return Ac @ z + Bc * v
+            k1 = rhs(x)
+            k2 = rhs(x + 0.5 * h_s * k1)
+            k3 = rhs(x + 0.5 * h_s * k2)
+            k4 = rhs(x + h_s * k3)
+            x = x + h_s / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return np.array(ys)
+
+
+def discrete_response(model, u_seq):
+    x = np.zeros(model.n)
+    ys = []
+    for u in u_seq:
+        ys.append((model.C @ x).item())
+        x = model.A @ x + model.B[:, 0] * u
+    return np.array(ys)
+
+
+def test_paper_model_is_printed_3_2_and_not_the_zoh_model():
+    m = paper_model()
+    np.testing.assert_array_equal(m.A, [[0, 1, 0], [0, 0, 1], [0, 0, 0.632]])
+    np.testing.assert_array_equal(m.B[:, 0], [0.968, 0.264, 0.235])
+    np.testing.assert_array_equal(m.C[0], [1, 0, 0])
+    assert m.dt_s == 1.0 and m.n == 3
+    assert dc_gain(m) == pytest.approx(1.8706, abs=1e-4)
+    np.testing.assert_allclose(np.sort(np.linalg.eigvals(m.A).real), [0, 0, 0.632], atol=1e-12)
+    assert "NOT the ZOH" in m.note
+
+
+def test_sopdt_of_3_1_has_poles_of_the_lags_and_the_delay_state_and_unit_dc_gain():
+    m = sopdt_model(1.0, 0.3, 1.5, 1.2, 1.0)
+    assert m.n == 3
+    np.testing.assert_allclose(np.sort(np.linalg.eigvals(m.A).real),
+                               np.sort([math.exp(-1 / 1.5), math.exp(-1 / 1.2), 0.0]), atol=1e-12)
+    assert dc_gain(m) == pytest.approx(1.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("gain, delay_s, T1_s, T2_s, dt_s", [
+    (1.0, 0.3, 1.5, 1.2, 1.0),
+    (1.0, 2.4, 1.5, 1.2, 1.0),
+    (2.0, 1.0, 1.5, 1.5, 1.0),     # T1 == T2, whole-sample delay
+    (0.5, 0.7, 2.0, 0.0, 0.5),     # first order plus dead time
+    (1.0, 0.0, 1.5, 1.2, 1.0),     # no dead time
+])
+def test_sopdt_matches_fine_step_simulation_of_continuous_plant_with_held_input(gain, delay_s, T1_s, T2_s, dt_s):
+    m = sopdt_model(gain, delay_s, T1_s, T2_s, dt_s)
+    u = np.random.default_rng(1).uniform(-1, 1, 25)
+    np.testing.assert_allclose(discrete_response(m, u),
+                               continuous_response(u, gain, delay_s, T1_s, T2_s, dt_s), atol=1e-9)
+    assert dc_gain(m) == pytest.approx(gain, rel=1e-12)
+
+
+def test_sopdt_delay_of_2_4_s_adds_three_delayed_input_states():
+    m = sopdt_model(1.0, 2.4, 1.5, 1.2, 1.0)
+    assert m.n == 2 + 3
+    assert dc_gain(m) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_sopdt_equal_time_constants_and_first_order_orders():
+    assert sopdt_model(1.0, 0.3, 1.5, 1.5, 1.0).n == 3
+    assert sopdt_model(1.0, 0.3, 1.5, 0.0, 1.0).n == 2
+    assert sopdt_model(1.0, 3 * 0.1, 1.5, 0.0, 0.1).n == 1 + 3   # 0.30000000000000004 s snaps to 3 samples
+
+
+@pytest.mark.parametrize("args, match", [
+    ((0.0, 0.3, 1.5, 1.2, 1.0), "gain"),
+    ((1.0, -0.1, 1.5, 1.2, 1.0), "delay_s >= 0"),
+    ((1.0, 0.3, 0.0, 1.2, 1.0), "T1_s > 0"),
+    ((1.0, 0.3, 1.5, 1.2, math.nan), "dt_s: expected a finite number"),
+])
+def test_sopdt_rejects_bad_parameters(args, match):
+    with pytest.raises(ModelError, match=match):
+        sopdt_model(*args)
+
+
+def test_check_model_normalises_vectors_to_column_and_row():
+    A, B, C, dt = check_model(np.eye(2) * 0.5, [1, 2], [1, 0], 1)
+    assert B.shape == (2, 1) and C.shape == (1, 2) and isinstance(dt, float)
+
+
+@pytest.mark.parametrize("A, B, C, dt, match", [
+    ([[0.5, 0.0]], [1.0], [1.0, 0.0], 1.0, r"A: expected a square matrix \(n, n\), found shape \(1, 2\)"),
+    (np.eye(3) * 0.5, np.ones((3, 2)), np.ones(3), 1.0, r"B: expected shape \(3, 1\) \(one input\), found \(3, 2\)"),
+    (np.eye(3) * 0.5, np.ones(2), np.ones(3), 1.0, r"B: expected shape \(3, 1\)"),
+    (np.eye(3) * 0.5, np.ones(3), np.ones((2, 3)), 1.0, r"C: expected shape \(1, 3\) \(one output\), found \(2, 3\)"),
+    ([[0.5, math.nan], [0, 0.2]], [1, 1], [1, 0], 1.0, "A: expected finite numbers"),
+    (np.eye(2) * 0.5, [1, 1], [1, 0], 0.0, "dt: expected a finite number of seconds > 0, found 0"),
+    (np.eye(2) * 0.5, [1, "x"], [1, 0], 1.0, "B: expected numbers"),
+])
+def test_check_model_names_the_culprit(A, B, C, dt, match):
+    with pytest.raises(ModelError, match=match):
+        check_model(A, B, C, dt, "m")
+
+
+def test_model_is_read_only_and_as_dict_is_json_able():
+    import json
+    m = paper_model()
+    with pytest.raises(ValueError):
+        m.A[0, 0] = 1.0
+    d = json.loads(json.dumps(m.as_dict()))
+    assert set(d) == {"A", "B", "C", "dt"}
+    assert d["B"] == [0.968, 0.264, 0.235] and d["C"] == [1.0, 0.0, 0.0] and d["dt"] == 1.0
+
+
+def test_model_rejects_non_square_a_on_construction():
+    with pytest.raises(ModelError, match="A: expected a square matrix"):
+        Model(A=np.ones((2, 3)), B=np.ones(2), C=np.ones(2), dt_s=1.0)
+
+
+GOOD = """
+name = "paper"
+dt = 1.0
+A = [[0, 1, 0], [0, 0, 1], [0, 0, 0.632]]
+B = [0.968, 0.264, 0.235]
+C = [1, 0, 0]
+"""
+
+
+def test_load_toml_reads_the_paper_model(tmp_path):
+    p = tmp_path / "m.toml"
+    p.write_text(GOOD)
+    m = load_toml(p)
+    ref = paper_model()
+    np.testing.assert_array_equal(m.A, ref.A)
+    np.testing.assert_array_equal(m.B, ref.B)
+    np.testing.assert_array_equal(m.C, ref.C)
+    assert m.dt_s == 1.0 and m.name == "paper"
+
+
+def test_load_toml_accepts_nested_column_and_row(tmp_path):
+    p = tmp_path / "m.toml"
+    p.write_text("dt = 0.5\nA = [[0.5]]\nB = [[2.0]]\nC = [[1.0]]\n")
+    m = load_toml(p)
+    assert m.B.shape == (1, 1) and m.dt_s == 0.5 and m.name == str(p)
+
+
+@pytest.mark.parametrize("text, match", [
+    (GOOD.replace("dt = 1.0", ""), "expected key 'dt'"),
+    (GOOD.replace("C = [1, 0, 0]", ""), "expected key 'C'"),
+    (GOOD.replace("B = [0.968, 0.264, 0.235]", "B = [0.968, 0.264]"), r"B: expected shape \(3, 1\)"),
+    (GOOD.replace("[0, 0, 1]", '[0, "zero", 1]'), r"A\[1\]\[1\]: expected a number, found 'zero'"),
+    (GOOD.replace("[0, 0, 1]", "[0, 1]"), "A: expected rows of equal length"),
+    (GOOD.replace("A = [[0, 1, 0], [0, 0, 1], [0, 0, 0.632]]", "A = [[0, 1, 0], [0, 0, 1]]"),
+     "A: expected a square matrix"),
+    (GOOD.replace("dt = 1.0", "dt = true"), "dt: expected a number, found True"),
+    (GOOD.replace("dt = 1.0", "dt = -1.0"), "dt: expected a finite number of seconds > 0"),
+    (GOOD.replace("C = [1, 0, 0]", "C = [1, 0, 0"), "TOML syntax error"),
+])
+def test_load_toml_bad_files_name_the_file_and_the_key(tmp_path, text, match):
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(ModelError, match=match) as info:
+        load_toml(p)
+    assert str(p) in str(info.value)
+
+
+def test_load_toml_missing_file(tmp_path):
+    with pytest.raises(ModelError, match="expected a readable TOML file"):
+        load_toml(tmp_path / "nope.toml")
+
+
+def test_dc_gain_reports_pole_at_one():
+    m = Model(A=np.eye(1), B=np.ones(1), C=np.ones(1), dt_s=1.0)
+    with pytest.raises(ModelError, match="pole at z = 1"):
+        dc_gain(m)
