@@ -131,7 +131,7 @@ def encode(frame) -> tuple[int, bytes]:
         return HEARTBEAT_BASE + node, bytes((frame.state,))
     if isinstance(frame, Emergency):
         return EMCY_BASE + node, _EMCY.pack(_u16("emcy code", frame.code), frame.register & 0xFF,
-                                            min(frame.faults, 0xFFFF), frame.sample & 0xFFFF, frame.mode & 0xFF) + b"\0"
+                                            min(frame.faults, 0xFFFF), frame.sample & 0xFFFF, frame.mode & 0xFF)
     raise FrameError(f"encode: expected Sync, Adc, Dac, Heartbeat or Emergency, found {type(frame).__name__}")
 
 
@@ -167,7 +167,7 @@ def decode(arbitration_id: int, data: bytes, *, check_crc: bool = True):
     if kind == "heartbeat":
         return Heartbeat(node=node, state=data[0])
     if kind == "emcy":
-        code, reg, faults, sample, mode = _EMCY.unpack(data[:7])
+        code, reg, faults, sample, mode = _EMCY.unpack(data)
         return Emergency(node=node, code=code, register=reg, faults=faults, sample=sample, mode=mode)
     if check_crc and data[0] != frame_crc(data_id(arbitration_id), data):
         err = FrameError(f"{kind.upper()} frame 0x{arbitration_id:03X}: CRC 0x{data[0]:02X} does not match "

@@ -1,0 +1,141 @@
+"""Push-to-ack latency of a gain set over Zenoh vs a bare Zenoh put/subscribe round trip.
+
+    python -m bench.bench_push [--pushes N] [--period S] [--port P]
+
+A unit runs in a thread, stepped every ``--period`` seconds by a fake driver (SYNC + ADC
+frames from the simulated plant), with its :class:`local_unit.zenoh_link.ZenohLink` on
+one loopback session; the supervisor pushes N gain sets (rising versions) from a second
+session with :func:`supervisor.link.push` and times each until its ack (which the unit
+sends only after its loop applied the set at a sample boundary). Baseline, same run,
+same two sessions: a bare put on a ping key answered by a put on a pong key from the
+other session's subscriber callback. Medians and p99, and their ratios, are printed;
+nothing is asserted. The ack includes up to one sample period of waiting for the next
+boundary (half a period on average: pushes are de-phased from the sample clock by a
+random pause), so the ratio depends on ``--period``.
+"""
+from __future__ import annotations
+
+import argparse
+import queue
+import random
+import socket
+import statistics
+import sys
+import threading
+import time
+
+import numpy as np
+
+from bench.common import machine
+from contract import frames as fr
+from contract import gainset
+from contract.scaling import Converter
+from contract.zenoh_conf import open_session
+from local_unit.unit import Unit
+from local_unit.zenoh_link import ZenohLink
+from plant_sim.plant import LinearPlant, PlantIO
+from supervisor import link
+from supervisor.quantise import quantise
+
+A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.632]])
+B = np.array([0.968, 0.264, 0.235])
+C = np.array([1.0, 0.0, 0.0])
+ADC, DAC = Converter.from_range(12, -2.0, 4.0), Converter.from_range(12, -2.0, 2.0)
+
+
+def paper_doc(version: int) -> dict:
+    return quantise(A, B, C, [0.58540, 0.0, 0.58540, 0.31732], [1.0, 0.632, 0.632 ** 2], adc=ADC, dac=DAC,
+                    u_min=-2.0, u_max=2.0, node=1, version=version)
+
+
+def drive(unit: Unit, period_s: float, stop: threading.Event) -> None:
+    """The fake CAN driver: one sample every ``period_s`` on the simulated plant."""
+    io, l, nxt = PlantIO(LinearPlant(A, B, C), ADC, DAC), 0, time.monotonic()
+    while not stop.is_set():
+        unit.on_sync(l)
+        out = unit.on_frame(*fr.encode(fr.Adc(node=1, value=io.sample(l), sample=l & 0xFFFF, counter=l & 0xF)))
+        io.apply(l, fr.decode(*out[-1]).value)
+        l += 1
+        nxt += period_s
+        stop.wait(max(0.0, nxt - time.monotonic()))
+
+
+def bare_round_trips(a, b, n: int) -> list[float]:
+    """put ping from ``a``; ``b``'s subscriber puts pong; ``a`` waits for it."""
+    got: queue.Queue = queue.Queue()
+    pong = b.declare_publisher("bench/pong")
+    echo = b.declare_subscriber("bench/ping", lambda s: pong.put(s.payload.to_bytes()))
+    back = a.declare_subscriber("bench/pong", lambda s: got.put(time.perf_counter()))
+    ping = a.declare_publisher("bench/ping")
+    while not (ping.matching_status.matching and pong.matching_status.matching):
+        time.sleep(0.005)
+    times = []
+    for k in range(n):
+        t0 = time.perf_counter()
+        ping.put(b"x" * 1500)              # about a gain set's envelope size
+        times.append(got.get(timeout=5) - t0)
+    for e in (echo, back, ping, pong):     # the echo callback uses pong: undeclare it first
+        e.undeclare()
+    return times
+
+
+def stats(times: list[float]) -> tuple[float, float]:
+    ts = sorted(times)
+    return statistics.median(ts), ts[min(len(ts) - 1, int(0.99 * len(ts)))]
+
+
+def run(pushes: int = 200, period_s: float = 0.001, port: int | None = None) -> list[tuple]:
+    if port is None:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+    base = paper_doc(1)
+    docs = [gainset.seal(dict(base, version=v)) for v in range(2, pushes + 2)]
+    unit, stop = Unit(gainset.parse(base), setpoint=1.0), threading.Event()
+    with open_session(port=port) as us, ZenohLink(unit, us), open_session(port=port) as sup:
+        t = threading.Thread(target=drive, args=(unit, period_s, stop), daemon=True)
+        t.start()
+        try:
+            bare = bare_round_trips(sup, us, pushes)
+            total, put_to_ack = [], []
+            rng = random.Random(0)
+            for doc in docs:
+                time.sleep(rng.uniform(0.0, period_s))   # de-phase from the sample clock (pushes right
+                t0 = time.perf_counter()                  # after an ack would always wait a whole period)
+                ack = link.push(sup, 1, doc, timeout_s=5.0)
+                total.append(time.perf_counter() - t0)
+                if not ack.get("ok"):
+                    raise RuntimeError(f"push of version {doc['version']} rejected: {ack.get('reason')}")
+                put_to_ack.append(ack["latency_s"])
+        finally:
+            stop.set()
+            t.join(5)
+    b_med, b_p99 = stats(bare)
+    rows = [("bare Zenoh put -> subscriber -> put round trip", *stats(bare))]
+    for name, ts in (("gain set put -> applied ack (ack latency)", put_to_ack),
+                     ("supervisor.link.push() call, declare to ack", total)):
+        med, p99 = stats(ts)
+        rows.append((name, med, p99, med / b_med, p99 / b_p99))
+    return rows
+
+
+def print_rows(rows, pushes: int, period_s: float, file=None) -> None:
+    print(f"machine: {machine()}; {pushes} pushes, unit stepped every {period_s * 1e3:g} ms", file=file)
+    print(f"{'measurement':48s} {'median':>10s} {'p99':>10s} {'x bare med':>11s} {'x bare p99':>11s}", file=file)
+    for r in rows:
+        ratio = f"{r[3]:11.1f} {r[4]:11.1f}" if len(r) > 3 else f"{'1.0':>11s} {'1.0':>11s}"
+        print(f"{r[0]:48s} {r[1] * 1e3:8.3f}ms {r[2] * 1e3:8.3f}ms {ratio}", file=file)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="bench_push", description=__doc__.splitlines()[0])
+    p.add_argument("--pushes", type=int, default=200)
+    p.add_argument("--period", type=float, default=0.001, metavar="S", help="sample period of the fake driver")
+    p.add_argument("--port", type=int, default=None, help="loopback port (default: a free one)")
+    args = p.parse_args(argv)
+    print_rows(run(args.pushes, args.period, args.port), args.pushes, args.period)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,127 @@
+"""``supervisor push``: send a gain set to a running unit and wait until its loop applied it.
+
+Exit status: 0 once the unit acked the set as applied; 1 when it rejected it (its reason
+on stderr), when no unit answered, or when level 1's verification refuses the set
+(``--force`` sends it anyway); 2 for a file or flag that cannot be used.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from contract import gainset
+from contract.errors import GainSetError
+from contract.zenoh_conf import ZenohLinkError, open_session, read_key_file
+
+from .. import link
+from .common import error
+
+
+def add_zenoh_args(p: argparse.ArgumentParser) -> None:
+    """The flags every Zenoh subcommand shares (the same meaning as on ``local-unit``)."""
+    g = p.add_argument_group("Zenoh (loopback only)")
+    g.add_argument("--zenoh-config", metavar="FILE", default=None,
+                   help="Zenoh's own JSON5 config (default: peer on tcp/127.0.0.1:PORT, multicast off)")
+    g.add_argument("--zenoh-port", metavar="N", type=int, default=None,
+                   help="well-known loopback port of the default config (default 7447)")
+
+
+def session_from_args(args):
+    return open_session(args.zenoh_config, args.zenoh_port, strict=True)
+
+
+def add_subparser(sub) -> argparse.ArgumentParser:
+    p = sub.add_parser("push", help="push a gain set to a unit and wait for its ack",
+                       description="Verify a gain set (level 1), publish it to node N and wait until the unit's "
+                                   "loop applied it at a sample boundary.")
+    p.add_argument("gainset", metavar="GAINSET.json", help="sealed gain-set document (from supervisor design)")
+    p.add_argument("--node", type=int, required=True, help="node id 1..127")
+    p.add_argument("--apply-at", type=int, default=None, metavar="SAMPLE",
+                   help="switch exactly at this sample (default: the next sample boundary)")
+    p.add_argument("--key-file", metavar="FILE", default=None,
+                   help="re-seal and sign the set with the HMAC key in FILE (hex or raw bytes)")
+    p.add_argument("--force", action="store_true", help="push even if level 1's verification refuses the set")
+    p.add_argument("--timeout", type=float, default=5.0, metavar="S", help="seconds to wait for the ack (default 5)")
+    add_zenoh_args(p)
+    p.set_defaults(func=run)
+    return p
+
+
+def verify(doc: dict) -> list[str]:
+    """Level 1's verification (``supervisor.pipeline.verify_document``); [] if unavailable."""
+    try:
+        from ..pipeline import verify_document
+    except ImportError as exc:
+        print(f"warning: level-1 verification unavailable ({exc}); gain set not verified", file=sys.stderr)
+        return []
+    return verify_document(doc)
+
+
+def read_doc(path: str) -> dict:
+    try:
+        with open(path, "rb") as fh:
+            doc = json.loads(fh.read())
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot be read ({exc.strerror})") from None
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: expected a gain-set JSON document, found invalid JSON ({exc})") from None
+    if not isinstance(doc, dict):
+        raise ValueError(f"{path}: expected a JSON object, found {type(doc).__name__}")
+    return doc
+
+
+def run(args) -> int:
+    if not 1 <= args.node <= 127:
+        return error(f"--node: expected 1..127, found {args.node}")
+    if args.apply_at is not None and args.apply_at < 0:
+        return error(f"--apply-at: expected a sample number >= 0, found {args.apply_at}")
+    if not args.timeout > 0:
+        return error(f"--timeout: expected seconds > 0, found {args.timeout}")
+    try:
+        doc = read_doc(args.gainset)
+        if args.key_file:
+            doc = gainset.seal(doc, read_key_file(args.key_file))
+    except (ValueError, OSError) as exc:
+        return error(exc)
+    if doc.get("node") != args.node and not args.force:
+        return error(f"{args.gainset} is for node {doc.get('node')!r}, not node {args.node} "
+                     "(use --force to send it anyway)", 1)
+    problems = verify(doc)
+    if problems and not args.force:
+        return error(f"level-1 verification refused {args.gainset}: {'; '.join(problems)} "
+                     "(use --force to push anyway)", 1)
+    try:
+        with session_from_args(args) as session:
+            ack = link.push(session, args.node, doc, apply_at=args.apply_at, timeout_s=args.timeout)
+    except (ZenohLinkError, link.LinkError, GainSetError) as exc:
+        return error(exc, 1)
+    return report(args.node, "gain set", ack, args.apply_at)
+
+
+def report(node: int, what: str, ack: dict, apply_at=None) -> int:
+    """Print the outcome of an ack; 0 when applied, 1 when rejected."""
+    if not ack.get("ok"):
+        msg = str(ack.get("message") or "").removeprefix("gain set: ").removeprefix(f"{ack.get('kind')}: ")
+        reason = ack.get("reason") or "rejected"
+        return error(f"node {node} rejected {what}: {reason}" + (f" ({msg})" if msg else ""), 1)
+    where = f" at sample {ack['sample']}" if ack.get("sample") is not None else ""
+    value = f"version {ack.get('version')}" if ack.get("kind") == "gainset" else f"y0 = {ack.get('y0')}"
+    print(f"node {node} applied {what} {value}{where}")
+    if apply_at is not None and ack.get("sample") is not None and ack["sample"] != apply_at:
+        print(f"warning: node {node} applied it at sample {ack['sample']}, not at --apply-at {apply_at}",
+              file=sys.stderr)
+    if ack.get("stored") is False:
+        print(f"warning: node {node} could not write its store; a restart would lose this set", file=sys.stderr)
+    return 0
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="supervisor")
+    add_subparser(p.add_subparsers())
+    args = p.parse_args(["push", *(sys.argv[1:] if argv is None else argv)])
+    return run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

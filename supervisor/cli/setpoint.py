@@ -1,0 +1,53 @@
+"""``supervisor setpoint``: change a unit's set-point and wait until its loop applied it.
+
+Exit status: 0 once applied; 1 when rejected or no unit answered; 2 for a bad flag.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+from contract.zenoh_conf import ZenohLinkError
+
+from .. import link
+from .common import error
+from .push import add_zenoh_args, report, session_from_args
+
+
+def add_subparser(sub) -> argparse.ArgumentParser:
+    p = sub.add_parser("setpoint", help="set a unit's set-point y0 (engineering units)",
+                       description="Publish a set-point to node N and wait until its loop applied it.")
+    p.add_argument("value", type=float, metavar="VALUE", help="set-point y0, engineering units")
+    p.add_argument("--node", type=int, required=True, help="node id 1..127")
+    p.add_argument("--apply-at", type=int, default=None, metavar="SAMPLE",
+                   help="apply at this sample (default: the next sample boundary)")
+    p.add_argument("--timeout", type=float, default=5.0, metavar="S", help="seconds to wait for the ack (default 5)")
+    add_zenoh_args(p)
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    if not 1 <= args.node <= 127:
+        return error(f"--node: expected 1..127, found {args.node}")
+    if not math.isfinite(args.value):
+        return error(f"VALUE: expected a finite number, found {args.value}")
+    if args.apply_at is not None and args.apply_at < 0:
+        return error(f"--apply-at: expected a sample number >= 0, found {args.apply_at}")
+    try:
+        with session_from_args(args) as session:
+            ack = link.set_setpoint(session, args.node, args.value, apply_at=args.apply_at, timeout_s=args.timeout)
+    except (ZenohLinkError, link.LinkError) as exc:
+        return error(exc, 1)
+    return report(args.node, "set-point", ack, args.apply_at)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="supervisor")
+    add_subparser(p.add_subparsers())
+    return run(p.parse_args(["setpoint", *(sys.argv[1:] if argv is None else argv)]))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

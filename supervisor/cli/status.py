@@ -1,0 +1,115 @@
+"""``supervisor status``: which units are alive, what they run, and how fresh their telemetry is.
+
+Liveliness tokens say whether a unit's Zenoh session is up, but Zenoh drops a frozen
+peer only when its lease runs out, so status also ages the telemetry itself and marks
+a unit ``stale`` when its newest sample is older than ``--stale`` seconds. Exit
+status: 0 when at least one unit is listed and all are ``ok``; 1 otherwise.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+from contract.zenoh_conf import ZenohLinkError
+
+from .. import link
+from .common import error
+from .push import add_zenoh_args, session_from_args
+
+MODES = {0: "normal", 1: "hold", 2: "safe"}
+
+
+def add_subparser(sub) -> argparse.ArgumentParser:
+    p = sub.add_parser("status", help="units alive, active versions, faults, telemetry age",
+                       description="List the units on the Zenoh link: liveliness, active gain-set version, "
+                                   "mode, faults, last sample and the age of their telemetry.")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument("--wait", type=float, default=1.0, metavar="S",
+                   help="listen this long for telemetry (default 1; ends early once every live unit spoke)")
+    p.add_argument("--node", type=int, default=None, help="report this node even if it is gone")
+    p.add_argument("--stale", type=float, default=1.0, metavar="S",
+                   help="telemetry older than this marks a unit stale (default 1)")
+    add_zenoh_args(p)
+    p.set_defaults(func=run)
+    return p
+
+
+def collect(session, wait_s: float, node=None, stale_s: float = 1.0, watcher=None, cache=None) -> list[dict]:
+    """One status row per unit seen (liveliness, telemetry or state), or only for ``node`` if given.
+
+    ``watcher`` (:class:`~supervisor.link.AliveWatcher`) and ``cache``
+    (:class:`~supervisor.link.TelemetryCache`) may be long-lived ones to reuse (then they
+    are not closed): telemetry ages across calls, as in a monitoring loop.
+    """
+    own_w, own_c = watcher is None, cache is None
+    watcher = watcher or link.AliveWatcher(session)
+    cache = cache or link.TelemetryCache(session)
+    try:
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline:
+            alive = watcher.alive if node is None else {node}
+            if alive and all(n in cache.latest and cache.age_s(n) < stale_s for n in alive):
+                break
+            time.sleep(0.01)
+        alive = set(watcher.alive) | link.units_alive(session, timeout_s=0.5)
+        states = link.query_state(session, "*" if node is None else node, timeout_s=min(1.0, max(wait_s, 0.2)))
+        seen = {node} if node is not None else alive | set(cache.nodes()) | set(states)
+        return [row(n, n in alive, cache.latest.get(n), cache.age_s(n), states.get(n), stale_s) for n in sorted(seen)]
+    finally:
+        if own_w:
+            watcher.close()
+        if own_c:
+            cache.close()
+
+
+def row(n: int, alive: bool, tel, tel_age, state, stale_s: float) -> dict:
+    age = tel_age
+    if age is None and state and state.get("sample_time_unix_s") is not None:
+        age = max(0.0, time.time() - state["sample_time_unix_s"])
+    src = tel or state or {}
+    status = "gone" if not alive else ("ok" if age is not None and age <= stale_s else "stale")
+    return {"node": n, "alive": alive, "status": status, "version": src.get("version"),
+            "mode": MODES.get(src.get("mode"), src.get("mode")), "sample": src.get("sample"),
+            "y0": src.get("y0"), "y": (tel or {}).get("y"), "u": (tel or {}).get("u"),
+            "faults": {k: v for k, v in (src.get("faults") or {}).items() if v},
+            "telemetry_age_s": None if age is None else round(age, 3), "answered_query": state is not None}
+
+
+def table(rows: list[dict], wait_s: float) -> str:
+    if not rows:
+        return f"no units answered within {wait_s:g} s"
+    lines = [f"{'node':>4}  {'status':6}  {'alive':5}  {'version':>14}  {'mode':6}  {'sample':>8}  "
+             f"{'telemetry age':>13}  faults"]
+    for r in rows:
+        age = f"{r['telemetry_age_s']:.2f} s" if r["telemetry_age_s"] is not None else f"none in {wait_s:g} s"
+        faults = " ".join(f"{k}={v}" for k, v in sorted(r["faults"].items())) or "-"
+        lines.append(f"{r['node']:>4}  {r['status']:6}  {'yes' if r['alive'] else 'no':5}  {r['version']!s:>14}  "
+                     f"{r['mode']!s:6}  {r['sample']!s:>8}  {age:>13}  {faults}")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    if not args.wait >= 0:
+        return error(f"--wait: expected seconds >= 0, found {args.wait}")
+    try:
+        with session_from_args(args) as session:
+            rows = collect(session, args.wait, args.node, args.stale)
+    except (ZenohLinkError, link.LinkError) as exc:
+        return error(exc, 1)
+    if args.json:
+        print(json.dumps({"units": rows, "wait_s": args.wait, "stale_s": args.stale}))
+    else:
+        print(table(rows, args.wait))
+    return 0 if rows and all(r["status"] == "ok" for r in rows) else 1
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="supervisor")
+    add_subparser(p.add_subparsers())
+    return run(p.parse_args(["status", *(sys.argv[1:] if argv is None else argv)]))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

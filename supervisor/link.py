@@ -1,0 +1,237 @@
+"""The supervisor's end of the Zenoh link: push gain sets and set-points, read state and telemetry.
+
+A push publishes ``{"request", "apply_at", "gainset"}`` on the node's gain-set key and
+waits for the ack carrying the same request id; the unit acks ``ok: true`` only once
+its loop applied the set at a sample boundary. Before publishing it waits (bounded)
+until the unit's subscriber is matched, so a push from a process that has just opened
+its session is not lost. Zenoh notices a crashed peer only when its lease runs out
+(a killed process at once, a frozen one after the lease), so :class:`TelemetryCache`
+ages telemetry itself: ``age_s`` says how stale each unit is. Keys: ``contract.keys``.
+"""
+from __future__ import annotations
+
+import collections
+import json
+import queue
+import threading
+import time
+import uuid
+
+from contract import keys
+
+NO_UNIT_HINT = ("check that local-unit runs with --node {node} and the same Zenoh settings "
+                "(--zenoh-port / --zenoh-config; default tcp/127.0.0.1:7447)")
+
+
+class LinkError(OSError):
+    """No unit answered (one-line message saying what to check)."""
+
+
+def new_request() -> str:
+    return uuid.uuid4().hex
+
+
+def _loads(sample):
+    try:
+        return json.loads(bytes(sample.payload.to_bytes()))
+    except (ValueError, UnicodeDecodeError):
+        return None
+
+
+class Pending:
+    """One request sent and its ack to come (:meth:`wait`); close it when done."""
+
+    def __init__(self, session, node: int, kind: str, key: str, body: dict, apply_at=None, match_timeout_s=5.0):
+        self.node, self.kind, self.request = node, kind, new_request()
+        self._acks: queue.Queue = queue.Queue()
+        self._sub = session.declare_subscriber(keys.ack(node), self._on_ack)
+        self._pub = session.declare_publisher(key)
+        try:
+            deadline = time.monotonic() + match_timeout_s
+            while not self._pub.matching_status.matching:
+                if time.monotonic() >= deadline:
+                    raise LinkError(f"no unit answered on node {node}: nothing subscribes to {key} after "
+                                    f"{match_timeout_s:g} s; " + NO_UNIT_HINT.format(node=node))
+                time.sleep(0.005)
+            self.sent_at = time.monotonic()
+            self._pub.put(json.dumps(dict({"request": self.request, "apply_at": apply_at}, **body),
+                                     allow_nan=False))
+        except BaseException:
+            self.close()
+            raise
+
+    def _on_ack(self, sample) -> None:
+        ack = _loads(sample)
+        if isinstance(ack, dict) and ack.get("request") == self.request:
+            ack["latency_s"] = time.monotonic() - self.sent_at
+            self._acks.put(ack)
+
+    def poll(self):
+        """The ack if it has come, else None."""
+        try:
+            return self._acks.get_nowait()
+        except queue.Empty:
+            return None
+
+    def wait(self, timeout_s: float):
+        """The ack, or None after ``timeout_s``."""
+        try:
+            return self._acks.get(timeout=max(0.0, timeout_s))
+        except queue.Empty:
+            return None
+
+    def close(self) -> None:
+        for entity in (getattr(self, "_pub", None), getattr(self, "_sub", None)):
+            if entity is not None:
+                try:
+                    entity.undeclare()
+                except Exception:
+                    pass
+        self._pub = self._sub = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def send_gainset(session, node: int, doc: dict, apply_at=None, match_timeout_s: float = 5.0) -> Pending:
+    """Publish a gain-set push and return its :class:`Pending` ack (the caller closes it)."""
+    return Pending(session, node, "gainset", keys.gainset(node), {"gainset": doc}, apply_at, match_timeout_s)
+
+
+def _finish(p: Pending, deadline: float, session, confirm=None) -> dict:
+    with p:
+        ack = p.wait(deadline - time.monotonic())
+    if ack is not None:
+        return ack
+    if confirm is not None:       # the ack may be lost, not the push: ask the unit what it runs
+        state = query_state(session, p.node, timeout_s=1.0).get(p.node)
+        if state is not None and confirm(state):
+            return {"request": p.request, "kind": p.kind, "ok": True, "version": state.get("version"),
+                    "reason": None, "message": "ack lost; confirmed by the state query", "sample": None}
+    raise LinkError(f"no unit answered on node {p.node}: no ack for request {p.request} within the timeout; "
+                    "is its loop running (samples arriving)? " + NO_UNIT_HINT.format(node=p.node))
+
+
+def push(session, node: int, doc: dict, apply_at=None, timeout_s: float = 5.0) -> dict:
+    """Push ``doc`` to ``node`` and return its ack (``ok`` True once applied; False with ``reason``).
+
+    Raises
+    ------
+    LinkError
+        Nothing subscribes to the node's gain-set key, or no ack within ``timeout_s``.
+    """
+    deadline = time.monotonic() + timeout_s
+    p = send_gainset(session, node, doc, apply_at, timeout_s)
+    return _finish(p, deadline, session, lambda st: st.get("version") == doc.get("version"))
+
+
+def set_setpoint(session, node: int, y0: float, apply_at=None, timeout_s: float = 5.0) -> dict:
+    """Send a set-point (engineering units) and return its ack (``ok`` True once applied)."""
+    deadline = time.monotonic() + timeout_s
+    p = Pending(session, node, "setpoint", keys.setpoint(node), {"y0": y0}, apply_at, timeout_s)
+    return _finish(p, deadline, session)
+
+
+def query_state(session, node="*", timeout_s: float = 1.0) -> dict:
+    """``{node: state}`` from the units' state queryables (``node`` a number or ``"*"``)."""
+    out = {}
+    for reply in session.get(keys.state(node), timeout=timeout_s):
+        if reply.ok is not None:
+            st = _loads(reply.ok)
+            if isinstance(st, dict) and isinstance(st.get("node"), int):
+                out[st["node"]] = st
+    return out
+
+
+def units_alive(session, timeout_s: float = 1.0) -> set:
+    """The nodes whose liveliness token is present now."""
+    out = set()
+    for reply in session.liveliness().get(keys.ALL_ALIVE, timeout=timeout_s):
+        if reply.ok is not None:
+            try:
+                out.add(keys.node_of(str(reply.ok.key_expr)))
+            except ValueError:
+                pass
+    return out
+
+
+class AliveWatcher:
+    """Liveliness tokens followed as they come and go: ``alive`` (set) and ``events`` [(t, node, bool)]."""
+
+    def __init__(self, session, clock=time.monotonic):
+        self.alive, self.events, self.clock = set(), [], clock
+        self._sub = session.liveliness().declare_subscriber(keys.ALL_ALIVE, self._on, history=True)
+
+    def _on(self, sample) -> None:
+        try:
+            node = keys.node_of(str(sample.key_expr))
+        except ValueError:
+            return
+        up = str(sample.kind).endswith("PUT")
+        (self.alive.add if up else self.alive.discard)(node)
+        self.events.append((self.clock(), node, up))
+
+    def close(self) -> None:
+        if self._sub is not None:
+            try:
+                self._sub.undeclare()
+            except Exception:
+                pass
+            self._sub = None
+
+
+class TelemetryCache:
+    """The newest telemetry of each unit, when it came, and a short y/u history for plots.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+    node : int or "*"
+    history : int
+        Points of (sample, y, u) kept per node.
+    clock : callable
+        Monotonic seconds (injectable for tests).
+    """
+
+    def __init__(self, session, node="*", history: int = 120, clock=time.monotonic):
+        self.clock, self.latest, self.received = clock, {}, {}
+        self.history = collections.defaultdict(lambda: collections.deque(maxlen=history))
+        self._lock = threading.Lock()
+        self._sub = session.declare_subscriber(keys.telemetry(node), self._on) if session is not None else None
+
+    def _on(self, sample) -> None:
+        self.add(_loads(sample))
+
+    def add(self, tel) -> None:
+        """Record one telemetry payload (what the subscriber does; public for tests)."""
+        if not isinstance(tel, dict) or not isinstance(tel.get("node"), int):
+            return
+        with self._lock:
+            n = tel["node"]
+            self.latest[n], self.received[n] = tel, self.clock()
+            self.history[n].append((tel.get("sample"), tel.get("y"), tel.get("u")))
+
+    def nodes(self) -> list:
+        with self._lock:
+            return sorted(self.latest)
+
+    def age_s(self, node: int, now: float | None = None):
+        """Seconds since the newest telemetry of ``node`` arrived (None: none yet)."""
+        with self._lock:
+            t = self.received.get(node)
+        return None if t is None else (self.clock() if now is None else now) - t
+
+    def series(self, node: int) -> list:
+        with self._lock:
+            return list(self.history.get(node, ()))
+
+    def close(self) -> None:
+        if self._sub is not None:
+            try:
+                self._sub.undeclare()
+            except Exception:
+                pass
+            self._sub = None

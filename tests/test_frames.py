@@ -1,0 +1,118 @@
+"""The CAN frame codec and its E2E protection (contract.frames, contract.e2e)."""
+import pytest
+
+from contract import frames as fr
+from contract.e2e import E2EReceiver, E2EStatus, crc8_j1850, frame_crc
+from contract.errors import FrameError
+
+
+def _flip_crc(data: bytes) -> bytes:
+    return bytes([data[0] ^ 0x01]) + data[1:]
+
+
+@pytest.mark.parametrize("frame", [
+    fr.Sync(sample=0), fr.Sync(sample=65535),
+    fr.Adc(node=1, value=4095, sample=12, counter=7, overrange=True),
+    fr.Adc(node=127, value=0, sample=65535, counter=15, sensor_fault=True),
+    fr.Dac(node=5, value=2048, sample=3, counter=2, safe=True, held=True, saturated=True, version=0xBEEF),
+    fr.Heartbeat(node=9, state=fr.NMT_OPERATIONAL),
+    fr.Emergency(node=4, code=fr.EMCY_SAFE_OUTPUT, register=0x11, faults=3, sample=40, mode=fr.MODE_SAFE),
+])
+def test_every_frame_round_trips_through_the_codec(frame):
+    assert fr.decode(*fr.encode(frame)) == frame
+
+
+def test_crc8_j1850_has_its_check_value():
+    assert crc8_j1850(b"123456789") == 0x4B
+
+
+def test_decode_rejects_an_unknown_id():
+    with pytest.raises(FrameError, match="unknown CAN id 0x123") as exc:
+        fr.decode(0x123, bytes(8))
+    assert exc.value.kind == "id"
+
+
+@pytest.mark.parametrize("arbitration_id, length", [(0x080, 3), (0x281, 7), (0x301, 9), (0x701, 0), (0x081, 6)])
+def test_decode_rejects_a_wrong_length_naming_expected_and_found(arbitration_id, length):
+    with pytest.raises(FrameError, match=f"expected \\d data bytes, found {length}") as exc:
+        fr.decode(arbitration_id, bytes(length))
+    assert exc.value.kind == "length"
+
+
+def test_decode_rejects_a_corrupt_crc():
+    i, d = fr.encode(fr.Adc(node=1, value=100, sample=1))
+    with pytest.raises(FrameError, match="CRC 0x.. does not match") as exc:
+        fr.decode(i, _flip_crc(d))
+    assert exc.value.kind == "crc"
+
+
+def test_a_frame_on_another_nodes_id_fails_its_crc():
+    _, d = fr.encode(fr.Adc(node=1, value=100, sample=1))
+    with pytest.raises(FrameError, match="CRC"):
+        fr.decode(fr.ADC_BASE + 2, d)
+
+
+def test_decode_rejects_reserved_adc_bits():
+    i, d = fr.encode(fr.Adc(node=1, value=100, sample=1))
+    data = bytearray(d)
+    data[6] = 1
+    data[0] = frame_crc(fr.data_id(i), data)
+    with pytest.raises(FrameError, match="reserved bits set") as exc:
+        fr.decode(i, bytes(data))
+    assert exc.value.kind == "field"
+
+
+def test_decode_rejects_reserved_dac_status_bit():
+    i, d = fr.encode(fr.Dac(node=1, value=100, sample=1))
+    data = bytearray(d)
+    data[1] |= 0x80
+    data[0] = frame_crc(fr.data_id(i), data)
+    with pytest.raises(FrameError, match="reserved status bit 7"):
+        fr.decode(i, bytes(data))
+
+
+@pytest.mark.parametrize("bad", [0, 128, True, "1"])
+def test_encode_rejects_a_node_outside_1_to_127(bad):
+    with pytest.raises(FrameError, match="node id: expected an integer 1..127"):
+        fr.encode(fr.Adc(node=bad, value=0, sample=0))
+
+
+def test_encode_rejects_a_value_outside_u16():
+    with pytest.raises(FrameError, match="adc value: expected an integer 0..65535, found 70000"):
+        fr.encode(fr.Adc(node=1, value=70000, sample=0))
+
+
+def _adc(counter, node=1):
+    return fr.encode(fr.Adc(node=node, value=10, sample=counter, counter=counter))[1]
+
+
+def test_e2e_receiver_tells_every_status_apart():
+    rx = E2EReceiver(fr.data_id(fr.ADC_BASE + 1), max_delta=3)
+    assert rx.check(_adc(0)) is E2EStatus.INITIAL
+    assert rx.check(_adc(1)) is E2EStatus.OK
+    assert rx.check(_adc(1)) is E2EStatus.REPEATED
+    assert rx.check(_adc(3)) is E2EStatus.OK_SOME_LOST and rx.lost == 1
+    assert rx.check(_adc(10)) is E2EStatus.WRONG_SEQUENCE
+    assert rx.check(_adc(11)) is E2EStatus.OK          # resynchronised
+    assert rx.check(_flip_crc(_adc(12))) is E2EStatus.WRONG_CRC
+    assert rx.check(_adc(12)) is E2EStatus.OK          # a bad CRC does not move the counter
+
+
+def test_e2e_counter_wraps_mod_16():
+    rx = E2EReceiver(fr.data_id(fr.ADC_BASE + 1))
+    statuses = [rx.check(_adc(k & 0x0F)) for k in range(40)]
+    assert statuses[0] is E2EStatus.INITIAL and all(s is E2EStatus.OK for s in statuses[1:])
+
+
+def test_e2e_rejects_a_frame_for_another_data_id():
+    rx = E2EReceiver(fr.data_id(fr.ADC_BASE + 1))
+    assert rx.check(_adc(0, node=2)) is E2EStatus.WRONG_CRC
+
+
+def test_kind_of_names_kind_and_node():
+    assert fr.kind_of(0x080) == ("sync", 0)
+    assert fr.kind_of(0x285) == ("adc", 5)
+    assert fr.kind_of(0x37F) == ("dac", 127)
+    assert fr.kind_of(0x701) == ("heartbeat", 1)
+    assert fr.kind_of(0x0FF) == ("emcy", 127)
+

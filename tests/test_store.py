@@ -1,0 +1,119 @@
+"""The unit's store of the last accepted gain set (local_unit.store), alone and written by the link."""
+import os
+import threading
+
+import pytest
+
+from contract import gainset
+from contract.errors import GainSetError
+from contract.zenoh_conf import open_session
+from local_unit import store as store_mod
+from local_unit.store import Store, startup_gainset, write_atomic
+from local_unit.unit import Unit
+from local_unit.zenoh_link import ZenohLink
+from supervisor import link as sl
+from zenoh_helpers import free_port, make_doc, make_gs, plant_io, step, wait_until
+
+KEY = bytes(range(32))
+
+
+def _file(tmp_path, name, doc):
+    p = tmp_path / name
+    p.write_text(gainset.dumps(doc))
+    return str(p)
+
+
+def test_save_then_load_round_trips_the_sealed_document(tmp_path):
+    st = Store(tmp_path / "store.json")
+    assert st.load() is None
+    doc = make_doc(4)
+    st.save(doc)
+    assert st.load(node=1).checksum == doc["checksum"]
+    assert [p.name for p in tmp_path.iterdir()] == ["store.json"]       # no temp file left
+
+
+def test_a_failed_write_leaves_the_old_store_and_no_temp_file(tmp_path, monkeypatch):
+    st = Store(tmp_path / "store.json")
+    st.save(make_doc(4))
+
+    def boom(src, dst):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(store_mod.os, "replace", boom)
+    with pytest.raises(OSError, match="No space"):
+        st.save(make_doc(5))
+    assert st.load().version == 4
+    assert [p.name for p in tmp_path.iterdir()] == ["store.json"]
+
+
+def test_write_atomic_fsyncs_the_file_and_its_directory(tmp_path, monkeypatch):
+    synced = []
+    real = os.fsync
+    monkeypatch.setattr(store_mod.os, "fsync", lambda fd: (synced.append(fd), real(fd)))
+    write_atomic(tmp_path / "x", b"data")
+    assert len(synced) == 2 and (tmp_path / "x").read_bytes() == b"data"
+
+
+def test_corrupt_store_is_reported_in_one_line_and_the_unit_starts_from_its_configured_file(tmp_path, capsys):
+    conf = _file(tmp_path, "g.json", make_doc(2))
+    bad = tmp_path / "store.json"
+    bad.write_text(gainset.dumps(make_doc(9))[:120])                    # truncated by a crash
+    gs = startup_gainset(conf, str(bad), node=1)
+    err = capsys.readouterr().err
+    assert gs.version == 2
+    assert len(err.strip().splitlines()) == 1 and "stored gain set ignored" in err
+
+
+@pytest.mark.parametrize("doc,key,reason", [
+    (make_doc(9, node=2), None, "for node 2"),
+    (make_doc(9), KEY, "signature"),
+    (dict(make_doc(9), checksum="sha256:" + "0" * 64), None, "checksum"),
+])
+def test_a_stored_set_that_fails_its_checks_falls_back_to_the_configured_file(tmp_path, capsys, doc, key, reason):
+    conf = _file(tmp_path, "g.json", make_doc(2, key=KEY))
+    stored = _file(tmp_path, "store.json", doc)
+    assert startup_gainset(conf, stored, node=1, key=key).version == 2
+    assert reason in capsys.readouterr().err
+
+
+def test_the_newer_of_configured_file_and_store_wins(tmp_path):
+    stored = _file(tmp_path, "store.json", make_doc(5))
+    assert startup_gainset(_file(tmp_path, "old.json", make_doc(3)), stored).version == 5
+    assert startup_gainset(_file(tmp_path, "new.json", make_doc(7)), stored).version == 7
+    assert startup_gainset(None, stored).version == 5
+
+
+def test_no_configured_file_and_no_store_is_a_one_line_error(tmp_path):
+    with pytest.raises(GainSetError, match="expected --gainset FILE"):
+        startup_gainset(None, str(tmp_path / "none.json"))
+
+
+def test_the_unit_restarts_from_the_set_stored_after_a_push(tmp_path):
+    conf, path, port = _file(tmp_path, "g.json", make_doc(1)), tmp_path / "store.json", free_port()
+    unit, io = Unit(startup_gainset(conf, path), setpoint=1.0), plant_io()
+    saved_by = []
+    st = Store(path)
+    real_save = st.save
+    st.save = lambda doc: (saved_by.append(threading.current_thread().name), real_save(doc))
+    with open_session(port=port) as us, ZenohLink(unit, us, store=st), open_session(port=port) as sup:
+        with sl.send_gainset(sup, 1, make_doc(2, design="r02")) as pend:
+            wait_until(lambda: unit.inbox.qsize(), 5, "the set to be staged")
+            assert not path.exists()                     # not stored before the loop applied it
+            step(unit, io, 0)
+            ack = pend.wait(5.0)
+    assert ack["ok"] and ack["stored"] is True
+    assert saved_by == ["zenoh-link-1"]                  # the link thread, not the loop's
+    restarted = Unit(startup_gainset(conf, path), setpoint=1.0)
+    assert restarted.gs.version == 2 and restarted.gs.checksum == unit.gs.checksum
+
+
+def test_a_store_that_cannot_be_written_still_acks_but_says_stored_false(tmp_path, capsys):
+    port = free_port()
+    unit, io = Unit(make_gs(1), setpoint=1.0), plant_io()
+    with open_session(port=port) as us, ZenohLink(unit, us, store=Store(tmp_path / "no" / "dir.json")), \
+            open_session(port=port) as sup:
+        with sl.send_gainset(sup, 1, make_doc(2)) as pend:
+            wait_until(lambda: unit.inbox.qsize(), 5, "the set to be staged")
+            step(unit, io, 0)
+            ack = pend.wait(5.0)
+    assert ack["ok"] and ack["stored"] is False and unit.gs.version == 2
+    assert "not written" in capsys.readouterr().err

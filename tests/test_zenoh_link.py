@@ -1,0 +1,318 @@
+"""The unit's Zenoh link (local_unit.zenoh_link) against the supervisor's (supervisor.link), over loopback TCP.
+
+The Unit is fed by hand from the test thread, frame by frame, so every "applied at a
+sample boundary" claim is checked against the exact sample it was applied at.
+"""
+import contextlib
+import copy
+import json
+import math
+import threading
+
+import pytest
+
+from contract import gainset, keys
+from contract.scaling import Converter
+from contract.zenoh_conf import ZenohLinkError, default_config, open_session, read_key_file
+from local_unit.unit import Unit
+from local_unit.zenoh_link import ZenohLink, decode_envelope
+from supervisor import link as sl
+from supervisor.intsim import simulate_integer
+from zenoh_helpers import ADC, DAC, A, B, C, F, K_R1, free_port, make_doc, make_gs, plant_io, step, wait_until
+
+KEY = bytes(range(32))
+OTHER_KEY = bytes(range(1, 33))
+
+
+@pytest.fixture
+def env():
+    """A unit (active version 5, HMAC key set) with its link, and a supervisor session; one free port."""
+    port = free_port()
+    with contextlib.ExitStack() as stack:
+        unit = Unit(make_gs(5, key=KEY), setpoint=1.0)
+        us = stack.enter_context(open_session(port=port))
+        lk = stack.enter_context(ZenohLink(unit, us, key=KEY, telemetry_period_s=0.05))
+        sup = stack.enter_context(open_session(port=port))
+        yield type("Env", (), {"unit": unit, "link": lk, "sup": sup, "io": plant_io(), "port": port})
+
+
+class Acks:
+    """Every ack on node 1's ack key."""
+
+    def __init__(self, session):
+        self.items = []
+        self.sub = session.declare_subscriber(keys.ack(1), lambda s: self.items.append(json.loads(s.payload.to_bytes())))
+
+    def get(self, request, timeout_s=5.0):
+        return wait_until(lambda: next((a for a in self.items if a["request"] == request), None), timeout_s,
+                          f"ack of {request}")
+
+
+def raw_push(session, payload: bytes, key=None):
+    pub = session.declare_publisher(key or keys.gainset(1))
+    wait_until(lambda: pub.matching_status.matching, 5, "the unit's subscriber")
+    pub.put(payload)
+    pub.undeclare()
+
+
+def envelope(doc, request="req-1", apply_at=None) -> bytes:
+    return json.dumps({"request": request, "apply_at": apply_at, "gainset": doc}).encode()
+
+
+def _mutate(path_value, key=KEY):
+    def build():
+        doc = copy.deepcopy(make_doc(6, key=key))
+        target = doc
+        *path, last = path_value[0]
+        for p in path:
+            target = target[p]
+        target[last] = path_value[1]
+        return gainset.seal(doc, key)
+    return build
+
+
+def _tampered():
+    doc = make_doc(6, key=KEY)
+    doc["K"]["q"][0] += 1          # not resealed: the checksum no longer matches
+    return doc
+
+
+def _other_io():
+    from supervisor.quantise import quantise
+    return quantise(A, B, C, K_R1, F, adc=Converter.from_range(10, -2.0, 4.0), dac=DAC, u_min=-2.0, u_max=2.0,
+                    node=1, version=6, key=KEY)
+
+
+REJECTIONS = {
+    "truncated payload": (lambda: envelope(make_doc(6, key=KEY))[:300], "malformed"),
+    "envelope not an object": (lambda: b'["req-1", 6]', "malformed"),
+    "gainset not an object": (lambda: envelope("not a gain set"), "malformed"),
+    "unknown schema": (lambda: envelope(_mutate((["schema"], "modal-pid/gainset/9"))()), "schema"),
+    "bad checksum": (lambda: envelope(_tampered()), "checksum"),
+    "missing signature": (lambda: envelope(make_doc(6)), "signature"),
+    "wrong signature": (lambda: envelope(make_doc(6, key=OTHER_KEY)), "signature"),
+    "another node's set": (lambda: envelope(make_doc(6, node=2, key=KEY)), "node"),
+    "wrong dimensions": (lambda: envelope(_mutate((["n"], 2))()), "dimensions"),
+    "int32 overflow": (lambda: envelope(_mutate((["K", "q", 0], 1 << 31))()), "overflow"),
+    "Q-format without headroom": (lambda: envelope(_mutate((["q_format", "x"], 24))()), "overflow"),
+    "shift beyond 30": (lambda: envelope(_mutate((["A", "shift"], 31))()), "overflow"),
+    "replay of the active version": (lambda: envelope(make_doc(5, key=KEY)), "replay"),
+    "replay of an older version": (lambda: envelope(make_doc(3, key=KEY)), "replay"),
+    "other converter scaling": (lambda: envelope(_other_io()), "io"),
+}
+
+
+@pytest.mark.parametrize("case", list(REJECTIONS))
+def test_rejected_gainset_leaves_the_active_version_and_acks_its_reason(env, case):
+    build, reason = REJECTIONS[case]
+    acks = Acks(env.sup)
+    before = env.unit.faults["rejected_gainset"]
+    raw_push(env.sup, build())
+    ack = acks.get("req-1" if case != "envelope not an object" else None)
+    assert (ack["ok"], ack["reason"], ack["kind"]) == (False, reason, "gainset")
+    assert ack["message"]
+    for l in range(3):
+        step(env.unit, env.io, l)
+    assert env.unit.gs.version == 5 and env.unit.records[-1].version == 5
+    assert env.unit.faults["rejected_gainset"] == before + 1
+    assert not env.link.pending
+
+
+def test_valid_push_is_acked_only_after_the_loop_applied_it_at_a_sample_boundary(env):
+    for l in range(5):
+        step(env.unit, env.io, l)
+    with sl.send_gainset(env.sup, 1, make_doc(6, key=KEY)) as pend:
+        wait_until(lambda: env.unit.inbox.qsize(), 5, "the set to be staged")
+        assert pend.wait(0.2) is None             # staged, not applied: no ack yet
+        assert env.unit.gs.version == 5
+        step(env.unit, env.io, 5)                 # the boundary of sample 5 applies it
+        ack = pend.wait(5.0)
+    assert (ack["ok"], ack["version"], ack["sample"]) == (True, 6, 5)
+    assert env.unit.gs.version == 6 and env.unit.records[-1].version == 6
+
+
+def test_push_mid_run_with_apply_at_switches_at_exactly_one_boundary_without_a_bump():
+    port, switch_at, steps = free_port(), 25, 60
+    gs1, doc2 = make_gs(1), make_doc(2, design="r02")
+    unit, io = Unit(gs1, setpoint=1.0), plant_io()
+    with open_session(port=port) as us, ZenohLink(unit, us), open_session(port=port) as sup:
+        dacs = [step(unit, io, l) for l in range(10)]
+        with sl.send_gainset(sup, 1, doc2, apply_at=switch_at) as pend:
+            wait_until(lambda: unit.inbox.qsize() or unit.pending, 5, "the set to be staged")
+            dacs += [step(unit, io, l) for l in range(10, steps)]
+            ack = pend.wait(5.0)
+    ref = simulate_integer(gs1, A, B, C, ADC, DAC, steps, setpoint=1.0, switches=[(switch_at, gainset.parse(doc2))])
+    assert dacs == ref["dac"].tolist()
+    assert (ack["ok"], ack["sample"], ack["version"]) == (True, switch_at, 2)
+    versions = [r.version for r in unit.records]
+    assert versions.index(2) == switch_at and set(versions[switch_at:]) == {2}
+    assert abs(dacs[switch_at] - dacs[switch_at - 1]) <= 3
+
+
+def test_a_set_newer_than_active_but_not_than_one_already_staged_is_a_replay(env):
+    acks = Acks(env.sup)
+    raw_push(env.sup, envelope(make_doc(8, key=KEY), "far", apply_at=1000))
+    wait_until(lambda: env.link.pending, 5, "v8 to be staged")
+    raw_push(env.sup, envelope(make_doc(7, key=KEY), "older"))
+    ack = acks.get("older")
+    assert (ack["ok"], ack["reason"]) == (False, "replay")
+    assert "8" in ack["message"]
+
+
+def test_apply_at_in_the_past_is_rejected_as_late(env):
+    for l in range(10):
+        step(env.unit, env.io, l)
+    acks = Acks(env.sup)
+    raw_push(env.sup, envelope(make_doc(6, key=KEY), apply_at=4))
+    assert acks.get("req-1")["reason"] == "late"
+    assert env.unit.gs.version == 5
+
+
+def test_setpoint_is_applied_at_a_boundary_and_bad_values_are_rejected(env):
+    step(env.unit, env.io, 0)
+    result = {}
+    t = threading.Thread(target=lambda: result.update(ack=sl.set_setpoint(env.sup, 1, 0.5)))
+    t.start()
+    wait_until(lambda: env.unit.inbox.qsize(), 5, "the set-point to be staged")
+    step(env.unit, env.io, 1)
+    t.join(5)
+    assert (result["ack"]["ok"], result["ack"]["sample"], result["ack"]["y0"]) == (True, 1, 0.5)
+    assert env.unit.y0 == 0.5
+    acks = Acks(env.sup)
+    for req, body, reason in (("nan", b'{"request": "nan", "y0": NaN}', "malformed"),
+                              ("str", b'{"request": "str", "y0": "1.0"}', "malformed"),
+                              ("far", b'{"request": "far", "y0": 100.0}', "range")):
+        raw_push(env.sup, body, keys.setpoint(1))
+        assert acks.get(req)["reason"] == reason
+    assert env.unit.y0 == 0.5
+
+
+def test_state_queryable_answers_the_active_gain_set_and_mode(env):
+    for l in range(3):
+        step(env.unit, env.io, l)
+    st = sl.query_state(env.sup, 1, timeout_s=2.0)[1]
+    assert (st["version"], st["mode"], st["sample"], st["gainset"]["version"]) == (5, 0, 2, 5)
+    assert st["gainset"]["checksum"] == env.unit.gs.checksum
+
+
+def test_telemetry_carries_engineering_values_and_is_rate_limited(env):
+    cache = sl.TelemetryCache(env.sup, 1)
+    try:
+        for l in range(200):
+            step(env.unit, env.io, l)
+        wait_until(lambda: cache.latest.get(1, {}).get("sample") == 199, 5, "telemetry of the last sample")
+        tel = cache.latest[1]
+        assert tel["y"] == pytest.approx(ADC.to_value(tel["adc"])) and tel["y"] == pytest.approx(1.0, abs=0.01)
+        assert tel["u"] == pytest.approx(DAC.to_value(tel["dac"]))
+        assert env.link.counts["telemetry"] < 200 and cache.age_s(1) < 5
+    finally:
+        cache.close()
+
+
+def test_liveliness_token_lives_as_long_as_the_link(env):
+    assert sl.units_alive(env.sup) == {1}
+    watcher = sl.AliveWatcher(env.sup)
+    try:
+        wait_until(lambda: 1 in watcher.alive, 5, "the token")
+        env.link.close()
+        env.link.close()                           # safe twice
+        wait_until(lambda: 1 not in watcher.alive, 5, "the token to go")
+    finally:
+        watcher.close()
+
+
+def test_envelope_with_a_bad_request_id_or_apply_at_is_malformed():
+    for raw in (b'{"request": "", "gainset": {}}', b'{"request": "a b", "gainset": {}}',
+                b'{"request": "ok", "apply_at": -1}', b'{"request": "ok", "apply_at": true}'):
+        with pytest.raises(Exception, match="expected"):
+            decode_envelope(raw, "gainset")
+    assert decode_envelope(b'{"request": "r-1", "apply_at": 3}', "gainset")[0] == "r-1"
+
+
+def test_default_config_is_peer_loopback_only_with_multicast_off():
+    conf = default_config(7447)
+    eps = conf["listen"]["endpoints"] + conf["connect"]["endpoints"]
+    assert conf["mode"] == "peer" and conf["scouting"]["multicast"]["enabled"] is False
+    assert all(e.startswith("tcp/127.0.0.1:") for e in eps)
+    assert "tcp/127.0.0.1:7447#exit_on_failure=false" in conf["listen"]["endpoints"]
+    assert "tcp/127.0.0.1:0" in conf["listen"]["endpoints"]
+    assert default_config(7447, listen=False)["listen"]["endpoints"] == ["tcp/127.0.0.1:0"]
+
+
+def test_a_user_config_that_leaves_multicast_on_is_warned_about(tmp_path, capsys):
+    path = tmp_path / "z.json5"
+    path.write_text('{mode: "peer", listen: {endpoints: ["tcp/127.0.0.1:%d"]}}' % free_port())
+    with open_session(str(path)):
+        pass
+    assert "multicast" in capsys.readouterr().err
+
+
+def test_a_port_held_by_a_program_that_is_not_zenoh_gives_a_one_line_error():
+    import socket
+    with socket.socket() as srv:
+        srv.bind(("127.0.0.1", 0))
+        srv.listen()
+        with pytest.raises(ZenohLinkError, match=r"does not answer Zenoh.*--zenoh-port") as exc:
+            open_session(port=srv.getsockname()[1], strict=True)
+    assert "\n" not in str(exc.value)
+
+
+def test_unreadable_zenoh_config_and_bad_port_are_one_line_errors(tmp_path):
+    with pytest.raises(ZenohLinkError, match="expected a JSON5 file, found none"):
+        open_session(str(tmp_path / "missing.json5"))
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{mode: 'peer', listen: {")
+    with pytest.raises(ZenohLinkError, match="bad.json5"):
+        open_session(str(bad))
+    with pytest.raises(ZenohLinkError, match="expected an integer 1..65535, found 70000"):
+        open_session(port=70000)
+
+
+def test_key_file_is_hex_or_raw_bytes_and_at_least_16_bytes(tmp_path):
+    hexfile, raw, short = tmp_path / "k.hex", tmp_path / "k.bin", tmp_path / "k.short"
+    hexfile.write_text(KEY.hex() + "\n")
+    raw.write_bytes(b"\xff" * 20)
+    short.write_text("abcd")
+    for p in (hexfile, raw, short):
+        p.chmod(0o600)
+    assert read_key_file(hexfile) == KEY and read_key_file(raw) == b"\xff" * 20
+    with pytest.raises(ZenohLinkError, match="at least 16 bytes, found 2"):
+        read_key_file(short)
+
+
+def test_acl_example_parses_and_only_the_supervisor_may_write_gain_sets(tmp_path):
+    import pathlib
+
+    import zenoh
+    ex = pathlib.Path(__file__).resolve().parent.parent / "examples"
+    port = free_port()
+    conf = zenoh.Config.from_file(str(ex / "zenoh-acl.json5"))
+    assert json.loads(conf.get_json("access_control/enabled")) is True
+    assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+    conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(ex / "zenoh-credentials.txt")))
+
+    def client(user):
+        c = zenoh.Config.from_file(str(ex / "zenoh-acl-supervisor.json5"))
+        c.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+        c.insert_json5("transport/auth/usrpwd", json.dumps({"user": user, "password": f"{user}-example-password"}))
+        return c
+    unit = Unit(make_gs(1), setpoint=1.0)
+    io = plant_io()
+    with zenoh.open(conf) as us, ZenohLink(unit, us), zenoh.open(client("observer")) as obs, \
+            zenoh.open(client("supervisor")) as sup:
+        wait_until(lambda: len(us.info.peers_zid()) == 2, 5, "both clients to connect")
+        with sl.send_gainset(obs, 1, make_doc(2)) as pend:       # the observer's put never reaches the unit
+            for l in range(5):
+                step(unit, io, l)
+            assert pend.wait(0.5) is None
+        assert unit.gs.version == 1 and not unit.inbox.qsize()
+        result = {}
+        t = threading.Thread(target=lambda: result.update(ack=sl.push(sup, 1, make_doc(3))))
+        t.start()
+        wait_until(lambda: unit.inbox.qsize(), 5, "the supervisor's set to be staged")
+        step(unit, io, 5)
+        t.join(5)
+        assert result["ack"]["ok"] and unit.gs.version == 3
+        assert sl.query_state(obs, 1)[1]["version"] == 3          # reading is allowed to everyone
+    assert not math.isnan(unit.y0)
