@@ -9,7 +9,8 @@
 # the same python/venv is used); its exit status is this script's status.
 # Env: VCAN_VM_KERNEL (default: newest /boot/vmlinuz-*), VCAN_VM_TIMEOUT
 # (seconds, default 600), VCAN_VM_MEMORY (default 2G), VCAN_VM_ENV (extra
-# variable names to pass into the VM).
+# variable names to pass into the VM), VCAN_VM_FAST=0 (no cached python
+# mount, see below), VCAN_VM_DEBUG=1 (print the script run in the VM).
 set -euo pipefail
 
 die() { echo "vcan-vm: error: $*" >&2; exit 2; }
@@ -49,6 +50,26 @@ kernel=${VCAN_VM_KERNEL:-$(ls /boot/vmlinuz-* 2>/dev/null | sort -V | tail -n1 |
 [[ -n $kernel ]] || die "no kernel in /boot/vmlinuz-*: apt-get install linux-image-amd64 (or set VCAN_VM_KERNEL)"
 [[ -r $kernel ]] || die "kernel $kernel is not readable (set VCAN_VM_KERNEL or fix permissions)"
 
+# pyenv shims fork ~20 processes per call (~10 s in the VM): put the bin dir
+# they resolve to (same python) just before the shims dir in the guest PATH.
+guest_path=$PATH
+if command -v pyenv >/dev/null && pfx=$(pyenv prefix 2>/dev/null); then
+    shims=$(pyenv root)/shims p=":$PATH:"
+    p=${p/":$shims:"/":${pfx//://bin:}/bin:$shims:"}; p=${p#:}; guest_path=${p%:}
+fi
+
+# The guest root is an uncached 9p mount and python imports stat hundreds of
+# files: re-mount the interpreter prefix and venv from a second, read-only,
+# cache=loose 9p export (imports ~2-3x faster). VCAN_VM_FAST=0 disables it.
+ro_dirs=()
+if [[ ${VCAN_VM_FAST:-1} == 1 ]]; then
+    for d in "$(PATH=$guest_path python3 -c 'import sys; print(sys.base_prefix)' 2>/dev/null || true)" "${VIRTUAL_ENV:-}"; do
+        [[ -d $d && $d != / && $d != /usr ]] || continue
+        for r in "${rwdirs[@]}"; do [[ $d/ == "$r"/* ]] && continue 2; done
+        ro_dirs+=("$d")
+    done
+fi
+
 # --- inner script: runs as the VM's init command ------------------------------
 state=$(mktemp -d "${TMPDIR:-/tmp}/vcan-vm.XXXXXX")   # shared rw with the guest
 trap 'rm -rf -- "$state"' EXIT
@@ -56,17 +77,26 @@ trap 'rm -rf -- "$state"' EXIT
     echo "st=$(printf %q "$state")"
     echo "if ! { $vcan_setup; }; then echo setup-failed > \"\$st/status\"; exit 98; fi"
     echo "echo ready > \"\$st/status\""
-    for v in PATH VIRTUAL_ENV PYTHONPATH PYENV_VERSION ${VCAN_VM_ENV:-}; do
+    if ((${#ro_dirs[@]})); then
+        echo "mkdir -p /run/vcan-vm-ro && mount -t 9p -o ro,trans=virtio,version=9p2000.L,cache=loose,msize=524288,access=any vcanvmro /run/vcan-vm-ro || echo 'vcan-vm: note: cached mount failed, python stays slow' >&2"
+        for d in "${ro_dirs[@]}"; do echo "mount --bind /run/vcan-vm-ro$(printf %q "$d") $(printf %q "$d") 2>/dev/null"; done
+    fi
+    for v in VIRTUAL_ENV PYTHONPATH PYENV_VERSION ${VCAN_VM_ENV:-}; do
         [[ -v $v ]] && echo "export $v=$(printf %q "${!v}")"
     done
-    echo "export VCAN_VM=1"
+    echo "export PATH=$(printf %q "$guest_path") VCAN_VM=1"
+    # 9p shows other st_dev/st_ino than the host's git index has, so every git
+    # status/describe --dirty (pytest-benchmark runs one) re-hashes all files.
+    echo "export GIT_CONFIG_COUNT=2 GIT_CONFIG_KEY_0=core.checkStat GIT_CONFIG_VALUE_0=minimal GIT_CONFIG_KEY_1=core.trustctime GIT_CONFIG_VALUE_1=false"
     echo "cd -- $(printf %q "$PWD") || { echo no-cwd > \"\$st/status\"; exit 98; }"
     printf '%q ' "$@"; echo
     echo "rc=\$?; echo \$rc > \"\$st/rc\"; exit \$rc"
 } > "$state/inner.sh"
+[[ ${VCAN_VM_DEBUG:-0} == 1 ]] && sed 's/^/vcan-vm: inner: /' "$state/inner.sh" >&2
 
 vng_cmd=(vng --disable-kvm -m "${VCAN_VM_MEMORY:-2G}" --run "$kernel" --rwdir "$state")
 for d in "${rwdirs[@]}"; do vng_cmd+=(--rwdir "$d"); done
+((${#ro_dirs[@]})) && vng_cmd+=("--qemu-opts=-fsdev local,id=vcanvmro,path=/,security_model=none,readonly=on,multidevs=remap -device virtio-9p-pci,fsdev=vcanvmro,mount_tag=vcanvmro")
 vng_cmd+=(--exec "bash $(printf %q "$state/inner.sh")")
 
 timeout_s=${VCAN_VM_TIMEOUT:-600}

@@ -6,6 +6,7 @@ import json
 import sys
 
 from contract import gainset
+from contract.zenoh_conf import read_key_file
 
 from .common import USER_ERRORS, add_design_args, error
 
@@ -25,19 +26,8 @@ def add_subparser(sub) -> argparse.ArgumentParser:
 
 
 def read_key(path: str | None) -> bytes | None:
-    """A signing key from a file: hex text (64+ hex digits) or raw bytes. Never from a flag."""
-    if path is None:
-        return None
-    with open(path, "rb") as fh:
-        raw = fh.read()
-    text = raw.strip()
-    try:
-        key = bytes.fromhex(text.decode("ascii")) if text else b""
-    except (UnicodeDecodeError, ValueError):
-        key = raw
-    if len(key) < 16:
-        raise ValueError(f"key file {path}: expected at least 16 bytes of key, found {len(key)}")
-    return key
+    """The signing key in ``path`` (hex or raw bytes, see ``contract.zenoh_conf.read_key_file``), or None."""
+    return None if path is None else read_key_file(path)
 
 
 def _human(rep: dict) -> str:
