@@ -11,9 +11,10 @@
 # (seconds, default 600), VCAN_VM_MEMORY (default 2G), VCAN_VM_ENV (extra
 # variable names to pass into the VM), VCAN_VM_FAST=0 (no cached python
 # mount, see below), VCAN_VM_DEBUG=1 (print the script run in the VM).
+# Exit status 125 (plus an "error:" line) when the VM/vcan0 itself failed.
 set -euo pipefail
 
-die() { echo "vcan-vm: error: $*" >&2; exit 2; }
+die() { echo "vcan-vm: error: $*" >&2; exit 125; }
 note() { echo "vcan-vm: $*" >&2; }
 
 rwdirs=() native=0
@@ -102,14 +103,20 @@ vng_cmd+=(--exec "bash $(printf %q "$state/inner.sh")")
 timeout_s=${VCAN_VM_TIMEOUT:-600}
 note "booting $(basename "$kernel") in a VM (timeout ${timeout_s}s)..."
 start=$SECONDS
+# timeout runs the VM in its own process group, which ^C does not reach:
+# forward INT/TERM to that group so no qemu is left behind (the VM runs in
+# the background so that `wait` lets this trap fire at once).
+trap 'kill -TERM -- "-$(cat "$state/tpid" 2>/dev/null)" 2>/dev/null; die "interrupted"' INT TERM
 # qemu opens /proc/self/fd/{1,2} with O_TRUNC: give it pipes, never files,
 # or it truncates/overwrites the caller's redirected log.
 {
     set +e
-    timeout -k 10 "$timeout_s" "${vng_cmd[@]}" </dev/null 2>&1 >&3 3>&- | cat >&2
-    echo "${PIPESTATUS[0]}" > "$state/vng_rc"
-} 3>&1 | cat
-vng_rc=$(cat "$state/vng_rc")
+    bash -c 'echo $$ > "$0"; exec timeout -k 10 "$@"' "$state/tpid" "$timeout_s" "${vng_cmd[@]}" \
+        </dev/null 2>&1 >&3 3>&- | cat >&2
+    { echo "${PIPESTATUS[0]}" > "$state/vng_rc"; } 2>/dev/null   # gone if interrupted
+} 3>&1 | cat &
+wait $! || true
+vng_rc=$(cat "$state/vng_rc" 2>/dev/null || echo unknown)
 status=$(cat "$state/status" 2>/dev/null || true)
 
 [[ $vng_rc == 124 || $vng_rc == 137 ]] && die "VM timed out after ${timeout_s}s (VCAN_VM_TIMEOUT)"
