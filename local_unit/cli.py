@@ -1,0 +1,121 @@
+"""``local-unit``: run one loop of the chip on a CAN bus (python-can), or print its RAM footprint.
+
+On exit (``--max-samples`` reached, SIGTERM/SIGINT) it prints one JSON line on stdout,
+``{"local_unit": {"node", "samples", "sent", "mode", "version", "last_sample", "faults"}}``,
+which ``supervisor bench`` reads. Errors: ``error: ...`` (one line) on stderr, exit 2.
+
+A link to the supervisor (Zenoh) plugs in through :func:`add_link_args` and
+:func:`start_link`: the link is started before the loop runs and closed after it,
+through the same :class:`contextlib.ExitStack` as the bus and the log.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import signal
+import sys
+import threading
+
+from contract.errors import ContractError
+
+from . import footprint, zenoh_link
+from .node import BusConfigError, open_bus, open_logger, run
+from .unit import Unit
+
+
+def add_link_args(parser: argparse.ArgumentParser) -> None:
+    """Hook: flags of the supervisor link (Zenoh)."""
+    zenoh_link.add_arguments(parser)
+
+
+def start_link(args, unit: Unit, stack: contextlib.ExitStack):
+    """Hook: start the supervisor link for ``unit`` and register its close on ``stack``; None: no link."""
+    return stack.enter_context(zenoh_link.link_from_args(args, unit))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="local-unit",
+                                description="The local unit (level 2): the integer PID loop on CAN.")
+    p.add_argument("--gainset", metavar="FILE", help="gain-set JSON file (schema modal-pid/gainset/1)")
+    p.add_argument("--node", type=int, default=None, help="node id 1..127 (default: the gain set's)")
+    p.add_argument("--setpoint", type=float, default=0.0, metavar="Y0",
+                   help="set-point in engineering units, converted once at start (default 0)")
+    p.add_argument("--fault-limit", type=int, default=3, metavar="N",
+                   help="consecutive faulty samples before the safe output (default 3)")
+    p.add_argument("--adc-timeout", type=float, default=0.5, metavar="S",
+                   help="seconds after SYNC to wait for a valid ADC frame (default 0.5)")
+    p.add_argument("--heartbeat", type=float, default=1.0, metavar="S", help="heartbeat period, s (default 1)")
+    p.add_argument("-i", "--interface", default=None, help="python-can interface (default: python-can's config)")
+    p.add_argument("-c", "--channel", default=None, help="python-can channel (default: python-can's config)")
+    p.add_argument("--log", metavar="FILE", default=None,
+                   help="log received and sent frames with can.Logger (.asc, .blf, .log, .csv)")
+    p.add_argument("--max-samples", type=int, default=None, metavar="N", help="exit after N samples")
+    p.add_argument("--footprint", action="store_true", help="print the chip's RAM footprint table and exit")
+    add_link_args(p)
+    return p
+
+
+def error(message, code: int = 2) -> int:
+    text = str(message).splitlines()[0] if str(message) else "failed"
+    print(f"error: {text}", file=sys.stderr)
+    return code
+
+
+def load_gainset(args):
+    """The gain set to start from: the newer of ``--gainset`` and ``--store`` (see local_unit.store)."""
+    if not args.gainset and not args.store:
+        raise ContractError("local-unit: expected --gainset FILE, found none")
+    return zenoh_link.gainset_from_args(args)
+
+
+def summary(unit: Unit, node) -> dict:
+    return {"local_unit": {"node": unit.node, "samples": node.samples if node else 0,
+                           "sent": node.sent if node else 0, "mode": unit.mode, "version": unit.gs.version,
+                           "last_sample": unit.last_sample, "faults": dict(unit.faults)}}
+
+
+@contextlib.contextmanager
+def _stop_on_signals(stop: threading.Event):
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.footprint:
+        print(footprint.report())
+        return 0
+    if args.max_samples is not None and args.max_samples < 1:
+        return error(f"--max-samples: expected an integer >= 1, found {args.max_samples}")
+    if not args.adc_timeout > 0:
+        return error(f"--adc-timeout: expected seconds > 0, found {args.adc_timeout}")
+    stop, node = threading.Event(), None
+    try:
+        unit = Unit(load_gainset(args), args.node, fault_limit=args.fault_limit, setpoint=args.setpoint)
+        with contextlib.ExitStack() as stack:
+            stack.enter_context(_stop_on_signals(stop))     # first: a SIGTERM from here on ends cleanly
+            bus = stack.enter_context(open_bus(args.interface, args.channel))
+            listeners = []
+            if args.log:
+                logger = open_logger(args.log)
+                stack.callback(logger.stop)
+                listeners.append(logger)
+            start_link(args, unit, stack)
+            node = run(bus, unit, stop=stop, adc_timeout_s=args.adc_timeout, heartbeat_s=args.heartbeat,
+                       max_samples=args.max_samples, listeners=listeners)
+    except (ContractError, BusConfigError, OSError, ValueError) as exc:
+        return error(exc)
+    print(json.dumps(summary(unit, node)), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,162 @@
+"""``plant-sim``: simulated plants behind their ADC/DAC on a CAN bus, and the SYNC producer.
+
+The model comes from a gain-set document: ``design.plant_model`` (the true plant; falling
+back to ``design.model``), keys A, B, C, dt; the converters from ``io.adc`` / ``io.dac``.
+One plant per node: ``--gainset`` repeated (each its own node), or one gain set replicated
+over ``--nodes 1,2,3,4``. Prints one JSON summary line on stdout at the end:
+``{"plant_sim": {"mode", "nodes", "stats", "y_final"}}``. Errors: ``error: ...`` on stderr, exit 2.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import signal
+import sys
+import threading
+
+from contract.errors import ContractError
+from contract.gainset import load
+from contract.scaling import Converter
+from local_unit.node import BusConfigError, open_bus, open_logger
+
+from .node import PlantNode
+from .plant import LinearPlant, PlantIO
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="plant-sim", description="Simulated plant I/O node(s) on CAN.")
+    p.add_argument("--gainset", metavar="FILE", action="append", required=True,
+                   help="gain-set JSON with design.plant_model (repeatable: one plant per file's node)")
+    p.add_argument("--nodes", default=None, metavar="N,N,..",
+                   help="node ids (one gain set: replicated over them; several: one id per file)")
+    p.add_argument("--plant-model", choices=("true", "design"), default="true",
+                   help="simulate design.plant_model ('true', default; falls back to design.model) or design.model")
+    p.add_argument("--noise", type=float, default=0.0, metavar="STD", help="Gaussian measurement noise std")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="noise seed (every plant: the same seed)")
+    p.add_argument("--disturbance", action="append", default=[], metavar="SAMPLE:VALUE",
+                   help="input load step from SAMPLE on (repeatable)")
+    p.add_argument("--steps", type=int, default=100, metavar="N", help="samples to run (default 100)")
+    p.add_argument("--period", type=float, default=None, metavar="SECONDS",
+                   help="real time: SYNC every SECONDS (default: lockstep, as fast as the DACs come)")
+    p.add_argument("--dac-timeout", type=float, default=1.0, metavar="S",
+                   help="lockstep: seconds to wait for every DAC of a sample (default 1)")
+    p.add_argument("--no-sync", action="store_true", help="another node produces SYNC: follow it")
+    p.add_argument("-i", "--interface", default=None, help="python-can interface (default: python-can's config)")
+    p.add_argument("-c", "--channel", default=None, help="python-can channel (default: python-can's config)")
+    p.add_argument("--log", metavar="FILE", default=None, help="log frames with can.Logger (.asc, .blf, .log, .csv)")
+    return p
+
+
+def error(message, code: int = 2) -> int:
+    text = str(message).splitlines()[0] if str(message) else "failed"
+    print(f"error: {text}", file=sys.stderr)
+    return code
+
+
+def plant_from_doc(doc: dict, which: str = "true", source: str = "gain set") -> LinearPlant:
+    """The plant of a gain-set document's design record (A, B, C; dt is informative only)."""
+    design = doc.get("design") if isinstance(doc.get("design"), dict) else {}
+    keys = ("plant_model", "model") if which == "true" else ("model",)
+    model = next((design[k] for k in keys if isinstance(design.get(k), dict)), None)
+    if model is None:
+        raise ContractError(f"{source}: expected design.{' or design.'.join(keys)} with A, B, C, dt, found none")
+    try:
+        return LinearPlant(model["A"], model["B"], model["C"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ContractError(f"{source}: design model: expected A (n,n), B (n), C (n), found {exc}"[:200]) from None
+
+
+def parse_disturbance(specs) -> list:
+    out = []
+    for spec in specs:
+        try:
+            sample, value = spec.split(":")
+            out.append((int(sample), float(value)))
+        except ValueError:
+            raise ContractError(f"--disturbance: expected SAMPLE:VALUE (e.g. 20:0.5), found {spec!r}") from None
+    return out
+
+
+def parse_nodes(text, count: int) -> list | None:
+    if text is None:
+        return None
+    try:
+        nodes = [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise ContractError(f"--nodes: expected comma-separated integers, found {text!r}") from None
+    if count > 1 and len(nodes) != count:
+        raise ContractError(f"--nodes: expected {count} ids (one per --gainset), found {len(nodes)}")
+    if len(set(nodes)) != len(nodes) or not nodes:
+        raise ContractError(f"--nodes: expected distinct node ids, found {text!r}")
+    return nodes
+
+
+def build_plants(args) -> dict:
+    """node id -> PlantIO, from the gain-set files and the flags."""
+    sets = [load(path) for path in args.gainset]
+    nodes = parse_nodes(args.nodes, len(sets))
+    disturbance = parse_disturbance(args.disturbance)
+    pairs = list(zip(nodes, sets * len(nodes) if len(sets) == 1 else sets)) if nodes else [(g.node, g) for g in sets]
+    if len({n for n, _ in pairs}) != len(pairs):
+        raise ContractError(f"plant-sim: expected one gain set per node, found nodes {[n for n, _ in pairs]}")
+    plants = {}
+    for (node, gs), path in zip(pairs, args.gainset * len(pairs)):
+        io_doc = gs.doc["io"]
+        adc = Converter(**{k: io_doc["adc"][k] for k in ("bits", "lsb", "zero")})
+        dac = Converter(**{k: io_doc["dac"][k] for k in ("bits", "lsb", "zero")})
+        plant = plant_from_doc(gs.doc, args.plant_model, source=str(path))
+        plants[node] = PlantIO(plant, adc, dac, noise_std=args.noise, seed=args.seed, disturbance=disturbance)
+    return plants
+
+
+@contextlib.contextmanager
+def _stop_on_signals(stop: threading.Event):
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.steps < 1:
+        return error(f"--steps: expected an integer >= 1, found {args.steps}")
+    if args.period is not None and not args.period > 0:
+        return error(f"--period: expected seconds > 0, found {args.period}")
+    stop = threading.Event()
+    try:
+        plants = build_plants(args)
+        with contextlib.ExitStack() as stack:
+            stack.enter_context(_stop_on_signals(stop))     # first: a SIGTERM from here on ends cleanly
+            bus = stack.enter_context(open_bus(args.interface, args.channel))
+            listeners = []
+            if args.log:
+                logger = open_logger(args.log)
+                stack.callback(logger.stop)
+                listeners.append(logger)
+            node = PlantNode(bus, plants, listeners=listeners)
+            if args.no_sync:
+                mode = "follow"
+                node.follow(args.steps, dac_timeout_s=args.dac_timeout, stop=stop)
+            elif args.period is not None:
+                mode = "realtime"
+                node.realtime(args.steps, args.period, stop=stop)
+            else:
+                mode = "lockstep"
+                node.lockstep(args.steps, dac_timeout_s=args.dac_timeout, stop=stop)
+    except (ContractError, BusConfigError, OSError, ValueError) as exc:
+        return error(exc)
+    y_final = {n: io.plant.output() for n, io in plants.items()}
+    print(json.dumps({"plant_sim": {"mode": mode, "nodes": sorted(plants), "stats": node.stats,
+                                    "y_final": y_final}}), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
