@@ -77,7 +77,10 @@ class Converter:
         return {"bits": self.bits, "lsb": self.lsb, "zero": self.zero}
 
 
-def setpoint_q(y0: float, y_lsb: float, x_shift: int) -> int:
+SETPOINT_SHIFT = 16   # the Q-format set-points travel in to the loop (re-aligned to its Q sX there)
+
+
+def setpoint_q(y0: float, y_lsb: float, x_shift: int = SETPOINT_SHIFT) -> int:
     """A set-point in engineering units as the loop holds it: ADC counts from zero, Q ``x_shift``.
 
     Converted once at the edge (start-up or a set-point message), never in the loop path.

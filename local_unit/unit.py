@@ -19,9 +19,10 @@ from contract import frames as fr
 from contract.e2e import E2EReceiver, E2EStatus
 from contract.errors import FrameError
 from contract.gainset import GainSet
-from contract.scaling import setpoint_q
+from contract.scaling import SETPOINT_SHIFT, setpoint_q
 
 from . import loop
+from .fixed import align
 
 FAULT_KINDS = ("timeout", "crc", "repeated", "wrong_sequence", "length", "field", "unknown_id", "late",
                "sensor", "lost", "bus_error", "send_error", "rejected_gainset")
@@ -57,8 +58,8 @@ class Unit:
         self.gs = gs
         self.fault_limit = fault_limit
         self.s = loop.init(gs)
-        self.y0 = float(setpoint)
-        loop.set_setpoint(self.s, setpoint_q(self.y0, gs.y_lsb, gs.sX))
+        self.y0, self.y0_q16 = self._convert(setpoint)
+        self._load_setpoint()
         self.adc_rx = E2EReceiver(fr.data_id(fr.ADC_BASE + self.node), max_delta)
         self.faults = dict.fromkeys(FAULT_KINDS, 0)
         self.consecutive = 0
@@ -72,8 +73,18 @@ class Unit:
         self.records = collections.deque(maxlen=4096)    # telemetry ring buffer
 
     # -- staging (any thread) -------------------------------------------------------------
+    def _convert(self, y0) -> tuple:
+        """(y0, y0 in ADC counts Q16): the one float -> integer step, done at the edge."""
+        return float(y0), setpoint_q(float(y0), self.gs.y_lsb, SETPOINT_SHIFT)
+
     def stage(self, item: Staged) -> None:
+        """Queue a gain set or set-point for its sample boundary (set-points converted here, not in the loop)."""
+        if item.kind == "setpoint":
+            item.value = self._convert(item.value)
         self.inbox.put(item)
+
+    def _load_setpoint(self) -> None:
+        loop.set_setpoint(self.s, align(self.y0_q16, SETPOINT_SHIFT, self.s.sX))
 
     # -- sample boundary ------------------------------------------------------------------
     def _boundary(self, l: int) -> None:
@@ -89,8 +100,8 @@ class Unit:
             elif item.kind == "gainset":
                 self._apply_gainset(item, l)
             else:
-                self.y0 = float(item.value)
-                loop.set_setpoint(self.s, setpoint_q(self.y0, self.gs.y_lsb, self.gs.sX))
+                self.y0, self.y0_q16 = item.value
+                self._load_setpoint()
                 self.acks.append((item.token, True, self.y0, l))
         self.pending = keep
 
@@ -110,7 +121,7 @@ class Unit:
             return
         loop.switch(self.s, gs)
         self.gs = gs
-        loop.set_setpoint(self.s, setpoint_q(self.y0, gs.y_lsb, gs.sX))
+        self._load_setpoint()
         self.acks.append((item.token, True, gs.version, l))
 
     # -- frames ---------------------------------------------------------------------------

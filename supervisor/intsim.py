@@ -9,8 +9,9 @@ from __future__ import annotations
 import numpy as np
 
 from contract.gainset import GainSet
-from contract.scaling import setpoint_q
+from contract.scaling import SETPOINT_SHIFT, setpoint_q
 from local_unit import loop
+from local_unit.fixed import align
 from plant_sim.plant import LinearPlant, PlantIO
 
 
@@ -43,8 +44,8 @@ def simulate_integer(gs: GainSet, plant_A, plant_B, plant_C, adc, dac, steps: in
             loop.switch(s, active)
             y0_prev = None            # re-express the set-point in the new Q-format
         y0 = schedule_value(schedule, l)
-        if y0 != y0_prev:
-            loop.set_setpoint(s, setpoint_q(y0, active.y_lsb, active.sX))
+        if y0 != y0_prev:       # as local_unit.unit does: Q16 at the edge, re-aligned to Q sX
+            loop.set_setpoint(s, align(setpoint_q(float(y0), active.y_lsb, SETPOINT_SHIFT), SETPOINT_SHIFT, active.sX))
             y0_prev = y0
         counts = io.sample(l)
         u_counts = loop.step(s, counts)

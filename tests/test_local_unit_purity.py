@@ -7,11 +7,12 @@ import pytest
 PKG = pathlib.Path(__file__).resolve().parents[1] / "local_unit"
 FORBIDDEN = {"numpy", "scipy", "supervisor"}
 # the step path: every function of fixed.py and loop.py; in unit.py what runs per frame and per sample
-# (staging and the set-point's engineering-unit conversion at the sample boundary are edge code)
+# and at its sample boundary (staging and the set-point's engineering-unit conversion are edge code)
 STEP_PATH = {
     "fixed.py": None,
     "loop.py": None,
-    "unit.py": {"on_frame", "on_sync", "_step", "expire", "_extend", "_close", "_dac", "_emcy", "heartbeat"},
+    "unit.py": {"on_frame", "on_sync", "_step", "expire", "_extend", "_close", "_dac", "_emcy", "heartbeat",
+                "_boundary", "_apply_gainset", "_load_setpoint"},
 }
 
 
