@@ -34,6 +34,7 @@ import sys
 import time
 
 DEFAULT_PORT = 7447
+PORT_ENV = "MODAL_PID_ZENOH_PORT"   # overrides DEFAULT_PORT for every process that inherits it
 LEASE_MS = 3000             # a frozen peer is dropped after this (a killed one at once: its socket closes)
 OPEN_TIMEOUT_MS = 1000      # give up a handshake with something on the port that does not speak Zenoh
 KEY_MIN_BYTES = 16
@@ -41,6 +42,17 @@ KEY_MIN_BYTES = 16
 
 class ZenohLinkError(OSError):
     """Zenoh cannot be used as configured (one-line message saying what to do)."""
+
+
+def default_port() -> int:
+    """``$MODAL_PID_ZENOH_PORT`` if set (so a test run or a second installation keeps off 7447), else 7447."""
+    text = os.environ.get(PORT_ENV)
+    if not text:
+        return DEFAULT_PORT
+    try:
+        return check_port(int(text))
+    except ValueError:
+        raise ZenohLinkError(f"${PORT_ENV}: expected a port number 1..65535, found {text!r}") from None
 
 
 def check_port(port) -> int:
@@ -101,7 +113,7 @@ def load_config(config_path=None, port=None, listen: bool = True):
             print(f"warning: {config_path} leaves Zenoh multicast scouting on (this machine is loopback only: "
                   "set scouting/multicast/enabled = false)", file=sys.stderr)
         return conf
-    return zenoh.Config.from_json5(json.dumps(default_config(DEFAULT_PORT if port is None else port, listen)))
+    return zenoh.Config.from_json5(json.dumps(default_config(default_port() if port is None else port, listen)))
 
 
 def multicast_enabled(conf) -> bool:
@@ -151,7 +163,7 @@ def open_session(config_path=None, port=None, listen: bool = True, strict: bool 
     """
     import zenoh
     conf = load_config(config_path, port, listen)
-    port = DEFAULT_PORT if port is None else port
+    port = default_port() if port is None else port
     busy = config_path is None and _port_busy(port)
     try:
         session = zenoh.open(conf)

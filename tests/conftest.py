@@ -21,6 +21,23 @@ def design_args(*argv):
     return p.parse_args(list(argv))
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _zenoh_off_the_default_port():
+    """No test (nor any process a test starts) touches Zenoh's default port 7447."""
+    import os
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    old = os.environ.get("MODAL_PID_ZENOH_PORT")
+    os.environ["MODAL_PID_ZENOH_PORT"] = str(port)
+    yield port
+    if old is None:
+        os.environ.pop("MODAL_PID_ZENOH_PORT", None)
+    else:
+        os.environ["MODAL_PID_ZENOH_PORT"] = old
+
+
 @pytest.fixture(scope="session")
 def converters():
     return Converter.from_range(12, -2.0, 4.0), Converter.from_range(12, -2.0, 2.0)

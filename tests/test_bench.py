@@ -110,3 +110,44 @@ def test_bench_exit_status_is_one_line_error_for_a_bad_bus(capsys):
     assert supervisor_main(["bench", "--steps", "3", "-i", "udp_multicast", "-c", "239.0.0.1"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: bus: interface 'udp_multicast' is refused") and err.count("\n") == 1
+
+
+def _disk_file(tmp_path, version=50):
+    path = tmp_path / "disk.json"
+    rc = supervisor_main(["design", "--r", "0.2", "--alpha", "0.8", "--version", str(version), "-o", str(path)])
+    assert rc == 0
+    return str(path)
+
+
+@pytest.mark.parametrize("mode", [[], ["--period", "0.1"]], ids=["lockstep", "realtime"])
+def test_push_at_switches_at_exactly_that_sample_without_a_bump(capsys, tmp_path, mode):
+    disk = _disk_file(tmp_path)
+    capsys.readouterr()
+    rc, report, _ = _bench_json(capsys, "--steps", "30", "-i", "virtual", "--push-at", "12", disk,
+                                "--setpoint-at", "18", "1.5", *mode)
+    assert rc == 0, report
+    # the bus trace equals the integer simulation of the switched schedule, sample for sample
+    assert report["exact"] is True and report["max_du_counts"] == 0
+    changes = {c["kind"]: c for c in report["changes"]}
+    assert changes["gainset"]["ok"] and changes["gainset"]["applied_at"] == 12 and changes["gainset"]["version"] == 50
+    assert changes["setpoint"]["ok"] and changes["setpoint"]["applied_at"] == 18
+    assert report["version"][11] == 1 and report["version"][12] == 50
+    assert report["y0"][17] == 1.0 and report["y0"][18] == 1.5
+    # no bump: the step at the switch is no larger than the loop's own recent increments
+    u = report["u"]
+    assert abs(u[12] - u[11]) <= max(abs(u[i] - u[i - 1]) for i in range(4, 12)) + 1e-9
+
+
+def test_push_at_a_set_that_is_not_newer_is_refused_before_the_run(capsys, tmp_path):
+    disk = _disk_file(tmp_path, version=1)
+    capsys.readouterr()
+    rc = supervisor_main(["bench", "--steps", "5", "-i", "virtual", "--version", "3", "--push-at", "2", disk])
+    err = capsys.readouterr().err
+    assert rc == 2 and "error: " in err and "not newer than the active version 3" in err
+
+
+def test_push_at_needs_the_zenoh_link(capsys, tmp_path):
+    disk = _disk_file(tmp_path)
+    capsys.readouterr()
+    rc = supervisor_main(["bench", "--steps", "5", "-i", "virtual", "--no-zenoh", "--push-at", "2", disk])
+    assert rc == 2 and "need the Zenoh link" in capsys.readouterr().err

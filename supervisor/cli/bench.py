@@ -55,7 +55,20 @@ def add_subparser(subparsers) -> None:
     g.add_argument("--log", metavar="FILE", default=None, help="log every frame on the bus (can.Logger)")
     g.add_argument("--inprocess", action="store_true", help="run plant, unit and recorder in this one process")
     g.add_argument("--timeout", type=float, default=None, metavar="S", help="give up after S seconds")
+    g = p.add_argument_group("live changes over Zenoh (applied at exactly that sample boundary)")
+    g.add_argument("--push-at", nargs=2, action="append", default=[], metavar=("SAMPLE", "GAINSET.json"),
+                   help="push this gain set so that SAMPLE is the first sample computed with it (repeatable)")
+    g.add_argument("--setpoint-at", nargs=2, action="append", default=[], metavar=("SAMPLE", "Y0"),
+                   help="change the set-point to Y0 from sample SAMPLE on, over Zenoh (repeatable)")
+    add_zenoh_args(g)
     p.set_defaults(func=run)
+
+
+def add_zenoh_args(g) -> None:
+    g.add_argument("--no-zenoh", action="store_true", help="run the unit without its supervisor link")
+    g.add_argument("--zenoh-config", metavar="FILE", default=None, help="Zenoh's own JSON5 config for every process")
+    g.add_argument("--zenoh-port", metavar="N", type=int, default=None,
+                   help="well-known loopback port of the default Zenoh config (default 7447)")
 
 
 def choose_bus(interface, channel) -> tuple[str, str]:
@@ -106,8 +119,13 @@ class Recorder:
         return True
 
 
-def run_inprocess(gainsets: dict, plants: dict, bus_cfg, steps, setpoint, period=None, log=None, timeout=60.0):
-    """Threads: one unit per node, one plant node, and the recorder; returns (recorder, faults, plant stats)."""
+def run_inprocess(gainsets: dict, plants: dict, bus_cfg, steps, setpoint, period=None, log=None, timeout=60.0,
+                  zenoh=None, before_plant=None):
+    """Threads: one unit per node, one plant node, and the recorder; returns (recorder, faults, plant stats).
+
+    ``zenoh`` (config path, port) gives every unit its Zenoh link; ``before_plant()`` runs once the
+    units are up and before the first SYNC (the bench stages its pushes there).
+    """
     stop = threading.Event()
     with contextlib.ExitStack() as stack:
         listeners = []
@@ -117,6 +135,11 @@ def run_inprocess(gainsets: dict, plants: dict, bus_cfg, steps, setpoint, period
             listeners.append(logger)
         rec = Recorder(stack.enter_context(open_bus(*bus_cfg)), list(gainsets), steps, listeners)
         units = {n: Unit(gs, n, setpoint=setpoint) for n, gs in gainsets.items()}
+        if zenoh is not None:
+            from contract.zenoh_conf import open_session
+            from local_unit.zenoh_link import ZenohLink
+            for u in units.values():
+                stack.enter_context(ZenohLink(u, stack.enter_context(open_session(*zenoh))))
         unit_buses = {n: stack.enter_context(open_bus(*bus_cfg)) for n in units}
         pnode = PlantNode(stack.enter_context(open_bus(*bus_cfg)), plants)
         threads = [threading.Thread(target=run_unit, args=(unit_buses[n], u), daemon=True,
@@ -125,8 +148,11 @@ def run_inprocess(gainsets: dict, plants: dict, bus_cfg, steps, setpoint, period
             (lambda: pnode.lockstep(steps, stop=stop))
         threads.append(threading.Thread(target=drive, daemon=True))
         try:
-            for t in threads:
+            for t in threads[:-1]:
                 t.start()
+            if before_plant is not None:
+                before_plant()
+            threads[-1].start()
             rec.until(rec.done, time.monotonic() + timeout)
             threads[-1].join(timeout)
         finally:
@@ -157,7 +183,16 @@ def _last_json(text: str, key: str) -> dict:
     return {}
 
 
-def run_processes(path, node, bus_cfg, steps, setpoint, period=None, log=None, timeout=120.0):
+def zenoh_flags(zenoh) -> list:
+    """local-unit flags for ``zenoh`` = (config path, port), or None for no link."""
+    if zenoh is None:
+        return ["--no-zenoh"]
+    config, port = zenoh
+    return (["--zenoh-config", str(config)] if config else []) + (["--zenoh-port", str(port)] if port else [])
+
+
+def run_processes(path, node, bus_cfg, steps, setpoint, period=None, log=None, timeout=120.0,
+                  zenoh=None, before_plant=None):
     """plant-sim and local-unit as OS processes; this process records. Returns (recorder, faults, plant stats)."""
     iface = ["-i", bus_cfg[0], "-c", bus_cfg[1]]
     procs, grace_s = {}, 0.0
@@ -171,11 +206,13 @@ def run_processes(path, node, bus_cfg, steps, setpoint, period=None, log=None, t
         try:
             procs["unit"] = subprocess.Popen(
                 [sys.executable, "-m", "local_unit.cli", "--gainset", str(path), "--node", str(node),
-                 "--setpoint", repr(setpoint), "--max-samples", str(steps), *iface],
+                 "--setpoint", repr(setpoint), "--max-samples", str(steps), *iface, *zenoh_flags(zenoh)],
                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             if not rec.until(lambda: node in rec.heartbeats or procs["unit"].poll() is not None,
                              time.monotonic() + START_TIMEOUT_S) or procs["unit"].poll() is not None:
                 raise RuntimeError(f"local-unit did not start: {_stop(procs.pop('unit'))[1].strip()[-300:]}")
+            if before_plant is not None:
+                before_plant()
             cmd = [sys.executable, "-m", "plant_sim.cli", "--gainset", str(path), "--nodes", str(node),
                    "--steps", str(steps), *iface] + (["--period", repr(period)] if period else [])
             procs["plant"] = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -206,15 +243,18 @@ def step_metrics(y0, y, u, dt_s: float) -> dict:
                     for k, v in metrics(res, dt_s=dt_s).items()})
 
 
-def compare(rec: Recorder, node: int, gs, plant, adc, dac, steps: int, setpoint: float) -> dict:
-    """The node's trace in engineering units and its agreement with simulate_integer."""
-    sim = simulate_integer(gs, plant.A, plant.B, plant.C, adc, dac, steps, setpoint=setpoint)
+def compare(rec: Recorder, node: int, gs, plant, adc, dac, steps: int, setpoint, switches=()) -> dict:
+    """The node's trace in engineering units and its agreement with simulate_integer.
+
+    ``setpoint`` a number or a schedule [(sample, y0)]; ``switches`` [(sample, GainSet)].
+    """
+    sim = simulate_integer(gs, plant.A, plant.B, plant.C, adc, dac, steps, setpoint=setpoint, switches=switches)
     got = [rec.dac[node].get(l & 0xFFFF) for l in range(steps)]
     ys = [rec.adc[node].get(l & 0xFFFF) for l in range(steps)]
     diffs = [abs(g[0] - int(s)) for g, s in zip(got, sim["dac"]) if g is not None]
     complete = all(g is not None for g in got) and all(v is not None for v in ys)
     faulty = np.cumsum([bool(g and g[1]) for g in got]).tolist()
-    return {"y0": [setpoint] * steps,
+    return {"y0": [float(v) for v in sim["y0"]], "version": [int(v) for v in sim["version"]],
             "y": [adc.to_value(v) if v is not None else None for v in ys],
             "u": [dac.to_value(g[0]) if g is not None else None for g in got],
             "faulty_samples": faulty, "samples_recorded": sum(g is not None for g in got),
@@ -222,22 +262,50 @@ def compare(rec: Recorder, node: int, gs, plant, adc, dac, steps: int, setpoint:
             "max_du_counts": max(diffs) if diffs else None}
 
 
-def bench(res, *, steps, setpoint, bus_cfg, inprocess, period=None, log=None, timeout=None, workdir=None) -> dict:
-    """Run the bench for a pipeline result ``res``; returns the JSON-able report."""
+def check_pushes(gs, pushes) -> list:
+    """Parse the pushed documents against the running set: [(sample, GainSet)] or a GainSetError."""
+    out, version = [], gs.version
+    for l, doc in sorted(pushes, key=lambda p: p[0]):
+        new = gsmod.parse(doc, node=gs.node, active_version=version)
+        out.append((l, new))
+        version = new.version
+    return out
+
+
+def bench(res, *, steps, setpoint, bus_cfg, inprocess, period=None, log=None, timeout=None, workdir=None,
+          pushes=(), setpoints=(), zenoh=None) -> dict:
+    """Run the bench for a pipeline result ``res``; returns the JSON-able report.
+
+    ``pushes`` [(sample, doc)] and ``setpoints`` [(sample, y0)] go over Zenoh (``zenoh`` =
+    (config path, port); None runs the unit without its link, allowed only with no pushes).
+    """
+    from ..live import LiveSchedule
     gs, node = res.gainset, res.gainset.node
     timeout = timeout or max(60.0, 5.0 * steps * (period or 0.05))
-    if inprocess:
-        plant = PlantIO(LinearPlant(res.plant.A, res.plant.B, res.plant.C), res.adc, res.dac)
-        rec, faults, stats = run_inprocess({node: gs}, {node: plant}, bus_cfg, steps, setpoint, period, log, timeout)
-    else:
-        with tempfile.TemporaryDirectory(prefix="bench-", dir=workdir) as tmp:
+    switches = check_pushes(gs, pushes)
+    live = LiveSchedule(node, pushes, setpoints, zenoh) if (pushes or setpoints) else None
+    if live is not None and zenoh is None:
+        raise ValueError("bench: --push-at/--setpoint-at need the Zenoh link (drop --no-zenoh)")
+    with contextlib.ExitStack() as stack:
+        before = stack.enter_context(live).stage if live is not None else None
+        if inprocess:
+            plant = PlantIO(LinearPlant(res.plant.A, res.plant.B, res.plant.C), res.adc, res.dac)
+            rec, faults, stats = run_inprocess({node: gs}, {node: plant}, bus_cfg, steps, setpoint, period, log,
+                                               timeout, zenoh, before)
+        else:
+            tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix="bench-", dir=workdir))
             path = os.path.join(tmp, f"gainset-{node}.json")
             with open(path, "w") as fh:
                 fh.write(gsmod.dumps(res.doc))
-            rec, faults, stats = run_processes(path, node, bus_cfg, steps, setpoint, period, log, timeout)
+            rec, faults, stats = run_processes(path, node, bus_cfg, steps, setpoint, period, log, timeout,
+                                               zenoh, before)
+        changes = live.results() if live is not None else []
     out = {"bus": {"interface": bus_cfg[0], "channel": bus_cfg[1]}, "processes": 1 if inprocess else 3,
-           "node": node, "steps": steps, "mode": "realtime" if period else "lockstep", "period_s": period}
-    out.update(compare(rec, node, gs, res.plant, res.adc, res.dac, steps, setpoint))
+           "node": node, "steps": steps, "mode": "realtime" if period else "lockstep", "period_s": period,
+           "changes": changes}
+    schedule = [(0, setpoint)] + [(int(l), float(y)) for l, y in setpoints]
+    out.update(compare(rec, node, gs, res.plant, res.adc, res.dac, steps, schedule, switches))
+    out["exact"] = out["exact"] and all(c["ok"] and c["applied_at"] == c["sample"] for c in changes)
     full = None not in out["y"] and None not in out["u"]
     out["metrics"] = step_metrics(out["y0"], out["y"], out["u"], float(res.model.dt_s)) if full else {}
     out["faults"] = faults.get(node, {})
@@ -253,6 +321,31 @@ def write_trace(path, report: dict) -> None:
             w.writerow([l, *row])
 
 
+def parse_sample(text: str, flag: str) -> int:
+    try:
+        l = int(text)
+    except ValueError:
+        l = -1
+    if l < 0:
+        raise ValueError(f"{flag}: expected a sample number >= 0, found {text!r}")
+    return l
+
+
+def parse_float(text: str, flag: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not math.isfinite(v):
+        raise ValueError(f"{flag}: expected a finite number, found {text!r}")
+    return v
+
+
+def load_doc(path: str) -> dict:
+    """A gain-set file as a dict (checked in full by check_pushes and by the unit)."""
+    return gsmod.load(path).doc
+
+
 def run(args) -> int:
     if args.steps < 1:
         return error(f"--steps: expected an integer >= 1, found {args.steps}")
@@ -261,6 +354,8 @@ def run(args) -> int:
     except ModuleNotFoundError as exc:
         return error(f"bench: expected supervisor.pipeline (the design pipeline), found none ({exc})")
     try:
+        if args.push_at and args.version is None:
+            args.version = 1        # the bench's own first set: older than any set designed before
         res = build(args)
         bus_cfg = choose_bus(args.interface, args.channel)
         inprocess = args.inprocess or bus_cfg[0] == "virtual"
@@ -268,11 +363,15 @@ def run(args) -> int:
             print(NO_VCAN if args.interface is None else
                   "python-can's virtual bus is in-process only: running plant, unit and bench in one process",
                   file=sys.stderr)
+        pushes = [(parse_sample(l, "--push-at"), load_doc(path)) for l, path in args.push_at]
+        setpoints = [(parse_sample(l, "--setpoint-at"), parse_float(y, "--setpoint-at")) for l, y in args.setpoint_at]
+        zenoh = None if args.no_zenoh else (args.zenoh_config, args.zenoh_port)
         report = bench(res, steps=args.steps, setpoint=args.setpoint, bus_cfg=bus_cfg, inprocess=inprocess,
-                       period=args.period, log=args.log, timeout=args.timeout)
+                       period=args.period, log=args.log, timeout=args.timeout, pushes=pushes, setpoints=setpoints,
+                       zenoh=zenoh)
         if args.trace:
             write_trace(args.trace, report)
-    except USER_ERRORS + (BusConfigError, RuntimeError) as exc:
+    except USER_ERRORS + (BusConfigError, RuntimeError, ValueError) as exc:
         return error(exc)
     if args.json:
         print(json.dumps(report))
@@ -284,4 +383,8 @@ def run(args) -> int:
         print("metrics: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
                                       for k, v in report["metrics"].items()))
         print(f"faults: {faults or 'none'}")
+        for c in report["changes"]:
+            what = f"gain set v{c['version']}" if c["kind"] == "gainset" else f"set-point {c['y0']:g}"
+            print(f"{what} for sample {c['sample']}: " + (f"applied at sample {c['applied_at']}" if c["ok"]
+                                                          else f"REJECTED ({c['reason']}: {c['message']})"))
     return 0 if report["exact"] else 1
