@@ -83,8 +83,8 @@ def choose_bus(interface, channel) -> tuple[str, str]:
 class Recorder:
     """Every valid ADC/DAC frame of ``nodes`` on the bus, by sample (first frame of a sample wins)."""
 
-    def __init__(self, bus, nodes, steps: int, listeners=()):
-        self.bus, self.steps, self.listeners = bus, steps, list(listeners)
+    def __init__(self, bus, nodes, steps: int, listeners=(), progress=None):
+        self.bus, self.steps, self.listeners, self.progress = bus, steps, list(listeners), progress
         self.adc = {n: {} for n in nodes}
         self.dac = {n: {} for n in nodes}
         self.heartbeats = set()
@@ -107,6 +107,8 @@ class Recorder:
             self.adc[frame.node].setdefault(frame.sample, frame.value)
         elif isinstance(frame, fr.Dac) and frame.node in self.dac:
             self.dac[frame.node].setdefault(frame.sample, (frame.value, bool(frame.held or frame.safe)))
+            if self.progress is not None:
+                self.progress(min(len(d) for d in self.dac.values()), self.steps)
 
     def done(self) -> bool:
         return all(len([s for s in d if s < self.steps]) >= self.steps for d in self.dac.values())
@@ -120,7 +122,7 @@ class Recorder:
 
 
 def run_inprocess(gainsets: dict, plants: dict, bus_cfg, steps, setpoint, period=None, log=None, timeout=60.0,
-                  zenoh=None, before_plant=None):
+                  zenoh=None, before_plant=None, progress=None):
     """Threads: one unit per node, one plant node, and the recorder; returns (recorder, faults, plant stats).
 
     ``zenoh`` (config path, port) gives every unit its Zenoh link; ``before_plant()`` runs once the
@@ -133,7 +135,7 @@ def run_inprocess(gainsets: dict, plants: dict, bus_cfg, steps, setpoint, period
             logger = open_logger(log)
             stack.callback(logger.stop)
             listeners.append(logger)
-        rec = Recorder(stack.enter_context(open_bus(*bus_cfg)), list(gainsets), steps, listeners)
+        rec = Recorder(stack.enter_context(open_bus(*bus_cfg)), list(gainsets), steps, listeners, progress)
         units = {n: Unit(gs, n, setpoint=setpoint) for n, gs in gainsets.items()}
         if zenoh is not None:
             from contract.zenoh_conf import open_session
@@ -192,7 +194,7 @@ def zenoh_flags(zenoh) -> list:
 
 
 def run_processes(path, node, bus_cfg, steps, setpoint, period=None, log=None, timeout=120.0,
-                  zenoh=None, before_plant=None):
+                  zenoh=None, before_plant=None, progress=None):
     """plant-sim and local-unit as OS processes; this process records. Returns (recorder, faults, plant stats)."""
     iface = ["-i", bus_cfg[0], "-c", bus_cfg[1]]
     procs, grace_s = {}, 0.0
@@ -202,7 +204,7 @@ def run_processes(path, node, bus_cfg, steps, setpoint, period=None, log=None, t
             logger = open_logger(log)
             stack.callback(logger.stop)
             listeners.append(logger)
-        rec = Recorder(stack.enter_context(open_bus(*bus_cfg)), [node], steps, listeners)
+        rec = Recorder(stack.enter_context(open_bus(*bus_cfg)), [node], steps, listeners, progress)
         try:
             procs["unit"] = subprocess.Popen(
                 [sys.executable, "-m", "local_unit.cli", "--gainset", str(path), "--node", str(node),
@@ -273,7 +275,7 @@ def check_pushes(gs, pushes) -> list:
 
 
 def bench(res, *, steps, setpoint, bus_cfg, inprocess, period=None, log=None, timeout=None, workdir=None,
-          pushes=(), setpoints=(), zenoh=None) -> dict:
+          pushes=(), setpoints=(), zenoh=None, progress=None) -> dict:
     """Run the bench for a pipeline result ``res``; returns the JSON-able report.
 
     ``pushes`` [(sample, doc)] and ``setpoints`` [(sample, y0)] go over Zenoh (``zenoh`` =
@@ -291,14 +293,14 @@ def bench(res, *, steps, setpoint, bus_cfg, inprocess, period=None, log=None, ti
         if inprocess:
             plant = PlantIO(LinearPlant(res.plant.A, res.plant.B, res.plant.C), res.adc, res.dac)
             rec, faults, stats = run_inprocess({node: gs}, {node: plant}, bus_cfg, steps, setpoint, period, log,
-                                               timeout, zenoh, before)
+                                               timeout, zenoh, before, progress)
         else:
             tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix="bench-", dir=workdir))
             path = os.path.join(tmp, f"gainset-{node}.json")
             with open(path, "w") as fh:
                 fh.write(gsmod.dumps(res.doc))
             rec, faults, stats = run_processes(path, node, bus_cfg, steps, setpoint, period, log, timeout,
-                                               zenoh, before)
+                                               zenoh, before, progress)
         changes = live.results() if live is not None else []
     out = {"bus": {"interface": bus_cfg[0], "channel": bus_cfg[1]}, "processes": 1 if inprocess else 3,
            "node": node, "steps": steps, "mode": "realtime" if period else "lockstep", "period_s": period,
