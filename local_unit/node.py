@@ -62,7 +62,28 @@ def open_bus(interface=None, channel=None, **kw) -> can.BusABC:
     except (can.CanInterfaceNotImplementedError, can.CanInitializationError, OSError, ValueError) as exc:
         raise BusConfigError(f"bus: cannot open interface {config.get('interface')!r} channel "
                              f"{config.get('channel')!r} ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"
-                             ) from None
+                             + _hint(config, exc)) from None
+
+
+VCAN_UP = "sudo modprobe vcan && sudo ip link add dev vcan0 type vcan && sudo ip link set up vcan0"
+
+
+def _hint(config, exc) -> str:
+    """What to do about a SocketCAN bus that will not open (appended to the one-line error)."""
+    if config.get("interface") != "socketcan":
+        return ""
+    errno_ = getattr(exc, "errno", None) or getattr(getattr(exc, "__cause__", None), "errno", None)
+    text = str(exc)
+    ch = config.get("channel")
+    if errno_ == 97 or "Address family not supported" in text:
+        return ("; this kernel has no SocketCAN: run inside scripts/vcan-vm.sh, "
+                "or leave out -i/-c to use python-can's in-process virtual bus")
+    if errno_ == 19 or "No such device" in text:
+        return f"; there is no CAN interface {ch!r}: bring one up with `{VCAN_UP}` (needs root)"
+    if errno_ == 100 or "Network is down" in text:
+        return f"; {ch!r} is down: `sudo ip link set up {ch}`"
+    return ""
+
 
 
 def open_logger(path):

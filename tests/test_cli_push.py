@@ -267,3 +267,18 @@ def test_units_in_two_processes_survive_the_port_holder_being_killed(tmp_path, c
     finally:
         stop(a)
         stop(b)
+
+
+def test_push_refuses_a_set_designed_for_another_model_unless_forced(tmp_path, capsys):
+    from conftest import design_args
+    from supervisor.pipeline import build
+    port = free_port()
+    path = write(tmp_path, build(design_args("--model", "sopdt", "--version", "2")).doc)   # same converters
+    with running_unit(port) as (unit, _, _):
+        rc = main(["push", "--node", "1", path, "--zenoh-port", str(port)])
+        err = capsys.readouterr().err
+        assert rc == 1 and unit.gs.version == 1
+        assert err.startswith("error: ") and err.count("\n") == 1
+        assert "designed for model 'sopdt" in err and "but node 1 runs a set designed for model" in err
+        assert main(["push", "--node", "1", path, "--zenoh-port", str(port), "--force"]) == 0
+        assert unit.gs.version == 2

@@ -58,6 +58,32 @@ def verify(doc: dict) -> list[str]:
     return verify_document(doc)
 
 
+def _model(doc: dict):
+    """(name, [A, B, C, dt] as flat float arrays) of a gain set's design record, or None parts."""
+    import numpy as np
+    m = (doc.get("design") or {}).get("model") or {}
+    try:
+        parts = [np.asarray(m[k], dtype=float).ravel() for k in ("A", "B", "C", "dt")]
+    except (KeyError, TypeError, ValueError):
+        parts = None
+    n = len(parts[1]) if parts else "?"
+    return m.get("name") or f"unnamed, n={n}", parts
+
+
+def other_model(session, node: int, doc: dict) -> str | None:
+    """A sentence when the unit runs a set designed for another plant model, else None."""
+    import numpy as np
+    state = link.query_state(session, node, timeout_s=1.0).get(node)
+    if not state or not isinstance(state.get("gainset"), dict):
+        return None             # no unit: the push itself says so
+    (new_name, new), (old_name, old) = _model(doc), _model(state["gainset"])
+    if new is None or old is None:
+        return None
+    if all(a.shape == b.shape and np.allclose(a, b, rtol=1e-9, atol=1e-12) for a, b in zip(new, old)):
+        return None
+    return f"model {new_name!r}, but node {node} runs a set designed for model {old_name!r}"
+
+
 def read_doc(path: str) -> dict:
     try:
         with open(path, "rb") as fh:
@@ -93,6 +119,9 @@ def run(args) -> int:
                      "(use --force to push anyway)", 1)
     try:
         with session_from_args(args) as session:
+            other = None if args.force else other_model(session, args.node, doc)
+            if other:
+                return error(f"{args.gainset} was designed for {other}: use --force to push it anyway", 1)
             ack = link.push(session, args.node, doc, apply_at=args.apply_at, timeout_s=args.timeout)
     except (ZenohLinkError, link.LinkError, GainSetError) as exc:
         return error(exc, 1)
