@@ -1,18 +1,26 @@
 """How much latency the local unit adds on CAN, and how many lockstep samples per second one bus carries.
 
-    python bench/bench_can_latency.py [--rounds N] [--steps N] [-i IFACE -c CHANNEL]
+    python -m bench.bench_can_latency [--rounds N] [--steps N] [--cycles N] [-i IFACE -c CHANNEL]
 
 Latency: the median round trip ADC frame out -> DAC frame back through a
 :class:`local_unit.node.Node` (thread, own bus), as a ratio to the median round trip of a
 bare python-can echo (thread, own bus: receive, send the same data back) over the same bus
-in the same run, so the number does not depend on how fast this machine is. Throughput:
-``plant_sim.node.PlantNode.lockstep`` against 1, 4 and 16 units on one bus. Bus: socketcan
+in the same run (the two alternate in blocks), so the number does not depend on how fast
+this machine is. Throughput: ``plant_sim.node.PlantNode.lockstep`` against 1, 4 and 16 units
+on one bus, in cycles interleaved with 1-loop runs and echo blocks (:func:`measure`). Bus: socketcan
 vcan0 if it exists, else python-can's virtual bus (all threads of this process).
+
+:func:`rows` gives the same figures as rows of :func:`bench.common.row` for ``python -m bench``:
+the latency against the bare echo, the 1-loop sample rate against the bare echo's round-trip
+rate, and the 4- and 16-loop sample rates against the 1-loop rate (all measured in one run; each
+row's ``ratio`` is the median of the ratios of adjacent blocks, so it may differ a little from
+``value / baseline``, which are medians of the blocks themselves).
 """
 from __future__ import annotations
 
 import argparse
 import os
+import sys
 import statistics
 import threading
 import time
@@ -21,6 +29,9 @@ import uuid
 import can
 import numpy as np
 
+if not __package__:                  # run as a script (python bench/bench_can_latency.py): find the bench package
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from bench.common import print_table, row  # noqa: E402
 from contract import frames as fr
 from contract import gainset
 from contract.scaling import Converter
@@ -81,20 +92,36 @@ def _serve(cfg, target, make_args, body):
             t.join(5)
 
 
-def latency(cfg, rounds: int) -> dict:
-    """Median round trips (s) of a bare echo (measured before and after) and of the unit; their ratio."""
-    def echo_once():
+def latency(cfg, rounds: int, blocks: int = 10) -> dict:
+    """Median round trips (s) of a bare echo and of the unit, and their ratio.
+
+    The two alternate in ``blocks`` blocks of ``rounds // blocks`` round trips (echo, unit, echo,
+    ..., unit, echo: a fresh thread, bus and unit each), so a change of machine load during the run
+    (this machine flips between a fast and a slow mode) hits both alike. ``ratio`` is the median
+    over the unit blocks of the unit's block median over the mean of the two echo blocks around it;
+    ``echo_s`` and ``unit_s`` are the medians of the block medians.
+    """
+    per = max(10, rounds // blocks)
+
+    def echo_block():
         return _serve(cfg, lambda bus, stop: _echo(bus, stop), tuple,
-                      lambda drv: _round_trips(drv, lambda k: (ECHO_ID, bytes(8)), ECHO_ID + 1, rounds))
+                      lambda drv: _round_trips(drv, lambda k: (ECHO_ID, bytes(8)), ECHO_ID + 1, per))
 
     def adc(k):
         return fr.encode(fr.Adc(node=1, value=2000 + (k & 7), sample=k & 0xFFFF, counter=k))
 
-    before = echo_once()
-    unit = _serve(cfg, run_unit, lambda: (Unit(paper_gainset(1), setpoint=1.0),),
-                  lambda drv: _round_trips(drv, adc, fr.DAC_BASE + 1, rounds))
-    echo = (before + echo_once()) / 2
-    return {"echo_s": echo, "unit_s": unit, "ratio": unit / echo, "added_ratio": (unit - echo) / echo}
+    def unit_block():
+        return _serve(cfg, run_unit, lambda: (Unit(paper_gainset(1), setpoint=1.0),),
+                      lambda drv: _round_trips(drv, adc, fr.DAC_BASE + 1, per))
+
+    echoes, units = [echo_block()], []
+    for _ in range(max(1, blocks)):
+        units.append(unit_block())
+        echoes.append(echo_block())
+    ratios = [u / ((e0 + e1) / 2) for u, e0, e1 in zip(units, echoes, echoes[1:])]
+    ratio = statistics.median(ratios)
+    return {"echo_s": statistics.median(echoes), "unit_s": statistics.median(units),
+            "ratio": ratio, "added_ratio": ratio - 1.0, "ratios": ratios}
 
 
 def throughput(cfg, loops: int, steps: int) -> dict:
@@ -122,26 +149,104 @@ def throughput(cfg, loops: int, steps: int) -> dict:
             "faults": {k: v for k, v in unit_faults.items() if v}}
 
 
+LOOPS = (1, 4, 16)
+
+
+def default_bus(interface=None, channel=None) -> tuple[str, str]:
+    """socketcan vcan0 when it exists, else a fresh python-can virtual channel."""
+    iface = interface or ("socketcan" if os.path.exists("/sys/class/net/vcan0") else "virtual")
+    return iface, channel or ("vcan0" if iface == "socketcan" else f"latency-{uuid.uuid4().hex[:8]}")
+
+
+def _merge(runs: list[dict]) -> dict:
+    faults: dict = {}
+    for r in runs:
+        for k, v in r["faults"].items():
+            faults[k] = faults.get(k, 0) + v
+    return {"rate": statistics.median(r["rate"] for r in runs), "missing": sum(r["missing"] for r in runs),
+            "faults": faults}
+
+
+def measure(cfg, rounds: int = 2000, steps: int = 300, cycles: int = 3, loops=LOOPS) -> dict:
+    """Latency (:func:`latency`) and lockstep throughput on bus ``cfg``, every figure against a same-run baseline.
+
+    Throughput runs in ``cycles`` cycles of (a bare echo block, 1 loop, 4 loops, 16 loops) and a last
+    (echo block, 1 loop), each lockstep run ``steps`` samples: the 1-loop rate is compared with the
+    round-trip rate of the echo block just before it, each other rate with the mean of the 1-loop rates
+    just before and after it; the ratios are the medians over the cycles.
+    """
+    lat = latency(cfg, rounds)
+    per = max(10, rounds // 10)
+    runs: dict = {n: [] for n in loops}
+    ones, echoes = [], []
+
+    def one():
+        echoes.append(_serve(cfg, lambda bus, stop: _echo(bus, stop), tuple,
+                             lambda drv: _round_trips(drv, lambda k: (ECHO_ID, bytes(8)), ECHO_ID + 1, per)))
+        ones.append(throughput(cfg, 1, steps))
+
+    for _ in range(max(1, cycles)):
+        one()
+        for n in loops:
+            if n != 1:
+                runs[n].append(throughput(cfg, n, steps))
+    one()
+    runs[1] = ones
+    ratios = {1: statistics.median(r["rate"] * e for r, e in zip(ones, echoes))}
+    for n in loops:
+        if n != 1:
+            ratios[n] = statistics.median(r["rate"] / ((a["rate"] + b["rate"]) / 2)
+                                          for r, a, b in zip(runs[n], ones, ones[1:]))
+    return {"bus": cfg, "latency": lat, "echo_block_s": echoes, "throughput": {n: _merge(runs[n]) for n in loops},
+            "throughput_ratio": ratios}
+
+
+def rows_from(m: dict) -> list[dict]:
+    """The rows of :func:`bench.common.row`; ``ratio`` is the median of the same-run ratios (see :func:`measure`)."""
+    lat, thr, ratios = m["latency"], m["throughput"], m["throughput_ratio"]
+    out = [dict(row("local unit ADC in -> DAC out round trip (median)", lat["unit_s"], lat["echo_s"],
+                    "bare python-can echo round trip, same bus"), ratio=lat["ratio"])]
+    one = thr[1]["rate"]
+    out.append(dict(row("lockstep samples/s, 1 loop on one bus", one, 1.0 / statistics.median(m["echo_block_s"]),
+                        "bare echo round trips/s, same bus", unit="1/s"), ratio=ratios[1]))
+    for n, r in thr.items():
+        if n != 1:
+            out.append(dict(row(f"lockstep samples/s, {n} loops on one bus", r["rate"], one,
+                                "lockstep samples/s with 1 loop", unit="1/s"), ratio=ratios[n]))
+    for n, r in thr.items():
+        if r["missing"] or r["faults"]:
+            print(f"warning: lockstep with {n} loops: {r['missing']} DAC frames missing, unit faults "
+                  f"{r['faults'] or '-'} (the rate is suspect)", file=sys.stderr)
+    return out
+
+
+def rows(rounds: int = 2000, steps: int = 300, cycles: int = 3, interface=None, channel=None) -> list[dict]:
+    """The rows for ``python -m bench``."""
+    return rows_from(measure(default_bus(interface, channel), rounds, steps, cycles))
+
+
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--rounds", type=int, default=500, help="latency round trips each (default 500)")
+    p = argparse.ArgumentParser(prog="bench_can_latency", description=__doc__.splitlines()[0])
+    p.add_argument("--rounds", type=int, default=2000, help="latency round trips each, in 10 blocks (default 2000)")
     p.add_argument("--steps", type=int, default=300, help="lockstep samples per run (default 300)")
+    p.add_argument("--cycles", type=int, default=3, help="lockstep cycles of 1, 4, 16 loops (default 3)")
     p.add_argument("-i", "--interface", default=None)
     p.add_argument("-c", "--channel", default=None)
     args = p.parse_args(argv)
-    iface = args.interface or ("socketcan" if os.path.exists("/sys/class/net/vcan0") else "virtual")
-    cfg = (iface, args.channel or ("vcan0" if iface == "socketcan" else f"latency-{uuid.uuid4().hex[:8]}"))
-    lat = latency(cfg, args.rounds)
-    print(f"bus: {cfg[0]} {cfg[1]}")
-    print(f"{'round trip (median)':<34} {'us':>9} {'x echo':>7}")
+    m = measure(default_bus(args.interface, args.channel), args.rounds, args.steps, args.cycles)
+    lat = m["latency"]
+    print(f"bus: {m['bus'][0]} {m['bus'][1]}")
+    print(f"{'round trip (median of blocks)':<34} {'us':>9} {'x echo':>7}")
     print(f"{'bare python-can echo':<34} {lat['echo_s'] * 1e6:>9.1f} {1.0:>7.2f}")
     print(f"{'local unit, ADC in -> DAC out':<34} {lat['unit_s'] * 1e6:>9.1f} {lat['ratio']:>7.2f}")
     print(f"{'added by the unit (unit - echo)':<34} {(lat['unit_s'] - lat['echo_s']) * 1e6:>9.1f} "
           f"{lat['added_ratio']:>7.2f}")
+    print(f"unit/echo per block: {' '.join(f'{r:.2f}' for r in lat['ratios'])}")
     print(f"\n{'loops on one bus':<18} {'samples/s':>10} {'loop-samples/s':>15} {'DAC missing':>12}  unit faults")
-    for loops in (1, 4, 16):
-        r = throughput(cfg, loops, args.steps)
+    for loops, r in m["throughput"].items():
         print(f"{loops:<18} {r['rate']:>10.0f} {r['rate'] * loops:>15.0f} {r['missing']:>12}  {r['faults'] or '-'}")
+    print()
+    print_table(rows_from(m))
     return 0
 
 

@@ -1,5 +1,7 @@
 """One full design (model, Riccati, checks, quantisation, verification) vs a bare scipy DARE.
 
+The two are timed in turn (round robin), ``repeat`` times each; the ratio is of the medians.
+
 Run: ``python -m bench.bench_design``. Prints the ratio; no absolute times are asserted anywhere.
 """
 from __future__ import annotations
@@ -10,7 +12,7 @@ import sys
 import numpy as np
 import scipy.linalg
 
-from bench.common import median_time_s, print_table, row
+from bench.common import interleaved_median_times, print_table, row
 from supervisor.augment import augment
 from supervisor.cli.common import add_design_args
 from supervisor.models import paper_model
@@ -18,7 +20,7 @@ from supervisor.pipeline import build
 from supervisor.riccati import disk_transform
 
 
-def rows(repeat: int = 10) -> list[dict]:
+def rows(repeat: int = 30) -> list[dict]:
     p = argparse.ArgumentParser()
     add_design_args(p)
     out = []
@@ -27,8 +29,8 @@ def rows(repeat: int = 10) -> list[dict]:
         m = paper_model()
         At, Bt = disk_transform(*augment(m.A, m.B, m.C), r, alpha)
         Q, R = np.diag([1.0, 0, 0, 0]), np.array([[1.0]])
-        bare = median_time_s(lambda: scipy.linalg.solve_discrete_are(At, Bt, Q, R), repeat=repeat * 10)
-        full = median_time_s(lambda: build(args), repeat=repeat)
+        bare, full = interleaved_median_times([lambda: scipy.linalg.solve_discrete_are(At, Bt, Q, R),
+                                                lambda: build(args)], repeat=repeat)
         out.append(row(f"full design r={r:g} alpha={alpha:g}", full, bare, "bare solve_discrete_are"))
     return out
 

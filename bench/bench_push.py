@@ -7,11 +7,14 @@ frames from the simulated plant), with its :class:`local_unit.zenoh_link.ZenohLi
 one loopback session; the supervisor pushes N gain sets (rising versions) from a second
 session with :func:`supervisor.link.push` and times each until its ack (which the unit
 sends only after its loop applied the set at a sample boundary). Baseline, same run,
-same two sessions: a bare put on a ping key answered by a put on a pong key from the
-other session's subscriber callback. Medians and p99, and their ratios, are printed;
-nothing is asserted. The ack includes up to one sample period of waiting for the next
+same two sessions, one before each push: a bare put on a ping key answered by a put on
+a pong key from the other session's subscriber callback. Medians and p99, and their
+ratios, are printed; nothing is asserted. The ack includes up to one sample period of waiting for the next
 boundary (half a period on average: pushes are de-phased from the sample clock by a
-random pause), so the ratio depends on ``--period``.
+random pause), so the ratio depends on ``--period``. Zenoh listens on a free loopback port
+(never the default 7447) unless ``--port`` is given.
+
+:func:`rows` gives the medians and p99s as rows of :func:`bench.common.row` for ``python -m bench``.
 """
 from __future__ import annotations
 
@@ -26,7 +29,7 @@ import time
 
 import numpy as np
 
-from bench.common import machine
+from bench.common import machine, row
 from contract import frames as fr
 from contract import gainset
 from contract.scaling import Converter
@@ -60,23 +63,43 @@ def drive(unit: Unit, period_s: float, stop: threading.Event) -> None:
         stop.wait(max(0.0, nxt - time.monotonic()))
 
 
-def bare_round_trips(a, b, n: int) -> list[float]:
-    """put ping from ``a``; ``b``'s subscriber puts pong; ``a`` waits for it."""
-    got: queue.Queue = queue.Queue()
-    pong = b.declare_publisher("bench/pong")
-    echo = b.declare_subscriber("bench/ping", lambda s: pong.put(s.payload.to_bytes()))
-    back = a.declare_subscriber("bench/pong", lambda s: got.put(time.perf_counter()))
-    ping = a.declare_publisher("bench/ping")
-    while not (ping.matching_status.matching and pong.matching_status.matching):
-        time.sleep(0.005)
-    times = []
-    for k in range(n):
+class BareEcho:
+    """put ping from ``a``; ``b``'s subscriber puts pong; ``a`` waits for it (a context manager)."""
+
+    def __init__(self, a, b, match_timeout_s: float = 10.0):
+        self.got: queue.Queue = queue.Queue()
+        self.pong = b.declare_publisher("bench/pong")
+        self.echo = b.declare_subscriber("bench/ping", lambda s: self.pong.put(s.payload.to_bytes()))
+        self.back = a.declare_subscriber("bench/pong", lambda s: self.got.put(time.perf_counter()))
+        self.ping = a.declare_publisher("bench/ping")
+        deadline = time.monotonic() + match_timeout_s
+        while not (self.ping.matching_status.matching and self.pong.matching_status.matching):
+            if time.monotonic() > deadline:
+                self.close()
+                raise RuntimeError(f"bare round trip: the two Zenoh sessions did not match within "
+                                   f"{match_timeout_s:g} s")
+            time.sleep(0.005)
+
+    def round_trip(self) -> float:
         t0 = time.perf_counter()
-        ping.put(b"x" * 1500)              # about a gain set's envelope size
-        times.append(got.get(timeout=5) - t0)
-    for e in (echo, back, ping, pong):     # the echo callback uses pong: undeclare it first
-        e.undeclare()
-    return times
+        self.ping.put(b"x" * 1500)              # about a gain set's envelope size
+        return self.got.get(timeout=5) - t0
+
+    def close(self) -> None:
+        for e in (self.echo, self.back, self.ping, self.pong):   # the echo callback uses pong: undeclare it first
+            e.undeclare()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def bare_round_trips(a, b, n: int) -> list[float]:
+    """``n`` bare round trips in a row (see :class:`BareEcho`)."""
+    with BareEcho(a, b) as echo:
+        return [echo.round_trip() for _ in range(n)]
 
 
 def stats(times: list[float]) -> tuple[float, float]:
@@ -96,17 +119,20 @@ def run(pushes: int = 200, period_s: float = 0.001, port: int | None = None) -> 
         t = threading.Thread(target=drive, args=(unit, period_s, stop), daemon=True)
         t.start()
         try:
-            bare = bare_round_trips(sup, us, pushes)
-            total, put_to_ack = [], []
+            bare, total, put_to_ack = [], [], []
             rng = random.Random(0)
-            for doc in docs:
-                time.sleep(rng.uniform(0.0, period_s))   # de-phase from the sample clock (pushes right
-                t0 = time.perf_counter()                  # after an ack would always wait a whole period)
-                ack = link.push(sup, 1, doc, timeout_s=5.0)
-                total.append(time.perf_counter() - t0)
-                if not ack.get("ok"):
-                    raise RuntimeError(f"push of version {doc['version']} rejected: {ack.get('reason')}")
-                put_to_ack.append(ack["latency_s"])
+            with BareEcho(sup, us) as echo:
+                for _ in range(10):                       # warm-up
+                    echo.round_trip()
+                for doc in docs:                          # interleaved: one bare round trip per push
+                    bare.append(echo.round_trip())
+                    time.sleep(rng.uniform(0.0, period_s))  # de-phase from the sample clock (pushes right
+                    t0 = time.perf_counter()              # after an ack would always wait a whole period)
+                    ack = link.push(sup, 1, doc, timeout_s=5.0)
+                    total.append(time.perf_counter() - t0)
+                    if not ack.get("ok"):
+                        raise RuntimeError(f"push of version {doc['version']} rejected: {ack.get('reason')}")
+                    put_to_ack.append(ack["latency_s"])
         finally:
             stop.set()
             t.join(5)
@@ -117,6 +143,18 @@ def run(pushes: int = 200, period_s: float = 0.001, port: int | None = None) -> 
         med, p99 = stats(ts)
         rows.append((name, med, p99, med / b_med, p99 / b_p99))
     return rows
+
+
+def rows(pushes: int = 1000, period_s: float = 0.001, port: int | None = None) -> list[dict]:
+    """Median and p99 of the applied ack and of the whole push() call, each over the bare round trip's."""
+    (_, b_med, b_p99), *measured = run(pushes, period_s, port)
+    names = {"gain set put -> applied ack (ack latency)": "gain set push -> applied ack",
+             "supervisor.link.push() call, declare to ack": "supervisor.link.push() call"}
+    out = []
+    for name, med, p99, _, _ in measured:
+        out.append(row(f"{names[name]}, median", med, b_med, "bare Zenoh round trip, median"))
+        out.append(row(f"{names[name]}, p99", p99, b_p99, "bare Zenoh round trip, p99"))
+    return out
 
 
 def print_rows(rows, pushes: int, period_s: float, file=None) -> None:

@@ -5,6 +5,7 @@ Run: ``python -m bench.bench_step``.
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 import time
 
@@ -16,7 +17,9 @@ from supervisor.pipeline import build
 from supervisor.simulate import FloatController
 
 
-def rows(samples: int = 20000) -> list[dict]:
+def rows(samples: int = 20000, blocks: int = 20) -> list[dict]:
+    """Per-sample time of both steps over ``samples`` inputs, timed in ``blocks`` alternating blocks
+    (integer block, float block, ...) so a change of machine load hits both alike; medians of the blocks."""
     p = argparse.ArgumentParser()
     add_design_args(p)
     res = build(p.parse_args(["--version", "1"]))
@@ -25,17 +28,22 @@ def rows(samples: int = 20000) -> list[dict]:
     ys = [adc.to_value(c) for c in counts]
     s = loop.init(gs)
     loop.set_setpoint(s, setpoint_q(1.0, gs.y_lsb, gs.sX))
-    t0 = time.perf_counter()
-    for c in counts:
-        loop.step(s, c)
-    t_int = (time.perf_counter() - t0) / samples
     ctrl = FloatController(res.design.K, res.model.A, res.model.B, res.model.C, res.f, res.u_min, res.u_max)
     u = 0.0
-    t0 = time.perf_counter()
-    for y in ys:
-        u = ctrl.step(y, 1.0, u)
-    t_float = (time.perf_counter() - t0) / samples
-    return [row("local-unit integer step (per sample)", t_int, t_float, "float reference step (numpy)")]
+    size = max(1, samples // blocks)
+    t_int, t_float = [], []
+    for b in range(0, samples, size):
+        chunk_c, chunk_y = counts[b:b + size], ys[b:b + size]
+        t0 = time.perf_counter()
+        for c in chunk_c:
+            loop.step(s, c)
+        t_int.append((time.perf_counter() - t0) / len(chunk_c))
+        t0 = time.perf_counter()
+        for y in chunk_y:
+            u = ctrl.step(y, 1.0, u)
+        t_float.append((time.perf_counter() - t0) / len(chunk_y))
+    return [row("local-unit integer step (per sample)", statistics.median(t_int), statistics.median(t_float),
+                "float reference step (numpy)")]
 
 
 def main(argv=None) -> int:

@@ -192,3 +192,14 @@ def test_open_bus_uses_python_can_env_when_no_flags(monkeypatch):
 def test_open_bus_names_a_bad_interface_in_one_line():
     with pytest.raises(BusConfigError, match="bus: cannot open interface 'nosuch'"):
         open_bus("nosuch", "x")
+
+
+@pytest.mark.parametrize("exc, hint", [
+    (OSError(97, "Address family not supported by protocol"), "this kernel has no SocketCAN"),
+    (OSError(19, "No such device"), "sudo modprobe vcan && sudo ip link add dev vcan0 type vcan"),
+    (OSError(100, "Network is down"), "sudo ip link set up vcan0"),
+])
+def test_a_socketcan_bus_that_will_not_open_says_what_to_do(exc, hint):
+    from local_unit.node import _hint
+    assert hint in _hint({"interface": "socketcan", "channel": "vcan0"}, exc)
+    assert _hint({"interface": "virtual", "channel": "x"}, exc) == ""
