@@ -13,14 +13,13 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import signal
 import sys
 import threading
 
 from contract.errors import ContractError
 
 from . import footprint, zenoh_link
-from .node import BusConfigError, open_bus, open_logger, run
+from .node import BusConfigError, open_bus, open_logger, run, stop_on_signals
 from .unit import Unit
 
 
@@ -75,19 +74,6 @@ def summary(unit: Unit, node) -> dict:
                            "last_sample": unit.last_sample, "faults": dict(unit.faults)}}
 
 
-@contextlib.contextmanager
-def _stop_on_signals(stop: threading.Event):
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGTERM, signal.SIGINT)}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-
-
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if args.footprint:
@@ -101,7 +87,7 @@ def main(argv=None) -> int:
     try:
         unit = Unit(load_gainset(args), args.node, fault_limit=args.fault_limit, setpoint=args.setpoint)
         with contextlib.ExitStack() as stack:
-            stack.enter_context(_stop_on_signals(stop))     # first: a SIGTERM from here on ends cleanly
+            stack.enter_context(stop_on_signals(stop))     # first: a SIGTERM from here on ends cleanly
             bus = stack.enter_context(open_bus(args.interface, args.channel))
             listeners = []
             if args.log:

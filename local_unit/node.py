@@ -11,6 +11,8 @@ multicast UDP interface is refused because it leaves the loopback host.
 """
 from __future__ import annotations
 
+import contextlib
+import signal
 import threading
 import time
 
@@ -84,6 +86,20 @@ def _hint(config, exc) -> str:
         return f"; {ch!r} is down: `sudo ip link set up {ch}`"
     return ""
 
+
+
+@contextlib.contextmanager
+def stop_on_signals(stop: threading.Event):
+    """Within the block, SIGTERM and SIGINT set ``stop`` (a clean shutdown); main thread only."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 def open_logger(path):

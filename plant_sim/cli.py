@@ -11,14 +11,13 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import signal
 import sys
 import threading
 
 from contract.errors import ContractError
 from contract.gainset import load
 from contract.scaling import Converter
-from local_unit.node import BusConfigError, open_bus, open_logger
+from local_unit.node import BusConfigError, open_bus, open_logger, stop_on_signals
 
 from .node import PlantNode
 from .plant import LinearPlant, PlantIO
@@ -110,19 +109,6 @@ def build_plants(args) -> dict:
     return plants
 
 
-@contextlib.contextmanager
-def _stop_on_signals(stop: threading.Event):
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGTERM, signal.SIGINT)}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-
-
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if args.steps < 1:
@@ -133,7 +119,7 @@ def main(argv=None) -> int:
     try:
         plants = build_plants(args)
         with contextlib.ExitStack() as stack:
-            stack.enter_context(_stop_on_signals(stop))     # first: a SIGTERM from here on ends cleanly
+            stack.enter_context(stop_on_signals(stop))     # first: a SIGTERM from here on ends cleanly
             bus = stack.enter_context(open_bus(args.interface, args.channel))
             listeners = []
             if args.log:

@@ -10,6 +10,22 @@ import numpy as np  # noqa: E402
 __all__ = ["plot_designs"]
 
 
+def _finish(fig, ax_z, path, title) -> None:
+    """Dress the z-plane axes, title the figure and write it as a PNG."""
+    ax_z.set_aspect("equal")
+    ax_z.axhline(0.0, color="grey", lw=0.5)
+    ax_z.axvline(0.0, color="grey", lw=0.5)
+    ax_z.set_xlabel("Re z")
+    ax_z.set_ylabel("Im z")
+    ax_z.set_title("controller poles (x), observer poles (o)")
+    ax_z.legend(loc="lower left", fontsize=7)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, format="png", dpi=100)
+    plt.close(fig)
+
+
 def _label(design) -> str:
     return f"r={design.r:g}, alpha={design.alpha:g}"
 
@@ -54,18 +70,7 @@ def plot_designs(path, runs, designs, observer_poles=None, title: str | None = N
     ax_y.legend(loc="best", fontsize=8)
     ax_u.set_ylabel("u")
     ax_u.set_xlabel("t [s]")
-    ax_z.set_aspect("equal")
-    ax_z.axhline(0.0, color="grey", lw=0.5)
-    ax_z.axvline(0.0, color="grey", lw=0.5)
-    ax_z.set_xlabel("Re z")
-    ax_z.set_ylabel("Im z")
-    ax_z.set_title("controller poles (x), observer poles (o)")
-    ax_z.legend(loc="lower left", fontsize=7)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, format="png", dpi=100)
-    plt.close(fig)
+    _finish(fig, ax_z, path, title)
 
 
 def plot_demo(path, report: dict, designs, observer_poles, push_samples=(), dt_s: float = 1.0,
@@ -100,15 +105,4 @@ def plot_demo(path, report: dict, designs, observer_poles, push_samples=(), dt_s
         ax_z.plot(des.poles.real, des.poles.imag, "x", color=color, ms=9, label=f"controller {_label(des)}")
         obs = np.asarray(obs, dtype=complex)
         ax_z.plot(obs.real, obs.imag, "o", color=color, mfc="none", ms=8, label=f"observer {_label(des)}")
-    ax_z.set_aspect("equal")
-    ax_z.axhline(0.0, color="grey", lw=0.5)
-    ax_z.axvline(0.0, color="grey", lw=0.5)
-    ax_z.set_xlabel("Re z")
-    ax_z.set_ylabel("Im z")
-    ax_z.set_title("controller poles (x), observer poles (o)")
-    ax_z.legend(loc="lower left", fontsize=7)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, format="png", dpi=100)
-    plt.close(fig)
+    _finish(fig, ax_z, path, title)

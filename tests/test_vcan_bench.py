@@ -21,8 +21,10 @@ from contract import frames as fr
 from contract.dbc import DBC_PATH
 from supervisor.cli import bench
 
+# inside the VM (VCAN_VM=1) a missing vcan0 must fail, never skip
 pytestmark = [pytest.mark.vcan,
-              pytest.mark.skipif(not os.path.exists("/sys/class/net/vcan0"), reason="needs SocketCAN vcan0")]
+              pytest.mark.skipif(not os.path.exists("/sys/class/net/vcan0") and not os.environ.get("VCAN_VM"),
+                                 reason="needs SocketCAN vcan0")]
 STEPS = 30
 
 
@@ -105,3 +107,18 @@ def test_bad_frames_from_cansend_are_rejected_counted_and_the_loop_runs_on(tmp_p
     assert faults["repeated"] + faults["wrong_sequence"] >= 1, faults
     assert faults["timeout"] == 0 and report["samples_recorded"] == STEPS
     assert report["exact"] is True, report
+
+
+def test_a_push_over_zenoh_switches_the_unit_process_at_exactly_that_sample(tmp_path):
+    free, disk = _build(1.0, 0.0), _build(0.2, 0.8)
+    doc = dict(disk.doc)
+    from contract import gainset
+    doc = gainset.seal(dict(doc, version=2))
+    report = bench.bench(free, steps=STEPS, setpoint=1.0, bus_cfg=("socketcan", "vcan0"), inprocess=False,
+                         workdir=str(tmp_path), pushes=[(12, doc)], setpoints=[(20, 1.5)], zenoh=(None, None))
+    print("changes:", report["changes"])
+    assert report["processes"] == 3 and report["samples_recorded"] == STEPS
+    assert [(c["kind"], c["ok"], c["applied_at"]) for c in report["changes"]] == [("gainset", True, 12),
+                                                                                   ("setpoint", True, 20)]
+    assert report["version"][11] == 1 and report["version"][12] == 2
+    assert report["exact"] is True and report["max_du_counts"] == 0, report

@@ -89,6 +89,16 @@ class Recorder:
         self.dac = {n: {} for n in nodes}
         self.heartbeats = set()
 
+    @classmethod
+    def open(cls, stack, bus_cfg, nodes, steps: int, log=None, progress=None) -> "Recorder":
+        """A recorder on its own bus (and a ``can.Logger`` for ``log``), closed by ``stack``."""
+        listeners = []
+        if log:
+            logger = open_logger(log)
+            stack.callback(logger.stop)
+            listeners.append(logger)
+        return cls(stack.enter_context(open_bus(*bus_cfg)), nodes, steps, listeners, progress)
+
     def poll(self, timeout: float) -> None:
         msg = self.bus.recv(timeout)
         if msg is None:
@@ -130,12 +140,7 @@ def run_inprocess(gainsets: dict, plants: dict, bus_cfg, steps, setpoint, period
     """
     stop = threading.Event()
     with contextlib.ExitStack() as stack:
-        listeners = []
-        if log:
-            logger = open_logger(log)
-            stack.callback(logger.stop)
-            listeners.append(logger)
-        rec = Recorder(stack.enter_context(open_bus(*bus_cfg)), list(gainsets), steps, listeners, progress)
+        rec = Recorder.open(stack, bus_cfg, list(gainsets), steps, log, progress)
         units = {n: Unit(gs, n, setpoint=setpoint) for n, gs in gainsets.items()}
         if zenoh is not None:
             from contract.zenoh_conf import open_session
@@ -199,12 +204,7 @@ def run_processes(path, node, bus_cfg, steps, setpoint, period=None, log=None, t
     iface = ["-i", bus_cfg[0], "-c", bus_cfg[1]]
     procs, grace_s = {}, 0.0
     with contextlib.ExitStack() as stack:
-        listeners = []
-        if log:
-            logger = open_logger(log)
-            stack.callback(logger.stop)
-            listeners.append(logger)
-        rec = Recorder(stack.enter_context(open_bus(*bus_cfg)), [node], steps, listeners, progress)
+        rec = Recorder.open(stack, bus_cfg, [node], steps, log, progress)
         try:
             procs["unit"] = subprocess.Popen(
                 [sys.executable, "-m", "local_unit.cli", "--gainset", str(path), "--node", str(node),
