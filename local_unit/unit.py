@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import collections
 import queue
+import threading
 from dataclasses import dataclass, field
 
 from contract import frames as fr
@@ -68,6 +69,7 @@ class Unit:
         self.last_sample = -1          # last sample closed
         self.dac_counter = 0
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._reject_lock = threading.Lock()
         self.pending: list[Staged] = []
         self.acks = collections.deque()                  # (token, ok, version or reason, sample)
         self.records = collections.deque(maxlen=4096)    # telemetry ring buffer
@@ -76,6 +78,11 @@ class Unit:
     def _convert(self, y0) -> tuple:
         """(y0, y0 in ADC counts Q16): the one float -> integer step, done at the edge."""
         return float(y0), setpoint_q(float(y0), self.gs.y_lsb, SETPOINT_SHIFT)
+
+    def count_rejected(self) -> None:
+        """Count a refused gain set; safe from any thread (the link's and the loop's)."""
+        with self._reject_lock:
+            self.faults["rejected_gainset"] += 1
 
     def stage(self, item: Staged) -> None:
         """Queue a gain set or set-point for its sample boundary (set-points converted here, not in the loop)."""
@@ -116,7 +123,7 @@ class Unit:
                                                                       self.gs.dac_bits, self.gs.dac_zero):
             reason = "gain set: converter scaling differs from the running set (a gain file from another I/O setup)"
         if reason:
-            self.faults["rejected_gainset"] += 1
+            self.count_rejected()
             self.acks.append((item.token, False, reason, l))
             return
         loop.switch(self.s, gs)

@@ -173,7 +173,7 @@ class ZenohLink:
 
     def _reject(self, request, kind: str, reason: str, message: str) -> None:
         if kind == "gainset":
-            self.unit.faults["rejected_gainset"] += 1
+            self.unit.count_rejected()
         self.counts["rejected"] += 1
         print(f"local-unit: node {self.node}: rejected {kind} (request {request}): {reason}: {message}",
               file=self.log, flush=True)
