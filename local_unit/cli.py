@@ -17,6 +17,7 @@ import sys
 import threading
 
 from contract.errors import ContractError
+from contract.frames import check_node
 
 from . import footprint, zenoh_link
 from .node import BusConfigError, open_bus, open_logger, run, stop_on_signals
@@ -37,7 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="local-unit",
                                 description="The local unit (level 2): the integer PID loop on CAN.")
     p.add_argument("--gainset", metavar="FILE", help="gain-set JSON file (schema modal-pid/gainset/1)")
-    p.add_argument("--node", type=int, default=None, help="node id 1..127 (default: the gain set's)")
+    p.add_argument("--node", type=int, default=None, help="node id 1..127 (default: the gain set's; a set for another node is refused)")
     p.add_argument("--setpoint", type=float, default=0.0, metavar="Y0",
                    help="set-point in engineering units, converted once at start (default 0)")
     p.add_argument("--fault-limit", type=int, default=3, metavar="N",
@@ -85,6 +86,8 @@ def main(argv=None) -> int:
         return error(f"--adc-timeout: expected seconds > 0, found {args.adc_timeout}")
     stop, node = threading.Event(), None
     try:
+        if args.node is not None:
+            check_node(args.node)
         unit = Unit(load_gainset(args), args.node, fault_limit=args.fault_limit, setpoint=args.setpoint)
         with contextlib.ExitStack() as stack:
             stack.enter_context(stop_on_signals(stop))     # first: a SIGTERM from here on ends cleanly

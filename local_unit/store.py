@@ -112,7 +112,7 @@ def startup_gainset(configured=None, store=None, node: int | None = None, key: b
             raise err
         return stored
     try:
-        conf = gainset.load(configured)
+        conf = gainset.load(configured, node=node)
     except GainSetError as exc:
         if stored is None:
             raise

@@ -56,20 +56,10 @@ def test_local_unit_runs_the_loop_and_prints_a_json_summary(gs_file, capsys, tmp
     assert " 281 " in text and " 301 " in text            # ADC received and DAC sent, in the ASC log
 
 
-def test_node_flag_runs_the_gain_set_as_another_node(gs_file, capsys):
-    channel = f"cli-{uuid.uuid4().hex}"
-    result = {}
-    t = threading.Thread(target=lambda: result.setdefault("rc", cli.main(
-        ["--gainset", gs_file, "--node", "7", "-i", "virtual", "-c", channel, "--max-samples", "1",
-         "--adc-timeout", "0.05"])))
-    with can.Bus(interface="virtual", channel=channel) as bus:
-        t.start()
-        while not (m := bus.recv(5.0)) or m.arbitration_id != 0x707:
-            assert t.is_alive()
-        bus.send(can.Message(arbitration_id=0x080, data=b"\x00\x00", is_extended_id=False))
-        t.join(10)
-    assert result["rc"] == 0
-    assert json.loads(capsys.readouterr().out.splitlines()[-1])["local_unit"]["faults"]["timeout"] == 1
+def test_node_flag_refuses_a_gain_set_made_for_another_node(gs_file, capsys):
+    assert cli.main(["--gainset", gs_file, "--node", "7", "-i", "virtual", "--no-zenoh"]) == 2
+    err = _one_error_line(capsys)
+    assert "gain set: for node 1, this unit is node 7" in err
 
 
 def test_footprint_flag_prints_the_table(capsys):
