@@ -20,7 +20,7 @@ from contract.errors import ContractError
 from contract.frames import check_node
 
 from . import footprint, zenoh_link
-from .node import BusConfigError, open_bus, open_logger, run, stop_on_signals
+from .node import BusConfigError, log_listeners, open_bus, run, stop_on_signals
 from .unit import Unit
 
 
@@ -92,11 +92,7 @@ def main(argv=None) -> int:
         with contextlib.ExitStack() as stack:
             stack.enter_context(stop_on_signals(stop))     # first: a SIGTERM from here on ends cleanly
             bus = stack.enter_context(open_bus(args.interface, args.channel))
-            listeners = []
-            if args.log:
-                logger = open_logger(args.log)
-                stack.callback(logger.stop)
-                listeners.append(logger)
+            listeners = log_listeners(stack, args.log)
             start_link(args, unit, stack)
             node = run(bus, unit, stop=stop, adc_timeout_s=args.adc_timeout, heartbeat_s=args.heartbeat,
                        max_samples=args.max_samples, listeners=listeners)

@@ -102,6 +102,15 @@ def stop_on_signals(stop: threading.Event):
             signal.signal(s, h)
 
 
+def log_listeners(stack, path) -> list:
+    """[a ``can.Logger`` for ``path``] stopped when ``stack`` closes, or [] without a path."""
+    if not path:
+        return []
+    logger = open_logger(path)
+    stack.callback(logger.stop)
+    return [logger]
+
+
 def open_logger(path):
     """``can.Logger(path)``: .asc, .blf, .log, .csv, ... chosen by suffix (a listener with ``stop()``)."""
     return can.Logger(str(path))

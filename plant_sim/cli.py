@@ -17,7 +17,7 @@ import threading
 from contract.errors import ContractError
 from contract.gainset import load
 from contract.scaling import Converter
-from local_unit.node import BusConfigError, open_bus, open_logger, stop_on_signals
+from local_unit.node import BusConfigError, log_listeners, open_bus, stop_on_signals
 
 from .node import PlantNode
 from .plant import LinearPlant, PlantIO
@@ -121,11 +121,7 @@ def main(argv=None) -> int:
         with contextlib.ExitStack() as stack:
             stack.enter_context(stop_on_signals(stop))     # first: a SIGTERM from here on ends cleanly
             bus = stack.enter_context(open_bus(args.interface, args.channel))
-            listeners = []
-            if args.log:
-                logger = open_logger(args.log)
-                stack.callback(logger.stop)
-                listeners.append(logger)
+            listeners = log_listeners(stack, args.log)
             node = PlantNode(bus, plants, listeners=listeners)
             if args.no_sync:
                 mode = "follow"

@@ -38,6 +38,15 @@ def _loads(sample):
         return None
 
 
+def _undeclare(entity) -> None:
+    """Undeclare a Zenoh entity if there is one; a session already closing is not an error."""
+    if entity is not None:
+        try:
+            entity.undeclare()
+        except Exception:
+            pass
+
+
 class Pending:
     """One request sent and its ack to come (:meth:`wait`); close it when done."""
 
@@ -175,12 +184,8 @@ class AliveWatcher:
         self.events.append((self.clock(), node, up))
 
     def close(self) -> None:
-        if self._sub is not None:
-            try:
-                self._sub.undeclare()
-            except Exception:
-                pass
-            self._sub = None
+        _undeclare(self._sub)
+        self._sub = None
 
 
 class TelemetryCache:
@@ -229,9 +234,5 @@ class TelemetryCache:
             return list(self.history.get(node, ()))
 
     def close(self) -> None:
-        if self._sub is not None:
-            try:
-                self._sub.undeclare()
-            except Exception:
-                pass
-            self._sub = None
+        _undeclare(self._sub)
+        self._sub = None

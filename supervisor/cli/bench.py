@@ -26,7 +26,7 @@ import numpy as np
 from contract import frames as fr
 from contract import gainset as gsmod
 from contract.errors import FrameError
-from local_unit.node import BusConfigError, open_bus, open_logger
+from local_unit.node import BusConfigError, log_listeners, open_bus
 from local_unit.node import run as run_unit
 from local_unit.unit import Unit
 from plant_sim.node import PlantNode
@@ -92,12 +92,7 @@ class Recorder:
     @classmethod
     def open(cls, stack, bus_cfg, nodes, steps: int, log=None, progress=None) -> "Recorder":
         """A recorder on its own bus (and a ``can.Logger`` for ``log``), closed by ``stack``."""
-        listeners = []
-        if log:
-            logger = open_logger(log)
-            stack.callback(logger.stop)
-            listeners.append(logger)
-        return cls(stack.enter_context(open_bus(*bus_cfg)), nodes, steps, listeners, progress)
+        return cls(stack.enter_context(open_bus(*bus_cfg)), nodes, steps, log_listeners(stack, log), progress)
 
     def poll(self, timeout: float) -> None:
         msg = self.bus.recv(timeout)
