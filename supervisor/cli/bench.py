@@ -33,7 +33,7 @@ from plant_sim.node import PlantNode
 from plant_sim.plant import LinearPlant, PlantIO
 
 from ..intsim import simulate_integer
-from .common import USER_ERRORS, add_design_args, error
+from .common import USER_ERRORS, add_design_args, error, subcommand_main
 
 START_TIMEOUT_S = 120.0     # a child's start-up (python ~20x slower inside the test VM)
 STOP_TIMEOUT_S = 10.0
@@ -385,3 +385,7 @@ def run(args) -> int:
             print(f"{what} for sample {c['sample']}: " + (f"applied at sample {c['applied_at']}" if c["ok"]
                                                           else f"REJECTED ({c['reason']}: {c['message']})"))
     return 0 if report["exact"] else 1
+
+
+def main(argv=None) -> int:
+    return subcommand_main("bench", argv)

@@ -16,6 +16,12 @@ def error(message: str, code: int = 2) -> int:
     return code
 
 
+def subcommand_main(name: str, argv=None) -> int:
+    """``main(argv)`` of one subcommand module: the ``supervisor`` dispatcher with ``name`` first."""
+    from . import main
+    return main([name, *(sys.argv[1:] if argv is None else argv)])
+
+
 def add_model_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("plant model")
     g.add_argument("--model", default="paper",

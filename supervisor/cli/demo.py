@@ -17,7 +17,7 @@ import sys
 import numpy as np
 
 from .bench import NO_VCAN, add_zenoh_args, bench, choose_bus, write_trace
-from .common import USER_ERRORS, add_design_args, error
+from .common import USER_ERRORS, add_design_args, error, subcommand_main
 
 PHASES = ("step to {y1:g} at 0, design r=1 alpha=0", "push r=0.2 alpha=0.8 at {push}, set-point held",
           "step to {y2:g} at {step2}, design r=0.2 alpha=0.8")
@@ -163,6 +163,4 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="supervisor demo")
-    add_subparser(p.add_subparsers())
-    return run(p.parse_args(["demo", *(sys.argv[1:] if argv is None else argv)]))
+    return subcommand_main("demo", argv)

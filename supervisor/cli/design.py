@@ -8,7 +8,7 @@ import sys
 from contract import gainset
 from contract.zenoh_conf import read_key_file
 
-from .common import USER_ERRORS, add_design_args, error
+from .common import USER_ERRORS, add_design_args, error, subcommand_main
 
 
 def add_subparser(sub) -> argparse.ArgumentParser:
@@ -85,7 +85,4 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="supervisor design")
-    sub = p.add_subparsers()
-    add_subparser(sub)
-    return run(p.parse_args(["design", *(sys.argv[1:] if argv is None else argv)]))
+    return subcommand_main("design", argv)

@@ -2,9 +2,8 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
-from .common import USER_ERRORS, add_design_args, error
+from .common import USER_ERRORS, add_design_args, error, subcommand_main
 
 PAPER_DISKS = ((1.0, 0.0), (0.2, 0.8))
 
@@ -43,6 +42,4 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="supervisor plot")
-    add_subparser(p.add_subparsers())
-    return run(p.parse_args(["plot", *(sys.argv[1:] if argv is None else argv)]))
+    return subcommand_main("plot", argv)

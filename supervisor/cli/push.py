@@ -15,7 +15,7 @@ from contract.errors import GainSetError
 from contract.zenoh_conf import ZenohLinkError, open_session, read_key_file
 
 from .. import link
-from .common import error
+from .common import error, subcommand_main
 
 
 def add_zenoh_args(p: argparse.ArgumentParser) -> None:
@@ -146,10 +146,7 @@ def report(node: int, what: str, ack: dict, apply_at=None) -> int:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="supervisor")
-    add_subparser(p.add_subparsers())
-    args = p.parse_args(["push", *(sys.argv[1:] if argv is None else argv)])
-    return run(args)
+    return subcommand_main("push", argv)
 
 
 if __name__ == "__main__":

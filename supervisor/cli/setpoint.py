@@ -11,7 +11,7 @@ import sys
 from contract.zenoh_conf import ZenohLinkError
 
 from .. import link
-from .common import error
+from .common import error, subcommand_main
 from .push import add_zenoh_args, report, session_from_args
 
 
@@ -44,9 +44,7 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="supervisor")
-    add_subparser(p.add_subparsers())
-    return run(p.parse_args(["setpoint", *(sys.argv[1:] if argv is None else argv)]))
+    return subcommand_main("setpoint", argv)
 
 
 if __name__ == "__main__":

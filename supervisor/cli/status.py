@@ -15,7 +15,7 @@ import time
 from contract.zenoh_conf import ZenohLinkError
 
 from .. import link
-from .common import error
+from .common import error, subcommand_main
 from .push import add_zenoh_args, session_from_args
 
 MODES = {0: "normal", 1: "hold", 2: "safe"}
@@ -106,9 +106,7 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="supervisor")
-    add_subparser(p.add_subparsers())
-    return run(p.parse_args(["status", *(sys.argv[1:] if argv is None else argv)]))
+    return subcommand_main("status", argv)
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ import time
 from contract.zenoh_conf import ZenohLinkError
 
 from .. import link
-from .common import error
+from .common import error, subcommand_main
 from .push import add_zenoh_args, session_from_args
 from .status import MODES
 
@@ -125,9 +125,7 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="supervisor")
-    add_subparser(p.add_subparsers())
-    return run(p.parse_args(["watch", *(sys.argv[1:] if argv is None else argv)]))
+    return subcommand_main("watch", argv)
 
 
 if __name__ == "__main__":
