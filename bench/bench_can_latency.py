@@ -35,7 +35,7 @@ from bench.common import print_table, row  # noqa: E402
 from contract import frames as fr
 from contract import gainset
 from contract.scaling import Converter
-from local_unit.node import open_bus
+from fieldbus.can_bus import open_bus
 from local_unit.node import run as run_unit
 from local_unit.unit import Unit
 from plant_sim.node import PlantNode

@@ -33,7 +33,7 @@ from bench.common import machine, row
 from contract import frames as fr
 from contract import gainset
 from contract.scaling import Converter
-from contract.zenoh_conf import open_session
+from fieldbus.zenoh_session import open_session
 from local_unit.unit import Unit
 from local_unit.zenoh_link import ZenohLink
 from plant_sim.plant import LinearPlant, PlantIO

@@ -20,7 +20,9 @@ from contract.errors import ContractError
 from contract.frames import check_node
 
 from . import footprint, zenoh_link
-from .node import BusConfigError, log_listeners, open_bus, run, stop_on_signals
+from fieldbus.can_bus import BusConfigError, log_listeners, open_bus
+from fieldbus.signals import stop_on_signals
+from .node import run
 from .unit import Unit
 
 

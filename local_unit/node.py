@@ -6,114 +6,20 @@ and never sleeps. Bad frames never stop the node; every fault is counted in
 ``unit.faults`` (``bus_error`` for error frames, ``send_error`` for frames the bus
 would not take: those are dropped, not retried, so a stale output is never sent late).
 
-Bus opening goes through python-can's own configuration (:func:`open_bus`); the
-multicast UDP interface is refused because it leaves the loopback host.
+Opening the bus and logging it are the PC side's business (:mod:`fieldbus.can_bus`).
 """
 from __future__ import annotations
 
-import contextlib
-import signal
 import threading
 import time
 
 import can
 
 from contract import frames as fr
+from fieldbus.can_bus import tell
 
 POLL_S = 0.05             # longest single bus.recv wait, so ``stop`` is seen promptly
-REFUSED_INTERFACES = ("udp_multicast",)
 NODE_DAC_LO, NODE_DAC_HI = fr.DAC_BASE + fr.NODE_MIN, fr.DAC_BASE + fr.NODE_MAX
-
-
-class BusConfigError(ValueError):
-    """A bus configuration this project will not open (one-line message)."""
-
-
-def resolve_bus_config(interface=None, channel=None, **kw) -> dict:
-    """python-can's configuration (flags first, then ``CAN_*`` env vars and config file), checked."""
-    given = {k: v for k, v in dict(kw, interface=interface, channel=channel).items() if v is not None}
-    try:
-        config = can.util.load_config(config=given)
-    except can.CanInterfaceNotImplementedError as exc:
-        raise BusConfigError(f"bus: cannot open interface {given.get('interface')!r} ({exc})") from None
-    iface = config.get("interface")
-    if iface in REFUSED_INTERFACES:
-        raise BusConfigError(f"bus: interface '{iface}' is refused (it leaves loopback); "
-                             f"expected socketcan (vcan0) or virtual")
-    return config
-
-
-def open_bus(interface=None, channel=None, **kw) -> can.BusABC:
-    """Open a python-can bus; use it as a context manager (``with open_bus(...) as bus:``).
-
-    Parameters
-    ----------
-    interface, channel : str or None
-        As python-can's ``-i``/``-c``; None falls back to python-can's env vars / config file.
-    **kw
-        Further ``can.Bus`` arguments (e.g. ``receive_own_messages``).
-
-    Raises
-    ------
-    BusConfigError
-        For ``udp_multicast``, or when python-can has no interface configured.
-    """
-    config = resolve_bus_config(interface, channel, **kw)
-    try:
-        return can.Bus(**config)
-    except (can.CanInterfaceNotImplementedError, can.CanInitializationError, OSError, ValueError) as exc:
-        raise BusConfigError(f"bus: cannot open interface {config.get('interface')!r} channel "
-                             f"{config.get('channel')!r} ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"
-                             + _hint(config, exc)) from None
-
-
-VCAN_UP = "sudo modprobe vcan && sudo ip link add dev vcan0 type vcan && sudo ip link set up vcan0"
-
-
-def _hint(config, exc) -> str:
-    """What to do about a SocketCAN bus that will not open (appended to the one-line error)."""
-    if config.get("interface") != "socketcan":
-        return ""
-    errno_ = getattr(exc, "errno", None) or getattr(getattr(exc, "__cause__", None), "errno", None)
-    text = str(exc)
-    ch = config.get("channel")
-    if errno_ == 97 or "Address family not supported" in text:
-        return ("; this kernel has no SocketCAN: run inside scripts/vcan-vm.sh, "
-                "or leave out -i/-c to use python-can's in-process virtual bus")
-    if errno_ == 19 or "No such device" in text:
-        return f"; there is no CAN interface {ch!r}: bring one up with `{VCAN_UP}` (needs root)"
-    if errno_ == 100 or "Network is down" in text:
-        return f"; {ch!r} is down: `sudo ip link set up {ch}`"
-    return ""
-
-
-
-@contextlib.contextmanager
-def stop_on_signals(stop: threading.Event):
-    """Within the block, SIGTERM and SIGINT set ``stop`` (a clean shutdown); main thread only."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGTERM, signal.SIGINT)}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-
-
-def log_listeners(stack, path) -> list:
-    """[a ``can.Logger`` for ``path``] stopped when ``stack`` closes, or [] without a path."""
-    if not path:
-        return []
-    logger = open_logger(path)
-    stack.callback(logger.stop)
-    return [logger]
-
-
-def open_logger(path):
-    """``can.Logger(path)``: .asc, .blf, .log, .csv, ... chosen by suffix (a listener with ``stop()``)."""
-    return can.Logger(str(path))
 
 
 class Node:
@@ -161,16 +67,12 @@ class Node:
                 self.unit.faults["send_error"] += 1
                 continue
             self.sent += 1
-            self._tell(msg)
-
-    def _tell(self, msg) -> None:
-        for listener in self.listeners:
-            listener.on_message_received(msg)
+            tell(self.listeners, msg)
 
     # -- input -----------------------------------------------------------------------------
     def handle(self, msg) -> None:
         """One received message: error frames counted, remote frames skipped, data frames to the unit."""
-        self._tell(msg)
+        tell(self.listeners, msg)
         if msg.is_error_frame:
             self.unit.faults["bus_error"] += 1
             return

@@ -21,7 +21,8 @@ import time
 
 from contract import gainset, keys
 from contract.errors import GainSetError
-from contract.zenoh_conf import open_session, read_key_file
+from fieldbus.zenoh_session import open_session
+from fieldbus.keyfile import read_key_file
 
 from .store import Store, startup_gainset
 from .unit import Staged
@@ -74,7 +75,7 @@ class ZenohLink:
     ----------
     unit : local_unit.unit.Unit
     session : zenoh.Session
-        Opened by the caller (see :func:`contract.zenoh_conf.open_session`), not closed here.
+        Opened by the caller (see :func:`fieldbus.zenoh_session.open_session`), not closed here.
     key : bytes or None
         HMAC key: when set, only signed gain sets are accepted.
     store : Store or None

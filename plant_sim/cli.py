@@ -17,7 +17,8 @@ import threading
 from contract.errors import ContractError
 from contract.gainset import load
 from contract.scaling import Converter
-from local_unit.node import BusConfigError, log_listeners, open_bus, stop_on_signals
+from fieldbus.can_bus import BusConfigError, log_listeners, open_bus
+from fieldbus.signals import stop_on_signals
 
 from .node import PlantNode
 from .plant import LinearPlant, PlantIO

@@ -21,6 +21,7 @@ import can
 from contract import frames as fr
 from contract.e2e import E2EReceiver
 from contract.errors import FrameError
+from fieldbus.can_bus import tell
 
 POLL_S = 0.05
 STAT_KINDS = ("samples", "missing", "late", "bad_frame", "send_error", "bus_error")
@@ -63,8 +64,7 @@ class PlantNode:
         except (can.CanError, OSError, BufferError):
             self.stats["send_error"] += 1
             return
-        for listener in self.listeners:
-            listener.on_message_received(msg)
+        tell(self.listeners, msg)
 
     def _recv(self, timeout: float):
         try:
@@ -73,8 +73,7 @@ class PlantNode:
             self.stats["bus_error"] += 1
             return None
         if msg is not None:
-            for listener in self.listeners:
-                listener.on_message_received(msg)
+            tell(self.listeners, msg)
             if msg.is_error_frame:
                 self.stats["bus_error"] += 1
                 return None

@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 
 from contract import keys
-from contract.zenoh_conf import open_session
+from fieldbus.zenoh_session import open_session
 
 from .link import LinkError, Pending, query_state, send_gainset
 

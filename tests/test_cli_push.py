@@ -12,7 +12,7 @@ import time
 import pytest
 
 from contract import gainset
-from contract.zenoh_conf import open_session
+from fieldbus.zenoh_session import open_session
 from local_unit.unit import Unit
 from local_unit.zenoh_link import ZenohLink
 from supervisor import link as sl
@@ -226,7 +226,7 @@ def test_telemetry_age_is_measured_by_the_supervisor_clock():
 
 def test_the_loop_keeps_running_when_the_supervisor_process_is_killed(tmp_path):
     port = free_port()
-    script = ("import sys, time; from contract.zenoh_conf import open_session; from supervisor import link; "
+    script = ("import sys, time; from fieldbus.zenoh_session import open_session; from supervisor import link; "
               "from contract import gainset; doc = gainset.parse(open(sys.argv[2]).read()).doc; "
               "s = open_session(port=int(sys.argv[1])); print('open', flush=True); "
               "print(link.push(s, 1, doc, timeout_s=10)['ok'], flush=True); time.sleep(60)")

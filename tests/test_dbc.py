@@ -1,10 +1,10 @@
-"""pid_loop.dbc agrees with contract.dbc and, bit for bit, with the codec (cantools)."""
+"""pid_loop.dbc agrees with fieldbus.dbc and, bit for bit, with the codec (cantools)."""
 import random
 
 import cantools
 import pytest
 
-from contract import dbc
+from fieldbus import dbc
 from contract import frames as fr
 
 

@@ -83,7 +83,7 @@ def fresh_venv(tmp_path_factory):
 def test_the_package_comes_from_the_venv_with_its_data():
     out = run_in_fresh_venv(["python", "-c", (
         "import json, cantools, contract, local_unit, plant_sim, supervisor\n"
-        "from contract.dbc import DBC_PATH\n"
+        "from fieldbus.dbc import DBC_PATH\n"
         "db = cantools.database.load_file(str(DBC_PATH))\n"
         "print(json.dumps({'files': [m.__file__ for m in (contract, local_unit, plant_sim, supervisor)],"
         " 'dbc': str(DBC_PATH), 'messages': len(db.messages),"

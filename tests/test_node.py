@@ -6,7 +6,8 @@ import can
 import pytest
 
 from contract import frames as fr
-from local_unit.node import BusConfigError, Node, open_bus, open_logger, resolve_bus_config, run
+from fieldbus.can_bus import BusConfigError, open_bus, open_logger, resolve_bus_config
+from local_unit.node import Node, run
 from local_unit.unit import Unit
 from loophelpers import paper_gainset
 
@@ -200,6 +201,6 @@ def test_open_bus_names_a_bad_interface_in_one_line():
     (OSError(100, "Network is down"), "sudo ip link set up vcan0"),
 ])
 def test_a_socketcan_bus_that_will_not_open_says_what_to_do(exc, hint):
-    from local_unit.node import _hint
+    from fieldbus.can_bus import _hint
     assert hint in _hint({"interface": "socketcan", "channel": "vcan0"}, exc)
     assert _hint({"interface": "virtual", "channel": "x"}, exc) == ""

@@ -6,7 +6,7 @@ import pytest
 
 from contract import gainset
 from contract.errors import GainSetError
-from contract.zenoh_conf import open_session
+from fieldbus.zenoh_session import open_session
 from local_unit import store as store_mod
 from local_unit.store import Store, startup_gainset, write_atomic
 from local_unit.unit import Unit

@@ -18,7 +18,7 @@ import pytest
 
 import loophelpers
 from contract import frames as fr
-from contract.dbc import DBC_PATH
+from fieldbus.dbc import DBC_PATH
 from supervisor.cli import bench
 
 # inside the VM (VCAN_VM=1) a missing vcan0 must fail, never skip

@@ -13,7 +13,9 @@ import pytest
 
 from contract import gainset, keys
 from contract.scaling import Converter
-from contract.zenoh_conf import ZenohLinkError, default_config, open_session, read_key_file
+from fieldbus.keyfile import KeyFileError
+from fieldbus.zenoh_session import ZenohLinkError, default_config, open_session
+from fieldbus.keyfile import read_key_file
 from local_unit.unit import Unit
 from local_unit.zenoh_link import ZenohLink, decode_envelope
 from supervisor import link as sl
@@ -276,7 +278,7 @@ def test_key_file_is_hex_or_raw_bytes_and_at_least_16_bytes(tmp_path):
     for p in (hexfile, raw, short):
         p.chmod(0o600)
     assert read_key_file(hexfile) == KEY and read_key_file(raw) == b"\xff" * 20
-    with pytest.raises(ZenohLinkError, match="at least 16 bytes, found 2"):
+    with pytest.raises(KeyFileError, match="at least 16 bytes, found 2"):
         read_key_file(short)
 
 

@@ -110,7 +110,8 @@ def wait_until(pred, timeout_s: float = 5.0, what: str = "condition"):
 
 
 def main(argv=None) -> int:
-    from contract.zenoh_conf import open_session, read_key_file
+    from fieldbus.zenoh_session import open_session
+    from fieldbus.keyfile import read_key_file
     from local_unit.store import Store, startup_gainset
     from local_unit.unit import Unit
     from local_unit.zenoh_link import ZenohLink

@@ -26,7 +26,7 @@ import numpy as np
 from contract import frames as fr
 from contract import gainset as gsmod
 from contract.errors import FrameError
-from local_unit.node import BusConfigError, log_listeners, open_bus
+from fieldbus.can_bus import BusConfigError, log_listeners, open_bus
 from local_unit.node import run as run_unit
 from local_unit.unit import Unit
 from plant_sim.node import PlantNode
@@ -138,7 +138,7 @@ def run_inprocess(gainsets: dict, plants: dict, bus_cfg, steps, setpoint, period
         rec = Recorder.open(stack, bus_cfg, list(gainsets), steps, log, progress)
         units = {n: Unit(gs, n, setpoint=setpoint) for n, gs in gainsets.items()}
         if zenoh is not None:
-            from contract.zenoh_conf import open_session
+            from fieldbus.zenoh_session import open_session
             from local_unit.zenoh_link import ZenohLink
             for u in units.values():
                 stack.enter_context(ZenohLink(u, stack.enter_context(open_session(*zenoh))))

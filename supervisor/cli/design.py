@@ -6,7 +6,7 @@ import json
 import sys
 
 from contract import gainset
-from contract.zenoh_conf import read_key_file
+from fieldbus.keyfile import read_key_file
 
 from .common import USER_ERRORS, add_design_args, error, subcommand_main
 
@@ -26,7 +26,7 @@ def add_subparser(sub) -> argparse.ArgumentParser:
 
 
 def read_key(path: str | None) -> bytes | None:
-    """The signing key in ``path`` (hex or raw bytes, see ``contract.zenoh_conf.read_key_file``), or None."""
+    """The signing key in ``path`` (hex or raw bytes, see ``fieldbus.keyfile.read_key_file``), or None."""
     return None if path is None else read_key_file(path)
 
 

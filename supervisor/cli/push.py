@@ -12,7 +12,8 @@ import sys
 
 from contract import gainset
 from contract.errors import GainSetError
-from contract.zenoh_conf import ZenohLinkError, open_session, read_key_file
+from fieldbus.zenoh_session import ZenohLinkError, open_session
+from fieldbus.keyfile import read_key_file
 
 from .. import link
 from .common import error, subcommand_main

@@ -8,7 +8,7 @@ import argparse
 import math
 import sys
 
-from contract.zenoh_conf import ZenohLinkError
+from fieldbus.zenoh_session import ZenohLinkError
 
 from .. import link
 from .common import error, subcommand_main

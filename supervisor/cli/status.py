@@ -12,7 +12,7 @@ import json
 import sys
 import time
 
-from contract.zenoh_conf import ZenohLinkError
+from fieldbus.zenoh_session import ZenohLinkError
 
 from .. import link
 from .common import error, subcommand_main

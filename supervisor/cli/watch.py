@@ -11,7 +11,7 @@ import argparse
 import sys
 import time
 
-from contract.zenoh_conf import ZenohLinkError
+from fieldbus.zenoh_session import ZenohLinkError
 
 from .. import link
 from .common import error, subcommand_main

@@ -1,6 +1,6 @@
 """Build ``pid_loop.dbc`` (every frame of :mod:`contract.frames`, nodes 1..127) with cantools.
 
-Run ``python -m contract.dbc`` to regenerate the file; ``tests/test_dbc.py`` checks that
+Run ``python -m fieldbus.dbc`` to regenerate the file; ``tests/test_dbc.py`` checks that
 the committed file is what this builds and that cantools and the codec agree bit for bit.
 PC side only: the chip never imports this module.
 """
@@ -11,9 +11,9 @@ from pathlib import Path
 
 from cantools.database import Database, Message, Signal
 
-from . import frames as f
+from contract import frames as f
 
-DBC_PATH = Path(__file__).with_name("pid_loop.dbc")
+DBC_PATH = Path(__file__).resolve().parent.parent / "contract" / "pid_loop.dbc"
 
 
 def _sig(name, start, length, comment="", signed=False):

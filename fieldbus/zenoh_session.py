@@ -20,8 +20,8 @@ the survivors re-dial it. See ``tests/test_cli_push.py`` and the report for the
 process experiment behind this.
 
 A user's own ``--zenoh-config FILE`` (Zenoh's JSON5) is used as it is: only a warning
-is printed when it leaves multicast scouting on. Standard library only; ``zenoh`` is
-imported inside the functions so ``contract`` stays importable without it.
+is printed when it leaves multicast scouting on. ``zenoh`` is imported inside the
+functions, so a process that never opens a session does not pay for it.
 """
 from __future__ import annotations
 
@@ -37,7 +37,6 @@ DEFAULT_PORT = 7447
 PORT_ENV = "MODAL_PID_ZENOH_PORT"   # overrides DEFAULT_PORT for every process that inherits it
 LEASE_MS = 3000             # a frozen peer is dropped after this (a killed one at once: its socket closes)
 OPEN_TIMEOUT_MS = 1000      # give up a handshake with something on the port that does not speak Zenoh
-KEY_MIN_BYTES = 16
 
 
 class ZenohLinkError(OSError):
@@ -184,29 +183,3 @@ def open_session(config_path=None, port=None, listen: bool = True, strict: bool 
                 raise ZenohLinkError(msg)
             print(f"warning: {msg}", file=sys.stderr)
     return session
-
-
-def read_key_file(path) -> bytes:
-    """The HMAC key in ``path``: hex digits (whitespace ignored, e.g. ``openssl rand -hex 32``) are
-    decoded, any other content is the key's raw bytes. Keys are never taken from a command line.
-
-    Raises
-    ------
-    ZenohLinkError
-        Unreadable file, or a key shorter than 16 bytes.
-    """
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read()
-        mode = os.stat(path).st_mode
-    except OSError as exc:
-        raise ZenohLinkError(f"key file {path}: cannot be read ({exc.strerror})") from None
-    text = b"".join(raw.split())
-    key = raw
-    if text and len(text) % 2 == 0 and re.fullmatch(rb"[0-9a-fA-F]+", text):
-        key = bytes.fromhex(text.decode("ascii"))
-    if len(key) < KEY_MIN_BYTES:
-        raise ZenohLinkError(f"key file {path}: expected a key of at least {KEY_MIN_BYTES} bytes, found {len(key)}")
-    if mode & 0o077:
-        print(f"warning: key file {path} is readable by others (chmod 600 it)", file=sys.stderr)
-    return key
