@@ -86,7 +86,12 @@ def default_config(port: int = DEFAULT_PORT, listen: bool = True) -> dict:
 
 def default_config_json5(port: int = DEFAULT_PORT, listen: bool = True) -> str:
     """:func:`default_config` as JSON5 text (plain JSON is valid JSON5), e.g. to start a user file from."""
-    return json.dumps(default_config(port, listen), indent=2) + "\n"
+    return config_json5(default_config(port, listen))
+
+
+def config_json5(config: dict) -> str:
+    """A config dict of this module as JSON5 text (plain JSON is valid JSON5)."""
+    return json.dumps(config, indent=2) + "\n"
 
 
 def short(exc) -> str:
@@ -183,3 +188,46 @@ def open_session(config_path=None, port=None, listen: bool = True, strict: bool 
                 raise ZenohLinkError(msg)
             print(f"warning: {msg}", file=sys.stderr)
     return session
+
+
+def router_config(listen: list[str]) -> dict:
+    """A Zenoh **router** (one per site or cell): listens on ``listen``, never scouts by multicast.
+
+    Units and supervisors reach each other through it as clients (:func:`client_config`), so
+    a unit needs no route to the supervisor's host, only to the router.
+    """
+    if not listen:
+        raise ZenohLinkError("zenoh router: expected at least one listen endpoint (e.g. tcp/127.0.0.1:7447), found none")
+    for ep in listen:
+        if not re.fullmatch(r"tcp/[0-9A-Za-z.:\[\]-]+:\d{1,5}", ep):
+            raise ZenohLinkError(f"zenoh endpoint: expected tcp/HOST:PORT, found {ep!r}")
+    return {
+        "mode": "router",
+        "listen": {"endpoints": list(listen)},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        "transport": {"link": {"tx": {"lease": LEASE_MS}}},
+    }
+
+
+def client_config(connect: list[str]) -> dict:
+    """A unit's or supervisor's config for a site with a router: a client of the routers in ``connect``.
+
+    The client re-dials a lost router every <= 1 s and resumes its declarations when it comes back.
+    """
+    router_config(connect)           # same endpoint checks
+    return {
+        "mode": "client",
+        "connect": {"endpoints": list(connect), "timeout_ms": -1, "exit_on_failure": False,
+                    "retry": {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}},
+        "scouting": {"multicast": {"enabled": False}},
+        "transport": {"link": {"tx": {"lease": LEASE_MS}}},
+    }
+
+
+def open_config(config: dict):
+    """Open a session from a config dict of this module (router or client)."""
+    import zenoh
+    try:
+        return zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
+    except zenoh.ZError as exc:
+        raise ZenohLinkError(f"zenoh: cannot open a {config.get('mode')} session ({short(exc)})") from None

@@ -5,7 +5,7 @@ import argparse
 import importlib
 import sys
 
-SUBCOMMANDS = ("design", "plot", "bench", "demo", "push", "setpoint", "status", "watch")
+SUBCOMMANDS = ("design", "plot", "bench", "demo", "push", "setpoint", "status", "watch", "router")
 
 
 def build_parser() -> argparse.ArgumentParser:
