@@ -172,10 +172,12 @@ def open_session(config_path=None, port=None, listen: bool = True, strict: bool 
     try:
         session = zenoh.open(conf)
     except zenoh.ZError as exc:
-        where = config_path if config_path is not None else f"tcp/127.0.0.1:{port}"
-        raise ZenohLinkError(f"zenoh: cannot open a session on {where} ({short(exc)}); free the port or choose "
-                             "another with --zenoh-port N (the same on every process), or pass --zenoh-config FILE"
-                             ) from None
+        if config_path is not None:
+            raise ZenohLinkError(f"zenoh: cannot open a session with {config_path} ({short(exc)}); check that "
+                                 "what it connects to is up (a client needs its router: supervisor router)") from None
+        raise ZenohLinkError(f"zenoh: cannot open a session on tcp/127.0.0.1:{port} ({short(exc)}); free the port or "
+                             "choose another with --zenoh-port N (the same on every process), or pass --zenoh-config "
+                             "FILE") from None
     if busy:
         deadline = time.monotonic() + 0.5
         while not _linked_via(session, port) and time.monotonic() < deadline:
@@ -217,7 +219,7 @@ def client_config(connect: list[str]) -> dict:
     router_config(connect)           # same endpoint checks
     return {
         "mode": "client",
-        "connect": {"endpoints": list(connect), "timeout_ms": -1, "exit_on_failure": False,
+        "connect": {"endpoints": list(connect), "timeout_ms": 0, "exit_on_failure": False,
                     "retry": {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}},
         "scouting": {"multicast": {"enabled": False}},
         "transport": {"link": {"tx": {"lease": LEASE_MS}}},

@@ -12,7 +12,7 @@ from zenoh_helpers import free_port
 
 
 def start_router(port):
-    proc = subprocess.Popen([sys.executable, "-m", "supervisor.cli.router", "--listen", f"tcp/127.0.0.1:{port}"],
+    proc = subprocess.Popen([sys.executable, "-m", "supervisor", "router", "--listen", f"tcp/127.0.0.1:{port}"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     line = proc.stdout.readline()
     assert line.startswith("router: listening on tcp/127.0.0.1:"), (line, proc.stderr.read() if proc.poll() else "")
