@@ -6,7 +6,8 @@ which ``supervisor bench`` reads. Errors: ``error: ...`` (one line) on stderr, e
 
 A link to the supervisor (Zenoh) plugs in through :func:`add_link_args` and
 :func:`start_link`: the link is started before the loop runs and closed after it,
-through the same :class:`contextlib.ExitStack` as the bus and the log.
+through the same :class:`contextlib.ExitStack` as the bus and the log. This module is
+the only one that reads the parsed flags; the rest of the unit takes plain values.
 """
 from __future__ import annotations
 
@@ -18,22 +19,36 @@ import threading
 
 from contract.errors import ContractError
 from contract.frames import check_node
-
-from . import footprint, zenoh_link
 from fieldbus.can_bus import BusConfigError, log_listeners, open_bus
+from fieldbus.cliargs import add_bus_args, add_zenoh_args, error
+from fieldbus.keyfile import read_key_file
 from fieldbus.signals import stop_on_signals
+
+from . import footprint
 from .node import run
+from .store import startup_gainset
 from .unit import Unit
+from .zenoh_link import open_link
 
 
 def add_link_args(parser: argparse.ArgumentParser) -> None:
     """Hook: flags of the supervisor link (Zenoh)."""
-    zenoh_link.add_arguments(parser)
+    g = parser.add_argument_group("supervisor link (Zenoh, loopback only)")
+    add_zenoh_args(g, no_zenoh=True)
+    g.add_argument("--key-file", metavar="FILE", default=None,
+                   help="HMAC key (hex digits or raw bytes, >= 16 bytes): accept only gain sets signed with it")
+    g.add_argument("--store", metavar="FILE", default=None,
+                   help="persist the last applied gain set here and restart from it")
+    g.add_argument("--telemetry-period", metavar="S", type=float, default=0.1,
+                   help="shortest interval between telemetry messages, s (default 0.1)")
 
 
-def start_link(args, unit: Unit, stack: contextlib.ExitStack):
+def start_link(args, unit: Unit, stack: contextlib.ExitStack, key: bytes | None = None):
     """Hook: start the supervisor link for ``unit`` and register its close on ``stack``; None: no link."""
-    return stack.enter_context(zenoh_link.link_from_args(args, unit))
+    if args.no_zenoh:
+        return None
+    return stack.enter_context(open_link(unit, config_path=args.zenoh_config, port=args.zenoh_port, key=key,
+                                         store_path=args.store, telemetry_period_s=args.telemetry_period))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -48,8 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--adc-timeout", type=float, default=0.5, metavar="S",
                    help="seconds after SYNC to wait for a valid ADC frame (default 0.5)")
     p.add_argument("--heartbeat", type=float, default=1.0, metavar="S", help="heartbeat period, s (default 1)")
-    p.add_argument("-i", "--interface", default=None, help="python-can interface (default: python-can's config)")
-    p.add_argument("-c", "--channel", default=None, help="python-can channel (default: python-can's config)")
+    add_bus_args(p)
     p.add_argument("--log", metavar="FILE", default=None,
                    help="log received and sent frames with can.Logger (.asc, .blf, .log, .csv)")
     p.add_argument("--max-samples", type=int, default=None, metavar="N", help="exit after N samples")
@@ -58,17 +72,11 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def error(message, code: int = 2) -> int:
-    text = str(message).splitlines()[0] if str(message) else "failed"
-    print(f"error: {text}", file=sys.stderr)
-    return code
-
-
-def load_gainset(args):
+def load_gainset(args, key: bytes | None = None):
     """The gain set to start from: the newer of ``--gainset`` and ``--store`` (see local_unit.store)."""
     if not args.gainset and not args.store:
         raise ContractError("local-unit: expected --gainset FILE, found none")
-    return zenoh_link.gainset_from_args(args)
+    return startup_gainset(args.gainset, args.store, node=args.node, key=key)
 
 
 def summary(unit: Unit, node) -> dict:
@@ -90,12 +98,13 @@ def main(argv=None) -> int:
     try:
         if args.node is not None:
             check_node(args.node)
-        unit = Unit(load_gainset(args), args.node, fault_limit=args.fault_limit, setpoint=args.setpoint)
+        key = read_key_file(args.key_file) if args.key_file else None
+        unit = Unit(load_gainset(args, key), args.node, fault_limit=args.fault_limit, setpoint=args.setpoint)
         with contextlib.ExitStack() as stack:
             stack.enter_context(stop_on_signals(stop))     # first: a SIGTERM from here on ends cleanly
             bus = stack.enter_context(open_bus(args.interface, args.channel))
             listeners = log_listeners(stack, args.log)
-            start_link(args, unit, stack)
+            start_link(args, unit, stack, key)
             node = run(bus, unit, stop=stop, adc_timeout_s=args.adc_timeout, heartbeat_s=args.heartbeat,
                        max_samples=args.max_samples, listeners=listeners)
     except (ContractError, BusConfigError, OSError, ValueError) as exc:

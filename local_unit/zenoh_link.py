@@ -9,7 +9,6 @@ after the store was written), publishes telemetry from ``unit.records`` at most 
 """
 from __future__ import annotations
 
-import argparse
 import collections
 import contextlib
 import json
@@ -289,42 +288,15 @@ class ZenohLink:
         self.close()
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The ``local-unit`` flags of the supervisor link."""
-    g = parser.add_argument_group("supervisor link (Zenoh, loopback only)")
-    g.add_argument("--no-zenoh", action="store_true", help="run without the supervisor link")
-    g.add_argument("--zenoh-config", metavar="FILE", default=None,
-                   help="Zenoh's own JSON5 config (default: peer on tcp/127.0.0.1:PORT, multicast off)")
-    g.add_argument("--zenoh-port", metavar="N", type=int, default=None,
-                   help="well-known loopback port of the default config (default 7447; the same on every process)")
-    g.add_argument("--key-file", metavar="FILE", default=None,
-                   help="HMAC key (hex digits or raw bytes, >= 16 bytes): accept only gain sets signed with it")
-    g.add_argument("--store", metavar="FILE", default=None,
-                   help="persist the last applied gain set here and restart from it")
-    g.add_argument("--telemetry-period", metavar="S", type=float, default=0.1,
-                   help="shortest interval between telemetry messages, s (default 0.1)")
-
-
-def key_from_args(args) -> bytes | None:
-    path = getattr(args, "key_file", None)
-    return read_key_file(path) if path else None
-
-
-def gainset_from_args(args):
-    """The start gain set: the newer of ``--gainset`` and ``--store`` (see :mod:`local_unit.store`)."""
-    return startup_gainset(getattr(args, "gainset", None), getattr(args, "store", None),
-                           node=getattr(args, "node", None), key=key_from_args(args))
-
-
 @contextlib.contextmanager
-def link_from_args(args, unit):
-    """Open the session and the link for ``unit`` as the flags say; yields None with ``--no-zenoh``."""
-    if getattr(args, "no_zenoh", False):
-        yield None
-        return
-    key = key_from_args(args)
-    store = Store(args.store) if getattr(args, "store", None) else None
-    with open_session(getattr(args, "zenoh_config", None), getattr(args, "zenoh_port", None)) as session:
-        with ZenohLink(unit, session, key=key, store=store,
-                       telemetry_period_s=getattr(args, "telemetry_period", 0.1)) as link:
+def open_link(unit, *, config_path=None, port=None, key: bytes | None = None, store_path=None,
+              telemetry_period_s: float = 0.1):
+    """Open a Zenoh session and a :class:`ZenohLink` for ``unit``; close both on exit (yields the link).
+
+    ``config_path``, ``port``: as :func:`fieldbus.zenoh_session.open_session`; ``key``: accept only
+    gain sets signed with it; ``store_path``: persist each applied set there (:class:`~local_unit.store.Store`).
+    """
+    store = Store(store_path) if store_path else None
+    with open_session(config_path, port) as session:
+        with ZenohLink(unit, session, key=key, store=store, telemetry_period_s=telemetry_period_s) as link:
             yield link

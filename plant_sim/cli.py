@@ -18,6 +18,7 @@ from contract.errors import ContractError
 from contract.gainset import load
 from contract.scaling import Converter
 from fieldbus.can_bus import BusConfigError, log_listeners, open_bus
+from fieldbus.cliargs import add_bus_args, error
 from fieldbus.signals import stop_on_signals
 
 from .node import PlantNode
@@ -42,16 +43,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dac-timeout", type=float, default=1.0, metavar="S",
                    help="lockstep: seconds to wait for every DAC of a sample (default 1)")
     p.add_argument("--no-sync", action="store_true", help="another node produces SYNC: follow it")
-    p.add_argument("-i", "--interface", default=None, help="python-can interface (default: python-can's config)")
-    p.add_argument("-c", "--channel", default=None, help="python-can channel (default: python-can's config)")
+    add_bus_args(p)
     p.add_argument("--log", metavar="FILE", default=None, help="log frames with can.Logger (.asc, .blf, .log, .csv)")
     return p
-
-
-def error(message, code: int = 2) -> int:
-    text = str(message).splitlines()[0] if str(message) else "failed"
-    print(f"error: {text}", file=sys.stderr)
-    return code
 
 
 def plant_from_doc(doc: dict, which: str = "true", source: str = "gain set") -> LinearPlant:
