@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 import subprocess
 from pathlib import Path
 
 import pytest
+
+from ports import free_port
 
 pytestmark = pytest.mark.slow
 
@@ -34,13 +35,6 @@ def _clean_env() -> dict:
     if venv_bin is not None:
         env["PATH"] = str(venv_bin / "bin") + os.pathsep + env.get("PATH", "")
     return env
-
-
-def free_port() -> int:
-    """A free loopback TCP port (for ``--zenoh-port``: never the default 7447)."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def fresh_dir() -> Path:

@@ -1,4 +1,4 @@
-"""Test support for the Zenoh link: free loopback ports, paper gain sets, a fake CAN driver.
+"""Test support for the Zenoh link: paper gain sets, a fake CAN driver (and ``free_port``, from ``ports``).
 
 Also runnable as a unit process for the multi-process tests::
 
@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import os
 import signal
-import socket
 import sys
 import threading
 import time
@@ -21,18 +20,12 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from loophelpers import ADC, DAC, A, B, C, F, K_R1, model_dict, paper_K  # noqa: E402
+from ports import free_port  # noqa: E402,F401  (re-exported: the tests import it from here)
 
 from contract import frames as fr  # noqa: E402
 from contract import gainset  # noqa: E402
 
 NODE = 1
-
-
-def free_port() -> int:
-    """A loopback TCP port nobody listens on right now (each test takes its own)."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def make_doc(version: int, node: int = NODE, design: str = "r1", key: bytes | None = None) -> dict:
