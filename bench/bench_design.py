@@ -6,7 +6,6 @@ Run: ``python -m bench.bench_design``. Prints the ratio; no absolute times are a
 """
 from __future__ import annotations
 
-import argparse
 import sys
 
 import numpy as np
@@ -14,23 +13,21 @@ import scipy.linalg
 
 from bench.common import interleaved_median_times, print_table, row
 from supervisor.augment import augment
-from supervisor.cli.common import add_design_args
 from supervisor.models import paper_model
 from supervisor.pipeline import build
 from supervisor.riccati import disk_transform
+from supervisor.spec import DesignSpec
 
 
 def rows(repeat: int = 30) -> list[dict]:
-    p = argparse.ArgumentParser()
-    add_design_args(p)
     out = []
     for r, alpha in ((1.0, 0.0), (0.2, 0.8)):
-        args = p.parse_args(["--r", str(r), "--alpha", str(alpha), "--version", "1"])
+        spec = DesignSpec(r=r, alpha=alpha, version=1)
         m = paper_model()
         At, Bt = disk_transform(*augment(m.A, m.B, m.C), r, alpha)
         Q, R = np.diag([1.0, 0, 0, 0]), np.array([[1.0]])
         bare, full = interleaved_median_times([lambda: scipy.linalg.solve_discrete_are(At, Bt, Q, R),
-                                                lambda: build(args)], repeat=repeat)
+                                                lambda: build(spec)], repeat=repeat)
         out.append(row(f"full design r={r:g} alpha={alpha:g}", full, bare, "bare solve_discrete_are"))
     return out
 

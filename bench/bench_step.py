@@ -4,7 +4,6 @@ Run: ``python -m bench.bench_step``.
 """
 from __future__ import annotations
 
-import argparse
 import statistics
 import sys
 import time
@@ -12,17 +11,15 @@ import time
 from bench.common import print_table, row
 from contract.scaling import setpoint_q
 from local_unit import loop
-from supervisor.cli.common import add_design_args
 from supervisor.pipeline import build
 from supervisor.simulate import FloatController
+from supervisor.spec import DesignSpec
 
 
 def rows(samples: int = 20000, blocks: int = 20) -> list[dict]:
     """Per-sample time of both steps over ``samples`` inputs, timed in ``blocks`` alternating blocks
     (integer block, float block, ...) so a change of machine load hits both alike; medians of the blocks."""
-    p = argparse.ArgumentParser()
-    add_design_args(p)
-    res = build(p.parse_args(["--version", "1"]))
+    res = build(DesignSpec(version=1))
     gs, adc = res.gainset, res.adc
     counts = [adc.to_counts(0.5 + 0.4 * ((l * 37) % 11 - 5) / 5) for l in range(samples)]
     ys = [adc.to_value(c) for c in counts]

@@ -1,9 +1,9 @@
 """Gain sets and set-points staged over Zenoh ahead of the sample that first uses them.
 
-The bench and the demo send every change with its ``apply_at`` sample before the plant
-starts, and wait until the unit holds them all (its state queryable counts them as
-``pending``); the unit then applies each at exactly that sample boundary, in lockstep
-and in real time alike, and acks it then.
+The rig (:mod:`supervisor.rig`: ``supervisor bench`` and ``supervisor demo``) sends every
+change with its ``apply_at`` sample before the plant starts, and waits until the unit
+holds them all (its state queryable counts them as ``pending``); the unit then applies
+each at exactly that sample boundary, in lockstep and in real time alike, and acks it then.
 """
 from __future__ import annotations
 
@@ -81,7 +81,6 @@ class LiveSchedule:
     def close(self) -> None:
         for *_, p in self.pending:
             p.close()
-        self.pending_closed = True
         if self.session is not None:
             s, self.session = self.session, None
             s.__exit__(None, None, None)

@@ -1,4 +1,4 @@
-"""One design from flags to a verified, sealed integer gain set.
+"""One design from a :class:`~supervisor.spec.DesignSpec` to a verified, sealed integer gain set.
 
 model -> (2.2)/(2.6)/(2.10) design -> observer (3.4) -> float simulation ->
 quantisation -> verification of the quantised design (poles still in the disk,
@@ -8,36 +8,24 @@ A design that fails a check is refused with the reason (:class:`QuantisationErro
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from contract import gainset
-from contract.frames import check_node
 from contract.scaling import Converter
 
 from .design import Design, closed_loop_poles, design, poles_in_disk
 from .augment import augment
 from .errors import ModelError, QuantisationError
 from .intsim import simulate_integer
-from .models import Model, dc_gain, load_toml, paper_model, sopdt_model
+from .models import Model, dc_gain, paper_model, sopdt_model
 from .observer import observer_gain, observer_poles, paper_observer_gain
 from .quantise import dequantised_K, quantise
 from .simulate import metrics, simulate
+from .spec import DesignSpec
 
 FIDELITY_STEPS = 60
 FIDELITY_COUNTS = 1
-
-
-def model_from_args(args) -> Model:
-    """``--model paper | sopdt | PATH.toml`` (with the sopdt flags) -> Model."""
-    if args.model == "paper":
-        return paper_model()
-    if args.model == "sopdt":
-        return sopdt_model(args.gain, args.delay, args.T1, args.T2, args.dt)
-    if args.model.endswith(".toml") or Path(args.model).exists():
-        return load_toml(args.model)
-    raise ModelError(f"--model: expected 'paper', 'sopdt' or a PATH.toml, found {args.model!r}")
 
 
 def model_from_dict(d: dict, name: str = "model") -> Model:
@@ -72,6 +60,13 @@ def _step_for(adc: Converter) -> float:
 
 @dataclass
 class Result:
+    """Everything :func:`build` made from one :class:`~supervisor.spec.DesignSpec`.
+
+    ``model`` is the model designed for and ``plant`` the one simulated (the same model
+    here; a gain set records both, ``design.model`` and ``design.plant_model``).
+    """
+
+    spec: DesignSpec
     model: Model
     plant: Model
     design: Design
@@ -142,27 +137,29 @@ def verify(gs: gainset.GainSet, model: Model, plant: Model, K, f, r: float, alph
     return problems, qpoles, fl, it, du
 
 
-def build(args, key: bytes | None = None) -> Result:
-    """Design from parsed ``supervisor design`` flags; raise a SupervisorError if anything fails."""
-    from .cli.common import converters
-    check_node(args.node)
-    model = model_from_args(args)
-    plant = model
-    d = design(model, q=args.q, h=args.h, r=args.r, alpha=args.alpha, solver=args.solver,
-               tol=args.tol, max_iter=args.max_iter)
-    f, obs = observer_for(model, args.observer, args.damping)
+def build(spec: DesignSpec, key: bytes | None = None) -> Result:
+    """Design, quantise and verify ``spec``; raise a SupervisorError (or ContractError) if anything fails.
+
+    ``key``: the HMAC key that signs the gain set (None: unsigned).
+    """
+    model = spec.model.load()
+    d = design(model, q=spec.q, h=spec.h, r=spec.r, alpha=spec.alpha, solver=spec.solver,
+               tol=spec.tol, max_iter=spec.max_iter)
+    f, obs = observer_for(model, spec.observer, spec.damping)
     opoles = observer_poles(model.A, model.C, f)
-    adc, dac = converters(args)
-    u_min, u_max = args.u_limits if args.u_limits else (dac.lo, dac.hi)
+    adc, dac = spec.adc, spec.dac
+    u_min, u_max = spec.output_limits()
     doc = quantise(model.A, model.B, model.C, d.K, f, adc=adc, dac=dac, u_min=u_min, u_max=u_max,
-                   u_safe=args.u_safe, node=args.node, version=args.version,
-                   design=design_record(d, model, plant, f, obs, opoles), key=key)
+                   u_safe=spec.u_safe, node=spec.node, version=spec.version,
+                   design=design_record(d, model, model, f, obs, opoles), key=key)
     gs = gainset.parse(doc)
-    problems, qpoles, fl, it, du = verify(gs, model, plant, d.K, f, d.r, d.alpha, adc, dac, u_min, u_max)
+    problems, qpoles, fl, it, du = verify(gs, model, model, d.K, f, d.r, d.alpha, adc, dac, u_min, u_max)
     if problems:
         raise QuantisationError("design refused: " + "; ".join(problems))
-    notes = [zoh_comparison()] if model.name.startswith("paper") else []
-    return Result(model, plant, d, f, obs, opoles, adc, dac, u_min, u_max, doc, gs, fl, it, du, qpoles, notes)
+    return Result(spec=spec, model=model, plant=model, design=d, f=f, observer=obs, observer_poles=opoles,
+                  adc=adc, dac=dac, u_min=u_min, u_max=u_max, doc=doc, gainset=gs, float_run=fl, int_run=it,
+                  max_du_counts=du, quantised_poles=qpoles,
+                  notes=[zoh_comparison()] if model.name.startswith("paper") else [])
 
 
 def verify_document(doc: dict) -> list[str]:

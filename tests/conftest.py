@@ -1,12 +1,11 @@
 """Shared fixtures: the paper's model and designs as gain sets (built by the real pipeline)."""
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 import pytest
 
 from contract.scaling import Converter
+from ports import free_port
 
 PAPER_A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.632]])
 PAPER_B = np.array([0.968, 0.264, 0.235])
@@ -14,21 +13,21 @@ PAPER_C = np.array([1.0, 0.0, 0.0])
 PAPER_F = np.array([1.0, 0.632, 0.632 ** 2])
 
 
-def design_args(*argv):
-    from supervisor.cli.common import add_design_args
+def spec_from_flags(*argv):
+    """A DesignSpec from ``supervisor design`` flags, through the CLI's own mapping."""
+    import argparse
+
+    from supervisor.cli.common import add_design_args, spec_from_args
     p = argparse.ArgumentParser()
     add_design_args(p)
-    return p.parse_args(list(argv))
+    return spec_from_args(p.parse_args(list(argv)))
 
 
 @pytest.fixture(autouse=True, scope="session")
 def _zenoh_off_the_default_port():
     """No test (nor any process a test starts) touches Zenoh's default port 7447."""
     import os
-    import socket
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     old = os.environ.get("MODAL_PID_ZENOH_PORT")
     os.environ["MODAL_PID_ZENOH_PORT"] = str(port)
     yield port
@@ -46,10 +45,12 @@ def converters():
 @pytest.fixture(scope="session")
 def paper_unconstrained():
     from supervisor.pipeline import build
-    return build(design_args("--r", "1", "--alpha", "0", "--version", "1"))
+    from supervisor.spec import DesignSpec
+    return build(DesignSpec(r=1.0, alpha=0.0, version=1))
 
 
 @pytest.fixture(scope="session")
 def paper_disk():
     from supervisor.pipeline import build
-    return build(design_args("--r", "0.2", "--alpha", "0.8", "--version", "2"))
+    from supervisor.spec import DesignSpec
+    return build(DesignSpec(r=0.2, alpha=0.8, version=2))

@@ -1,28 +1,14 @@
-"""``supervisor bench`` (supervisor.cli.bench) natively: the virtual bus, one process, child-process hygiene."""
+"""``supervisor bench`` (supervisor.cli.bench, running supervisor.rig) natively: the virtual bus, one process."""
 import csv
-import importlib
 import json
 import os
-import subprocess
-import sys
-import types
 
 import pytest
 
-import loophelpers
-from supervisor.cli import bench
+from supervisor import rig
 from supervisor.cli import main as supervisor_main
 
 NO_VCAN = not os.path.exists("/sys/class/net/vcan0")
-
-
-@pytest.fixture(autouse=True)
-def pipeline(monkeypatch):
-    """The lead's supervisor.pipeline if it exists, else a stand-in built on the paper's designs."""
-    try:
-        importlib.import_module("supervisor.pipeline")
-    except ModuleNotFoundError:
-        monkeypatch.setitem(sys.modules, "supervisor.pipeline", types.SimpleNamespace(build=loophelpers.stub_build))
 
 
 def _bench_json(capsys, *flags):
@@ -42,7 +28,7 @@ def test_bench_on_the_virtual_bus_is_exact_for_the_papers_designs(capsys, disk):
     assert sum(report["faults"].values()) == 0
     assert {"rise_time_s", "settling_time_s", "overshoot_pct"} <= set(report["metrics"])
     if NO_VCAN:
-        assert bench.NO_VCAN in err
+        assert rig.NO_VCAN in err
 
 
 def test_bench_writes_the_trace_csv(capsys, tmp_path):
@@ -68,42 +54,8 @@ def test_bench_prints_a_text_summary_without_json(capsys):
 
 def test_bench_rejects_zero_steps(capsys):
     assert supervisor_main(["bench", "--steps", "0"]) == 2
-    assert capsys.readouterr().err.startswith("error: --steps: expected an integer >= 1, found 0")
-
-
-def test_choose_bus_defaults():
-    iface, channel = bench.choose_bus(None, None)
-    assert (iface == "virtual" and channel.startswith("bench-")) if NO_VCAN else (iface, channel) == ("socketcan", "vcan0")
-    assert bench.choose_bus("socketcan", None) == ("socketcan", "vcan0")
-    assert bench.choose_bus("virtual", "x") == ("virtual", "x")
-
-
-def test_stop_terminates_then_kills_a_child(monkeypatch):
-    monkeypatch.setattr(bench, "STOP_TIMEOUT_S", 0.5)
-    stubborn = subprocess.Popen([sys.executable, "-c", "import signal, time; signal.signal(signal.SIGTERM, "
-                                 "signal.SIG_IGN); print('up', flush=True); time.sleep(60)"],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    assert stubborn.stdout.readline().strip() == "up"
-    bench._stop(stubborn)
-    assert stubborn.returncode == -9
-
-
-def test_run_processes_leaves_no_child_when_the_unit_never_shows_up(monkeypatch, tmp_path):
-    # a local-unit child on python-can's virtual bus is invisible to this process: its heartbeat never comes
-    started = []
-    real_popen = subprocess.Popen
-
-    def popen(*a, **kw):
-        started.append(real_popen(*a, **kw))
-        return started[-1]
-
-    monkeypatch.setattr(bench, "START_TIMEOUT_S", 1.0)
-    monkeypatch.setattr(bench.subprocess, "Popen", popen)
-    path = tmp_path / "gs.json"
-    path.write_text(loophelpers.gainset.dumps(loophelpers.paper_doc("r1")))
-    with pytest.raises(RuntimeError, match="local-unit did not start"):
-        bench.run_processes(path, 1, ("virtual", "invisible"), 5, 1.0)
-    assert len(started) == 1 and started[0].poll() is not None
+    err = capsys.readouterr().err
+    assert err.startswith("error: rig: steps: expected an integer >= 1, found 0") and err.count("\n") == 1
 
 
 def test_bench_exit_status_is_one_line_error_for_a_bad_bus(capsys):

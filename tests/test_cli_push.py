@@ -270,10 +270,10 @@ def test_units_in_two_processes_survive_the_port_holder_being_killed(tmp_path, c
 
 
 def test_push_refuses_a_set_designed_for_another_model_unless_forced(tmp_path, capsys):
-    from conftest import design_args
     from supervisor.pipeline import build
+    from supervisor.spec import DesignSpec, ModelSpec
     port = free_port()
-    path = write(tmp_path, build(design_args("--model", "sopdt", "--version", "2")).doc)   # same converters
+    path = write(tmp_path, build(DesignSpec(model=ModelSpec(kind="sopdt"), version=2)).doc)   # same converters
     with running_unit(port) as (unit, _, _):
         rc = main(["push", "--node", "1", path, "--zenoh-port", str(port)])
         err = capsys.readouterr().err

@@ -5,6 +5,8 @@ import argparse
 import importlib
 import sys
 
+from fieldbus.cliargs import error
+
 SUBCOMMANDS = ("design", "plot", "bench", "demo", "push", "setpoint", "status", "watch")
 
 
@@ -16,13 +18,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in SUBCOMMANDS:
-        try:
-            mod = importlib.import_module(f"supervisor.cli.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"supervisor.cli.{name}":
-                raise
-            continue
-        mod.add_subparser(sub)
+        importlib.import_module(f"supervisor.cli.{name}").add_subparser(sub)
     return parser
 
 
@@ -32,8 +28,7 @@ def main(argv=None) -> int:
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        return 130
+        return error("interrupted", 130)
 
 
 if __name__ == "__main__":

@@ -13,11 +13,15 @@ import json
 import math
 import os
 import sys
+from dataclasses import replace
 
 import numpy as np
 
-from .bench import NO_VCAN, add_zenoh_args, bench, choose_bus, write_trace
-from .common import USER_ERRORS, add_design_args, error, subcommand_main
+from fieldbus.cliargs import add_zenoh_args
+
+from .. import rig
+from .common import USER_ERRORS, add_design_args, add_rig_bus_args, error, spec_from_args, subcommand_main, \
+    zenoh_from_args
 
 PHASES = ("step to {y1:g} at 0, design r=1 alpha=0", "push r=0.2 alpha=0.8 at {push}, set-point held",
           "step to {y2:g} at {step2}, design r=0.2 alpha=0.8")
@@ -37,10 +41,9 @@ def add_subparser(sub) -> argparse.ArgumentParser:
                    help="the two set-points (default 1 1.5)")
     g.add_argument("--real-time", action="store_true", help="real time (default: lockstep, as fast as the bus)")
     g.add_argument("--period", type=float, default=0.05, metavar="S", help="real-time sample period (default 0.05)")
-    g.add_argument("-i", "--interface", default=None, help="python-can interface (default: socketcan if vcan0 is up)")
-    g.add_argument("-c", "--channel", default=None, help="python-can channel")
+    add_rig_bus_args(g)
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
-    add_zenoh_args(g)
+    add_zenoh_args(g, no_zenoh=True)
     add_design_args(p)
     p.set_defaults(func=run)
     return p
@@ -109,35 +112,30 @@ def markdown_table(rows) -> str:
 
 
 def run(args) -> int:
-    from ..pipeline import build
+    from ..pipeline import build            # scipy and matplotlib: imported when a design is run
     from ..plot import plot_demo
     if not 0 < args.push_at <= args.second_step_at < args.steps:
         return error(f"demo: expected 0 < --push-at <= --second-step-at < --steps, found "
                      f"{args.push_at}, {args.second_step_at}, {args.steps}")
+    y1, y2 = args.setpoints
     try:
         os.makedirs(args.out, exist_ok=True)
-        args.r, args.alpha, args.version = 1.0, 0.0, 1
-        free = build(args)
-        args.r, args.alpha, args.version = 0.2, 0.8, 2
-        disk = build(args)
-        bus_cfg = choose_bus(args.interface, args.channel)
-        inprocess = bus_cfg[0] == "virtual"
-        print(f"demo: bus {bus_cfg[0]} {bus_cfg[1]}" + (f" ({NO_VCAN})" if inprocess and args.interface is None else
-                                                        " (plant-sim and local-unit as separate processes)"),
-              file=sys.stderr)
-        y1, y2 = args.setpoints
-        report = bench(free, steps=args.steps, setpoint=y1, bus_cfg=bus_cfg, inprocess=inprocess,
-                       period=args.period if args.real_time else None, log=os.path.join(args.out, "bus.asc"),
-                       pushes=[(args.push_at, disk.doc)], setpoints=[(args.second_step_at, y2)],
-                       zenoh=None if args.no_zenoh else (args.zenoh_config, args.zenoh_port),
-                       progress=Progress(not args.no_progress))
+        spec = spec_from_args(args)
+        free = build(replace(spec, r=1.0, alpha=0.0, version=1))
+        disk = build(replace(spec, r=0.2, alpha=0.8, version=2))
+        cfg = rig.RigConfig(steps=args.steps, bus=rig.choose_bus(args.interface, args.channel), setpoint=y1,
+                            period_s=args.period if args.real_time else None, log=os.path.join(args.out, "bus.asc"),
+                            zenoh=zenoh_from_args(args), pushes=[(args.push_at, disk.doc)],
+                            setpoints=[(args.second_step_at, y2)])
+        print(f"demo: bus {cfg.bus[0]} {cfg.bus[1]} ({rig.bus_note(cfg, args.interface is None)})", file=sys.stderr)
+        report = rig.run(free, cfg, progress=Progress(not args.no_progress))
     except USER_ERRORS + (RuntimeError, ValueError) as exc:
         return error(exc)
     dt = float(free.model.dt_s)
     names = [p.format(y1=y1, y2=y2, push=args.push_at, step2=args.second_step_at) for p in PHASES]
     bounds = [(0, args.push_at), (args.push_at, args.second_step_at), (args.second_step_at, args.steps)]
     rows = phase_table(report, [(n, b) for n, b in zip(names, bounds) if b[0] < b[1]], dt)
-    write_trace(os.path.join(args.out, "trace.csv"), report)
+    rig.write_trace(os.path.join(args.out, "trace.csv"), report)
     plot_demo(os.path.join(args.out, "demo.png"), report, [free.design, disk.design],
               [free.observer_poles, disk.observer_poles], [c["applied_at"] for c in report["changes"]
                                                             if c["kind"] == "gainset" and c["ok"]], dt,

@@ -8,7 +8,7 @@ import sys
 from contract import gainset
 from fieldbus.keyfile import read_key_file
 
-from .common import USER_ERRORS, add_design_args, error, subcommand_main
+from .common import USER_ERRORS, add_design_args, error, spec_from_args, subcommand_main
 
 
 def add_subparser(sub) -> argparse.ArgumentParser:
@@ -62,7 +62,7 @@ def run(args) -> int:
     from ..pipeline import build
     try:
         key = read_key(args.key_file)
-        res = build(args, key=key)
+        res = build(spec_from_args(args), key=key)
         if args.output:
             with open(args.output, "w") as fh:
                 fh.write(gainset.dumps(res.doc))

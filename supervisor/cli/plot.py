@@ -2,8 +2,9 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
-from .common import USER_ERRORS, add_design_args, error, subcommand_main
+from .common import USER_ERRORS, add_design_args, error, spec_from_args, subcommand_main
 
 PAPER_DISKS = ((1.0, 0.0), (0.2, 0.8))
 
@@ -27,9 +28,9 @@ def run(args) -> int:
     from ..simulate import simulate
     runs, designs, obs = [], [], []
     try:
+        spec = spec_from_args(args)
         for r, alpha in args.disk or PAPER_DISKS:
-            args.r, args.alpha = r, alpha
-            res = build(args)
+            res = build(replace(spec, r=r, alpha=alpha))
             runs.append(simulate(res.model, res.design.K, res.f, args.steps, setpoint=1.0, u_min=res.u_min,
                                  u_max=res.u_max, adc=res.adc, dac=res.dac, plant_model=res.plant))
             designs.append(res.design)

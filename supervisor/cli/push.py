@@ -12,24 +12,11 @@ import sys
 
 from contract import gainset
 from contract.errors import GainSetError
-from fieldbus.zenoh_session import ZenohLinkError, open_session
 from fieldbus.keyfile import read_key_file
+from fieldbus.zenoh_session import ZenohLinkError
 
 from .. import link
-from .common import error, subcommand_main
-
-
-def add_zenoh_args(p: argparse.ArgumentParser) -> None:
-    """The flags every Zenoh subcommand shares (the same meaning as on ``local-unit``)."""
-    g = p.add_argument_group("Zenoh (loopback only)")
-    g.add_argument("--zenoh-config", metavar="FILE", default=None,
-                   help="Zenoh's own JSON5 config (default: peer on tcp/127.0.0.1:PORT, multicast off)")
-    g.add_argument("--zenoh-port", metavar="N", type=int, default=None,
-                   help="well-known loopback port of the default config (default 7447)")
-
-
-def session_from_args(args):
-    return open_session(args.zenoh_config, args.zenoh_port, strict=True)
+from .common import add_zenoh_group, error, open_zenoh, subcommand_main
 
 
 def add_subparser(sub) -> argparse.ArgumentParser:
@@ -44,19 +31,9 @@ def add_subparser(sub) -> argparse.ArgumentParser:
                    help="re-seal and sign the set with the HMAC key in FILE (hex or raw bytes)")
     p.add_argument("--force", action="store_true", help="push even if level 1's verification refuses the set")
     p.add_argument("--timeout", type=float, default=5.0, metavar="S", help="seconds to wait for the ack (default 5)")
-    add_zenoh_args(p)
+    add_zenoh_group(p)
     p.set_defaults(func=run)
     return p
-
-
-def verify(doc: dict) -> list[str]:
-    """Level 1's verification (``supervisor.pipeline.verify_document``); [] if unavailable."""
-    try:
-        from ..pipeline import verify_document
-    except ImportError as exc:
-        print(f"warning: level-1 verification unavailable ({exc}); gain set not verified", file=sys.stderr)
-        return []
-    return verify_document(doc)
 
 
 def _model(doc: dict):
@@ -114,12 +91,13 @@ def run(args) -> int:
     if doc.get("node") != args.node and not args.force:
         return error(f"{args.gainset} is for node {doc.get('node')!r}, not node {args.node} "
                      "(use --force to send it anyway)", 1)
-    problems = verify(doc)
+    from ..pipeline import verify_document      # numpy and scipy: only when a set is pushed
+    problems = verify_document(doc)
     if problems and not args.force:
         return error(f"level-1 verification refused {args.gainset}: {'; '.join(problems)} "
                      "(use --force to push anyway)", 1)
     try:
-        with session_from_args(args) as session:
+        with open_zenoh(args) as session:
             other = None if args.force else other_model(session, args.node, doc)
             if other:
                 return error(f"{args.gainset} was designed for {other}: use --force to push it anyway", 1)

@@ -11,8 +11,8 @@ import sys
 from fieldbus.zenoh_session import ZenohLinkError
 
 from .. import link
-from .common import error, subcommand_main
-from .push import add_zenoh_args, report, session_from_args
+from .common import add_zenoh_group, error, open_zenoh, subcommand_main
+from .push import report
 
 
 def add_subparser(sub) -> argparse.ArgumentParser:
@@ -23,7 +23,7 @@ def add_subparser(sub) -> argparse.ArgumentParser:
     p.add_argument("--apply-at", type=int, default=None, metavar="SAMPLE",
                    help="apply at this sample (default: the next sample boundary)")
     p.add_argument("--timeout", type=float, default=5.0, metavar="S", help="seconds to wait for the ack (default 5)")
-    add_zenoh_args(p)
+    add_zenoh_group(p)
     p.set_defaults(func=run)
     return p
 
@@ -36,7 +36,7 @@ def run(args) -> int:
     if args.apply_at is not None and args.apply_at < 0:
         return error(f"--apply-at: expected a sample number >= 0, found {args.apply_at}")
     try:
-        with session_from_args(args) as session:
+        with open_zenoh(args) as session:
             ack = link.set_setpoint(session, args.node, args.value, apply_at=args.apply_at, timeout_s=args.timeout)
     except (ZenohLinkError, link.LinkError) as exc:
         return error(exc, 1)

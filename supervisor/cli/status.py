@@ -15,8 +15,7 @@ import time
 from fieldbus.zenoh_session import ZenohLinkError
 
 from .. import link
-from .common import error, subcommand_main
-from .push import add_zenoh_args, session_from_args
+from .common import add_zenoh_group, error, open_zenoh, subcommand_main
 
 MODES = {0: "normal", 1: "hold", 2: "safe"}
 
@@ -31,7 +30,7 @@ def add_subparser(sub) -> argparse.ArgumentParser:
     p.add_argument("--node", type=int, default=None, help="report this node even if it is gone")
     p.add_argument("--stale", type=float, default=1.0, metavar="S",
                    help="telemetry older than this marks a unit stale (default 1)")
-    add_zenoh_args(p)
+    add_zenoh_group(p)
     p.set_defaults(func=run)
     return p
 
@@ -94,7 +93,7 @@ def run(args) -> int:
     if not args.wait >= 0:
         return error(f"--wait: expected seconds >= 0, found {args.wait}")
     try:
-        with session_from_args(args) as session:
+        with open_zenoh(args) as session:
             rows = collect(session, args.wait, args.node, args.stale)
     except (ZenohLinkError, link.LinkError) as exc:
         return error(exc, 1)

@@ -14,8 +14,7 @@ import time
 from fieldbus.zenoh_session import ZenohLinkError
 
 from .. import link
-from .common import error, subcommand_main
-from .push import add_zenoh_args, session_from_args
+from .common import add_zenoh_group, error, open_zenoh, subcommand_main
 from .status import MODES
 
 BLOCKS = "▁▂▃▄▅▆▇█"
@@ -32,7 +31,7 @@ def add_subparser(sub) -> argparse.ArgumentParser:
     p.add_argument("--width", type=int, default=40, metavar="N", help="points per sparkline (default 40)")
     p.add_argument("--stale", type=float, default=1.0, metavar="S", help="mark telemetry older than S stale (default 1)")
     p.add_argument("--ascii", action="store_true", help="ASCII sparklines even on a terminal")
-    add_zenoh_args(p)
+    add_zenoh_group(p)
     p.set_defaults(func=run)
     return p
 
@@ -110,7 +109,7 @@ def run(args) -> int:
     if not args.period > 0 or args.width < 2:
         return error(f"--period/--width: expected > 0 and >= 2, found {args.period}, {args.width}")
     try:
-        with session_from_args(args) as session:
+        with open_zenoh(args) as session:
             seen = watch(session, args.node, args.duration, args.period, args.width, args.stale,
                          ascii_only=args.ascii)
     except (ZenohLinkError, link.LinkError) as exc:
