@@ -77,7 +77,8 @@ class RigConfig:
     workdir : str or None
         Where the gain-set file for the child processes goes (a temporary directory inside it).
     zenoh : (str or None, int or None) or None
-        (config path, port) of every unit's Zenoh link; None: the units run without it.
+        (config path, port) of every unit's Zenoh link, e.g. (None, None) for the default
+        arrangement; None (the default): the units run without it.
     pushes : tuple of (int, dict)
         (sample, gain-set document): staged over Zenoh so that sample is the first computed with it.
     setpoints : tuple of (int, float)
@@ -92,7 +93,7 @@ class RigConfig:
     log: str | None = None
     timeout_s: float | None = None
     workdir: str | None = None
-    zenoh: tuple | None = (None, None)
+    zenoh: tuple | None = None
     pushes: tuple = ()
     setpoints: tuple = ()
 
