@@ -2,7 +2,7 @@
 
 On exit (``--max-samples`` reached, SIGTERM/SIGINT) it prints one JSON line on stdout,
 ``{"local_unit": {"node", "samples", "sent", "mode", "version", "last_sample", "faults"}}``,
-which ``supervisor bench`` reads. Errors: ``error: ...`` (one line) on stderr, exit 2.
+which the rig (``supervisor bench``, :mod:`supervisor.rig`) reads. Errors: ``error: ...`` (one line) on stderr, exit 2.
 
 A link to the supervisor (Zenoh) plugs in through :func:`add_link_args` and
 :func:`start_link`: the link is started before the loop runs and closed after it,

@@ -13,16 +13,6 @@ PAPER_C = np.array([1.0, 0.0, 0.0])
 PAPER_F = np.array([1.0, 0.632, 0.632 ** 2])
 
 
-def spec_from_flags(*argv):
-    """A DesignSpec from ``supervisor design`` flags, through the CLI's own mapping."""
-    import argparse
-
-    from supervisor.cli.common import add_design_args, spec_from_args
-    p = argparse.ArgumentParser()
-    add_design_args(p)
-    return spec_from_args(p.parse_args(list(argv)))
-
-
 @pytest.fixture(autouse=True, scope="session")
 def _zenoh_off_the_default_port():
     """No test (nor any process a test starts) touches Zenoh's default port 7447."""

@@ -92,3 +92,30 @@ def test_plot_writes_a_png_of_both_paper_cases(capsys, tmp_path):
     png = tmp_path / "fig.png"
     rc, out, _ = _run(capsys, "plot", "-o", str(png))
     assert rc == 0 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20000
+
+
+def _design_flags(*argv):
+    import argparse
+
+    from supervisor.cli.common import add_design_args, spec_from_args
+    p = argparse.ArgumentParser()
+    add_design_args(p)
+    return spec_from_args(p.parse_args(list(argv)))
+
+
+def test_no_flags_give_the_default_spec():
+    from supervisor.spec import DesignSpec
+    assert _design_flags() == DesignSpec()
+
+
+def test_every_design_flag_lands_in_its_spec_field():
+    from supervisor.spec import DesignSpec, ModelSpec
+    spec = _design_flags("--model", "sopdt", "--gain", "2", "--delay", "0.1", "--T1", "3", "--T2", "0", "--dt", "0.5",
+                         "--q", "2", "--h", "3", "--r", "0.5", "--alpha", "0.4", "--solver", "iterate", "--tol", "1e-9",
+                         "--max-iter", "50", "--observer", "kalman", "--damping", "0.5", "--node", "7", "--version", "9",
+                         "--adc-bits", "10", "--y-range", "-1", "3", "--dac-bits", "14", "--u-range", "-3", "3",
+                         "--u-limits", "-1", "1", "--u-safe", "0.5")
+    assert spec == DesignSpec(model=ModelSpec(kind="sopdt", gain=2.0, delay_s=0.1, T1_s=3.0, T2_s=0.0, dt_s=0.5),
+                              q=2.0, h=3.0, r=0.5, alpha=0.4, solver="iterate", tol=1e-9, max_iter=50,
+                              observer="kalman", damping=0.5, node=7, version=9, adc_bits=10, y_range=(-1.0, 3.0),
+                              dac_bits=14, u_range=(-3.0, 3.0), u_limits=(-1.0, 1.0), u_safe=0.5)
