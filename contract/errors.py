@@ -1,4 +1,7 @@
-"""Exceptions of the wire contracts (like ``can/exceptions.py``): all subclass ValueError."""
+"""Exceptions of the wire contracts (like ``can/exceptions.py``): all subclass ValueError.
+
+Fields are passed to the constructor, as python-can's ``CanError(message, error_code=...)``.
+"""
 
 
 class ContractError(ValueError):
@@ -6,8 +9,34 @@ class ContractError(ValueError):
 
 
 class FrameError(ContractError):
-    """A CAN frame that does not decode: wrong id, length, CRC or field value."""
+    """A CAN frame that does not decode or encode.
+
+    Parameters
+    ----------
+    message : str
+        One line naming what was expected and what was found.
+    kind : str
+        Which check failed: ``'id'`` (not an identifier of this contract), ``'length'``,
+        ``'crc'`` or ``'field'`` (a value or reserved bit outside the contract).
+    """
+
+    def __init__(self, message: str, kind: str = "field"):
+        super().__init__(message)
+        self.kind = kind
 
 
 class GainSetError(ContractError):
-    """A gain-set document that is malformed, inconsistent, unsafe or not authentic."""
+    """A gain-set document that is malformed, inconsistent, unsafe or not authentic.
+
+    Parameters
+    ----------
+    message : str
+        One line naming what was expected and what was found.
+    reason : str
+        The refusal code in its wire form, the lower-case name of a
+        :class:`contract.messages.Reason` (``'malformed'``, ``'checksum'``, ``'replay'``, ...).
+    """
+
+    def __init__(self, message: str, reason: str = "malformed"):
+        super().__init__(message)
+        self.reason = reason

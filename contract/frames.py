@@ -33,27 +33,43 @@ DAC_BASE = 0x300        # RPDO2 of the I/O node
 HEARTBEAT_BASE = 0x700
 DATA_ID_BASE = 0xD000
 NODE_MIN, NODE_MAX = 1, 127
+SAMPLE_WINDOW = 0x8000    # a 16-bit sample number this far or further ahead of the last one is a past sample
 
 NMT_BOOTUP, NMT_STOPPED, NMT_OPERATIONAL, NMT_PREOPERATIONAL = 0x00, 0x04, 0x05, 0x7F
 
-# emergency codes (CiA 301 classes 0x81xx communication, 0xFFxx manufacturer-specific)
-EMCY_NO_ERROR = 0x0000
-EMCY_CAN_OVERRUN = 0x8110
-EMCY_BUS_OFF_RECOVERED = 0x8140
-EMCY_SAFE_OUTPUT = 0xFF10      # N consecutive ADC faults: the unit drives its safe output
-EMCY_GAINSET_REJECTED = 0xFF20
+# emergency codes the unit sends (CiA 301: 0x0000 error reset, 0xFFxx manufacturer-specific)
+EMCY_NO_ERROR = 0x0000         # the first good sample after the safe output: recovered
+EMCY_SAFE_OUTPUT = 0xFF10      # N consecutive faulty samples: the unit drives its safe output
+EMCY_GAINSET_REJECTED = 0xFF20  # a gain set was refused (by the link or at the sample boundary) since the last sample
 
 MODE_NORMAL, MODE_HOLD, MODE_SAFE = 0, 1, 2
 
 
 def check_node(node) -> int:
+    """``node`` if it is a node id 1..127, else :class:`FrameError`."""
     if isinstance(node, bool) or not isinstance(node, int) or not NODE_MIN <= node <= NODE_MAX:
         raise FrameError(f"node id: expected an integer {NODE_MIN}..{NODE_MAX}, found {node!r}")
     return node
 
 
 def data_id(cob_id: int) -> int:
+    """The E2E data id of a protected frame on ``cob_id`` (never sent; see :mod:`contract.e2e`)."""
     return DATA_ID_BASE | cob_id
+
+
+def extend_sample(last: int, s16: int) -> int:
+    """The absolute sample number a frame's 16-bit one stands for, counting forward from ``last``.
+
+    ``last`` is the last sample closed (-1 before any). The result is the first number after
+    it whose low 16 bits are ``s16``, so a sample number only ever moves forward:
+
+        extend_sample(last, s16) = last + 1 + ((s16 - last - 1) mod 2**16)
+
+    Before any sample it is ``s16`` itself (a node may join a running bus). A frame of a sample
+    already past maps almost 2**16 ahead; a receiver that must tell a late frame apart checks
+    ``extend_sample(last, s16) - last > SAMPLE_WINDOW``.
+    """
+    return last + 1 + ((s16 - last - 1) & 0xFFFF)
 
 
 @dataclass(frozen=True)
@@ -142,7 +158,7 @@ def kind_of(arbitration_id: int) -> tuple[str, int]:
     for kind, base in (("emcy", EMCY_BASE), ("adc", ADC_BASE), ("dac", DAC_BASE), ("heartbeat", HEARTBEAT_BASE)):
         if NODE_MIN <= arbitration_id - base <= NODE_MAX:
             return kind, arbitration_id - base
-    raise FrameError(f"unknown CAN id 0x{arbitration_id:03X}: not a frame of this contract")
+    raise FrameError(f"unknown CAN id 0x{arbitration_id:03X}: not a frame of this contract", kind="id")
 
 
 _DLC = {"sync": 2, "emcy": 8, "adc": 8, "dac": 8, "heartbeat": 1}
@@ -151,17 +167,11 @@ _DLC = {"sync": 2, "emcy": 8, "adc": 8, "dac": 8, "heartbeat": 1}
 def decode(arbitration_id: int, data: bytes, *, check_crc: bool = True):
     """(arbitration id, data) -> frame. Raise :class:`FrameError` with ``.kind`` in
     {'id', 'length', 'crc', 'field'} when the frame is not what the contract says."""
-    try:
-        kind, node = kind_of(arbitration_id)
-    except FrameError as exc:
-        exc.kind = "id"
-        raise
+    kind, node = kind_of(arbitration_id)
     data = bytes(data)
     if len(data) != _DLC[kind]:
-        err = FrameError(f"{kind.upper()} frame 0x{arbitration_id:03X}: expected {_DLC[kind]} data bytes, "
-                         f"found {len(data)}")
-        err.kind = "length"
-        raise err
+        raise FrameError(f"{kind.upper()} frame 0x{arbitration_id:03X}: expected {_DLC[kind]} data bytes, "
+                         f"found {len(data)}", kind="length")
     if kind == "sync":
         return Sync(sample=struct.unpack("<H", data)[0])
     if kind == "heartbeat":
@@ -170,23 +180,17 @@ def decode(arbitration_id: int, data: bytes, *, check_crc: bool = True):
         code, reg, faults, sample, mode = _EMCY.unpack(data)
         return Emergency(node=node, code=code, register=reg, faults=faults, sample=sample, mode=mode)
     if check_crc and data[0] != frame_crc(data_id(arbitration_id), data):
-        err = FrameError(f"{kind.upper()} frame 0x{arbitration_id:03X}: CRC 0x{data[0]:02X} does not match "
-                         f"0x{frame_crc(data_id(arbitration_id), data):02X}")
-        err.kind = "crc"
-        raise err
+        raise FrameError(f"{kind.upper()} frame 0x{arbitration_id:03X}: CRC 0x{data[0]:02X} does not match "
+                         f"0x{frame_crc(data_id(arbitration_id), data):02X}", kind="crc")
     _, ctr_status, value, sample, extra = _PDO.unpack(data)
     ctr, status = ctr_status & 0x0F, ctr_status & 0xF0
     if kind == "adc":
         if status & 0xC0 or extra:
-            err = FrameError(f"ADC frame 0x{arbitration_id:03X}: reserved bits set "
-                             f"(status 0x{status:02X}, bytes 6-7 0x{extra:04X})")
-            err.kind = "field"
-            raise err
+            raise FrameError(f"ADC frame 0x{arbitration_id:03X}: reserved bits set "
+                             f"(status 0x{status:02X}, bytes 6-7 0x{extra:04X})", kind="field")
         return Adc(node=node, value=value, sample=sample, counter=ctr,
                    overrange=bool(status & 0x10), sensor_fault=bool(status & 0x20))
     if status & 0x80:
-        err = FrameError(f"DAC frame 0x{arbitration_id:03X}: reserved status bit 7 set")
-        err.kind = "field"
-        raise err
+        raise FrameError(f"DAC frame 0x{arbitration_id:03X}: reserved status bit 7 set", kind="field")
     return Dac(node=node, value=value, sample=sample, counter=ctr, safe=bool(status & 0x10),
                held=bool(status & 0x20), saturated=bool(status & 0x40), version=extra)

@@ -2,7 +2,7 @@
 
 Schema ``modal-pid/gainset/1`` (JSON, UTF-8). Every coefficient is an int32
 ``q`` with a binary point ``shift`` (value = q / 2**shift) chosen by the
-supervisor; see ``contract/CONTRACT.md`` for the full table. Integrity:
+supervisor; the README's "The gain-set document" has the full table. Integrity:
 
     checksum  = "sha256:"      + hex(SHA-256(canonical(doc - {checksum, signature})))
     signature = "hmac-sha256:" + hex(HMAC-SHA256(key, canonical(doc - {signature})))
@@ -24,12 +24,6 @@ N_MAX = 8                 # largest plant order the chip's arrays hold
 SHIFT_MAX = 30            # a Q-format beyond this cannot hold a useful int32
 INT32_MIN, INT32_MAX = -(1 << 31), (1 << 31) - 1
 VERSION_MAX = (1 << 63) - 1
-
-
-def _fail(reason: str, message: str) -> GainSetError:
-    err = GainSetError(message)
-    err.reason = reason
-    return err
 
 
 @dataclass(frozen=True)
@@ -98,9 +92,10 @@ def _int(doc, key, lo, hi, where=None):
     v = doc.get(key) if isinstance(doc, dict) else None
     name = f"{where}.{key}" if where else key
     if isinstance(v, bool) or not isinstance(v, int):
-        raise _fail("malformed", f"gain set: expected integer '{name}', found {type(v).__name__} {v!r}"[:200])
+        raise GainSetError(f"gain set: expected integer '{name}', found {type(v).__name__} {v!r}"[:200],
+                           reason="malformed")
     if not lo <= v <= hi:
-        raise _fail("overflow", f"gain set: '{name}' must be in [{lo}, {hi}], found {v}")
+        raise GainSetError(f"gain set: '{name}' must be in [{lo}, {hi}], found {v}", reason="overflow")
     return v
 
 
@@ -108,24 +103,25 @@ def _coeffs(doc, key, length, rows=None):
     """Read a {"q": [...], "shift": s} block; ``rows`` means a rows x length matrix, flattened."""
     blk = doc.get(key)
     if not isinstance(blk, dict):
-        raise _fail("malformed", f"gain set: expected object '{key}' with 'q' and 'shift', found {type(blk).__name__}")
+        raise GainSetError(f"gain set: expected object '{key}' with 'q' and 'shift', found {type(blk).__name__}",
+                           reason="malformed")
     shift = _int(blk, "shift", 0, SHIFT_MAX, key)
     q = blk.get("q")
     flat = q
     if rows is not None:
         if not isinstance(q, list) or len(q) != rows or not all(isinstance(r, list) for r in q):
-            raise _fail("dimensions", f"gain set: '{key}.q' must be {rows} rows, found {_shape(q)}")
+            raise GainSetError(f"gain set: '{key}.q' must be {rows} rows, found {_shape(q)}", reason="dimensions")
         flat = [v for r in q for v in r]
         if any(len(r) != length for r in q):
-            raise _fail("dimensions", f"gain set: '{key}.q' must be {rows}x{length}, found {_shape(q)}")
+            raise GainSetError(f"gain set: '{key}.q' must be {rows}x{length}, found {_shape(q)}", reason="dimensions")
         length = rows * length
     if not isinstance(flat, list) or len(flat) != length:
-        raise _fail("dimensions", f"gain set: '{key}.q' must have {length} entries, found {_shape(q)}")
+        raise GainSetError(f"gain set: '{key}.q' must have {length} entries, found {_shape(q)}", reason="dimensions")
     for v in flat:
         if isinstance(v, bool) or not isinstance(v, int):
-            raise _fail("malformed", f"gain set: '{key}.q' must hold integers, found {v!r}"[:200])
+            raise GainSetError(f"gain set: '{key}.q' must hold integers, found {v!r}"[:200], reason="malformed")
         if not INT32_MIN <= v <= INT32_MAX:
-            raise _fail("overflow", f"gain set: '{key}.q' entry {v} does not fit int32")
+            raise GainSetError(f"gain set: '{key}.q' entry {v} does not fit int32", reason="overflow")
     return tuple(flat), shift
 
 
@@ -139,8 +135,8 @@ def _check_accumulators(name, rows, width_bits=31):
     """Worst case of an int64 sum of int32 operands times these coefficients must not overflow."""
     for row in rows:
         if sum(abs(c) for c in row) << width_bits >= (1 << 63):
-            raise _fail("overflow", f"gain set: '{name}' row sum |q| = {sum(abs(c) for c in row)} could overflow "
-                                    f"an int64 accumulator (limit {(1 << (63 - width_bits)) - 1})")
+            raise GainSetError(f"gain set: '{name}' row sum |q| = {sum(abs(c) for c in row)} could overflow "
+                                    f"an int64 accumulator (limit {(1 << (63 - width_bits)) - 1})", reason="overflow")
 
 
 def parse(raw, *, node: int | None = None, key: bytes | None = None,
@@ -155,33 +151,35 @@ def parse(raw, *, node: int | None = None, key: bytes | None = None,
         try:
             doc = json.loads(bytes(raw) if not isinstance(raw, str) else raw)
         except (ValueError, UnicodeDecodeError) as exc:
-            raise _fail("malformed", f"gain set: expected a JSON object, found invalid JSON ({exc})"[:200]) from None
+            raise GainSetError(f"gain set: expected a JSON object, found invalid JSON ({exc})"[:200],
+                               reason="malformed") from None
     else:
         doc = raw
     if not isinstance(doc, dict):
-        raise _fail("malformed", f"gain set: expected a JSON object, found {type(doc).__name__}")
+        raise GainSetError(f"gain set: expected a JSON object, found {type(doc).__name__}", reason="malformed")
     if doc.get("schema") != SCHEMA:
-        raise _fail("schema", f"gain set: expected schema '{SCHEMA}', found {doc.get('schema')!r}"[:200])
+        raise GainSetError(f"gain set: expected schema '{SCHEMA}', found {doc.get('schema')!r}"[:200], reason="schema")
     try:
         expected = compute_checksum(doc)
     except (TypeError, ValueError) as exc:
-        raise _fail("malformed", f"gain set: cannot be canonicalised ({exc})"[:200]) from None
+        raise GainSetError(f"gain set: cannot be canonicalised ({exc})"[:200], reason="malformed") from None
     found = doc.get("checksum")
     if not isinstance(found, str) or not hmac.compare_digest(found, expected):
-        raise _fail("checksum", f"gain set: checksum mismatch, expected {expected[:19]}..., found {str(found)[:19]}...")
+        raise GainSetError(f"gain set: checksum mismatch, expected {expected[:19]}..., found {str(found)[:19]}...",
+                           reason="checksum")
     if key is not None:
         sig = doc.get("signature")
         if not isinstance(sig, str):
-            raise _fail("signature", "gain set: expected an 'hmac-sha256:' signature, found none")
+            raise GainSetError("gain set: expected an 'hmac-sha256:' signature, found none", reason="signature")
         if not hmac.compare_digest(sig.encode(), compute_signature(doc, key).encode()):
-            raise _fail("signature", "gain set: signature does not match the unit's key")
+            raise GainSetError("gain set: signature does not match the unit's key", reason="signature")
     doc_node = _int(doc, "node", 1, 127)
     if node is not None and doc_node != node:
-        raise _fail("node", f"gain set: for node {doc_node}, this unit is node {node}")
+        raise GainSetError(f"gain set: for node {doc_node}, this unit is node {node}", reason="node")
     version = _int(doc, "version", 1, VERSION_MAX)
     n = doc.get("n")
     if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= N_MAX:
-        raise _fail("dimensions", f"gain set: expected 'n' in 1..{N_MAX}, found {n!r}"[:200])
+        raise GainSetError(f"gain set: expected 'n' in 1..{N_MAX}, found {n!r}"[:200], reason="dimensions")
     A, sA = _coeffs(doc, "A", n, rows=n)
     B, sB = _coeffs(doc, "B", n)
     C, sC = _coeffs(doc, "C", n)
@@ -189,12 +187,12 @@ def parse(raw, *, node: int | None = None, key: bytes | None = None,
     K, sK = _coeffs(doc, "K", n + 1)
     q = doc.get("q_format")
     if not isinstance(q, dict):
-        raise _fail("malformed", "gain set: expected object 'q_format' with 'x' and 'u'")
+        raise GainSetError("gain set: expected object 'q_format' with 'x' and 'u'", reason="malformed")
     sX = _int(q, "x", 0, 24, "q_format")
     sU = _int(q, "u", 0, 24, "q_format")
     io = doc.get("io")
     if not isinstance(io, dict) or not isinstance(io.get("adc"), dict) or not isinstance(io.get("dac"), dict):
-        raise _fail("malformed", "gain set: expected object 'io' with 'adc' and 'dac'")
+        raise GainSetError("gain set: expected object 'io' with 'adc' and 'dac'", reason="malformed")
     adc_bits = _int(io["adc"], "bits", 2, 16, "io.adc")
     dac_bits = _int(io["dac"], "bits", 2, 16, "io.dac")
     adc_zero = _int(io["adc"], "zero", 0, (1 << adc_bits) - 1, "io.adc")
@@ -207,20 +205,24 @@ def parse(raw, *, node: int | None = None, key: bytes | None = None,
     for side in ("adc", "dac"):
         v = io[side].get("lsb")
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
-            raise _fail("malformed", f"gain set: expected 'io.{side}.lsb' > 0, found {v!r}"[:200])
+            raise GainSetError(f"gain set: expected 'io.{side}.lsb' > 0, found {v!r}"[:200], reason="malformed")
         lsbs.append(float(v))
     # the loop's own int32 quantities must have headroom in their Q-formats
     if ((1 << adc_bits) << sX) > INT32_MAX >> 1:
-        raise _fail("overflow", f"gain set: q_format.x = {sX} leaves no int32 headroom for {adc_bits}-bit ADC counts")
+        raise GainSetError(f"gain set: q_format.x = {sX} leaves no int32 headroom for {adc_bits}-bit ADC counts",
+                           reason="overflow")
     if ((1 << dac_bits) << sU) > INT32_MAX >> 1:
-        raise _fail("overflow", f"gain set: q_format.u = {sU} leaves no int32 headroom for {dac_bits}-bit DAC counts")
+        raise GainSetError(f"gain set: q_format.u = {sU} leaves no int32 headroom for {dac_bits}-bit DAC counts",
+                           reason="overflow")
     _check_accumulators("A", [A[i * n:(i + 1) * n] for i in range(n)])
     _check_accumulators("C", [C])
     _check_accumulators("K", [K])
     if sK + sX < sU:
-        raise _fail("overflow", f"gain set: K.shift + q_format.x = {sK + sX} must be >= q_format.u = {sU}")
+        raise GainSetError(f"gain set: K.shift + q_format.x = {sK + sX} must be >= q_format.u = {sU}",
+                           reason="overflow")
     if active_version is not None and version <= active_version:
-        raise _fail("replay", f"gain set: version {version} is not newer than the active version {active_version}")
+        raise GainSetError(f"gain set: version {version} is not newer than the active version {active_version}",
+                           reason="replay")
     return GainSet(node=doc_node, version=version, n=n, A=A, sA=sA, B=B, sB=sB, C=C, sC=sC, F=F, sF=sF,
                    K=K, sK=sK, sX=sX, sU=sU, adc_bits=adc_bits, adc_zero=adc_zero, dac_bits=dac_bits,
                    dac_zero=dac_zero, u_min=u_min, u_max=u_max, u_safe=u_safe, y_lsb=lsbs[0], u_lsb=lsbs[1],
@@ -233,10 +235,8 @@ def load(path, **checks) -> GainSet:
         with open(path, "rb") as fh:
             raw = fh.read()
     except OSError as exc:
-        raise _fail("missing", f"gain set {path}: cannot be read ({exc.strerror})") from None
+        raise GainSetError(f"gain set {path}: cannot be read ({exc.strerror})", reason="missing") from None
     try:
         return parse(raw, **checks)
     except GainSetError as exc:
-        err = GainSetError(f"{path}: {exc}")
-        err.reason = exc.reason
-        raise err from None
+        raise GainSetError(f"{path}: {exc}", reason=exc.reason) from None

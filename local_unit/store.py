@@ -107,9 +107,8 @@ def startup_gainset(configured=None, store=None, node: int | None = None, key: b
             print(f"local-unit: stored gain set ignored ({exc}); starting from the configured file", file=log)
     if configured is None:
         if stored is None:
-            err = GainSetError("local-unit: expected --gainset FILE (or a valid --store), found none")
-            err.reason = "missing"
-            raise err
+            raise GainSetError("local-unit: expected --gainset FILE (or a valid --store), found none",
+                               reason="missing")
         return stored
     try:
         conf = gainset.load(configured, node=node)
