@@ -88,3 +88,8 @@ def setpoint_q(y0: float, y_lsb: float, x_shift: int = SETPOINT_SHIFT) -> int:
     if not math.isfinite(y0):
         raise ContractError(f"set-point: expected a finite number, found {y0!r}")
     return round_half_away(y0 / y_lsb * (1 << x_shift))
+
+
+def setpoint_value(y0_q: int, y_lsb: float, x_shift: int = SETPOINT_SHIFT) -> float:
+    """The engineering value of a set-point in the loop's form (the inverse of :func:`setpoint_q`)."""
+    return y0_q * y_lsb / (1 << x_shift)

@@ -13,35 +13,54 @@ Q-formats: y, x0, xhat, y0 are ADC counts in Q sX (int32); u is DAC counts in Q 
 Storing the saturated u is the anti-windup: the integral never runs past the limits.
 
 The instance struct (``LoopQ31``) holds coefficients and state as a C struct would;
-``init`` / ``reset`` / ``step`` are the verbs (``arm_pid_init_q31`` shape).
+``init`` / ``reset`` / ``step`` are the verbs (``arm_pid_init_q31`` shape): the caller owns
+the struct and ``init(s, gs)`` fills it.
 """
 from __future__ import annotations
 
 from array import array
 
 from contract.gainset import N_MAX, GainSet
+from contract.scaling import SETPOINT_SHIFT
 
 from .fixed import align, clamp, mac, rshift_round, sat32
 
 
 class LoopQ31:
-    """Coefficients and state of one loop (int32 arrays sized for ``N_MAX``, like a C struct)."""
+    """Coefficients and state of one loop (int32 arrays sized for ``N_MAX``, like a C struct).
+
+    ``Q s`` means the integer stands for ``value * 2**s``; ``Q0`` plain counts.
+    """
 
     __slots__ = ("n", "A", "sA", "B", "sB", "C", "sC", "F", "sF", "K", "sK", "sX", "sU",
                  "adc_zero", "dac_zero", "u_min_q", "u_max_q", "u_safe",
                  "xhat", "x0", "u_q", "dac_prev", "y0_q", "version")
 
     def __init__(self):
-        self.A = array("i", [0] * (N_MAX * N_MAX))
-        self.B = array("i", [0] * N_MAX)
-        self.C = array("i", [0] * N_MAX)
-        self.F = array("i", [0] * N_MAX)
-        self.K = array("i", [0] * (N_MAX + 1))
-        self.xhat = array("i", [0] * N_MAX)
-        self.x0 = array("i", [0] * N_MAX)      # scratch for the prediction
-        self.n = self.sA = self.sB = self.sC = self.sF = self.sK = self.sX = self.sU = 0
-        self.adc_zero = self.dac_zero = self.u_min_q = self.u_max_q = self.u_safe = 0
-        self.u_q = self.dac_prev = self.y0_q = self.version = 0
+        self.n = 0                                    # plant order 1..N_MAX (plain integer)
+        self.A = array("i", [0] * (N_MAX * N_MAX))    # model A, row-major with row stride N_MAX, Q sA
+        self.sA = 0                                   # binary point of A, 0..30
+        self.B = array("i", [0] * N_MAX)              # model B, state counts per DAC count, Q sB
+        self.sB = 0                                   # binary point of B, 0..30
+        self.C = array("i", [0] * N_MAX)              # model C, ADC counts per state count, Q sC
+        self.sC = 0                                   # binary point of C, 0..30
+        self.F = array("i", [0] * N_MAX)              # observer gain f of (3.4), Q sF
+        self.sF = 0                                   # binary point of F, 0..30
+        self.K = array("i", [0] * (N_MAX + 1))        # K1 (DAC per ADC count), K2.. (per state count), Q sK
+        self.sK = 0                                   # binary point of K, 0..30
+        self.sX = 0                                   # Q-format of y, x0, xhat and y0 (ADC counts), 0..24
+        self.sU = 0                                   # Q-format of u (DAC counts), 0..24
+        self.adc_zero = 0                             # ADC count that stands for y = 0, Q0
+        self.dac_zero = 0                             # DAC count that stands for u = 0, Q0
+        self.u_min_q = 0                              # lower output limit, DAC counts from dac_zero, Q sU
+        self.u_max_q = 0                              # upper output limit, DAC counts from dac_zero, Q sU
+        self.u_safe = 0                               # safe output, absolute DAC counts, Q0
+        self.xhat = array("i", [0] * N_MAX)           # estimate xhat(l-1), then xhat(l), of (3.4), Q sX
+        self.x0 = array("i", [0] * N_MAX)             # scratch: the prediction x0(l) of (3.4), Q sX
+        self.u_q = 0                                  # u(l-1) saturated, the anti-windup accumulator (2.13), Q sU
+        self.dac_prev = 0                             # u(l-1) as DAC counts from dac_zero, Q0
+        self.y0_q = 0                                 # set-point y0, ADC counts from adc_zero, Q sX
+        self.version = 0                              # version of the loaded gain set (plain integer)
 
 
 def _load_coefficients(s: LoopQ31, gs: GainSet) -> None:
@@ -62,12 +81,24 @@ def _load_coefficients(s: LoopQ31, gs: GainSet) -> None:
     s.version = gs.version
 
 
-def init(gs: GainSet) -> LoopQ31:
-    """A loop struct loaded with the gain set ``gs`` and reset at rest (xhat = 0, u = 0)."""
-    s = LoopQ31()
+def init(s: LoopQ31, gs: GainSet | None = None, reset_state: bool = True) -> None:
+    """Fill the caller's struct ``s`` with the gain set ``gs``, as ``arm_pid_init_q31(S, resetStateFlag)``.
+
+    With ``reset_state`` the loop starts at rest (xhat = 0, u at the zero count); without it the
+    state is left as it is (use :func:`switch` to change gains bumplessly while running).
+    The set-point is not touched (:func:`load_setpoint`).
+
+    ``init(gs)`` (a gain set as the only argument) still returns a new struct; kept until the
+    callers outside the chip pass theirs.
+    """
+    if gs is None and isinstance(s, GainSet):
+        fresh = LoopQ31()
+        init(fresh, s, reset_state)
+        return fresh
     _load_coefficients(s, gs)
-    reset(s)
-    return s
+    if reset_state:
+        reset(s)
+    return None
 
 
 def reset(s: LoopQ31, dac: int | None = None) -> None:
@@ -85,8 +116,17 @@ def hold(s: LoopQ31, dac: int) -> None:
 
 
 def set_setpoint(s: LoopQ31, y0_q: int) -> None:
-    """Set y0: ADC counts relative to ``adc_zero``, in Q sX (see ``contract.scaling.setpoint_q``)."""
+    """Set y0: ADC counts relative to ``adc_zero``, already in the loop's Q sX."""
     s.y0_q = sat32(y0_q)
+
+
+def load_setpoint(s: LoopQ31, y0_q16: int) -> None:
+    """Set y0 from the form set-points travel in: ADC counts from ``adc_zero``, Q ``SETPOINT_SHIFT``.
+
+    ``contract.scaling.setpoint_q`` makes that integer at the edge (the one float step); this
+    re-aligns it to the loop's Q sX, rounding half up.
+    """
+    set_setpoint(s, align(y0_q16, SETPOINT_SHIFT, s.sX))
 
 
 def switch(s: LoopQ31, gs: GainSet) -> None:

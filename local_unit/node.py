@@ -2,8 +2,8 @@
 
 Everything with time or I/O lives here, never in the loop: the clock and the bus are
 passed in, so a test steps :meth:`Node.step_once` with a fake clock and a virtual bus
-and never sleeps. Bad frames never stop the node; every fault is counted in
-``unit.faults`` (``bus_error`` for error frames, ``send_error`` for frames the bus
+and never sleeps. Bad frames never stop the node; every fault is counted by
+``unit.count`` (``bus_error`` for error frames, ``send_error`` for frames the bus
 would not take: those are dropped, not retried, so a stale output is never sent late).
 
 Opening the bus and logging it are the PC side's business (:mod:`fieldbus.can_bus`).
@@ -17,6 +17,8 @@ import can
 
 from contract import frames as fr
 from fieldbus.can_bus import tell
+
+from .faults import Fault
 
 POLL_S = 0.05             # longest single bus.recv wait, so ``stop`` is seen promptly
 NODE_DAC_LO, NODE_DAC_HI = fr.DAC_BASE + fr.NODE_MIN, fr.DAC_BASE + fr.NODE_MAX
@@ -64,7 +66,7 @@ class Node:
             try:
                 self.bus.send(msg, timeout=0.0)
             except (can.CanError, OSError, BufferError):
-                self.unit.faults["send_error"] += 1
+                self.unit.count(Fault.SEND_ERROR)
                 continue
             self.sent += 1
             tell(self.listeners, msg)
@@ -74,12 +76,12 @@ class Node:
         """One received message: error frames counted, remote frames skipped, data frames to the unit."""
         tell(self.listeners, msg)
         if msg.is_error_frame:
-            self.unit.faults["bus_error"] += 1
+            self.unit.count(Fault.BUS_ERROR)
             return
         if msg.is_remote_frame:
             return
         if msg.is_extended_id:
-            self.unit.faults["unknown_id"] += 1
+            self.unit.count(Fault.UNKNOWN_ID)
             return
         self.send(self.unit.on_frame(msg.arbitration_id, bytes(msg.data)))
         self._track_deadline()
@@ -120,7 +122,7 @@ class Node:
         try:
             msg = self.bus.recv(self.wait_s() if timeout is None else timeout)
         except (can.CanError, OSError):
-            self.unit.faults["bus_error"] += 1
+            self.unit.count(Fault.BUS_ERROR)
             return False
         if msg is None:
             self.poll()

@@ -5,149 +5,190 @@ steps and DAC(l) goes out) or with ``expire()`` at its deadline (no valid frame:
 output is held, the model coasts). After ``fault_limit`` consecutive faulty samples
 the unit drives its safe output and says so in an EMCY frame; the first good sample
 after that resumes the velocity form from the safe output (bumpless) and clears it.
+Sample numbers only move forward (:func:`contract.frames.extend_sample`).
 
 Gain sets and set-points staged from another thread (Zenoh) wait in ``inbox`` and are
-applied only at a sample boundary, before the sample that first uses them.
+applied only at a sample boundary, before the sample that first uses them. Each one
+applied or refused leaves an :class:`AckRecord` (codes, never prose) in ``acks``; a
+refused gain set is also an EMCY 0xFF20 at the next boundary.
+
+State is fixed in size: fault counters in an int32 array indexed by :class:`Fault`, a
+bounded ack queue, a preallocated ring of records, at most ``STAGE_CAPACITY`` items staged.
 """
 from __future__ import annotations
 
-import collections
+import dataclasses
 import queue
 import threading
-from dataclasses import dataclass, field
 
 from contract import frames as fr
 from contract.e2e import E2EReceiver, E2EStatus
 from contract.errors import FrameError
 from contract.gainset import GainSet
-from contract.scaling import SETPOINT_SHIFT, setpoint_q
+from contract.messages import Reason
+from contract.scaling import setpoint_q, setpoint_value
 
 from . import loop
-from .fixed import align
+from .faults import FAULT_KINDS, Fault, FaultCounts, bump, new_counters
+from .fixed import INT32_MAX
+from .rings import AckQueue, RecordRing
+from .staged import AckRecord, Record, Staged, StageKind, legacy_ack
 
-FAULT_KINDS = ("timeout", "crc", "repeated", "wrong_sequence", "length", "field", "unknown_id", "late",
-               "sensor", "lost", "bus_error", "send_error", "rejected_gainset")
+__all__ = ["Unit", "Staged", "StageKind", "AckRecord", "Record", "Fault", "FAULT_KINDS"]
 
+STAGE_CAPACITY = 8        # items waiting in the inbox, and again in pending (a full inbox refuses)
+ACK_CAPACITY = 16         # ack records the link has not popped yet
+RECORD_CAPACITY = 4096    # closed samples kept for telemetry and traces
+FAULT_LIMIT_MAX = 255     # consecutive faulty samples are counted in a byte
 
-@dataclass
-class Staged:
-    """A gain set or set-point waiting for its sample boundary (``apply_at`` None: the next one)."""
-    kind: str                      # "gainset" | "setpoint"
-    value: object                  # GainSet | float (engineering units)
-    apply_at: int | None = None
-    token: object = None           # echoed in the ack (request id)
-
-
-@dataclass
-class Record:
-    """What one sample did, for telemetry and traces."""
-    sample: int
-    y0: float
-    adc: int | None
-    dac: int
-    mode: int
-    version: int
-    faults: dict = field(default_factory=dict)
+_FRAME_FAULT = {"id": Fault.UNKNOWN_ID, "length": Fault.LENGTH, "crc": Fault.CRC, "field": Fault.FIELD}
+_E2E_FAULT = {E2EStatus.WRONG_CRC: Fault.CRC, E2EStatus.REPEATED: Fault.REPEATED,
+              E2EStatus.WRONG_SEQUENCE: Fault.WRONG_SEQUENCE}
 
 
 class Unit:
+    """One loop's chip: give it frames (:meth:`on_frame`), deadlines (:meth:`expire`), staged items.
+
+    Public state read by the edges: ``node``, ``gs`` (the active :class:`GainSet`), ``mode``,
+    ``last_sample``, ``open_sample``, ``y0`` (set-point in force, engineering units), ``y0_q16``,
+    ``faults`` (counters by name), ``acks`` (:class:`~local_unit.rings.AckQueue` of
+    :class:`AckRecord`), ``records`` (:class:`~local_unit.rings.RecordRing` of :class:`Record`),
+    ``inbox`` and ``pending`` (staged items not yet applied).
+    """
+
     def __init__(self, gs: GainSet, node: int | None = None, *, fault_limit: int = 3, setpoint: float = 0.0,
-                 max_delta: int = 3):
+                 max_delta: int = 3, records: int = RECORD_CAPACITY, acks: int = ACK_CAPACITY):
         self.node = fr.check_node(gs.node if node is None else node)
-        if not isinstance(fault_limit, int) or fault_limit < 1:
+        if isinstance(fault_limit, bool) or not isinstance(fault_limit, int) or fault_limit < 1:
             raise ValueError(f"fault_limit: expected an integer >= 1, found {fault_limit!r}")
+        if fault_limit > FAULT_LIMIT_MAX:
+            raise ValueError(f"fault_limit: expected an integer <= {FAULT_LIMIT_MAX}, found {fault_limit!r}")
         self.gs = gs
         self.fault_limit = fault_limit
-        self.s = loop.init(gs)
-        self.y0, self.y0_q16 = self._convert(setpoint)
-        self._load_setpoint()
+        self.s = loop.LoopQ31()
+        loop.init(self.s, gs)
+        self.y0 = float(setpoint)
+        self.y0_q16 = setpoint_q(self.y0, gs.y_lsb)
+        loop.load_setpoint(self.s, self.y0_q16)
         self.adc_rx = E2EReceiver(fr.data_id(fr.ADC_BASE + self.node), max_delta)
-        self.faults = dict.fromkeys(FAULT_KINDS, 0)
+        self._faults = new_counters()
+        self.faults = FaultCounts(self._faults)
+        self._rejected_seen = 0        # rejected_gainset count already told in an EMCY
+        self._reject_lock = threading.Lock()
         self.consecutive = 0
         self.mode = fr.MODE_NORMAL
         self.open_sample = None        # sample number awaiting its ADC frame
         self.last_sample = -1          # last sample closed
         self.dac_counter = 0
-        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
-        self._reject_lock = threading.Lock()
+        self.inbox: queue.Queue = queue.Queue(maxsize=STAGE_CAPACITY)
         self.pending: list[Staged] = []
-        self.acks = collections.deque()                  # (token, ok, version or reason, sample)
-        self.records = collections.deque(maxlen=4096)    # telemetry ring buffer
+        self.acks = AckQueue(acks, legacy=legacy_ack)
+        self.records = RecordRing(records, len(Fault), self._record)
 
-    # -- staging (any thread) -------------------------------------------------------------
-    def _convert(self, y0) -> tuple:
-        """(y0, y0 in ADC counts Q16): the one float -> integer step, done at the edge."""
-        return float(y0), setpoint_q(float(y0), self.gs.y_lsb, SETPOINT_SHIFT)
+    # -- reading (any thread) -------------------------------------------------------------
+    def count(self, fault: Fault) -> None:
+        """Count one ``fault`` (the CAN edge counts bus and send errors here)."""
+        bump(self._faults, fault)
 
     def count_rejected(self) -> None:
         """Count a refused gain set; safe from any thread (the link's and the loop's)."""
         with self._reject_lock:
-            self.faults["rejected_gainset"] += 1
+            bump(self._faults, Fault.REJECTED_GAINSET)
 
+    def fault_counts(self) -> dict:
+        """``{name: count}`` of the fault counters that are not zero."""
+        return self.faults.nonzero()
+
+    def latest(self) -> Record | None:
+        """The newest sample's record, or None before the first sample closed."""
+        return self.records.latest()
+
+    def _record(self, sample, setpoint, adc, dac, mode, version, faults) -> Record:
+        y0 = self.y0 if setpoint == self.y0_q16 else setpoint_value(setpoint, self.gs.y_lsb)
+        return Record(sample, y0, None if adc < 0 else adc, dac, mode, version, dict(zip(FAULT_KINDS, faults)))
+
+    # -- staging (any thread) -------------------------------------------------------------
     def stage(self, item: Staged) -> None:
-        """Queue a gain set or set-point for its sample boundary (set-points converted here, not in the loop)."""
-        if item.kind == "setpoint":
-            item.value = self._convert(item.value)
-        self.inbox.put(item)
+        """Queue a gain set or set-point for its sample boundary.
 
-    def _load_setpoint(self) -> None:
-        loop.set_setpoint(self.s, align(self.y0_q16, SETPOINT_SHIFT, self.s.sX))
+        A set-point becomes its integer form here (:func:`contract.scaling.setpoint_q`), never
+        in the loop. With ``STAGE_CAPACITY`` items already waiting the item is refused at once:
+        an :class:`AckRecord` with ``Reason.REJECTED`` (a gain set is also counted).
+        """
+        if item.kind is StageKind.SETPOINT:
+            y0 = float(item.value)
+            item = dataclasses.replace(item, value=y0, q16=setpoint_q(y0, self.gs.y_lsb))
+        try:
+            self.inbox.put_nowait(item)
+        except queue.Full:
+            if item.kind is StageKind.GAINSET:
+                self.count_rejected()
+            self.acks.push(AckRecord(item.token, False, Reason.REJECTED, 0, self.last_sample))
 
     # -- sample boundary ------------------------------------------------------------------
-    def _boundary(self, l: int) -> None:
-        while True:
+    def _boundary(self, l: int) -> list:
+        """Apply what is due at sample ``l``; an EMCY 0xFF20 if a gain set was refused since the last one."""
+        pending = self.pending
+        while len(pending) < STAGE_CAPACITY:
             try:
-                self.pending.append(self.inbox.get_nowait())
+                pending.append(self.inbox.get_nowait())
             except queue.Empty:
                 break
-        keep = []
-        for item in self.pending:
+        i = 0
+        while i < len(pending):
+            item = pending[i]
             if item.apply_at is not None and item.apply_at > l:
-                keep.append(item)
-            elif item.kind == "gainset":
+                i += 1
+                continue
+            del pending[i]
+            if item.kind is StageKind.GAINSET:
                 self._apply_gainset(item, l)
             else:
-                self.y0, self.y0_q16 = item.value
-                self._load_setpoint()
-                self.acks.append((item.token, True, self.y0, l))
-        self.pending = keep
+                self._apply_setpoint(item, l)
+        rejected = self._faults[Fault.REJECTED_GAINSET]
+        if rejected == self._rejected_seen:
+            return []
+        self._rejected_seen = rejected
+        return [self._emcy(fr.EMCY_GAINSET_REJECTED)]
+
+    def _refusal(self, gs: GainSet) -> tuple:
+        """(Reason, offending value, the unit's own value) for a staged set; Reason.NONE if it may run."""
+        if gs.node != self.node:
+            return Reason.NODE, gs.node, self.node
+        if gs.version <= self.gs.version:
+            return Reason.REPLAY, gs.version, self.gs.version
+        if (gs.adc_bits != self.gs.adc_bits or gs.adc_zero != self.gs.adc_zero or gs.dac_bits != self.gs.dac_bits
+                or gs.dac_zero != self.gs.dac_zero):
+            return Reason.IO, 0, None
+        return Reason.NONE, 0, None
 
     def _apply_gainset(self, item: Staged, l: int) -> None:
         gs = item.value
-        reason = None
-        if gs.node != self.node:
-            reason = f"gain set: for node {gs.node}, this unit is node {self.node}"
-        elif gs.version <= self.gs.version:
-            reason = f"gain set: version {gs.version} is not newer than the active version {self.gs.version}"
-        elif (gs.adc_bits, gs.adc_zero, gs.dac_bits, gs.dac_zero) != (self.gs.adc_bits, self.gs.adc_zero,
-                                                                      self.gs.dac_bits, self.gs.dac_zero):
-            reason = "gain set: converter scaling differs from the running set (a gain file from another I/O setup)"
-        if reason:
+        reason, found, expected = self._refusal(gs)
+        if reason is not Reason.NONE:
             self.count_rejected()
-            self.acks.append((item.token, False, reason, l))
+            self.acks.push(AckRecord(item.token, False, reason, found, l), expected)
             return
         loop.switch(self.s, gs)
         self.gs = gs
-        self._load_setpoint()
-        self.acks.append((item.token, True, gs.version, l))
+        loop.load_setpoint(self.s, self.y0_q16)
+        self.acks.push(AckRecord(item.token, True, Reason.NONE, gs.version, l))
+
+    def _apply_setpoint(self, item: Staged, l: int) -> None:
+        self.y0, self.y0_q16 = item.value, item.q16
+        loop.load_setpoint(self.s, self.y0_q16)
+        self.acks.push(AckRecord(item.token, True, Reason.NONE, self.y0_q16, l), self.y0)
 
     # -- frames ---------------------------------------------------------------------------
-    def _extend(self, s16: int) -> int:
-        """The absolute sample number nearest the expected one with these low 16 bits."""
-        expected = self.last_sample + 1
-        l = (expected & ~0xFFFF) | s16
-        if l - expected > 0x8000:
-            l -= 0x10000
-        elif expected - l > 0x8000:
-            l += 0x10000
-        return max(l, 0)
-
     def on_sync(self, sample: int) -> list:
-        """SYNC(sample): close a sample still open (its ADC never came) and open this one."""
-        out = []
-        if self.open_sample is not None:
-            out += self.expire()
-        self.open_sample = self._extend(sample)
+        """SYNC(sample): close a sample still open (its ADC never came) and open this one.
+
+        The SYNC of the sample already open, again, changes nothing.
+        """
+        if self.open_sample is not None and sample == self.open_sample & 0xFFFF:
+            return []
+        out = self.expire() if self.open_sample is not None else []
+        self.open_sample = fr.extend_sample(self.last_sample, sample)
         return out
 
     def on_frame(self, arbitration_id: int, data: bytes) -> list:
@@ -155,47 +196,45 @@ class Unit:
         try:
             kind, node = fr.kind_of(arbitration_id)
         except FrameError:
-            self.faults["unknown_id"] += 1
+            self.count(Fault.UNKNOWN_ID)
             return []
-        if kind == "sync":
-            try:
-                return self.on_sync(fr.decode(arbitration_id, data).sample)
-            except FrameError as exc:
-                self.faults[exc.kind if exc.kind in self.faults else "field"] += 1
-                return []
-        if kind != "adc" or node != self.node:
+        if kind != "sync" and (kind != "adc" or node != self.node):
             return []                  # another node's or another kind of traffic: not ours
         try:
             frame = fr.decode(arbitration_id, data, check_crc=False)
         except FrameError as exc:
-            self.faults[exc.kind] += 1
+            self.count(_FRAME_FAULT[exc.kind])
             return []
+        if kind == "sync":
+            return self.on_sync(frame.sample)
         status = self.adc_rx.check(data)
-        if status is E2EStatus.WRONG_CRC:
-            self.faults["crc"] += 1
-            return []
-        if status is E2EStatus.REPEATED:
-            self.faults["repeated"] += 1
-            return []
-        if status is E2EStatus.WRONG_SEQUENCE:
-            self.faults["wrong_sequence"] += 1
+        fault = _E2E_FAULT.get(status)
+        if fault is not None:
+            self.count(fault)
             return []
         if status is E2EStatus.OK_SOME_LOST:
-            self.faults["lost"] = self.adc_rx.lost
-        if self.open_sample is None:
-            self.open_sample = self._extend(frame.sample)   # no SYNC seen (e.g. SYNC lost): the frame opens it
+            self._faults[Fault.LOST] = min(self.adc_rx.lost, INT32_MAX)
+        return self._on_adc(frame)
+
+    def _on_adc(self, frame: fr.Adc) -> list:
+        """An accepted ADC frame of this node: step its sample, or hold on a sensor fault."""
+        if self.open_sample is None:   # no SYNC seen (e.g. SYNC lost): the frame opens its sample, unless past
+            l = fr.extend_sample(self.last_sample, frame.sample)
+            if self.last_sample >= 0 and l - self.last_sample > fr.SAMPLE_WINDOW:
+                self.count(Fault.LATE)
+                return []
+            self.open_sample = l
         if frame.sample != self.open_sample & 0xFFFF:
-            self.faults["late"] += 1
+            self.count(Fault.LATE)
             return []
         if frame.sensor_fault or frame.overrange or frame.value > (1 << self.gs.adc_bits) - 1:
-            self.faults["sensor"] += 1
+            self.count(Fault.SENSOR)
             return self.expire()
         return self._step(frame.value)
 
     def _step(self, adc: int) -> list:
         l = self.open_sample
-        self._boundary(l)
-        out = []
+        out = self._boundary(l)
         if self.mode == fr.MODE_SAFE:
             out.append(self._emcy(fr.EMCY_NO_ERROR))
         self.mode = fr.MODE_NORMAL
@@ -210,10 +249,10 @@ class Unit:
         l = self.open_sample
         if l is None:
             return []
-        self._boundary(l)
-        self.faults["timeout"] += 1
-        self.consecutive += 1
-        out = []
+        out = self._boundary(l)
+        self.count(Fault.TIMEOUT)
+        if self.consecutive < self.fault_limit:
+            self.consecutive += 1
         if self.consecutive >= self.fault_limit:
             if self.mode != fr.MODE_SAFE:
                 loop.hold(self.s, self.s.u_safe)
@@ -227,21 +266,22 @@ class Unit:
         self._close(l, None, dac)
         return out
 
-    def _close(self, l, adc, dac):
+    def _close(self, l: int, adc: int | None, dac: int) -> None:
         self.open_sample = None
         self.last_sample = l
-        self.records.append(Record(l, self.y0, adc, dac, self.mode, self.gs.version, dict(self.faults)))
+        self.records.write(l, self.y0_q16, -1 if adc is None else adc, dac, self.mode, self.gs.version, self._faults)
 
     def _dac(self, dac: int, l: int) -> tuple:
+        s = self.s
         frame = fr.Dac(node=self.node, value=dac, sample=l & 0xFFFF, counter=self.dac_counter,
                        safe=self.mode == fr.MODE_SAFE, held=self.mode == fr.MODE_HOLD,
-                       saturated=self.s.u_q in (self.s.u_min_q, self.s.u_max_q), version=self.gs.version & 0xFFFF)
+                       saturated=s.u_q == s.u_min_q or s.u_q == s.u_max_q, version=self.gs.version & 0xFFFF)
         self.dac_counter = (self.dac_counter + 1) & 0x0F
         return fr.encode(frame)
 
     def _emcy(self, code: int, mode: int | None = None) -> tuple:
         return fr.encode(fr.Emergency(node=self.node, code=code, register=0x11 if code else 0,
-                                      faults=sum(self.faults.values()), sample=(self.open_sample or 0) & 0xFFFF,
+                                      faults=sum(self._faults), sample=(self.open_sample or 0) & 0xFFFF,
                                       mode=self.mode if mode is None else mode))
 
     def heartbeat(self) -> tuple:

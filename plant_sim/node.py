@@ -170,7 +170,7 @@ class PlantNode:
         return self.stats
 
     def follow(self, steps: int, *, dac_timeout_s: float = 1.0, stop=None, idle_timeout_s: float = 10.0) -> dict:
-        """Another node produces SYNC: each SYNC opens a sample (number extended from its 16 bits).
+        """Another node produces SYNC: each SYNC opens a sample (:func:`contract.frames.extend_sample`).
 
         A sample closes when every DAC is in, at the next SYNC, or after ``dac_timeout_s``;
         the run ends after ``steps`` samples or ``idle_timeout_s`` without a SYNC.
@@ -189,7 +189,7 @@ class PlantNode:
                 if self.sample is not None:
                     self.close()
                 s16 = fr.decode(fr.SYNC_ID, bytes(msg.data)).sample
-                prev = s16 if prev is None else prev + 1 + ((s16 - prev - 1) & 0xFFFF)
+                prev = fr.extend_sample(-1 if prev is None else prev, s16)
                 last_sync = self.clock()
                 self.open(prev, send_sync=False)
                 deadline = last_sync + dac_timeout_s

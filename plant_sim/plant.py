@@ -5,10 +5,56 @@
 For the continuous plant with dead time the (A, B, C) handed in is the exact
 zero-order-hold discretisation, so stepping it *is* exact integration with the
 input held between samples. ``d`` is a load disturbance entering at the input.
+
+Set-points and disturbances are step schedules (:func:`step_schedule`, :func:`schedule_at`),
+the one form the float simulation, the integer simulation and the I/O node all read.
 """
 from __future__ import annotations
 
+import math
+import numbers
+
 import numpy as np
+
+
+def step_schedule(spec, key: str = "schedule") -> tuple:
+    """A piecewise-constant schedule as sorted ``((sample, value), ...)`` steps.
+
+    Parameters
+    ----------
+    spec : None, number or iterable of (sample, value)
+        None: no step (the value is 0 throughout); a number: one step at sample 0;
+        otherwise each value holds from its sample on, 0 before the first.
+    key : str
+        What the schedule is, for the error message.
+
+    Raises
+    ------
+    ValueError
+        ``spec`` is none of these, or a sample is negative or a value not finite.
+    """
+    if spec is None:
+        return ()
+    if isinstance(spec, numbers.Real) and not isinstance(spec, bool):
+        spec = [(0, spec)]
+    try:
+        steps = sorted((int(s), float(v)) for s, v in spec)
+    except (TypeError, ValueError):
+        raise ValueError(f"{key}: expected a number or [(sample, value), ...], found {spec!r}") from None
+    for s, v in steps:
+        if s < 0 or not math.isfinite(v):
+            raise ValueError(f"{key}: expected samples >= 0 and finite values, found ({s}, {v})")
+    return tuple(steps)
+
+
+def schedule_at(steps: tuple, l: int) -> float:
+    """The value of a :func:`step_schedule` at sample ``l``: its last step at or before ``l``, else 0."""
+    value = 0.0
+    for start, v in steps:
+        if start > l:
+            break
+        value = v
+    return value
 
 
 class LinearPlant:
@@ -51,15 +97,12 @@ class PlantIO:
         self.plant, self.adc, self.dac = plant, adc, dac
         self.noise_std = float(noise_std)
         self.rng = np.random.default_rng(seed)
-        self.disturbance = sorted(disturbance or [])     # [(sample, d)]: a step load from that sample on
+        self.disturbance = step_schedule(disturbance, "disturbance")   # a step load from each sample on
         self.u = 0.0
 
     def load(self, l: int) -> float:
-        d = 0.0
-        for start, value in self.disturbance:
-            if l >= start:
-                d = float(value)
-        return d
+        """The load disturbance d(l)."""
+        return schedule_at(self.disturbance, l)
 
     def sample(self, l: int) -> int:
         y = self.plant.output()

@@ -9,19 +9,9 @@ from __future__ import annotations
 import numpy as np
 
 from contract.gainset import GainSet
-from contract.scaling import SETPOINT_SHIFT, setpoint_q
+from contract.scaling import setpoint_q
 from local_unit import loop
-from local_unit.fixed import align
-from plant_sim.plant import LinearPlant, PlantIO
-
-
-def schedule_value(schedule, l: int, default: float = 0.0) -> float:
-    """The value of a step schedule [(sample, value), ...] at sample l."""
-    v = default
-    for start, value in sorted(schedule):
-        if l >= start:
-            v = value
-    return v
+from plant_sim.plant import LinearPlant, PlantIO, schedule_at, step_schedule
 
 
 def simulate_integer(gs: GainSet, plant_A, plant_B, plant_C, adc, dac, steps: int, setpoint=1.0,
@@ -31,9 +21,10 @@ def simulate_integer(gs: GainSet, plant_A, plant_B, plant_C, adc, dac, steps: in
 
     Returns arrays: sample, y0, adc, dac (counts), y, u (engineering), version.
     """
-    schedule = [(0, setpoint)] if np.isscalar(setpoint) else list(setpoint)
+    schedule = step_schedule(setpoint, "setpoint")
     io = PlantIO(LinearPlant(plant_A, plant_B, plant_C), adc, dac, noise_std, seed, disturbance)
-    s = loop.init(gs)
+    s = loop.LoopQ31()
+    loop.init(s, gs)
     pending = sorted(switches, key=lambda p: p[0])
     active = gs
     out = {k: [] for k in ("sample", "y0", "adc", "dac", "y", "u", "version")}
@@ -43,9 +34,9 @@ def simulate_integer(gs: GainSet, plant_A, plant_B, plant_C, adc, dac, steps: in
             active = pending.pop(0)[1]
             loop.switch(s, active)
             y0_prev = None            # re-express the set-point in the new Q-format
-        y0 = schedule_value(schedule, l)
-        if y0 != y0_prev:       # as local_unit.unit does: Q16 at the edge, re-aligned to Q sX
-            loop.set_setpoint(s, align(setpoint_q(float(y0), active.y_lsb, SETPOINT_SHIFT), SETPOINT_SHIFT, active.sX))
+        y0 = schedule_at(schedule, l)
+        if y0 != y0_prev:       # as local_unit.unit does: Q16 at the edge, re-aligned to Q sX by the loop
+            loop.load_setpoint(s, setpoint_q(y0, active.y_lsb))
             y0_prev = y0
         counts = io.sample(l)
         u_counts = loop.step(s, counts)

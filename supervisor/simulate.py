@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from plant_sim.plant import LinearPlant
+from plant_sim.plant import LinearPlant, schedule_at, step_schedule
 
 from .errors import ModelError
 from .models import Model
@@ -75,22 +75,16 @@ class FloatController:
 
 
 def schedule(spec, steps: int, key: str) -> np.ndarray:
-    """Per-sample values from a constant or a list [(sample, value), ...] (0 before the first entry)."""
-    out = np.zeros(steps)
-    if spec is None:
-        return out
-    if isinstance(spec, (int, float, np.floating, np.integer)) and not isinstance(spec, bool):
-        out[:] = float(spec)
-        return out
+    """Per-sample values of a constant or a list [(sample, value), ...] (0 before the first entry).
+
+    The schedule is :func:`plant_sim.plant.step_schedule`'s, the one the integer simulation and
+    the plant's I/O node read.
+    """
     try:
-        entries = sorted((int(s), float(v)) for s, v in spec)
-    except (TypeError, ValueError):
-        raise ModelError(f"simulate: {key}: expected a number or [(sample, value), ...], found {spec!r}") from None
-    for s, v in entries:
-        if s < 0 or not math.isfinite(v):
-            raise ModelError(f"simulate: {key}: expected samples >= 0 and finite values, found ({s}, {v})")
-        out[s:] = v
-    return out
+        entries = step_schedule(spec, key)
+    except ValueError as exc:
+        raise ModelError(f"simulate: {exc}") from None
+    return np.array([schedule_at(entries, l) for l in range(steps)], dtype=float)
 
 
 def simulate(model: Model, K, f, steps: int, setpoint=1.0, u_min: float = -math.inf,

@@ -1,0 +1,144 @@
+"""Fixed-size buffers of the unit: the ack queue and the record ring, preallocated, never growing.
+
+:class:`AckQueue` is a FIFO of ``capacity`` slots between the loop (which pushes an ack
+record per staged item it applies or refuses) and the link (which pops them); a push on a
+full queue drops the new record and counts it. :class:`RecordRing` keeps the newest
+``capacity`` samples as parallel arrays written in place, one slot per closed sample, as
+a C array of structs would; reading a slot builds its view at the edge.
+"""
+from __future__ import annotations
+
+import threading
+from array import array
+
+
+class AckQueue:
+    """A bounded FIFO of records (``push``/``pop``), ``capacity`` slots allocated once.
+
+    Parameters
+    ----------
+    capacity : int
+        Slots; a push while all are taken is dropped and counted in :attr:`dropped`.
+    legacy : callable or None
+        ``legacy(record, extra) -> tuple`` for :meth:`popleft`, the old ``deque`` reader's form.
+
+    One producer and one consumer may run in different threads (a lock guards the indices,
+    as a chip masks the interrupt that shares them).
+    """
+
+    __slots__ = ("_slots", "_extra", "_head", "_count", "dropped", "_lock", "_legacy")
+
+    def __init__(self, capacity: int, legacy=None):
+        if not isinstance(capacity, int) or capacity < 1:
+            raise ValueError(f"ack queue capacity: expected an integer >= 1, found {capacity!r}")
+        self._slots = [None] * capacity
+        self._extra = [None] * capacity
+        self._head = 0            # oldest queued slot
+        self._count = 0
+        self.dropped = 0          # records refused because the queue was full
+        self._lock = threading.Lock()
+        self._legacy = legacy
+
+    @property
+    def capacity(self) -> int:
+        return len(self._slots)
+
+    def push(self, record, extra=None) -> bool:
+        """Queue ``record`` (``extra`` rides along for :meth:`popleft` only); False if full (dropped)."""
+        with self._lock:
+            if self._count == len(self._slots):
+                self.dropped += 1
+                return False
+            i = (self._head + self._count) % len(self._slots)
+            self._slots[i], self._extra[i] = record, extra
+            self._count += 1
+            return True
+
+    def _take(self):
+        with self._lock:
+            if not self._count:
+                return None, None
+            i = self._head
+            record, extra = self._slots[i], self._extra[i]
+            self._slots[i] = self._extra[i] = None
+            self._head = (i + 1) % len(self._slots)
+            self._count -= 1
+            return record, extra
+
+    def pop(self):
+        """The oldest record, or None when the queue is empty."""
+        return self._take()[0]
+
+    def popleft(self) -> tuple:
+        """The oldest record in the old ``deque`` form; IndexError when empty.
+
+        Kept for ``local_unit/zenoh_link.py`` until it reads :meth:`pop`.
+        """
+        record, extra = self._take()
+        if record is None:
+            raise IndexError("pop from an empty ack queue")
+        return self._legacy(record, extra) if self._legacy else record
+
+    def __len__(self) -> int:
+        return self._count
+
+
+class RecordRing:
+    """The newest ``capacity`` closed samples, one slot each, in preallocated parallel arrays.
+
+    Parameters
+    ----------
+    capacity : int
+        Slots; the oldest is overwritten once all are written.
+    n_faults : int
+        Fault counters copied into each slot.
+    view : callable
+        ``view(sample, setpoint_q16, adc, dac, mode, version, faults) -> object``: what
+        ``ring[k]`` returns (``adc`` -1 for a sample without a valid measurement).
+    """
+
+    def __init__(self, capacity: int, n_faults: int, view):
+        if not isinstance(capacity, int) or capacity < 1:
+            raise ValueError(f"record ring capacity: expected an integer >= 1, found {capacity!r}")
+        self.capacity, self.n_faults, self._view = capacity, n_faults, view
+        self.sample = array("q", bytes(8 * capacity))        # sample number
+        self.setpoint = array("q", bytes(8 * capacity))      # set-point in force, Q16 ADC counts from zero
+        self.adc = array("i", bytes(4 * capacity))           # ADC count, -1 for none (held or coasted)
+        self.dac = array("i", bytes(4 * capacity))           # DAC count sent
+        self.mode = array("b", bytes(capacity))              # MODE_NORMAL / HOLD / SAFE
+        self.version = array("q", bytes(8 * capacity))       # gain-set version that computed it
+        self.faults = array("i", bytes(4 * capacity * n_faults))   # the counters when it closed
+        self.head = 0             # the slot written next
+        self.count = 0            # slots written, up to capacity
+
+    def write(self, sample: int, setpoint: int, adc: int, dac: int, mode: int, version: int,
+              faults: array) -> None:
+        """Fill the next slot in place (the oldest once the ring is full)."""
+        i = self.head
+        self.sample[i], self.setpoint[i], self.adc[i], self.dac[i] = sample, setpoint, adc, dac
+        self.mode[i], self.version[i] = mode, version
+        n = self.n_faults
+        self.faults[i * n:(i + 1) * n] = faults
+        self.head = i + 1 if i + 1 < self.capacity else 0
+        if self.count < self.capacity:
+            self.count += 1
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __getitem__(self, k: int):
+        """The view of the ``k``-th oldest slot (negative: from the newest, ``ring[-1]``)."""
+        if not -self.count <= k < self.count:
+            raise IndexError(f"record {k}: the ring holds {self.count}")
+        i = (self.head - self.count + (k % self.count)) % self.capacity
+        n = self.n_faults
+        return self._view(self.sample[i], self.setpoint[i], self.adc[i], self.dac[i], self.mode[i],
+                          self.version[i], self.faults[i * n:(i + 1) * n])
+
+    def __iter__(self):
+        for k in range(self.count):
+            yield self[k]
+
+    def latest(self):
+        """The newest slot's view, or None before the first sample."""
+        return self[-1] if self.count else None
