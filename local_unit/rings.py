@@ -1,5 +1,6 @@
-"""Fixed-size buffers of the unit: the ack queue and the record ring, preallocated, never growing.
+"""Fixed-size buffers of the unit: staged items, the ack queue, the record ring; allocated once.
 
+:class:`StageBox` holds at most ``capacity`` staged items until their sample boundary.
 :class:`AckQueue` is a FIFO of ``capacity`` slots between the loop (which pushes an ack
 record per staged item it applies or refuses) and the link (which pops them); a push on a
 full queue drops the new record and counts it. :class:`RecordRing` keeps the newest
@@ -10,6 +11,55 @@ from __future__ import annotations
 
 import threading
 from array import array
+
+COUNT_MAX = (1 << 31) - 1     # a drop counter saturates here (int32), never wraps
+
+
+class StageBox:
+    """At most ``capacity`` staged items in arrival order: put from any thread, taken at a boundary.
+
+    An item stays until it is due (:meth:`take_due`); a put into a full box is refused.
+    ``qsize`` answers as ``queue.Queue`` does (the edges and tests ask it).
+    """
+
+    __slots__ = ("_slots", "_count", "_lock")
+
+    def __init__(self, capacity: int):
+        if not isinstance(capacity, int) or capacity < 1:
+            raise ValueError(f"stage box capacity: expected an integer >= 1, found {capacity!r}")
+        self._slots = [None] * capacity
+        self._count = 0
+        self._lock = threading.Lock()
+
+    def put(self, item) -> bool:
+        """Keep ``item`` (it has ``apply_at``: a sample number or None); False if the box is full."""
+        with self._lock:
+            if self._count == len(self._slots):
+                return False
+            self._slots[self._count] = item
+            self._count += 1
+            return True
+
+    def take_due(self, l: int):
+        """The oldest item due at sample ``l`` (``apply_at`` None or <= ``l``), removed; None if none is."""
+        with self._lock:
+            slots = self._slots
+            for i in range(self._count):
+                at = slots[i].apply_at
+                if at is None or at <= l:
+                    item = slots[i]
+                    for j in range(i + 1, self._count):
+                        slots[j - 1] = slots[j]
+                    self._count -= 1
+                    slots[self._count] = None
+                    return item
+            return None
+
+    def qsize(self) -> int:
+        return self._count
+
+    def __len__(self) -> int:
+        return self._count
 
 
 class AckQueue:
@@ -47,7 +97,7 @@ class AckQueue:
         """Queue ``record`` (``extra`` rides along for :meth:`popleft` only); False if full (dropped)."""
         with self._lock:
             if self._count == len(self._slots):
-                self.dropped += 1
+                self.dropped = min(self.dropped + 1, COUNT_MAX)
                 return False
             i = (self._head + self._count) % len(self._slots)
             self._slots[i], self._extra[i] = record, extra

@@ -13,12 +13,11 @@ applied or refused leaves an :class:`AckRecord` (codes, never prose) in ``acks``
 refused gain set is also an EMCY 0xFF20 at the next boundary.
 
 State is fixed in size: fault counters in an int32 array indexed by :class:`Fault`, a
-bounded ack queue, a preallocated ring of records, at most ``STAGE_CAPACITY`` items staged.
+bounded ack queue, a preallocated ring of records, a box of ``STAGE_CAPACITY`` staged items.
 """
 from __future__ import annotations
 
 import dataclasses
-import queue
 import threading
 
 from contract import frames as fr
@@ -31,13 +30,13 @@ from contract.scaling import setpoint_q, setpoint_value
 from . import loop
 from .faults import FAULT_KINDS, Fault, FaultCounts, bump, new_counters
 from .fixed import INT32_MAX
-from .rings import AckQueue, RecordRing
+from .rings import AckQueue, RecordRing, StageBox
 from .staged import AckRecord, Record, Staged, StageKind, legacy_ack
 
 __all__ = ["Unit", "Staged", "StageKind", "AckRecord", "Record", "Fault", "FAULT_KINDS"]
 
-STAGE_CAPACITY = 8        # items waiting in the inbox, and again in pending (a full inbox refuses)
-ACK_CAPACITY = 16         # ack records the link has not popped yet
+STAGE_CAPACITY = 8        # staged items waiting for their boundary (a full box refuses the next)
+ACK_CAPACITY = 8          # ack records the link has not popped yet
 RECORD_CAPACITY = 4096    # closed samples kept for telemetry and traces
 FAULT_LIMIT_MAX = 255     # consecutive faulty samples are counted in a byte
 
@@ -53,7 +52,8 @@ class Unit:
     ``last_sample``, ``open_sample``, ``y0`` (set-point in force, engineering units), ``y0_q16``,
     ``faults`` (counters by name), ``acks`` (:class:`~local_unit.rings.AckQueue` of
     :class:`AckRecord`), ``records`` (:class:`~local_unit.rings.RecordRing` of :class:`Record`),
-    ``inbox`` and ``pending`` (staged items not yet applied).
+    ``inbox`` (:class:`~local_unit.rings.StageBox` of the staged items not yet applied; ``pending``
+    is the same box).
     """
 
     def __init__(self, gs: GainSet, node: int | None = None, *, fault_limit: int = 3, setpoint: float = 0.0,
@@ -80,8 +80,7 @@ class Unit:
         self.open_sample = None        # sample number awaiting its ADC frame
         self.last_sample = -1          # last sample closed
         self.dac_counter = 0
-        self.inbox: queue.Queue = queue.Queue(maxsize=STAGE_CAPACITY)
-        self.pending: list[Staged] = []
+        self.inbox = StageBox(STAGE_CAPACITY)
         self.acks = AckQueue(acks, legacy=legacy_ack)
         self.records = RecordRing(records, len(Fault), self._record)
 
@@ -98,6 +97,11 @@ class Unit:
     def fault_counts(self) -> dict:
         """``{name: count}`` of the fault counters that are not zero."""
         return self.faults.nonzero()
+
+    @property
+    def pending(self) -> StageBox:
+        """The staged items not yet applied (the same box as ``inbox``; its ``len``)."""
+        return self.inbox
 
     def latest(self) -> Record | None:
         """The newest sample's record, or None before the first sample closed."""
@@ -118,9 +122,7 @@ class Unit:
         if item.kind is StageKind.SETPOINT:
             y0 = float(item.value)
             item = dataclasses.replace(item, value=y0, q16=setpoint_q(y0, self.gs.y_lsb))
-        try:
-            self.inbox.put_nowait(item)
-        except queue.Full:
+        if not self.inbox.put(item):
             if item.kind is StageKind.GAINSET:
                 self.count_rejected()
             self.acks.push(AckRecord(item.token, False, Reason.REJECTED, 0, self.last_sample))
@@ -128,23 +130,13 @@ class Unit:
     # -- sample boundary ------------------------------------------------------------------
     def _boundary(self, l: int) -> list:
         """Apply what is due at sample ``l``; an EMCY 0xFF20 if a gain set was refused since the last one."""
-        pending = self.pending
-        while len(pending) < STAGE_CAPACITY:
-            try:
-                pending.append(self.inbox.get_nowait())
-            except queue.Empty:
-                break
-        i = 0
-        while i < len(pending):
-            item = pending[i]
-            if item.apply_at is not None and item.apply_at > l:
-                i += 1
-                continue
-            del pending[i]
+        item = self.inbox.take_due(l)
+        while item is not None:
             if item.kind is StageKind.GAINSET:
                 self._apply_gainset(item, l)
             else:
                 self._apply_setpoint(item, l)
+            item = self.inbox.take_due(l)
         rejected = self._faults[Fault.REJECTED_GAINSET]
         if rejected == self._rejected_seen:
             return []

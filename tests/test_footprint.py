@@ -3,15 +3,36 @@ import ctypes
 
 from contract.gainset import N_MAX
 from local_unit import footprint
+from local_unit.faults import Fault
 from local_unit.loop import LoopQ31 as PyLoop
+from local_unit.unit import ACK_CAPACITY, STAGE_CAPACITY, Unit
+from loophelpers import paper_gainset
 
 
-def test_table_rows_sum_to_the_struct_size():
-    assert sum(size for _, _, size in footprint.table()) == footprint.total() == ctypes.sizeof(footprint.Chip)
+def test_layout_sizes_are_what_a_32_bit_c_compiler_gives_by_hand():
+    assert (N_MAX, len(Fault), ACK_CAPACITY, STAGE_CAPACITY, footprint.CHIP_RECORDS) == (8, 13, 8, 8, 1)
+    # Coefficients: A 64*4 = 256, B C F 3*8*4 = 96, K 9*4 = 36 -> 388; u_min_q u_max_q 8 -> 396;
+    # uint64 version aligned to 8: 4 padding -> 400 + 8 = 408; 3 uint16 -> 414; 8 int8/uint8 -> 422;
+    # size rounded up to the alignment 8 -> 424
+    assert ctypes.sizeof(footprint.Coefficients) == 424
+    # LoopQ31: coefficients 424, xhat and x0 2*32, u_q dac_prev y0_q 12 -> 500, rounded to 8 -> 504
+    assert ctypes.sizeof(footprint.LoopQ31) == 504
+    # UnitState: 3 uint32/int32 12, faults 13*4 52, e2e_lost 4 -> 68, 8 bytes -> 76 (alignment 4)
+    assert ctypes.sizeof(footprint.UnitState) == 76
+    # Chip: 504 + 424 + 76 = 1004, rounded to 8 -> 1008
+    assert footprint.control() == 1008
+    # AckSlot 8+4+2+1+1 = 16; StagedSlot 4+4+2+1+1 = 12; RecordSlot 8+4+4+52+2+2+1 = 73 -> 80
+    # LinkBuffers: 8*16 = 128, 4 + 4*1 -> 136, 8*12 = 96 -> 232, 1*80 -> 312
+    assert ctypes.sizeof(footprint.LinkBuffers) == 312
+    assert footprint.total() == 1008 + 312
 
 
-def test_footprint_is_within_one_kib():
-    assert footprint.total() <= footprint.RAM_GOAL == 1024
+def test_table_rows_sum_to_the_total():
+    assert sum(size for _, _, size in footprint.table()) == footprint.total()
+
+
+def test_control_state_is_within_one_kib():
+    assert footprint.control() <= footprint.RAM_GOAL == 1024
 
 
 def test_c_layout_has_every_field_of_the_python_loop_struct():
@@ -24,6 +45,20 @@ def test_arrays_are_sized_for_n_max():
     assert footprint.LoopQ31.xhat.size == 4 * N_MAX
 
 
-def test_report_ends_with_the_total():
-    last = footprint.report().splitlines()[-1]
-    assert last.split()[-1] == str(footprint.total()) and "within 1024 B" in last
+def test_fault_counters_are_int32_in_python_and_in_c():
+    unit = Unit(paper_gainset())
+    assert (unit._faults.typecode, unit._faults.itemsize, len(unit._faults)) == ("i", 4, len(Fault))
+    assert footprint.UnitState.faults.size == 4 * len(Fault)
+
+
+def test_link_buffers_follow_the_units_capacities():
+    unit = Unit(paper_gainset())
+    assert unit.acks.capacity == ACK_CAPACITY and footprint.LinkBuffers.acks.size == 16 * ACK_CAPACITY
+    assert footprint.LinkBuffers.staged.size == 12 * STAGE_CAPACITY
+
+
+def test_report_ends_with_the_total_and_judges_the_control_state():
+    lines = footprint.report().splitlines()
+    assert lines[-1].split()[-1] == str(footprint.total())
+    verdict = next(line for line in lines if line.startswith("control state"))
+    assert "within 1024 B" in verdict and verdict.split()[-1] == str(footprint.control())
