@@ -22,8 +22,75 @@ def test_every_frame_round_trips_through_the_codec(frame):
     assert fr.decode(*fr.encode(frame)) == frame
 
 
-def test_crc8_j1850_has_its_check_value():
+def _crc8_by_the_spec(data: bytes) -> int:
+    """CRC-8 SAE J1850 bit by bit, as the standard states it: poly 0x1D, init 0xFF, no reflection, xor-out 0xFF."""
+    crc = 0xFF
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ 0xFF
+
+
+def test_crc8_j1850_has_the_check_value_of_the_standard():
+    assert _crc8_by_the_spec(b"123456789") == 0x4B       # the catalogued check value of CRC-8/SAE-J1850
     assert crc8_j1850(b"123456789") == 0x4B
+
+
+GOLDEN = [
+    (fr.Sync(sample=0x1234), 0x080, bytes([
+        0x34, 0x12,             # sample 0x1234, little-endian
+    ])),
+    (fr.Adc(node=1, value=2048, sample=0x0102, counter=5, overrange=True), 0x281, bytes([
+        0x7E,                   # CRC-8 J1850 over 81 D2 (data id 0xD281, low byte first) and bytes 1..7
+        0x15,                   # counter 5 in bits 0-3, overrange bit 4 (0x10)
+        0x00, 0x08,             # value 2048 = 0x0800
+        0x02, 0x01,             # sample 0x0102
+        0x00, 0x00,             # reserved
+    ])),
+    (fr.Dac(node=3, value=0x0ABC, sample=7, counter=15, held=True, version=0xBEEF), 0x303, bytes([
+        0x81,                   # CRC-8 J1850 over 03 D3 (data id 0xD303) and bytes 1..7
+        0x2F,                   # counter 15, held bit 5 (0x20)
+        0xBC, 0x0A,             # value 0x0ABC
+        0x07, 0x00,             # sample 7
+        0xEF, 0xBE,             # version 0xBEEF
+    ])),
+    (fr.Heartbeat(node=9, state=fr.NMT_OPERATIONAL), 0x709, bytes([
+        0x05,                   # NMT operational
+    ])),
+    (fr.Emergency(node=4, code=fr.EMCY_SAFE_OUTPUT, register=0x11, faults=3, sample=40, mode=fr.MODE_SAFE), 0x084,
+     bytes([
+         0x10, 0xFF,            # code 0xFF10
+         0x11,                  # error register
+         0x03, 0x00,            # fault count 3
+         0x28, 0x00,            # sample 40
+         0x02,                  # mode safe
+     ])),
+]
+
+
+@pytest.mark.parametrize("frame, arbitration_id, data", GOLDEN, ids=lambda v: type(v).__name__)
+def test_each_frame_kind_encodes_to_its_hand_written_bytes(frame, arbitration_id, data):
+    if arbitration_id in (0x281, 0x303):
+        assert data[0] == _crc8_by_the_spec(bytes([arbitration_id & 0xFF, 0xD0 | arbitration_id >> 8]) + data[1:])
+    assert fr.encode(frame) == (arbitration_id, data)
+    assert fr.decode(arbitration_id, data) == frame
+
+
+@pytest.mark.parametrize("last, s16, expected", [
+    (-1, 0, 0), (-1, 40000, 40000),             # before any sample: the number as it comes
+    (4, 5, 5), (4, 9, 9),                      # ahead, gaps allowed
+    (0xFFFE, 0xFFFF, 0xFFFF), (0xFFFF, 0, 0x10000), (0x1FFFF, 3, 0x20003),   # across the wrap
+    (10, 10, 10 + 0x10000), (100, 0, 0x10000),  # never back: a past number is the next wrap's
+])
+def test_extend_sample_counts_forward_from_the_last_closed_sample(last, s16, expected):
+    assert fr.extend_sample(last, s16) == expected
+
+
+def test_frame_error_takes_its_kind_in_the_constructor():
+    err = FrameError("ADC frame 0x281: expected 8 data bytes, found 7", kind="length")
+    assert (str(err), err.kind) == ("ADC frame 0x281: expected 8 data bytes, found 7", "length")
+    assert FrameError("x").kind == "field" and isinstance(err, ValueError)
 
 
 def test_decode_rejects_an_unknown_id():

@@ -80,3 +80,16 @@ def test_load_names_the_file(tmp_path):
         gainset.load(p)
     with pytest.raises(GainSetError, match="cannot be read"):
         gainset.load(tmp_path / "missing.json")
+
+
+def test_gainset_error_takes_its_reason_in_the_constructor_and_load_keeps_it(tmp_path):
+    err = GainSetError("gain set: expected schema 'modal-pid/gainset/1', found None", reason="schema")
+    assert err.reason == "schema" and isinstance(err, ValueError)
+    p = tmp_path / "g.json"
+    p.write_text("{nope")
+    with pytest.raises(GainSetError) as exc:
+        gainset.load(p)
+    assert exc.value.reason == "malformed"
+    with pytest.raises(GainSetError) as exc:
+        gainset.load(tmp_path / "missing.json")
+    assert exc.value.reason == "missing"

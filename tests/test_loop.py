@@ -1,9 +1,12 @@
 """The chip's integer loop against the float law it implements."""
 import dataclasses
+from fractions import Fraction
 
 import numpy as np
 
 from contract import gainset
+from contract.gainset import N_MAX
+from contract.scaling import SETPOINT_SHIFT
 from local_unit import loop
 from supervisor.quantise import quantise
 from supervisor.simulate import FloatController
@@ -20,28 +23,70 @@ def _gs(converters, K, u_lim=(-2.0, 2.0), version=1, **kw):
 K_PAPER = np.array([0.58540, 0.0, 0.58540, 0.31732])
 
 
-def test_integer_step_tracks_the_float_law_on_the_same_measurements(converters):
+def _loop(gs, y0=1.0, adc_lsb=None):
+    s = loop.LoopQ31()
+    loop.init(s, gs)
+    loop.load_setpoint(s, round(y0 / adc_lsb * (1 << SETPOINT_SHIFT)))
+    return s
+
+
+def test_integer_step_tracks_the_float_law_on_the_same_measurements_without_resync(converters):
     adc, dac = converters
     gs = _gs(converters, K_PAPER)
-    s = loop.init(gs)
-    loop.set_setpoint(s, round(1.0 / adc.lsb * (1 << gs.sX)))
+    s = _loop(gs, 1.0, adc.lsb)
     ctrl = FloatController(K_PAPER, PAPER_A, PAPER_B, PAPER_C, PAPER_F, -2.0, 2.0)
-    rng = np.random.default_rng(1)
-    u_prev = 0.0
-    for _ in range(80):
-        counts = adc.to_counts(float(rng.uniform(-0.5, 1.5)))
+    rng = np.random.default_rng(2)
+    u_prev, clamped = 0.0, 0
+    for _ in range(400):
+        counts = adc.to_counts(float(rng.uniform(0.7, 1.3)))
         d = loop.step(s, counts)
-        u = ctrl.step(adc.to_value(counts), 1.0, u_prev)
+        u = ctrl.step(adc.to_value(counts), 1.0, u_prev)     # the float law keeps its own accumulator
         assert abs(d - dac.to_counts(u)) <= 1
-        u_prev = dac.to_value(d)
-        ctrl.u = dac.to_value(s.u_q / (1 << s.sU) + dac.zero)   # keep both on the same accumulator
+        u_prev = dac.to_value(d)                              # both drive the same plant input
+        clamped += ctrl.u in (-2.0, 2.0)
+    assert clamped <= 5      # the outputs stayed inside the limits: the accumulators were free to drift
+
+
+def test_init_fills_the_callers_struct_and_resets_only_when_told(converters):
+    gs = _gs(converters, K_PAPER)
+    s = loop.LoopQ31()
+    assert loop.init(s, gs) is None
+    assert (s.n, s.version, list(s.K[:4])) == (3, 1, list(gs.K))
+    assert s.u_q == 0 and s.dac_prev == 0 and list(s.xhat) == [0] * N_MAX
+    loop.step(s, gs.adc_zero + 400)
+    kept = (list(s.xhat), s.u_q)
+    loop.init(s, dataclasses.replace(gs, version=2), reset_state=False)
+    assert (list(s.xhat), s.u_q, s.version) == (*kept, 2)
+    loop.init(s, gs)
+    assert list(s.xhat) == [0] * N_MAX and s.u_q == 0 and s.version == 1
+
+
+def test_init_with_only_a_gain_set_still_returns_a_new_struct(converters):
+    gs = _gs(converters, K_PAPER)                   # the old form, for callers outside the chip
+    s = loop.init(gs)
+    assert isinstance(s, loop.LoopQ31) and s.version == 1
+
+
+def test_load_setpoint_realigns_q16_to_the_loops_q_format_rounding_half_up(converters):
+    gs = _gs(converters, K_PAPER)
+    s = loop.LoopQ31()
+    loop.init(s, dataclasses.replace(gs, sX=16))
+    loop.load_setpoint(s, 74565)
+    assert s.y0_q == 74565                          # Q16 -> Q16: unchanged
+    loop.init(s, dataclasses.replace(gs, sX=14))
+    loop.load_setpoint(s, 74565)
+    assert s.y0_q == 18641                          # 74565 / 4 = 18641.25 -> 18641
+    loop.load_setpoint(s, 74566)
+    assert s.y0_q == 18642                          # 18641.5 rounds half up
+    loop.init(s, dataclasses.replace(gs, sX=18))
+    loop.load_setpoint(s, -3)
+    assert s.y0_q == -12                            # a left shift is exact
 
 
 def test_stored_clamped_output_does_not_wind_up(converters):
     adc, dac = converters
     gs = _gs(converters, K_PAPER, u_lim=(-0.2, 0.2))
-    s = loop.init(gs)
-    loop.set_setpoint(s, round(1.0 / adc.lsb * (1 << gs.sX)))
+    s = _loop(gs, 1.0, adc.lsb)
     hi = dac.to_counts(0.2)
     outs = [loop.step(s, adc.to_counts(0.0)) for _ in range(50)]   # error stays +1 for 50 samples
     assert max(outs) == hi and outs[-1] == hi
@@ -53,9 +98,7 @@ def test_switch_to_the_same_gains_changes_nothing(converters):
     adc, _ = converters
     a = _gs(converters, K_PAPER, version=1)
     b = dataclasses.replace(a, version=2)
-    s1, s2 = loop.init(a), loop.init(a)
-    for s in (s1, s2):
-        loop.set_setpoint(s, round(1.0 / adc.lsb * (1 << a.sX)))
+    s1, s2 = _loop(a, 1.0, adc.lsb), _loop(a, 1.0, adc.lsb)
     ys = [adc.to_counts(v) for v in np.linspace(0, 1.2, 30)]
     out1, out2 = [], []
     for l, c in enumerate(ys):
@@ -69,8 +112,7 @@ def test_switch_to_the_same_gains_changes_nothing(converters):
 def test_switch_keeps_the_output_when_the_q_format_changes(converters):
     adc, _ = converters
     a = _gs(converters, K_PAPER)
-    s = loop.init(a)
-    loop.set_setpoint(s, round(1.0 / adc.lsb * (1 << a.sX)))
+    s = _loop(a, 1.0, adc.lsb)
     for c in (0, 100, 300):
         loop.step(s, adc.zero + c)
     before = s.dac_prev
@@ -80,12 +122,19 @@ def test_switch_keeps_the_output_when_the_q_format_changes(converters):
     assert s.y0_q == round(1.0 / adc.lsb * (1 << b.sX))
 
 
-def test_coast_holds_the_output_and_runs_the_model(converters):
+def test_coast_holds_the_output_and_runs_the_model_open_loop(converters):
     gs = _gs(converters, K_PAPER)
-    s = loop.init(gs)
+    s = loop.LoopQ31()
+    loop.init(s, gs)
     loop.hold(s, 2500)
-    before = list(s.xhat[:3])
-    loop.coast(s)
-    assert s.dac_prev + s.dac_zero == 2500
-    assert list(s.xhat[:3]) != before          # B u moved the open-loop estimate
-    assert all(isinstance(v, int) for v in s.xhat)
+    u_rel = 2500 - gs.dac_zero
+    for _ in range(3):
+        before = list(s.xhat[:3])
+        loop.coast(s)
+        assert s.dac_prev + s.dac_zero == 2500
+        # x0 = A xhat + B u of (3.4), exactly in rationals, then back to Q sX: the integers within one LSB
+        for i in range(3):
+            exact = (sum(Fraction(gs.A[3 * i + j], 1 << gs.sA) * before[j] for j in range(3))
+                     + Fraction(gs.B[i] * u_rel, 1 << gs.sB) * (1 << gs.sX))
+            assert abs(s.xhat[i] - exact) <= 1
+    assert s.xhat[0] != 0                              # B u moved the open-loop estimate

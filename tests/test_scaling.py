@@ -3,7 +3,7 @@ import math
 import pytest
 
 from contract.errors import ContractError
-from contract.scaling import Converter, round_half_away, setpoint_q
+from contract.scaling import Converter, round_half_away, setpoint_q, setpoint_value
 
 
 def test_round_half_away_matches_c_lround():
@@ -30,3 +30,8 @@ def test_setpoint_q_is_in_adc_counts_times_two_to_the_shift():
     assert setpoint_q(1.0, 0.25, 4) == 64
     with pytest.raises(ContractError, match="finite"):
         setpoint_q(math.inf, 0.25, 4)
+
+
+def test_setpoint_value_is_the_inverse_of_setpoint_q():
+    assert setpoint_value(64, 0.25, 4) == 1.0                    # 64 / 2**4 counts * 0.25 per count
+    assert setpoint_value(setpoint_q(-0.75, 0.25), 0.25) == -0.75

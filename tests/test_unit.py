@@ -1,16 +1,20 @@
 """The unit's sample state machine (local_unit.unit): every fault path, frame by frame, no bus."""
-import copy
+import dataclasses
+import tracemalloc
 
 import numpy as np
 import pytest
 
 from contract import frames as fr
 from contract.e2e import frame_crc
-from local_unit import loop
-from local_unit.unit import Unit
-from loophelpers import ADC, DAC, A, B, C, paper_gainset
+from contract.messages import Reason
+from local_unit.faults import Fault
+from local_unit.fixed import INT32_MAX
+from local_unit.unit import ACK_CAPACITY, STAGE_CAPACITY, AckRecord, Staged, StageKind, Unit
+from loophelpers import ADC, DAC, DESIGNS, A, B, C, F, K_R1, paper_gainset, paper_K
 from plant_sim.plant import LinearPlant, PlantIO
-from supervisor.intsim import simulate_integer
+from supervisor.models import paper_model
+from supervisor.simulate import FloatController, simulate
 
 
 class Bench:
@@ -47,11 +51,14 @@ def emcy_codes(out):
     return [int.from_bytes(d[0:2], "little") for i, d in out if fr.kind_of(i)[0] == "emcy"]
 
 
-def test_good_samples_match_simulate_integer():
-    b = Bench()
-    ref = simulate_integer(b.gs, A, B, C, ADC, DAC, 30, setpoint=1.0)
-    assert [b.good_sample()[0].value for _ in range(30)] == ref["dac"].tolist()
-    assert sum(b.unit.faults.values()) == 0
+@pytest.mark.parametrize("design", ["r1", "r02"])
+def test_good_samples_follow_the_float_law_through_the_converters(design):
+    b = Bench(design)
+    r, alpha = DESIGNS[design]
+    ref = simulate(paper_model(), paper_K(r, alpha), F, 40, setpoint=1.0, u_min=-2.0, u_max=2.0, adc=ADC, dac=DAC)
+    dacs = [b.good_sample()[0].value for _ in range(40)]
+    assert max(abs(d - DAC.to_counts(u)) for d, u in zip(dacs, ref["u"])) <= 1
+    assert sum(b.unit.faults.values()) == 0 and b.unit.last_sample == 39
 
 
 def test_missing_adc_times_out_and_holds_the_output():
@@ -189,14 +196,18 @@ def test_first_good_sample_after_safe_resumes_bumplessly_with_emcy_0000():
     for _ in range(2):
         b.sync()
         b.finish(b.unit.expire())
-    state = copy.deepcopy(b.unit.s)
-    assert state.u_q == (b.gs.u_safe - b.gs.dac_zero) << b.gs.sU      # the velocity form starts from u_safe
+    s, gs = b.unit.s, b.gs
+    assert s.u_q == (gs.u_safe - gs.dac_zero) << gs.sU      # the velocity form starts from u_safe
+    # the float law (3.4), (2.13) from the same estimate and from u_safe: what the next sample must give
+    u_safe = DAC.to_value(gs.u_safe)
+    ctrl = FloatController(K_R1, A, B, C, F, -2.0, 2.0)
+    ctrl.reset(u_safe, [v / (1 << gs.sX) * ADC.lsb for v in s.xhat[:3]])
     b.sync()
     i, d = b.adc_frame()
-    expected = loop.step(state, fr.decode(i, d).value)
+    expected = DAC.to_counts(ctrl.step(ADC.to_value(fr.decode(i, d).value), 1.0, u_safe))
     dac, out = b.finish(b.unit.on_frame(i, d))
     assert emcy_codes(out) == [fr.EMCY_NO_ERROR]
-    assert dac.value == expected and not dac.safe and not dac.held and b.unit.mode == fr.MODE_NORMAL
+    assert abs(dac.value - expected) <= 1 and not dac.safe and not dac.held and b.unit.mode == fr.MODE_NORMAL
     assert b.unit.consecutive == 0
 
 
@@ -217,3 +228,190 @@ def test_sample_numbers_extend_across_the_16_bit_wrap():
     assert b.unit.last_sample == 0xFFFF
     b.good_sample()
     assert b.unit.last_sample == 0x10000
+
+
+def test_a_sync_of_a_past_sample_never_moves_the_sample_number_back():
+    b = Bench()
+    for _ in range(5):
+        b.good_sample()                            # samples 0..4
+    b.l = 0                                        # the producer restarts at 0
+    b.good_sample()
+    assert b.unit.last_sample == 0x10000           # forward, to the next number with these low bits
+
+
+def test_a_repeated_sync_of_the_open_sample_changes_nothing():
+    b = Bench()
+    b.good_sample()
+    b.sync()
+    assert b.sync() == [] and b.unit.open_sample == 1 and b.unit.faults["timeout"] == 0
+
+
+def test_an_adc_frame_after_its_sample_expired_is_late_not_a_new_sample():
+    b = Bench()
+    b.good_sample()
+    b.sync()
+    b.unit.expire()                                # sample 1 closed at its deadline
+    assert b.unit.on_frame(*b.adc_frame()) == []   # ADC(1) comes after all
+    assert b.unit.faults["late"] == 1 and b.unit.last_sample == 1 and b.unit.open_sample is None
+
+
+def test_an_adc_frame_with_no_sync_opens_the_next_sample():
+    b = Bench()
+    b.good_sample()
+    b.l = 1
+    dac, _ = b.finish(b.unit.on_frame(*b.adc_frame()))     # SYNC(1) was lost
+    assert dac.sample == 1 and b.unit.last_sample == 1 and not dac.held
+
+
+def test_a_unit_joining_a_running_bus_starts_at_the_producers_sample():
+    b = Bench()
+    b.l = 40000
+    dac, _ = b.good_sample()
+    assert b.unit.last_sample == 40000 and dac.sample == 40000 and not dac.held
+
+
+def test_fault_names_are_the_json_keys_and_fault_counts_lists_the_nonzero():
+    b = Bench()
+    assert list(b.unit.faults) == ["timeout", "crc", "repeated", "wrong_sequence", "length", "field", "unknown_id",
+                                   "late", "sensor", "lost", "bus_error", "send_error", "rejected_gainset"]
+    b.unit.on_frame(0x123, bytes(8))
+    b.unit.count(Fault.BUS_ERROR)
+    assert b.unit.fault_counts() == {"unknown_id": 1, "bus_error": 1}
+    with pytest.raises(KeyError, match="nope"):
+        b.unit.faults["nope"]
+
+
+def test_fault_counters_saturate_instead_of_wrapping():
+    b = Bench()
+    b.unit._faults[Fault.TIMEOUT] = INT32_MAX - 1
+    for _ in range(3):
+        b.sync()
+        b.finish(b.unit.expire())
+    assert b.unit.faults["timeout"] == INT32_MAX
+
+
+def test_fault_limit_must_fit_a_byte():
+    with pytest.raises(ValueError, match="fault_limit: expected an integer <= 255, found 256"):
+        Unit(paper_gainset(), fault_limit=256)
+
+
+def test_staged_kind_is_a_closed_set():
+    assert Staged("gainset", None).kind is StageKind.GAINSET      # the names still map (the link's old form)
+    with pytest.raises(ValueError, match="staged kind: expected StageKind.GAINSET or StageKind.SETPOINT, "
+                                         "found 'offset'"):
+        Staged("offset", 1.0)
+
+
+def test_a_staged_setpoint_applies_at_the_next_boundary_and_acks_its_q16_form():
+    b = Bench()
+    b.good_sample()
+    b.unit.stage(Staged(StageKind.SETPOINT, 0.5, token="sp"))
+    assert b.unit.acks.pop() is None and b.unit.y0 == 1.0         # staged: nothing until a boundary
+    b.good_sample()
+    q16 = round(0.5 / ADC.lsb * 65536)           # 0.5 V / (6/4095 V per count) = 341.25 counts, Q16
+    assert q16 == 22364160
+    assert b.unit.acks.pop() == AckRecord("sp", True, Reason.NONE, q16, 1)
+    assert b.unit.y0 == 0.5 and b.unit.latest().y0 == 0.5 and b.unit.s.y0_q == q16 >> (16 - b.gs.sX)
+
+
+def test_a_staged_gain_set_applies_at_exactly_its_apply_at_sample():
+    b = Bench()
+    new = dataclasses.replace(b.gs, version=2)
+    b.unit.stage(Staged(StageKind.GAINSET, new, apply_at=3, token="g2"))
+    versions = [b.good_sample() and b.unit.latest().version for _ in range(5)]
+    assert versions == [1, 1, 1, 2, 2]
+    assert b.unit.acks.pop() == AckRecord("g2", True, Reason.NONE, 2, 3) and len(b.unit.acks) == 0
+
+
+@pytest.mark.parametrize("change, reason, value", [
+    (dict(node=2, version=2), Reason.NODE, 2),
+    (dict(version=1), Reason.REPLAY, 1),
+    (dict(version=2, adc_zero=0), Reason.IO, 0),
+])
+def test_a_gain_set_refused_at_the_boundary_acks_a_code_and_sends_emcy_ff20(change, reason, value):
+    b = Bench()
+    b.good_sample()
+    b.unit.stage(Staged(StageKind.GAINSET, dataclasses.replace(b.gs, **change), token="bad"))
+    _, out = b.good_sample()
+    assert b.unit.acks.pop() == AckRecord("bad", False, reason, value, 1)
+    assert emcy_codes(out) == [fr.EMCY_GAINSET_REJECTED] and b.unit.faults["rejected_gainset"] == 1
+    assert b.unit.gs.version == 1
+    _, out = b.good_sample()
+    assert emcy_codes(out) == []                   # told once
+
+
+def test_a_refusal_counted_by_the_link_is_told_in_emcy_ff20_at_the_next_boundary():
+    b = Bench()
+    b.good_sample()
+    b.unit.count_rejected()                        # the link refused a push (e.g. a bad checksum)
+    b.sync()
+    _, out = b.finish(b.unit.expire())
+    assert fr.EMCY_GAINSET_REJECTED in emcy_codes(out)
+
+
+def test_a_full_stage_box_refuses_at_once_and_counts_a_gain_set():
+    b = Bench()
+    for k in range(STAGE_CAPACITY):
+        b.unit.stage(Staged(StageKind.SETPOINT, 0.1, apply_at=100, token=k))
+    b.unit.stage(Staged(StageKind.GAINSET, dataclasses.replace(b.gs, version=2), token="late"))
+    assert b.unit.acks.pop() == AckRecord("late", False, Reason.REJECTED, 0, -1)
+    assert len(b.unit.pending) == STAGE_CAPACITY and b.unit.faults["rejected_gainset"] == 1
+
+
+def test_the_ack_queue_is_bounded_fifo_and_counts_what_it_drops():
+    b = Bench()
+    for k in range(ACK_CAPACITY + 3):
+        b.unit.stage(Staged(StageKind.SETPOINT, 0.1 * (k % 5), token=k))
+        b.good_sample()
+    assert len(b.unit.acks) == ACK_CAPACITY and b.unit.acks.dropped == 3
+    assert [b.unit.acks.pop().token for _ in range(ACK_CAPACITY)] == list(range(ACK_CAPACITY))
+    assert b.unit.acks.pop() is None
+
+
+def test_records_keep_the_newest_samples_in_a_fixed_ring():
+    b = Bench()
+    b.unit = Unit(b.gs, setpoint=1.0, records=4)
+    assert b.unit.latest() is None and len(b.unit.records) == 0
+    for _ in range(6):
+        b.good_sample()
+    b.sync()
+    b.finish(b.unit.expire())
+    recs = list(b.unit.records)
+    assert [r.sample for r in recs] == [3, 4, 5, 6] and len(b.unit.records) == 4
+    assert recs[-1] == b.unit.latest() == b.unit.records[-1]
+    assert (recs[-1].adc, recs[-1].mode, recs[-1].faults["timeout"]) == (None, fr.MODE_HOLD, 1)
+    assert recs[0].adc is not None and recs[0].faults["timeout"] == 0 and recs[0].version == 1
+    with pytest.raises(IndexError):
+        b.unit.records[4]
+
+
+@pytest.mark.slow
+def test_memory_is_flat_over_100000_samples_through_the_frame_interface():
+    gs = paper_gainset()
+    unit = Unit(gs, setpoint=1.0)
+    warm, n = 1000, 100_000           # the warm-up is shorter than the record ring: slots must not be made lazily
+
+    def frames(l):
+        adc = fr.Adc(node=1, value=gs.adc_zero + (l * 37) % 700, sample=l & 0xFFFF, counter=l & 0x0F)
+        return fr.encode(fr.Sync(sample=l & 0xFFFF)), fr.encode(adc)
+
+    feed = [frames(l) for l in range(warm + n)]          # built before tracing: only the unit is measured
+    tracemalloc.start()
+    try:
+        for l in range(warm + n):
+            if l == warm:
+                before = tracemalloc.get_traced_memory()[0]
+            (si, sd), (ai, ad) = feed[l]
+            unit.on_frame(si, sd)
+            if l % 97 == 0:
+                unit.expire()                            # a timeout now and then; its ADC frame is then late
+            unit.on_frame(ai, ad)
+            if l % 1000 == 0:
+                unit.stage(Staged(StageKind.SETPOINT, 0.25 * (l % 3), token=l))   # acks never popped
+        growth = tracemalloc.get_traced_memory()[0] - before
+    finally:
+        tracemalloc.stop()
+    assert unit.last_sample == warm + n - 1 and unit.acks.dropped > 0
+    assert unit.faults["timeout"] > 0 and unit.faults["late"] > 0
+    # what does not return is allocator free lists (bounded), never a per-sample object
+    assert growth < 64 * 1024, f"grew {growth} bytes over {n} samples"
