@@ -7,6 +7,12 @@ def test_sat32_clamps_instead_of_wrapping():
     assert sat32(-7) == -7
 
 
+def test_sat64_clamps_instead_of_wrapping():
+    assert sat64(INT64_MAX + 1) == INT64_MAX == 2**63 - 1
+    assert sat64(INT64_MIN - 1) == INT64_MIN == -(2**63)
+    assert sat64(12345) == 12345
+
+
 def test_mac_saturates_the_int64_accumulator():
     acc = 0
     for _ in range(4):

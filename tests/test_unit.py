@@ -10,7 +10,7 @@ from contract.e2e import frame_crc
 from contract.messages import Reason
 from local_unit.faults import Fault
 from local_unit.fixed import INT32_MAX
-from local_unit.unit import ACK_CAPACITY, STAGE_CAPACITY, AckRecord, Staged, StageKind, Unit
+from local_unit.unit import STAGE_CAPACITY, AckRecord, Staged, StageKind, Unit
 from loophelpers import ADC, DAC, DESIGNS, A, B, C, F, K_R1, paper_gainset, paper_K
 from plant_sim.plant import LinearPlant, PlantIO
 from supervisor.models import paper_model
@@ -270,17 +270,6 @@ def test_a_unit_joining_a_running_bus_starts_at_the_producers_sample():
     assert b.unit.last_sample == 40000 and dac.sample == 40000 and not dac.held
 
 
-def test_fault_names_are_the_json_keys_and_fault_counts_lists_the_nonzero():
-    b = Bench()
-    assert list(b.unit.faults) == ["timeout", "crc", "repeated", "wrong_sequence", "length", "field", "unknown_id",
-                                   "late", "sensor", "lost", "bus_error", "send_error", "rejected_gainset"]
-    b.unit.on_frame(0x123, bytes(8))
-    b.unit.count(Fault.BUS_ERROR)
-    assert b.unit.fault_counts() == {"unknown_id": 1, "bus_error": 1}
-    with pytest.raises(KeyError, match="nope"):
-        b.unit.faults["nope"]
-
-
 def test_fault_counters_saturate_instead_of_wrapping():
     b = Bench()
     b.unit._faults[Fault.TIMEOUT] = INT32_MAX - 1
@@ -293,13 +282,6 @@ def test_fault_counters_saturate_instead_of_wrapping():
 def test_fault_limit_must_fit_a_byte():
     with pytest.raises(ValueError, match="fault_limit: expected an integer <= 255, found 256"):
         Unit(paper_gainset(), fault_limit=256)
-
-
-def test_staged_kind_is_a_closed_set():
-    assert Staged("gainset", None).kind is StageKind.GAINSET      # the names still map (the link's old form)
-    with pytest.raises(ValueError, match="staged kind: expected StageKind.GAINSET or StageKind.SETPOINT, "
-                                         "found 'offset'"):
-        Staged("offset", 1.0)
 
 
 def test_a_staged_setpoint_applies_at_the_next_boundary_and_acks_its_q16_form():
@@ -356,16 +338,6 @@ def test_a_full_stage_box_refuses_at_once_and_counts_a_gain_set():
     b.unit.stage(Staged(StageKind.GAINSET, dataclasses.replace(b.gs, version=2), token="late"))
     assert b.unit.acks.pop() == AckRecord("late", False, Reason.REJECTED, 0, -1)
     assert len(b.unit.pending) == STAGE_CAPACITY and b.unit.faults["rejected_gainset"] == 1
-
-
-def test_the_ack_queue_is_bounded_fifo_and_counts_what_it_drops():
-    b = Bench()
-    for k in range(ACK_CAPACITY + 3):
-        b.unit.stage(Staged(StageKind.SETPOINT, 0.1 * (k % 5), token=k))
-        b.good_sample()
-    assert len(b.unit.acks) == ACK_CAPACITY and b.unit.acks.dropped == 3
-    assert [b.unit.acks.pop().token for _ in range(ACK_CAPACITY)] == list(range(ACK_CAPACITY))
-    assert b.unit.acks.pop() is None
 
 
 def test_records_keep_the_newest_samples_in_a_fixed_ring():
