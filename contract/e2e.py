@@ -15,6 +15,7 @@ from __future__ import annotations
 from enum import Enum
 
 _POLY = 0x1D
+LOST_MAX = (1 << 31) - 1      # the receiver's lost-frame count saturates here (an int32 on the chip)
 
 
 def _table():
@@ -92,6 +93,6 @@ class E2EReceiver:
         if delta == 1:
             return E2EStatus.OK
         if delta <= self.max_delta:
-            self.lost += delta - 1
+            self.lost = min(self.lost + delta - 1, LOST_MAX)
             return E2EStatus.OK_SOME_LOST
         return E2EStatus.WRONG_SEQUENCE

@@ -183,3 +183,11 @@ def test_kind_of_names_kind_and_node():
     assert fr.kind_of(0x701) == ("heartbeat", 1)
     assert fr.kind_of(0x0FF) == ("emcy", 127)
 
+
+
+def test_e2e_lost_count_saturates_instead_of_growing_without_bound():
+    from contract.e2e import LOST_MAX
+    rx = E2EReceiver(fr.data_id(fr.ADC_BASE + 1), max_delta=3)
+    rx.check(_adc(0))
+    rx.lost = LOST_MAX - 1
+    assert rx.check(_adc(3)) is E2EStatus.OK_SOME_LOST and rx.lost == LOST_MAX
