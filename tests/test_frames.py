@@ -2,7 +2,7 @@
 import pytest
 
 from contract import frames as fr
-from contract.e2e import E2EReceiver, E2EStatus, crc8_j1850, frame_crc
+from contract.e2e import LOST_MAX, E2EReceiver, E2EStatus, crc8_j1850, frame_crc
 from contract.errors import FrameError
 
 
@@ -186,7 +186,6 @@ def test_kind_of_names_kind_and_node():
 
 
 def test_e2e_lost_count_saturates_instead_of_growing_without_bound():
-    from contract.e2e import LOST_MAX
     rx = E2EReceiver(fr.data_id(fr.ADC_BASE + 1), max_delta=3)
     rx.check(_adc(0))
     rx.lost = LOST_MAX - 1
