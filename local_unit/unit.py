@@ -84,7 +84,7 @@ class Unit:
         self.acks = AckQueue(acks, legacy=legacy_ack)
         self.records = RecordRing(records, len(Fault), self._record)
 
-    # -- reading (any thread) -------------------------------------------------------------
+    # -- counters (count: the loop's thread; count_rejected: any) and reading (any thread) ---
     def count(self, fault: Fault) -> None:
         """Count one ``fault`` (the CAN edge counts bus and send errors here)."""
         bump(self._faults, fault)
