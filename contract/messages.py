@@ -2,19 +2,52 @@
 
 Both ends read this module: the supervisor builds a push with :func:`encode_push` and
 reads acks with :meth:`Ack.from_json`; the unit parses a push with :func:`decode_push`
-and answers with :meth:`Ack.to_json`. Keys are in :mod:`contract.keys`.
+and answers with :meth:`Ack.to_json`. The key each message travels on: :mod:`contract.keys`.
 
-Reason codes are a closed set (:class:`Reason`, an ``IntEnum`` as a chip would keep
-them); on the wire an ack carries the code's lower-case name (``"replay"``). The unit's
-loop returns codes only; the one line of prose in ``message`` is made at the edge
-(:func:`describe`). Standard library only, so the local unit may import it.
+Payloads (JSON, UTF-8; a key in ``[...]`` is present only in some messages):
+
+==============  ================================================================================
+message         payload
+==============  ================================================================================
+gainset push    {"request": id, "apply_at": sample|null, "gainset": <gain-set document>}
+setpoint push   {"request": id, "apply_at": sample|null, "y0": float}
+ack             {"request": id|null, "kind": "gainset"|"setpoint", "ok": bool,
+                "version": int|null, "reason": str|null, "message": str|null,
+                "sample": int|null, ["stored": bool|null], ["y0": float]}
+telemetry       {"node", "sample", "y0", "y", "u", "adc", "dac", "mode", "version",
+                "faults": {kind: count}, "time_unix_s"}
+state           {"node", "version", "gainset": <document>, "mode", "sample", "y0", "faults",
+                "pending", "sample_time_unix_s", "time_unix_s"}
+==============  ================================================================================
+
+Request ids are 1-64 characters of ``[A-Za-z0-9_.:-]`` (the supervisor sends a uuid4 hex,
+:func:`new_request`). ``apply_at`` is the absolute sample number whose computation first
+uses the new value (null: the next sample boundary); one already passed is refused as
+``late``.
+
+Acks: ``ok: true`` is sent only once the loop applied the item at a sample boundary
+(``sample`` is that sample; ``version`` the gain set in force). A gain set's ok-ack goes
+out after the unit's store was written and carries ``stored`` (true/false; null without
+a store, or when the supervisor confirmed a lost ack by the state query); a set-point's
+carries ``y0``, the value in force. ``ok: false`` is sent at once with ``reason``, a code
+of :class:`Reason` on the wire, and ``message``, one line of text. A payload too broken
+to name its request is acked with the request id recovered from its text, or ``null``.
+
+Telemetry: the newest sample at most every ``telemetry_period_s`` (default 0.1 s); ``y``
+and ``u`` in engineering units (``y`` null in a held sample), ``faults`` only the
+non-zero counters, ``time_unix_s`` the unit's clock when sent. ``mode``: 0 normal,
+1 hold, 2 safe. State: ``sample_time_unix_s`` is when the unit's link last saw a new
+sample (null before the first), so a reader can age a unit whose loop has stopped.
+
+Standard library only, so the local unit may import it.
 """
 from __future__ import annotations
 
 import json
+import math
 import re
 import uuid
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from enum import IntEnum
 
 from .errors import ContractError
@@ -25,21 +58,47 @@ KINDS = ("gainset", "setpoint")
 
 
 class Reason(IntEnum):
-    """Why a push was refused (0 means it was not). Wire form: :attr:`wire`."""
+    """Why a push was refused, a closed set of codes as a chip keeps them (0: it was not).
+
+    On the wire an ack carries the code's lower-case name (:attr:`wire`):
+
+    ==========  ========  =====================================================================
+    wire        kinds     meaning
+    ==========  ========  =====================================================================
+    null        both      not refused (code 0, ``NONE``)
+    malformed   both      not a JSON envelope, a bad request id or apply_at, a request already
+                          pending, a set-point not a finite number, a document that does not parse
+    schema      gainset   the document's schema is not ``modal-pid/gainset/1``
+    checksum    gainset   the checksum does not match the content
+    signature   gainset   unsigned where the unit has a key, or signed with another key
+    node        gainset   made for another node
+    dimensions  gainset   ``n`` or a coefficient block of the wrong size
+    overflow    gainset   an integer or an accumulator outside its range
+    replay      gainset   version not newer than the active (or a staged) one
+    io          gainset   converter scaling differs from the running set
+    late        both      ``apply_at`` has already passed
+    range       setpoint  ``y0`` outside the ADC span
+    missing     file      a gain-set file that cannot be read (at start-up, not on the wire)
+    rejected    both      any other refusal (and a code this version does not know)
+    ==========  ========  =====================================================================
+
+    The gain-set codes from ``schema`` to ``replay`` (and ``malformed``) are those of
+    :class:`contract.errors.GainSetError`'s ``reason`` (map with :meth:`from_wire`).
+    """
     NONE = 0
-    MALFORMED = 1       # not an envelope, not JSON, bad request id or apply_at, bad y0
-    SCHEMA = 2          # the gain set's schema is not modal-pid/gainset/1
+    MALFORMED = 1
+    SCHEMA = 2
     CHECKSUM = 3
-    SIGNATURE = 4       # unsigned where a key is set, or signed with another key
-    NODE = 5            # made for another node
-    DIMENSIONS = 6      # n or a coefficient block of the wrong size
-    OVERFLOW = 7        # an integer or an accumulator outside its range
-    REPLAY = 8          # version not newer than the active (or a staged) one
-    IO = 9              # converter scaling differs from the running set
-    LATE = 10           # apply_at has already passed
-    RANGE = 11          # set-point outside the ADC span
-    MISSING = 12        # a gain-set file that cannot be read
-    REJECTED = 13       # any other refusal
+    SIGNATURE = 4
+    NODE = 5
+    DIMENSIONS = 6
+    OVERFLOW = 7
+    REPLAY = 8
+    IO = 9
+    LATE = 10
+    RANGE = 11
+    MISSING = 12
+    REJECTED = 13
 
     @property
     def wire(self) -> str | None:
@@ -48,6 +107,7 @@ class Reason(IntEnum):
 
     @classmethod
     def from_wire(cls, text) -> "Reason":
+        """The code of a wire name (``None``: :attr:`NONE`; a name not known: :attr:`REJECTED`)."""
         if text is None:
             return cls.NONE
         try:
@@ -58,20 +118,30 @@ class Reason(IntEnum):
 
 _DESCRIPTIONS = {
     Reason.NODE: "gain set: for node {found}, this unit is node {expected}",
-    Reason.REPLAY: "gain set: version {found} is not newer than version {expected} (active or staged)",
-    Reason.IO: "gain set: converter scaling differs from the running set (a gain file from another I/O setup)",
+    Reason.REPLAY: "gain set: version {found} is not newer than the active version {expected}",
+    Reason.IO: "gain set: converter scaling differs from the running set (expected {expected}, found {found})",
     Reason.LATE: "apply_at {found} has passed (last sample {expected})",
     Reason.RANGE: "setpoint: expected y0 in the ADC span {expected}, found {found}",
 }
 
 
 def describe(reason: Reason, expected=None, found=None) -> str:
-    """One line of prose for a code the loop returned (the edge's job, never the loop's)."""
-    return _DESCRIPTIONS.get(reason, "{name}").format(name=reason.wire, expected=expected, found=found)
+    """One line of prose for a refusal code (the edge's job, never the loop's).
+
+    Parameters
+    ----------
+    reason : Reason
+    expected, found
+        What the unit expected and what it found (a node id, a version, a span, ...).
+    """
+    template = _DESCRIPTIONS.get(reason)
+    if template is None:
+        template = "{name}" if expected is None and found is None else "{name}: expected {expected}, found {found}"
+    return template.format(name=reason.wire or "ok", expected=expected, found=found)
 
 
 class MessageError(ContractError):
-    """A push that is not a valid envelope (``reason`` a :class:`Reason`, ``request`` if one was found)."""
+    """A push refused before it is staged: ``reason`` a :class:`Reason`, ``request`` if one was found."""
 
     def __init__(self, message: str, reason: Reason = Reason.MALFORMED, request: str | None = None):
         super().__init__(message)
@@ -83,15 +153,43 @@ def new_request() -> str:
     return uuid.uuid4().hex
 
 
+def _check_envelope(kind: str, env: dict) -> str:
+    """The request id of a push envelope of ``kind``; :class:`MessageError` (malformed) if it is not one."""
+    if kind not in KINDS:
+        raise ValueError(f"push kind: expected one of {KINDS}, found {kind!r}")
+    req = env.get("request")
+    if not isinstance(req, str) or not REQUEST_RE.match(req):
+        raise MessageError(f"{kind}: expected a 'request' id (1-64 of [A-Za-z0-9_.:-]), found {req!r}"[:200])
+    at = env.get("apply_at")
+    if at is not None and (isinstance(at, bool) or not isinstance(at, int) or at < 0):
+        raise MessageError(f"{kind}: expected 'apply_at' a sample number >= 0 or null, found {at!r}"[:200],
+                           request=req)
+    if kind == "setpoint":
+        y0 = env.get("y0")
+        if isinstance(y0, bool) or not isinstance(y0, (int, float)) or not math.isfinite(y0):
+            raise MessageError(f"setpoint: expected a finite number 'y0', found {y0!r}"[:200], request=req)
+    return req
+
+
 def encode_push(request: str, apply_at: int | None, body: dict) -> str:
-    """The JSON text of a push: ``{"request", "apply_at", **body}`` (body: ``gainset`` or ``y0``)."""
-    return json.dumps(dict({"request": request, "apply_at": apply_at}, **body), allow_nan=False)
+    """The JSON text of a push ``{"request", "apply_at", **body}`` (body: ``{"gainset": doc}`` or ``{"y0": v}``).
+
+    Raises
+    ------
+    MessageError
+        What :func:`decode_push` would refuse: a bad request id, ``apply_at`` or ``y0``.
+    """
+    env = dict({"request": request, "apply_at": apply_at}, **body)
+    _check_envelope("setpoint" if "y0" in body else "gainset", env)
+    return json.dumps(env, allow_nan=False)
 
 
 def decode_push(raw: bytes, kind: str) -> tuple[str, dict]:
-    """``(request, envelope)`` of a push payload; raise :class:`MessageError` if it is not one.
+    """``(request, envelope)`` of a push payload of ``kind``; raise :class:`MessageError` if it is not one.
 
-    The request id is recovered even from a truncated payload, so its sender gets the ack.
+    The request id is recovered even from a truncated payload (``MessageError.request``),
+    so its sender gets the ack. The gain-set document itself is not checked here
+    (:func:`contract.gainset.parse` is).
     """
     m = _SALVAGE_RE.search(raw[:4096])
     salvaged = m.group(1).decode("ascii") if m else None
@@ -102,19 +200,24 @@ def decode_push(raw: bytes, kind: str) -> tuple[str, dict]:
                            request=salvaged) from None
     if not isinstance(env, dict):
         raise MessageError(f"{kind}: expected a JSON object envelope, found {type(env).__name__}", request=salvaged)
-    req = env.get("request")
-    if not isinstance(req, str) or not REQUEST_RE.match(req):
-        raise MessageError(f"{kind}: expected a 'request' id (1-64 of [A-Za-z0-9_.:-]), found {req!r}"[:200])
-    at = env.get("apply_at")
-    if at is not None and (isinstance(at, bool) or not isinstance(at, int) or at < 0):
-        raise MessageError(f"{kind}: expected 'apply_at' a sample number >= 0 or null, found {at!r}"[:200],
-                           request=req)
-    return req, env
+    return _check_envelope(kind, env), env
+
+
+def _opt(d: dict, key: str, types: tuple):
+    """``d[key]`` if absent/None or of ``types`` (never a bool for a number); TypeError otherwise."""
+    v = d.get(key)
+    if v is not None and (not isinstance(v, types) or (isinstance(v, bool) and bool not in types)):
+        raise TypeError(f"ack '{key}': expected {types}, found {v!r}")
+    return v
 
 
 @dataclass(frozen=True)
 class Ack:
-    """The unit's answer to one push (``ok`` True only once the loop applied it at ``sample``)."""
+    """The unit's answer to one push (``ok`` True only once the loop applied it at ``sample``).
+
+    ``stored`` travels only in a gain set's ok-ack, ``y0`` only in a set-point's
+    (:meth:`to_dict`); :meth:`from_json` reads them the same way, so the two are symmetric.
+    """
     request: str | None
     kind: str
     ok: bool
@@ -126,12 +229,13 @@ class Ack:
     y0: float | None = None         # set-points: the value in force
 
     def to_dict(self) -> dict:
-        d = asdict(self)
-        d["reason"] = self.reason.wire
-        if self.kind != "gainset":
-            d.pop("stored")
-        if self.kind != "setpoint":
-            d.pop("y0")
+        """The ack as its JSON object (``reason`` as its wire name)."""
+        d = {"request": self.request, "kind": self.kind, "ok": self.ok, "version": self.version,
+             "reason": self.reason.wire, "message": self.message, "sample": self.sample}
+        if self.ok and self.kind == "gainset":
+            d["stored"] = self.stored
+        elif self.ok and self.kind == "setpoint":
+            d["y0"] = self.y0
         return d
 
     def to_json(self) -> str:
@@ -139,11 +243,17 @@ class Ack:
 
     @classmethod
     def from_json(cls, raw) -> "Ack | None":
-        """An ack from its JSON text or dict; None if it is not one."""
+        """An ack from its JSON text (bytes or str) or dict; None if it is not one."""
         try:
-            d = json.loads(raw) if isinstance(raw, (bytes, str)) else dict(raw)
-            return cls(request=d.get("request"), kind=str(d["kind"]), ok=d["ok"] is True, version=d.get("version"),
-                       reason=Reason.from_wire(d.get("reason")), message=d.get("message"), sample=d.get("sample"),
-                       stored=d.get("stored"), y0=d.get("y0"))
+            d = json.loads(raw) if isinstance(raw, (bytes, bytearray, str)) else dict(raw)
+            kind, ok = d["kind"], d["ok"]
+            if kind not in KINDS or not isinstance(ok, bool):
+                return None
+            y0 = _opt(d, "y0", (int, float)) if ok and kind == "setpoint" else None
+            return cls(request=_opt(d, "request", (str,)), kind=kind, ok=ok, version=_opt(d, "version", (int,)),
+                       reason=Reason.from_wire(_opt(d, "reason", (str,))), message=_opt(d, "message", (str,)),
+                       sample=_opt(d, "sample", (int,)),
+                       stored=_opt(d, "stored", (bool,)) if ok and kind == "gainset" else None,
+                       y0=None if y0 is None else float(y0))
         except (ValueError, UnicodeDecodeError, KeyError, TypeError):
             return None
