@@ -5,7 +5,9 @@ Zenoh callbacks never touch the loop: a valid gain set or set-point is only *sta
 answered at once with ``ok: false`` and its reason. One link thread ("pump") drains
 ``unit.acks`` (an ``ok: true`` ack goes out only after the loop applied the item, and
 after the store was written), publishes telemetry from ``unit.records`` at most every
-``telemetry_period_s`` and sends the queued rejections. Keys: ``contract.keys``.
+``telemetry_period_s`` and sends the queued rejections. The loop returns reason codes;
+the prose of a refusal is made here (:func:`contract.messages.describe`). Keys:
+``contract.keys``; payloads: ``contract.messages`` and :mod:`local_unit.payloads`.
 """
 from __future__ import annotations
 
@@ -13,59 +15,35 @@ import argparse
 import collections
 import contextlib
 import json
-import math
-import re
 import sys
 import threading
 import time
 
 from contract import gainset, keys
 from contract.errors import GainSetError
+from contract.messages import Ack, MessageError, Reason, decode_push, describe
 from fieldbus.zenoh_session import open_session
 from fieldbus.keyfile import read_key_file
 
+from . import payloads
 from .store import Store, startup_gainset
 from .unit import Staged
 
-REQUEST_RE = re.compile(r"^[A-Za-z0-9_.:-]{1,64}$")
-_SALVAGE_RE = re.compile(rb'"request"\s*:\s*"([A-Za-z0-9_.:-]{1,64})"')
-_LOOP_REASONS = (("for node", "node"), ("not newer", "replay"), ("converter scaling", "io"))
+
+def _io(gs) -> str:
+    """The converter scaling a pushed set must share with the running one (compared and reported)."""
+    return f"adc {gs.adc_bits} bits zero {gs.adc_zero}, dac {gs.dac_bits} bits zero {gs.dac_zero}"
 
 
-class Rejected(Exception):
-    """A push the link refuses before staging it (``reason`` is a short code)."""
-
-    def __init__(self, reason: str, message: str, request: str | None = None):
-        super().__init__(message)
-        self.reason, self.request = reason, request
-
-
-def decode_envelope(raw: bytes, kind: str) -> tuple[str | None, dict]:
-    """``(request, envelope)`` of a push payload; raise :class:`Rejected` (``malformed``) if it is not one.
-
-    The request id is recovered even from a truncated payload, so its sender gets the ack.
-    """
-    m = _SALVAGE_RE.search(raw[:4096])
-    salvaged = m.group(1).decode("ascii") if m else None
-    try:
-        env = json.loads(raw)
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise Rejected("malformed", f"{kind}: expected a JSON envelope, found invalid JSON ({exc})"[:200],
-                       salvaged) from None
-    if not isinstance(env, dict):
-        raise Rejected("malformed", f"{kind}: expected a JSON object envelope, found {type(env).__name__}", salvaged)
-    req = env.get("request")
-    if not isinstance(req, str) or not REQUEST_RE.match(req):
-        raise Rejected("malformed", f"{kind}: expected a 'request' id (1-64 of [A-Za-z0-9_.:-]), found {req!r}"[:200])
-    at = env.get("apply_at")
-    if at is not None and (isinstance(at, bool) or not isinstance(at, int) or at < 0):
-        raise Rejected("malformed", f"{kind}: expected 'apply_at' a sample number >= 0 or null, found {at!r}"[:200],
-                       req)
-    return req, env
-
-
-def _loop_reason(message: str) -> str:
-    return next((code for text, code in _LOOP_REASONS if text in message), "rejected")
+def _pop_ack(acks):
+    """The unit's next ack record ``(token, ok, reason, value, sample)``, or None."""
+    if hasattr(acks, "dropped"):                # the unit's AckQueue
+        return acks.pop()
+    # TODO(merge): remove when unit.acks is an AckQueue (this reads the old deque of (token, ok, value, sample))
+    if not acks:
+        return None
+    token, ok, value, sample = acks.popleft()
+    return (token, True, Reason.NONE, value, sample) if ok else (token, False, Reason.REJECTED, None, sample)
 
 
 class ZenohLink:
@@ -94,10 +72,10 @@ class ZenohLink:
         self.node = unit.node
         self.period = float(telemetry_period_s)
         self.log = log or sys.stderr
-        self.pending: dict[str, tuple] = {}        # request -> (kind, GainSet or None)
+        self.pending: dict[str, tuple] = {}        # request -> ("gainset", GainSet) or ("setpoint", y0)
         self.counts = collections.Counter()        # accepted / rejected / acked / telemetry
         self._lock = threading.Lock()
-        self._out = collections.deque()            # ack payloads waiting for the pump
+        self._out: collections.deque[Ack] = collections.deque()     # acks waiting for the pump
         self._wake, self._stop = threading.Event(), threading.Event()
         self._last_pub, self._last_sample, self._seen_sample, self._sample_time = 0.0, None, None, None
         self._decls = []
@@ -121,64 +99,61 @@ class ZenohLink:
 
     # -- Zenoh callbacks (Zenoh's threads): validate, then stage or reject ----------------
     def _on_gainset(self, sample) -> None:
-        raw, request = bytes(sample.payload.to_bytes()), None
+        request = None
         try:
-            request, env = decode_envelope(raw, "gainset")
+            request, env = decode_push(bytes(sample.payload.to_bytes()), "gainset")
             with self._lock:
-                if request in self.pending:
-                    raise Rejected("malformed", f"gainset: request {request} is already pending")
+                self._check_new(request, "gainset")
                 staged = [v.version for k, v in self.pending.values() if k == "gainset"]
-                active = max([self.unit.gs.version] + staged)
                 try:
-                    gs = gainset.parse(env.get("gainset"), node=self.node, key=self.key, active_version=active)
+                    gs = gainset.parse(env.get("gainset"), node=self.node, key=self.key,
+                                       active_version=max([self.unit.gs.version] + staged))
                 except GainSetError as exc:
-                    raise Rejected(exc.reason, str(exc)) from None
-                cur = self.unit.gs
-                if (gs.adc_bits, gs.adc_zero, gs.dac_bits, gs.dac_zero) != (cur.adc_bits, cur.adc_zero,
-                                                                          cur.dac_bits, cur.dac_zero):
-                    raise Rejected("io", "gain set: converter scaling differs from the running set (expected adc "
-                                         f"{cur.adc_bits} bits zero {cur.adc_zero}, dac {cur.dac_bits} bits zero "
-                                         f"{cur.dac_zero})")
+                    raise MessageError(str(exc), Reason.from_wire(exc.reason)) from None
+                if _io(gs) != _io(self.unit.gs):
+                    raise MessageError(describe(Reason.IO, _io(self.unit.gs), _io(gs)), Reason.IO)
                 self._check_late(env.get("apply_at"))
                 self.pending[request] = ("gainset", gs)
             self.counts["accepted"] += 1
             self.unit.stage(Staged("gainset", gs, env.get("apply_at"), request))
             self._wake.set()                      # the pump polls fast while anything is pending
-        except Rejected as exc:
+        except MessageError as exc:
             self._reject(request or exc.request, "gainset", exc.reason, str(exc))
 
     def _on_setpoint(self, sample) -> None:
-        raw, request = bytes(sample.payload.to_bytes()), None
+        request = None
         try:
-            request, env = decode_envelope(raw, "setpoint")
-            y0 = env.get("y0")
-            if isinstance(y0, bool) or not isinstance(y0, (int, float)) or not math.isfinite(y0):
-                raise Rejected("malformed", f"setpoint: expected a finite number 'y0', found {y0!r}"[:200])
-            gs = self.unit.gs
-            lo, hi = -gs.adc_zero * gs.y_lsb, ((1 << gs.adc_bits) - 1 - gs.adc_zero) * gs.y_lsb
-            if not lo <= y0 <= hi:
-                raise Rejected("range", f"setpoint: expected y0 in the ADC span [{lo:.6g}, {hi:.6g}], found {y0!r}")
+            request, env = decode_push(bytes(sample.payload.to_bytes()), "setpoint")
+            y0, span = float(env["y0"]), payloads.adc(self.unit.gs)
+            if not span.lo <= y0 <= span.hi:
+                raise MessageError(describe(Reason.RANGE, f"[{span.lo:.6g}, {span.hi:.6g}]", repr(env["y0"])),
+                                   Reason.RANGE)
             with self._lock:
-                if request in self.pending:
-                    raise Rejected("malformed", f"setpoint: request {request} is already pending")
+                self._check_new(request, "setpoint")
                 self._check_late(env.get("apply_at"))
-                self.pending[request] = ("setpoint", None)
-            self.unit.stage(Staged("setpoint", float(y0), env.get("apply_at"), request))
+                self.pending[request] = ("setpoint", y0)
+            self.unit.stage(Staged("setpoint", y0, env.get("apply_at"), request))
             self._wake.set()
-        except Rejected as exc:
+        except MessageError as exc:
             self._reject(request or exc.request, "setpoint", exc.reason, str(exc))
+
+    def _check_new(self, request: str, kind: str) -> None:
+        if request in self.pending:
+            raise MessageError(f"{kind}: request {request} is already pending")
 
     def _check_late(self, apply_at) -> None:
         if apply_at is not None and apply_at <= self.unit.last_sample:
-            raise Rejected("late", f"apply_at {apply_at} has passed (last sample {self.unit.last_sample})")
+            raise MessageError(describe(Reason.LATE, self.unit.last_sample, apply_at), Reason.LATE)
 
-    def _reject(self, request, kind: str, reason: str, message: str) -> None:
-        if kind == "gainset":
-            self.unit.count_rejected()
+    def _reject(self, request, kind: str, reason: Reason, message: str, sample: int | None = None) -> None:
+        """Count, log in one line and queue the ``ok: false`` ack of a refusal (``sample``: the loop's)."""
+        if kind == "gainset" and sample is None:
+            self.unit.count_rejected()             # the loop counts its own refusals
         self.counts["rejected"] += 1
-        print(f"local-unit: node {self.node}: rejected {kind} (request {request}): {reason}: {message}",
+        at = "" if sample is None else f" at sample {sample}"
+        print(f"local-unit: node {self.node}: rejected {kind} (request {request}){at}: {reason.wire}: {message}",
               file=self.log, flush=True)
-        self._out.append(self._ack(request, kind, False, None, reason, message, None))
+        self._out.append(Ack(request, kind, False, reason=reason, message=message, sample=sample))
         self._wake.set()
 
     def _on_query(self, query) -> None:
@@ -187,24 +162,9 @@ class ZenohLink:
         except Exception as exc:     # a closing session: nothing to answer to
             print(f"local-unit: node {self.node}: state query not answered ({exc})", file=self.log)
 
-    # -- payloads -------------------------------------------------------------------------
-    def _ack(self, request, kind, ok, version, reason, message, sample, **extra) -> dict:
-        return dict({"request": request, "kind": kind, "ok": ok, "version": version, "reason": reason,
-                     "message": message, "sample": sample}, **extra)
-
     def state(self) -> dict:
-        """The state-queryable answer: active gain set, mode, last sample, faults."""
-        u, gs = self.unit, self.unit.gs
-        return {"node": self.node, "version": gs.version, "gainset": gs.doc, "mode": u.mode, "sample": u.last_sample,
-                "y0": u.y0, "faults": {k: v for k, v in dict(u.faults).items() if v},
-                "pending": len(self.pending), "sample_time_unix_s": self._sample_time, "time_unix_s": time.time()}
-
-    def _telemetry(self, rec) -> dict:
-        gs = self.unit.gs
-        y = None if rec.adc is None else (rec.adc - gs.adc_zero) * gs.y_lsb
-        return {"node": self.node, "sample": rec.sample, "y0": rec.y0, "y": y, "u": (rec.dac - gs.dac_zero) * gs.u_lsb,
-                "adc": rec.adc, "dac": rec.dac, "mode": rec.mode, "version": rec.version,
-                "faults": {k: v for k, v in rec.faults.items() if v}, "time_unix_s": time.time()}
+        """The state-queryable answer (:func:`local_unit.payloads.state`)."""
+        return payloads.state(self.unit, len(self.pending), self._sample_time, time.time())
 
     # -- the pump thread ------------------------------------------------------------------
     def _pump(self) -> None:
@@ -212,7 +172,7 @@ class ZenohLink:
             try:
                 self._drain_acks()
                 while self._out:
-                    self._ack_pub.put(json.dumps(self._out.popleft()))
+                    self._ack_pub.put(self._out.popleft().to_json())
                     self.counts["acked"] += 1
                 self._publish_telemetry()
             except Exception as exc:           # never die: report and go on
@@ -223,26 +183,29 @@ class ZenohLink:
             self._wake.clear()
 
     def _drain_acks(self) -> None:
-        acks = self.unit.acks
-        while acks:
-            token, ok, value, l = acks.popleft()
+        """Turn the loop's ack records into acks: ok only now, after it applied the item (and the store)."""
+        while (rec := _pop_ack(self.unit.acks)) is not None:
+            token, ok, reason, value, l = rec
             with self._lock:
                 entry = self.pending.pop(token, None)
             if entry is None:
                 continue
-            kind, gs = entry
-            if kind == "setpoint":
-                self._out.append(self._ack(token, kind, ok, self.unit.gs.version, None, None, l, y0=value))
-            elif ok:
-                stored = self._save(gs)
-                self._out.append(self._ack(token, kind, True, value, None, None, l, stored=stored))
+            kind, item = entry
+            if not ok:
+                self._reject(token, kind, reason, self._loop_prose(reason, item, value), sample=l)
+            elif kind == "setpoint":
+                self._out.append(Ack(token, kind, True, self.unit.gs.version, sample=l, y0=item))
             else:
-                reason = _loop_reason(str(value))
-                print(f"local-unit: node {self.node}: rejected gainset (request {token}) at sample {l}: "
-                      f"{reason}: {value}", file=self.log, flush=True)
-                self._out.append(self._ack(token, kind, False, None, reason, str(value), l))
+                self._out.append(Ack(token, kind, True, value, sample=l, stored=self._save(item)))
 
-    def _save(self, gs):
+    def _loop_prose(self, reason: Reason, item, value) -> str:
+        """The line for a refusal the loop returned as a code and its offending value."""
+        if reason is Reason.IO:
+            return describe(reason, _io(self.unit.gs), _io(item))
+        expected = {Reason.NODE: self.node, Reason.REPLAY: self.unit.gs.version}.get(reason)
+        return describe(reason, expected, value)
+
+    def _save(self, gs) -> bool | None:
         if self.store is None:
             return None
         try:
@@ -263,7 +226,8 @@ class ZenohLink:
             self._seen_sample, self._sample_time = rec.sample, time.time()
         if rec.sample != self._last_sample and now - self._last_pub >= self.period:
             self._last_pub, self._last_sample = now, rec.sample
-            self._tel_pub.put(json.dumps(self._telemetry(rec), allow_nan=False))
+            self._tel_pub.put(json.dumps(payloads.telemetry(self.node, rec, self.unit.gs, time.time()),
+                                         allow_nan=False))
             self.counts["telemetry"] += 1
 
     # -- lifetime -------------------------------------------------------------------------

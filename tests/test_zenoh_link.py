@@ -17,7 +17,7 @@ from fieldbus.keyfile import KeyFileError
 from fieldbus.zenoh_session import ZenohLinkError, default_config, open_session
 from fieldbus.keyfile import read_key_file
 from local_unit.unit import Unit
-from local_unit.zenoh_link import ZenohLink, decode_envelope
+from local_unit.zenoh_link import ZenohLink
 from supervisor import link as sl
 from supervisor.intsim import simulate_integer
 from zenoh_helpers import ADC, DAC, A, B, C, F, K_R1, free_port, make_doc, make_gs, plant_io, step, wait_until
@@ -221,14 +221,6 @@ def test_liveliness_token_lives_as_long_as_the_link(env):
         wait_until(lambda: 1 not in watcher.alive, 5, "the token to go")
     finally:
         watcher.close()
-
-
-def test_envelope_with_a_bad_request_id_or_apply_at_is_malformed():
-    for raw in (b'{"request": "", "gainset": {}}', b'{"request": "a b", "gainset": {}}',
-                b'{"request": "ok", "apply_at": -1}', b'{"request": "ok", "apply_at": true}'):
-        with pytest.raises(Exception, match="expected"):
-            decode_envelope(raw, "gainset")
-    assert decode_envelope(b'{"request": "r-1", "apply_at": 3}', "gainset")[0] == "r-1"
 
 
 def test_default_config_is_peer_loopback_only_with_multicast_off():
