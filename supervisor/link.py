@@ -2,7 +2,9 @@
 
 A push publishes ``{"request", "apply_at", "gainset"}`` on the node's gain-set key and
 waits for the ack carrying the same request id; the unit acks ``ok: true`` only once
-its loop applied the set at a sample boundary. Before publishing it waits (bounded)
+its loop applied the set at a sample boundary. Pushes and acks are built and read with
+:mod:`contract.messages`; an ack reaches the caller as :meth:`Ack.to_dict
+<contract.messages.Ack.to_dict>` plus ``latency_s`` (seconds from the put to the ack). Before publishing it waits (bounded)
 until the unit's subscriber is matched, so a push from a process that has just opened
 its session is not lost. Zenoh notices a crashed peer only when its lease runs out
 (a killed process at once, a frozen one after the lease), so :class:`TelemetryCache`
@@ -15,9 +17,9 @@ import json
 import queue
 import threading
 import time
-import uuid
 
 from contract import keys
+from contract.messages import Ack, encode_push, new_request
 
 NO_UNIT_HINT = ("check that local-unit runs with --node {node} and the same Zenoh settings "
                 "(--zenoh-port / --zenoh-config; default tcp/127.0.0.1:7447)")
@@ -25,10 +27,6 @@ NO_UNIT_HINT = ("check that local-unit runs with --node {node} and the same Zeno
 
 class LinkError(OSError):
     """No unit answered (one-line message saying what to check)."""
-
-
-def new_request() -> str:
-    return uuid.uuid4().hex
 
 
 def _loads(sample):
@@ -48,10 +46,19 @@ def _undeclare(entity) -> None:
 
 
 class Pending:
-    """One request sent and its ack to come (:meth:`wait`); close it when done."""
+    """One request sent and its ack to come (:meth:`wait`, a dict: see the module's text); close it when done.
+
+    Raises
+    ------
+    contract.messages.MessageError
+        ``apply_at`` or the body is not what the unit would accept (nothing is declared then).
+    LinkError
+        Nothing subscribes to ``key`` within ``match_timeout_s``.
+    """
 
     def __init__(self, session, node: int, kind: str, key: str, body: dict, apply_at=None, match_timeout_s=5.0):
         self.node, self.kind, self.request = node, kind, new_request()
+        payload = encode_push(self.request, apply_at, body)
         self._acks: queue.Queue = queue.Queue()
         self._sub = session.declare_subscriber(keys.ack(node), self._on_ack)
         self._pub = session.declare_publisher(key)
@@ -63,17 +70,19 @@ class Pending:
                                     f"{match_timeout_s:g} s; " + NO_UNIT_HINT.format(node=node))
                 time.sleep(0.005)
             self.sent_at = time.monotonic()
-            self._pub.put(json.dumps(dict({"request": self.request, "apply_at": apply_at}, **body),
-                                     allow_nan=False))
+            self._pub.put(payload)
         except BaseException:
             self.close()
             raise
 
     def _on_ack(self, sample) -> None:
-        ack = _loads(sample)
-        if isinstance(ack, dict) and ack.get("request") == self.request:
-            ack["latency_s"] = time.monotonic() - self.sent_at
-            self._acks.put(ack)
+        now, ack = time.monotonic(), Ack.from_json(bytes(sample.payload.to_bytes()))
+        if ack is not None and ack.request == self.request:
+            self._acks.put(self.result(ack, now))
+
+    def result(self, ack: Ack, now: float) -> dict:
+        """What :meth:`wait` returns for ``ack``: its JSON object plus ``latency_s`` (put to ``now``)."""
+        return dict(ack.to_dict(), latency_s=now - self.sent_at)
 
     def poll(self):
         """The ack if it has come, else None."""
@@ -91,11 +100,7 @@ class Pending:
 
     def close(self) -> None:
         for entity in (getattr(self, "_pub", None), getattr(self, "_sub", None)):
-            if entity is not None:
-                try:
-                    entity.undeclare()
-                except Exception:
-                    pass
+            _undeclare(entity)
         self._pub = self._sub = None
 
     def __enter__(self):
@@ -118,8 +123,8 @@ def _finish(p: Pending, deadline: float, session, confirm=None) -> dict:
     if confirm is not None:       # the ack may be lost, not the push: ask the unit what it runs
         state = query_state(session, p.node, timeout_s=1.0).get(p.node)
         if state is not None and confirm(state):
-            return {"request": p.request, "kind": p.kind, "ok": True, "version": state.get("version"),
-                    "reason": None, "message": "ack lost; confirmed by the state query", "sample": None}
+            ack = Ack(p.request, p.kind, True, state.get("version"), message="ack lost; confirmed by the state query")
+            return p.result(ack, time.monotonic())
     raise LinkError(f"no unit answered on node {p.node}: no ack for request {p.request} within the timeout; "
                     "is its loop running (samples arriving)? " + NO_UNIT_HINT.format(node=p.node))
 
