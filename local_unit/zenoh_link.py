@@ -78,6 +78,7 @@ class ZenohLink:
         self._out: collections.deque[Ack] = collections.deque()     # acks waiting for the pump
         self._wake, self._stop = threading.Event(), threading.Event()
         self._last_pub, self._last_sample, self._seen_sample, self._sample_time = 0.0, None, None, None
+        self._dropped = 0                          # acks the unit's full queue dropped, as last reported
         self._decls = []
         self._closed = False
         try:
@@ -184,6 +185,11 @@ class ZenohLink:
 
     def _drain_acks(self) -> None:
         """Turn the loop's ack records into acks: ok only now, after it applied the item (and the store)."""
+        dropped = getattr(self.unit.acks, "dropped", 0)
+        if dropped != self._dropped:           # their requests stay pending; their senders time out
+            print(f"local-unit: node {self.node}: the unit's ack queue dropped {dropped - self._dropped} acks",
+                  file=self.log, flush=True)
+            self._dropped = dropped
         while (rec := _pop_ack(self.unit.acks)) is not None:
             token, ok, reason, value, l = rec
             with self._lock:

@@ -2,13 +2,14 @@
 
 A push publishes ``{"request", "apply_at", "gainset"}`` on the node's gain-set key and
 waits for the ack carrying the same request id; the unit acks ``ok: true`` only once
-its loop applied the set at a sample boundary. Pushes and acks are built and read with
-:mod:`contract.messages`; an ack reaches the caller as :meth:`Ack.to_dict
-<contract.messages.Ack.to_dict>` plus ``latency_s`` (seconds from the put to the ack). Before publishing it waits (bounded)
+its loop applied the set at a sample boundary. Before publishing it waits (bounded)
 until the unit's subscriber is matched, so a push from a process that has just opened
-its session is not lost. Zenoh notices a crashed peer only when its lease runs out
-(a killed process at once, a frozen one after the lease), so :class:`TelemetryCache`
-ages telemetry itself: ``age_s`` says how stale each unit is. Keys: ``contract.keys``.
+its session is not lost. Pushes and acks are built and read with :mod:`contract.messages`;
+an ack reaches the caller as the dict of :meth:`contract.messages.Ack.to_dict` plus
+``latency_s`` (seconds from the put to the ack). Zenoh notices a crashed peer only when
+its lease runs out (a killed process at once, a frozen one after the lease), so
+:class:`TelemetryCache` ages telemetry itself: ``age_s`` says how stale each unit is.
+Keys: ``contract.keys``.
 """
 from __future__ import annotations
 

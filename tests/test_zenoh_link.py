@@ -3,15 +3,19 @@
 The Unit is fed by hand from the test thread, frame by frame, so every "applied at a
 sample boundary" claim is checked against the exact sample it was applied at.
 """
+import collections
 import contextlib
 import copy
+import io
 import json
 import math
 import threading
+from typing import NamedTuple
 
 import pytest
 
 from contract import gainset, keys
+from contract.messages import Reason
 from contract.scaling import Converter
 from fieldbus.keyfile import KeyFileError
 from fieldbus.zenoh_session import ZenohLinkError, default_config, open_session
@@ -187,6 +191,82 @@ def test_setpoint_is_applied_at_a_boundary_and_bad_values_are_rejected(env):
         raw_push(env.sup, body, keys.setpoint(1))
         assert acks.get(req)["reason"] == reason
     assert env.unit.y0 == 0.5
+
+
+class AckRecord(NamedTuple):
+    """The unit's ack record as local_unit.unit will define it (TODO(merge): import it from there)."""
+    token: object
+    ok: bool
+    reason: Reason
+    value: int
+    sample: int
+
+
+class AckQueue:
+    """A stand-in for the unit's bounded ack queue: ``pop() -> AckRecord | None``, ``len``, ``dropped``."""
+
+    def __init__(self):
+        self.items, self.dropped = collections.deque(), 0
+
+    def put(self, record):
+        self.items.append(record)
+
+    def pop(self):
+        return self.items.popleft() if self.items else None
+
+    def __len__(self):
+        return len(self.items)
+
+
+@pytest.fixture
+def coded(env):
+    """The env with the unit's acks in an AckQueue the test fills by hand (the loop is never stepped)."""
+    env.unit.acks, env.link.log = AckQueue(), io.StringIO()
+    return env
+
+
+def _staged(env, kind, body):
+    pend = sl.Pending(env.sup, 1, kind, keys.gainset(1) if kind == "gainset" else keys.setpoint(1), body)
+    wait_until(lambda: pend.request in env.link.pending, 5, f"the {kind} to be staged")
+    return pend
+
+
+@pytest.mark.parametrize("reason, value, line", [
+    (Reason.REPLAY, 6, "gain set: version 6 is not newer than the active version 5"),
+    (Reason.NODE, 2, "gain set: for node 2, this unit is node 1"),
+    (Reason.IO, 6, "gain set: converter scaling differs from the running set (expected adc 12 bits zero"),
+])
+def test_a_refusal_the_loop_returns_as_a_code_is_acked_with_a_line_made_at_the_edge(coded, reason, value, line):
+    before = coded.unit.faults["rejected_gainset"]
+    with _staged(coded, "gainset", {"gainset": make_doc(6, key=KEY)}) as pend:
+        coded.unit.acks.put(AckRecord(pend.request, False, reason, value, 7))
+        ack = pend.wait(5.0)
+    assert (ack["ok"], ack["reason"], ack["sample"], ack["version"]) == (False, reason.wire, 7, None)
+    assert ack["message"].startswith(line) and "stored" not in ack
+    log = coded.link.log.getvalue()
+    assert f"rejected gainset (request {pend.request}) at sample 7: {reason.wire}: {line}" in log
+    assert log.count("\n") == 1 and not coded.link.pending
+    assert coded.unit.faults["rejected_gainset"] == before          # the loop counts its own refusals
+
+
+def test_an_applied_gainset_record_is_acked_with_its_version_and_sample(coded):
+    with _staged(coded, "gainset", {"gainset": make_doc(6, key=KEY)}) as pend:
+        coded.unit.acks.put(AckRecord(pend.request, True, Reason.NONE, 6, 4))
+        ack = pend.wait(5.0)
+    assert (ack["ok"], ack["version"], ack["sample"], ack["reason"], ack["stored"]) == (True, 6, 4, None, None)
+
+
+def test_an_applied_setpoint_is_acked_with_the_staged_value_not_its_integer_form(coded):
+    with _staged(coded, "setpoint", {"y0": 0.75}) as pend:
+        coded.unit.acks.put(AckRecord(pend.request, True, Reason.NONE, 49152, 2))
+        ack = pend.wait(5.0)
+    assert (ack["ok"], ack["y0"], ack["sample"], ack["version"]) == (True, 0.75, 2, 5)
+
+
+def test_acks_the_unit_dropped_are_reported_in_one_line(coded):
+    coded.unit.acks.dropped = 3
+    wait_until(lambda: "dropped" in coded.link.log.getvalue(), 5, "the report")
+    assert coded.link.log.getvalue() == "local-unit: node 1: the unit's ack queue dropped 3 acks\n"
 
 
 def test_state_queryable_answers_the_active_gain_set_and_mode(env):
