@@ -2,20 +2,27 @@
 
 * :func:`paper_model` -- the model (3.2) exactly as the paper prints it;
 * :func:`sopdt_model` -- the exact zero-order-hold (ZOH) discretisation of the
-  plant (3.1), K e^(-tau s) / ((T1 s + 1)(T2 s + 1)), with dead time of any length;
+  plant (3.1), K e^(-tau s) / ((T1 s + 1)(T2 s + 1)), with as many samples of dead time
+  as the local unit's N_MAX states hold;
 * :func:`load_toml` -- a model from a TOML file with keys ``A``, ``B``, ``C``, ``dt``.
 """
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from numbers import Real
 
 import numpy as np
 import scipy.linalg
 
+from contract.gainset import N_MAX
+
 from .errors import ModelError
+
+try:                                   # Python >= 3.11
+    import tomllib
+except ImportError:                    # Python 3.10: the same parser, as the package tomli
+    import tomli as tomllib
 
 __all__ = ["Model", "check_model", "paper_model", "sopdt_model", "load_toml", "dc_gain"]
 
@@ -149,8 +156,30 @@ def _zoh_integral(Ac: np.ndarray, Bc: np.ndarray, t_s: float):
     n = Ac.shape[0]
     M = np.zeros((n + 1, n + 1))
     M[:n, :n], M[:n, n:] = Ac, Bc
-    E = scipy.linalg.expm(M * t_s)
+    with np.errstate(all="ignore"):
+        E = scipy.linalg.expm(M * t_s)
+    if not np.all(np.isfinite(E)):
+        raise ModelError(f"sopdt: expected a finite discretisation, found overflow in e^(Ac t) for t = {t_s:g} s "
+                         f"(time constants or gain too extreme: max |Ac t| = {np.max(np.abs(M)) * t_s:.3g})")
     return E[:n, :n], E[:n, n:]
+
+
+def _delay_samples(delay_s: float, dt_s: float, m_max: int) -> tuple[int, float]:
+    """tau = d dt + theta (0 <= theta < dt), refused before anything is built if d + [theta > 0] > m_max."""
+    samples = delay_s / dt_s
+    too_long = ModelError(f"sopdt: delay_s: expected a dead time of at most {m_max} samples of dt_s = {dt_s:g} s "
+                          f"(the local unit holds n <= {N_MAX} states), found {delay_s:g} s = {samples:.4g} samples")
+    if not samples <= m_max + 1:            # also inf
+        raise too_long
+    d = math.floor(samples)
+    theta = delay_s - d * dt_s
+    if theta < DELAY_SNAP * dt_s:
+        theta = 0.0
+    elif dt_s - theta < DELAY_SNAP * dt_s:
+        d, theta = d + 1, 0.0
+    if d + (1 if theta > 0 else 0) > m_max:
+        raise too_long
+    return d, theta
 
 
 def sopdt_model(gain: float, delay_s: float, T1_s: float, T2_s: float = 0.0, dt_s: float = 1.0) -> Model:
@@ -178,6 +207,12 @@ def sopdt_model(gain: float, delay_s: float, T1_s: float, T2_s: float = 0.0, dt_
         Time constants, seconds; T1 > 0, T2 >= 0.
     dt_s : float
         Sample time, seconds.
+
+    Raises
+    ------
+    ModelError
+        A value that is not finite or out of range, or a dead time of more samples than
+        the local unit's n <= N_MAX states can hold (checked before any matrix is built).
     """
     for key, v in (("gain", gain), ("delay_s", delay_s), ("T1_s", T1_s), ("T2_s", T2_s), ("dt_s", dt_s)):
         if isinstance(v, bool) or not isinstance(v, Real) or not math.isfinite(v):
@@ -194,12 +229,7 @@ def sopdt_model(gain: float, delay_s: float, T1_s: float, T2_s: float = 0.0, dt_
         Ac = np.array([[-1.0 / T1_s]])
         Bc = np.array([[gain / T1_s]])
     nc = Ac.shape[0]
-    d = math.floor(delay_s / dt_s)
-    theta = delay_s - d * dt_s
-    if theta < DELAY_SNAP * dt_s:
-        theta = 0.0
-    elif dt_s - theta < DELAY_SNAP * dt_s:
-        d, theta = d + 1, 0.0
+    d, theta = _delay_samples(delay_s, dt_s, N_MAX - nc)
     Phi, _ = _zoh_integral(Ac, Bc, dt_s)
     _, Gamma0 = _zoh_integral(Ac, Bc, dt_s - theta)
     Gamma1 = np.zeros((nc, 1))
@@ -273,6 +303,9 @@ def load_toml(path) -> Model:
         raise ModelError(f"{source}: expected a readable TOML file, found {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ModelError(f"{source}: TOML syntax error: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ModelError(f"{source}: expected a UTF-8 TOML file, found byte 0x{exc.object[exc.start]:02x} "
+                         f"at offset {exc.start} that is not UTF-8") from None
     for key in ("A", "B", "C", "dt"):
         if key not in doc:
             raise ModelError(f"{source}: expected key {key!r}, found keys {sorted(doc)}")

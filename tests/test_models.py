@@ -1,4 +1,5 @@
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -189,3 +190,61 @@ def test_dc_gain_reports_pole_at_one():
     m = Model(A=np.eye(1), B=np.ones(1), C=np.ones(1), dt_s=1.0)
     with pytest.raises(ModelError, match="pole at z = 1"):
         dc_gain(m)
+
+
+def test_load_toml_refuses_a_file_that_is_not_utf8(tmp_path):
+    p = tmp_path / "latin1.toml"
+    p.write_bytes(GOOD.replace('name = "paper"', 'name = "caf\xe9"').encode("latin-1"))
+    with pytest.raises(ModelError, match=r"expected a UTF-8 TOML file, found byte 0xe9 at offset \d+") as info:
+        load_toml(p)
+    assert str(p) in str(info.value)
+
+
+def test_models_fall_back_to_tomli_where_tomllib_is_missing(monkeypatch, tmp_path):
+    """Python 3.10 has no tomllib; pyproject's tomli (the same parser) must be used instead."""
+    import importlib.util
+    import sys
+    import tomllib as real
+    import types
+    import supervisor.models as models
+    fake = types.ModuleType("tomli")
+    fake.load, fake.TOMLDecodeError = real.load, real.TOMLDecodeError
+    monkeypatch.setitem(sys.modules, "tomllib", None)              # `import tomllib` raises ImportError
+    monkeypatch.setitem(sys.modules, "tomli", fake)
+    spec = importlib.util.spec_from_file_location("supervisor._models_py310", models.__file__)
+    py310 = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, spec.name, py310)             # a fresh copy; supervisor.models is untouched
+    spec.loader.exec_module(py310)
+    assert py310.tomllib is fake
+    p = tmp_path / "m.toml"
+    p.write_text(GOOD)
+    np.testing.assert_array_equal(py310.load_toml(p).A, paper_model().A)
+
+
+@pytest.mark.parametrize("delay_s, dt_s, samples", [(1e6, 1.0, "1e\\+06"), (0.3, 1e-6, "3e\\+05"),
+                                                    (2000.0, 1.0, "2000"), (6.5, 1.0, "6.5"),
+                                                    (1e300, 1e-300, "inf")])
+def test_sopdt_refuses_more_delay_states_than_the_unit_holds_before_building_anything(monkeypatch, delay_s, dt_s,
+                                                                                     samples):
+    import supervisor.models as models
+
+    def no_discretisation(*args):
+        raise AssertionError("the size must be checked before any matrix is built")
+    monkeypatch.setattr(models, "_zoh_integral", no_discretisation)
+    with pytest.raises(ModelError, match=f"delay_s: expected a dead time of at most 6 samples .* "
+                                         f"n <= 8 states\\), found .* = {samples} samples"):
+        sopdt_model(1.0, delay_s, 1.5, 1.2, dt_s)
+
+
+def test_sopdt_with_the_largest_delay_the_unit_holds_has_eight_states():
+    assert sopdt_model(1.0, 6.0, 1.5, 1.2, 1.0).n == 8
+    assert sopdt_model(1.0, 6.9, 1.5, 0.0, 1.0).n == 8                  # first order: 1 + 7 registers
+
+
+@pytest.mark.parametrize("args", [(1.0, 0.3, 1e-300, 1.2, 1.0), (1.0, 0.3, 1.5, 1e-300, 1.0),
+                                  (1.0, 0.0, 1.5, 1.2, 1e300)])
+def test_sopdt_refuses_a_discretisation_that_overflows_without_warnings(args):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ModelError, match="sopdt: expected a finite discretisation, found overflow"):
+            sopdt_model(*args)
