@@ -204,8 +204,11 @@ def test_models_fall_back_to_tomli_where_tomllib_is_missing(monkeypatch, tmp_pat
     """Python 3.10 has no tomllib; pyproject's tomli (the same parser) must be used instead."""
     import importlib.util
     import sys
-    import tomllib as real
     import types
+    try:
+        import tomllib as real
+    except ImportError:                  # on Python 3.10 itself
+        real = pytest.importorskip("tomli")
     import supervisor.models as models
     fake = types.ModuleType("tomli")
     fake.load, fake.TOMLDecodeError = real.load, real.TOMLDecodeError
