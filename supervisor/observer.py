@@ -10,9 +10,12 @@ the misprinted (3.5)) makes them all zero (dead-beat) for the model (3.2).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import scipy.linalg
 
+from .augment import controllable
 from .errors import ModelError
 
 __all__ = ["paper_observer_gain", "observer_gain", "observer_poles", "observable", "METHODS"]
@@ -21,7 +24,16 @@ METHODS = ("deadbeat", "poles", "kalman")
 
 
 def paper_observer_gain(s: float = 0.632) -> np.ndarray:
-    """The paper's gain f = [1, s, s^2] of (3.4); s = 0.632 is A[2, 2] of (3.2)."""
+    """The paper's gain f = [1, s, s^2] of (3.4); s = 0.632 is A[2, 2] of (3.2).
+
+    Raises
+    ------
+    ModelError
+        If s is not a finite damping coefficient 0 < s < 1 (section 3).
+    """
+    if isinstance(s, bool) or not isinstance(s, (int, float, np.floating, np.integer)) \
+            or not math.isfinite(s) or not 0 < s < 1:
+        raise ModelError(f"observer: damping: expected a finite number 0 < s < 1, found {s!r}")
     return np.array([1.0, s, s * s])
 
 
@@ -34,13 +46,12 @@ def observer_poles(A, C, f) -> np.ndarray:
 
 
 def observable(A, C, tol: float = 1e-9) -> bool:
-    """PBH test: rank [[A - lambda I], [C]] = n for every eigenvalue lambda of A."""
+    """PBH test: rank [[A - lambda I], [C]] = n for every eigenvalue lambda of A.
+
+    By duality, :func:`~supervisor.augment.controllable` of (A^T, C^T): scale-free.
+    """
     A = np.asarray(A, dtype=float)
-    C = np.asarray(C, dtype=float).reshape(1, -1)
-    n = A.shape[0]
-    scale = max(1.0, np.linalg.norm(np.vstack([A, C]), 2))
-    return all(np.linalg.svd(np.vstack([A - lam * np.eye(n), C]), compute_uv=False)[-1] > tol * scale
-               for lam in np.linalg.eigvals(A))
+    return controllable(A.T, np.asarray(C, dtype=float).reshape(-1, 1), tol)
 
 
 def _charpoly_map(A, H):

@@ -63,3 +63,29 @@ def test_uncontrollable_plant_or_zero_dc_gain_make_the_augmented_pair_uncontroll
                     (np.diag([0.5, 0.2]), [1.0, 1.0], [1.0, -1.6])]:
         Abar, Bbar = augment(A, B, C)
         assert not controllable(Abar, Bbar)
+
+
+@pytest.mark.parametrize("gain", [1e5, 1e-9, -1e12, 1e-15])
+def test_solvability_verdict_does_not_depend_on_the_plant_gain(gain):
+    m = sopdt_model(gain, 0.3, 1.5, 1.2, 1.0)       # the same plant as gain 1, in other units
+    check_solvable(m.A, m.B, m.C)
+    assert controllable(m.A, m.B)
+
+
+def test_controllability_survives_any_diagonal_change_of_state_units():
+    rng = np.random.default_rng(7)
+    good = sopdt_model(1.0, 2.4, 1.5, 1.2, 1.0)     # controllable, 5 states (two lags, three delays)
+    bad_A = np.array([[0.6, 0.1], [0.1, 0.6]])      # modes 0.7 along [1, 1] and 0.5 along [1, -1]
+    bad_B = np.array([1.0, -1.0])                   # excites the mode at 0.5 only: 0.7 is never reached
+    for _ in range(20):
+        T = 10.0 ** rng.uniform(-8, 8, size=5)
+        c = 10.0 ** rng.uniform(-8, 8)
+        assert controllable(good.A * T[None, :] / T[:, None], c * good.B[:, 0] / T)
+        T2 = T[:2]
+        assert not controllable(bad_A * T2[None, :] / T2[:, None], c * bad_B / T2)
+
+
+def test_a_plant_whose_units_hide_a_pole_at_one_is_still_refused_for_that_pole():
+    m = sopdt_model(1.0, 0.3, 1e300, 1.2, 1.0)      # T1 = 1e300 s: x1 never decays, a pole at z = 1
+    with pytest.raises(SolvabilityError, match=r"rank\(A - I\) < n \(a pole at z = 1\)"):
+        check_solvable(m.A, m.B, m.C)

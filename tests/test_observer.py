@@ -1,3 +1,5 @@
+import math
+
 import numpy as np
 import pytest
 import scipy.linalg
@@ -105,3 +107,16 @@ def test_bad_observer_arguments_raise_model_error(kwargs, match):
     m = paper_model()
     with pytest.raises(ModelError, match=match):
         observer_gain(m.A, m.C, **kwargs)
+
+
+@pytest.mark.parametrize("s", [math.nan, math.inf, 0.0, 1.0, -0.3, "0.6"])
+def test_paper_gain_refuses_a_damping_outside_0_1(s):
+    with pytest.raises(ModelError, match="observer: damping: expected a finite number 0 < s < 1"):
+        paper_observer_gain(s)
+
+
+@pytest.mark.parametrize("gain", [1e-9, 1e5])
+def test_observability_does_not_depend_on_the_plant_gain(gain):
+    m = sopdt_model(gain, 0.3, 1.5, 1.2, 1.0)          # the delay state reaches y through A[0, 2] ~ gain
+    f = observer_gain(m.A, m.C, "deadbeat")
+    np.testing.assert_allclose(run_observer(m, f, steps=6)[3:], 0.0, atol=1e-9 * max(1.0, gain))
