@@ -18,11 +18,12 @@ unseen); :func:`riccati_schur` returns the stabilising solution.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import scipy.linalg
 
-from .errors import DesignError, DiskError
+from .errors import DesignError, DiskError, ModelError
 
 __all__ = ["check_disk", "disk_transform", "riccati_iterate", "riccati_schur", "lq_gain"]
 
@@ -97,18 +98,26 @@ def riccati_iterate(At, Bt, Q, h: float, tol: float = 1e-12, max_iter: int = 100
 
     Raises
     ------
+    ModelError
+        If ``tol`` is not a finite number > 0 or ``max_iter`` not an integer >= 1.
     DesignError
         If P does not converge within ``max_iter`` iterations or becomes non-finite.
     """
+    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
+        raise ModelError(f"riccati iterate: max_iter: expected an integer >= 1, found {max_iter!r}")
+    if isinstance(tol, bool) or not isinstance(tol, (int, float, np.floating, np.integer)) \
+            or not math.isfinite(tol) or tol <= 0:
+        raise ModelError(f"riccati iterate: tol: expected a finite number > 0, found {tol!r}")
     At = np.asarray(At, dtype=float)
     Bt = np.asarray(Bt, dtype=float).reshape(-1, 1)
     Q = np.asarray(Q, dtype=float)
     P = np.zeros_like(At)
     for it in range(1, max_iter + 1):
-        K = lq_gain(At, Bt, P, h)[None, :]
-        Acl = At - Bt @ K
-        P_new = Q + h * (K.T @ K) + Acl.T @ P @ Acl
-        P_new = 0.5 * (P_new + P_new.T)
+        with np.errstate(all="ignore"):
+            K = lq_gain(At, Bt, P, h)[None, :]
+            Acl = At - Bt @ K
+            P_new = Q + h * (K.T @ K) + Acl.T @ P @ Acl
+            P_new = 0.5 * (P_new + P_new.T)
         if not np.all(np.isfinite(P_new)):
             raise DesignError(f"riccati iterate: expected a finite P, found overflow after {it} iterations")
         step = np.max(np.abs(P_new - P))
@@ -130,21 +139,32 @@ def riccati_schur(At, Bt, Q, h: float):
     Raises
     ------
     DesignError
-        If no stabilising solution exists (e.g. a mode unseen by Q on the unit circle).
+        If no stabilising solution exists (e.g. a mode unseen by Q on the unit circle),
+        or scipy's QZ reordering fails.
+
+    Notes
+    -----
+    The solution is accepted when K is finite and At - Bt K has spectral radius < 1,
+    i.e. when every pole of Abar - Bbar K lies in the disk (2.6). The residual of (2.10b)
+    is *not* a test: for a small disk P reaches 1e10-1e16 and is ill-conditioned,
+    its residual is 1e-5 of max|P| while K (what the chip runs) agrees with
+    independent solvers to many digits; :func:`supervisor.design.design` checks the
+    poles again on the untransformed pair.
     """
     At = np.asarray(At, dtype=float)
     Bt = np.asarray(Bt, dtype=float).reshape(-1, 1)
     try:
-        P = scipy.linalg.solve_discrete_are(At, Bt, np.asarray(Q, dtype=float), np.array([[float(h)]]))
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise DesignError(f"riccati schur: expected a stabilising solution, found none ({exc})") from None
-    if not np.all(np.isfinite(P)):
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("error", scipy.linalg.LinAlgWarning)
+            P = scipy.linalg.solve_discrete_are(At, Bt, np.asarray(Q, dtype=float), np.array([[float(h)]]))
+            K = lq_gain(At, Bt, P, h)
+            rho = float(np.max(np.abs(np.linalg.eigvals(At - Bt @ K[None, :]))))
+    except (np.linalg.LinAlgError, ValueError, scipy.linalg.LinAlgWarning) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise DesignError(f"riccati schur: expected a stabilising solution, found none ({reason})") from None
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(K))):
         raise DesignError("riccati schur: expected a finite stabilising solution, found non-finite P")
-    K = lq_gain(At, Bt, P, h)
-    Acl = At - Bt @ K[None, :]
-    residual = np.max(np.abs(np.asarray(Q, dtype=float) + h * np.outer(K, K) + Acl.T @ P @ Acl - P))
-    rho = float(np.max(np.abs(np.linalg.eigvals(Acl))))
-    if residual > 1e-6 * max(1.0, float(np.max(np.abs(P)))) or rho >= 1.0:
+    if not rho < 1.0:
         raise DesignError(f"riccati schur: expected a stabilising solution, found none "
-                          f"(spectral radius of At - Bt K {rho:.6g}, residual {residual:.3g})")
+                          f"(spectral radius of At - Bt K {rho:.6g} >= 1)")
     return K, P

@@ -153,3 +153,24 @@ def test_as_dict_is_json_able():
     d = design(paper_model(), r=0.2, alpha=0.8)
     doc = json.loads(json.dumps(d.as_dict()))
     assert doc["K"] == pytest.approx(d.K.tolist()) and len(doc["poles"]) == 4
+
+
+def test_small_disk_gain_matches_the_independent_tools_of_the_issue():
+    # scipy and python-control's dlqr, run outside this package, give K ~ [37.98, -10.46, 5.497, 0.0492]
+    d = design(sopdt_model(1.0, 0.3, 1.5, 1.2, 1.0), r=0.05, alpha=-0.8)
+    np.testing.assert_allclose(d.K, [37.98, -10.46, 5.497, 0.0492], rtol=2e-3)
+
+
+@pytest.mark.parametrize("name", ["paper", "sopdt_zoh"])
+@pytest.mark.parametrize("r", [0.05, 0.1])
+@pytest.mark.parametrize("alpha", [-0.8, 0.0, 0.8, 0.95])
+def test_small_disks_design_inside_the_disk_or_refuse_only_a_disk_outside_the_circle(name, r, alpha):
+    model = MODELS[name]
+    if abs(alpha) + r > 1:                          # the one true reason to refuse (figure 1)
+        with pytest.raises(DiskError, match="inside the unit circle"):
+            design(model, r=r, alpha=alpha)
+        return
+    d = design(model, r=r, alpha=alpha)
+    _, Abar, Bbar = independent_gain(model, 1.0, 1.0)
+    poles = np.linalg.eigvals(Abar - Bbar @ d.K[None, :])
+    assert np.all(np.abs(poles - alpha) < r)

@@ -1,11 +1,12 @@
 import math
+import warnings
 
 import numpy as np
 import pytest
 import scipy.linalg
 
 from supervisor.augment import augment
-from supervisor.errors import DesignError, DiskError
+from supervisor.errors import DesignError, DiskError, ModelError
 from supervisor.models import paper_model, sopdt_model
 from supervisor.riccati import check_disk, disk_transform, riccati_iterate, riccati_schur
 
@@ -94,3 +95,41 @@ def test_schur_raises_design_error_without_a_stabilising_solution():
     Bt = np.array([[0.0], [1.0]])
     with pytest.raises(DesignError, match="riccati schur: expected a stabilising solution"):
         riccati_schur(At, Bt, np.diag([0.0, 1.0]), 1.0)
+
+
+def test_schur_accepts_a_small_disk_whose_p_is_huge_and_matches_an_independent_dare():
+    m = sopdt_model(1.0, 0.3, 1.5, 1.2, 1.0)
+    Abar, Bbar = augment(m.A, m.B, m.C)
+    At, Bt = (Abar + 0.8 * np.eye(4)) / 0.05, Bbar / 0.05          # (2.6) for |z + 0.8| < 0.05, built here
+    Q = np.diag([1.0, 0, 0, 0])
+    K, P = riccati_schur(At, Bt, Q, 1.0)
+    assert np.max(np.abs(P)) > 1e10                                 # the scale that the old residual test refused
+    P_ref = scipy.linalg.solve_discrete_are(At, Bt, Q, np.array([[1.0]]))
+    K_ref = np.linalg.solve(1.0 + Bt.T @ P_ref @ Bt, Bt.T @ P_ref @ At)[0]
+    np.testing.assert_allclose(K, K_ref, rtol=1e-9)
+    assert np.max(np.abs(np.linalg.eigvals(Abar - Bbar @ K[None, :]) + 0.8)) < 0.05
+
+
+@pytest.mark.parametrize("max_iter, match", [(0, "max_iter: expected an integer >= 1, found 0"),
+                                             (-3, "max_iter: expected an integer >= 1, found -3"),
+                                             (2.5, "max_iter: expected an integer >= 1, found 2.5")])
+def test_iterate_refuses_an_iteration_cap_below_one(max_iter, match):
+    _, _, At, Bt, Q = paper_problem()
+    with pytest.raises(ModelError, match=match):
+        riccati_iterate(At, Bt, Q, 1.0, max_iter=max_iter)
+
+
+@pytest.mark.parametrize("tol", [0.0, -1e-9, math.nan, math.inf])
+def test_iterate_refuses_a_tolerance_that_is_not_a_positive_number(tol):
+    _, _, At, Bt, Q = paper_problem()
+    with pytest.raises(ModelError, match="tol: expected a finite number > 0"):
+        riccati_iterate(At, Bt, Q, 1.0, tol=tol)
+
+
+def test_schur_turns_a_failed_qz_iteration_into_a_design_error_without_warnings():
+    m = sopdt_model(1e-300, 0.3, 1.5, 1.2, 1.0)       # B of 1e-300: scipy's QZ iteration fails
+    Abar, Bbar = augment(m.A, m.B, m.C)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(DesignError, match="riccati schur: expected a stabilising solution, found none"):
+            riccati_schur(Abar, Bbar, np.diag([1.0, 0, 0, 0]), 1.0)
