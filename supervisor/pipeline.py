@@ -50,9 +50,16 @@ def model_from_dict(d: dict, name: str = "model") -> Model:
 
 
 def observer_for(model: Model, method: str, damping: float = 0.632) -> tuple[np.ndarray, str]:
-    """The observer gain f and a label; 'paper' means f = [1, s, s^2] on the paper's model."""
+    """The observer gain f and a label; 'paper' means f = [1, s, s^2] on the paper's model.
+
+    f = [1, s, s^2] of (3.4) is picked only for the paper's model (3.2) itself: a name
+    starting with "paper", n = 3 and the paper's A and C. Any other model asked for
+    'paper' gets the dead-beat gain of :func:`~supervisor.observer.observer_gain`.
+    """
     if method == "paper":
-        if model.name.startswith("paper"):
+        ref = paper_model()
+        if model.name.startswith("paper") and model.n == ref.n and np.allclose(model.A, ref.A, rtol=0, atol=1e-12) \
+                and np.allclose(model.C, ref.C, rtol=0, atol=1e-12):
             return paper_observer_gain(damping), f"paper f = [1, s, s^2], s = {damping:g}"
         method = "deadbeat"
     return observer_gain(model.A, model.C, method=method), method
@@ -124,7 +131,15 @@ def design_record(d: Design, model: Model, plant: Model, f, observer: str, obs_p
 
 def verify(gs: gainset.GainSet, model: Model, plant: Model, K, f, r: float, alpha: float,
            adc: Converter, dac: Converter, u_min: float, u_max: float, steps: int = FIDELITY_STEPS):
-    """Check a quantised set; returns (problems, quantised poles, float run, int run, max |du| counts)."""
+    """Check a quantised set; returns (problems, quantised poles, float run, int run, max |du| counts).
+
+    Problems: a quantised pole outside the disk; a coefficient set held worse than
+    ``quantise.PRECISION`` (:func:`~supervisor.quantise.precision_problems`); an integer
+    loop more than FIDELITY_COUNTS from the float loop, with its cause
+    (:func:`~supervisor.diagnose.divergence_causes`: saturation, amplified rounding, overshoot).
+    """
+    from .diagnose import divergence_causes, rounding_gain      # imported here: this body is merged on its own
+    from .quantise import precision_problems
     problems = []
     Abar, Bbar = augment(model.A, model.B, model.C)
     qpoles = closed_loop_poles(Abar, Bbar, dequantised_K(gs))
@@ -132,13 +147,16 @@ def verify(gs: gainset.GainSet, model: Model, plant: Model, K, f, r: float, alph
     if not inside.all():
         worst = qpoles[np.argmax(np.abs(qpoles - alpha))]
         problems.append(f"quantised gains put pole {worst:.4g} outside the disk |z - {alpha:g}| < {r:g}")
+    problems += precision_problems(gs, model.A, model.B, model.C, K, f)
     y0 = _step_for(adc)
     fl = simulate(model, K, f, steps, setpoint=y0, u_min=u_min, u_max=u_max, adc=adc, dac=dac, plant_model=plant)
     it = simulate_integer(gs, plant.A, plant.B, plant.C, adc, dac, steps, setpoint=y0)
     du = int(np.max(np.abs(np.array([dac.to_counts(u) for u in fl["u"]]) - it["dac"])))
     if du > FIDELITY_COUNTS:
+        gain = rounding_gain(model, plant, K, f, adc.lsb, dac.lsb, steps)
         problems.append(f"integer loop differs from the float loop by {du} DAC counts "
-                        f"(at most {FIDELITY_COUNTS} allowed) over a {steps}-sample step")
+                        f"(at most {FIDELITY_COUNTS} allowed) over a {steps}-sample step: "
+                        + divergence_causes(fl, gain, u_min, u_max, dac.lsb, FIDELITY_COUNTS))
     return problems, qpoles, fl, it, du
 
 
