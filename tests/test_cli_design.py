@@ -92,3 +92,87 @@ def test_plot_writes_a_png_of_both_paper_cases(capsys, tmp_path):
     png = tmp_path / "fig.png"
     rc, out, _ = _run(capsys, "plot", "-o", str(png))
     assert rc == 0 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20000
+
+
+# --- the design core at its edges (reliability issue, item 8) -------------------------------------------
+
+def _run_strict(capsys, *argv):
+    """As _run, with every Python warning turned into an error: nothing may reach stderr but the error line."""
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        return _run(capsys, *argv)
+
+
+@pytest.mark.parametrize("argv", [["--model", "sopdt", "--r", "0.05", "--alpha", "-0.8"],
+                                  ["--model", "paper", "--r", "0.05", "--alpha", "0.95"]])
+def test_small_valid_disks_are_designed_with_every_pole_inside(capsys, argv):
+    rc, out, err = _run_strict(capsys, "design", *argv, "--json")
+    assert rc == 0 and err == ""
+    rep = json.loads(out)
+    A, B, C = (np.array(rep["model"][k], float) for k in ("A", "B", "C"))
+    n = A.shape[0]
+    Abar = np.block([[np.ones((1, 1)), C[None, :] @ A], [np.zeros((n, 1)), A]])
+    Bbar = np.concatenate([[C @ B], B])[:, None]
+    poles = np.linalg.eigvals(Abar - Bbar @ np.array(rep["K"])[None, :])
+    r, alpha = float(argv[3]), float(argv[5])
+    assert np.all(np.abs(poles - alpha) < r)
+
+
+@pytest.mark.parametrize("gain", ["1e5", "1e-9"])
+def test_controllability_is_not_judged_by_the_plant_gain(capsys, gain):
+    rc, out, err = _run_strict(capsys, "design", "--model", "sopdt", "--gain", gain)
+    assert "controllable" not in err
+    assert rc == 0 or "design refused: integer loop differs" in err
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--damping", "nan"], "damping: expected a finite number 0 < s < 1, found nan"),
+    (["--solver", "iterate", "--max-iter", "0"], "max_iter: expected an integer >= 1, found 0"),
+    (["--model", "sopdt", "--delay", "1e6"], "delay_s: expected a dead time of at most 6 samples"),
+    (["--model", "sopdt", "--dt", "1e-6"], "delay_s: expected a dead time of at most 6 samples"),
+    (["--model", "sopdt", "--delay", "2000"], "delay_s: expected a dead time of at most 6 samples"),
+    (["--u-safe", "9"], "u_safe: expected a finite value inside the DAC span"),
+    (["--u-safe", "nan"], "u_safe: expected a finite value inside the DAC span"),
+    (["--u-limits", "-5", "5"], "u_min: expected a finite value inside the DAC span"),
+    (["--q", "1e-12", "--h", "1e12"], r"K is held to \d+\.\d% only \(more than 1%: at Q28"),
+    (["--model", "sopdt", "--gain", "1e-300"], "riccati schur: expected a stabilising solution"),
+    (["--model", "sopdt", "--T1", "1e-300"], "sopdt: expected a finite discretisation"),
+])
+def test_each_edge_input_gives_one_error_line_and_nothing_else(capsys, argv, match):
+    import re
+    rc, out, err = _run_strict(capsys, "design", *argv)
+    assert rc == 2 and out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ")
+    assert re.search(match, lines[0])
+
+
+def test_a_model_file_that_is_not_utf8_gives_one_error_line(capsys, tmp_path):
+    p = tmp_path / "latin1.toml"
+    p.write_bytes('name = "r\xe9servoir"\nA = [[0.5]]\nB = [1.0]\nC = [1.0]\ndt = 1\n'.encode("latin-1"))
+    rc, _, err = _run_strict(capsys, "design", "--model", str(p))
+    assert rc == 2 and len(err.strip().splitlines()) == 1
+    assert err.startswith(f"error: {p}: expected a UTF-8 TOML file")
+
+
+def test_a_two_state_model_named_paper_gets_a_dead_beat_observer_not_the_papers(capsys, tmp_path):
+    p = tmp_path / "paper2.toml"
+    p.write_text('name = "paper, two states"\nA = [[0.5, 0.2], [0.0, 0.3]]\nB = [1.0, 1.0]\nC = [1.0, 0.0]\ndt = 1\n')
+    rc, out, err = _run_strict(capsys, "design", "--model", str(p), "--json")
+    assert rc == 0 and err == ""
+    rep = json.loads(out)
+    assert rep["observer"] == "deadbeat" and len(rep["f"]) == 2
+    assert np.allclose(np.array(rep["observer_poles"], float), 0.0, atol=1e-6)
+
+
+def test_a_refused_design_names_the_saturation_that_the_wider_limits_remove(capsys):
+    import re
+    base = ["design", "--model", "sopdt", "--r", "0.1", "--alpha", "0.85"]
+    rc, _, err = _run_strict(capsys, *base, "--u-limits", "-0.2", "0.2")
+    assert rc == 2
+    found = re.search(r"integer loop differs from the float loop by \d+ DAC counts .*: "
+                      r"the design saturates the DAC for (\d+) of 60 samples", err)
+    assert found and int(found.group(1)) > 0
+    rc, out, err = _run_strict(capsys, *base)          # the same design within the DAC span: no saturation, verified
+    assert rc == 0 and err == ""
