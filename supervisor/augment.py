@@ -73,9 +73,12 @@ def balanced(A, B, C=None):
             reach = np.maximum(reach, np.abs(v))
             v = A @ v
         d = np.where(reach > 0, np.exp2(np.round(np.log2(np.where(reach > 0, reach, 1.0)))), 1.0)
-    A_s = A * d[None, :] / d[:, None]
-    B_s = _unit(B / d[:, None])
-    return A_s, B_s, None if C is None else _unit(np.asarray(C, dtype=float).reshape(1, -1) * d[None, :])
+        A_s = A * d[None, :] / d[:, None]
+        B_s = B / d[:, None]
+        C_s = None if C is None else np.asarray(C, dtype=float).reshape(1, -1) * d[None, :]
+    if not all(np.all(np.isfinite(M)) for M in (A_s, B_s, d, 1.0 / d, 0.0 if C_s is None else C_s)):
+        A_s, B_s, C_s = A, B, None if C is None else np.asarray(C, dtype=float).reshape(1, -1)  # near float limits
+    return A_s, _unit(B_s), None if C_s is None else _unit(C_s)
 
 
 def _unit(M: np.ndarray) -> np.ndarray:

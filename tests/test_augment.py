@@ -89,3 +89,11 @@ def test_a_plant_whose_units_hide_a_pole_at_one_is_still_refused_for_that_pole()
     m = sopdt_model(1.0, 0.3, 1e300, 1.2, 1.0)      # T1 = 1e300 s: x1 never decays, a pole at z = 1
     with pytest.raises(SolvabilityError, match=r"rank\(A - I\) < n \(a pole at z = 1\)"):
         check_solvable(m.A, m.B, m.C)
+
+
+def test_entries_near_the_float_limit_are_judged_unscaled_without_overflow():
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(SolvabilityError, match="not controllable"):    # 0.5 is lost beside 1e308, as before
+            check_solvable(np.diag([1e308, 0.5]), [1.0, 1.0], [1.0, 1.0])
