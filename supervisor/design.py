@@ -152,6 +152,9 @@ def design(model: Model, q: float = 1.0, h: float = 1.0, r: float = 1.0, alpha: 
         Bad weights or solver name, bad disk, or a failing condition of section 2.
     DesignError
         If neither the requested solution, the stabilising one nor Q~ + eps I meets the disk.
+        Such a gain always exists once section 2's conditions hold (one input, (2.2)
+        controllable: any poles can be placed), so the message says the failure is
+        numerical and how far (2.6) pushes the open-loop poles out of the unit circle.
     """
     if not isinstance(model, Model):
         raise ModelError(f"design: model: expected a supervisor.models.Model, found {type(model).__name__}")
@@ -208,5 +211,9 @@ def design(model: Model, q: float = 1.0, h: float = 1.0, r: float = 1.0, alpha: 
             instead = ""
         notes.append(f"{method} with {qk_text} {how} a gain with pole(s) {_fmt(out)} outside the disk "
                      f"{disk}{why}{instead}")
+    rho = float(np.max(np.abs(np.linalg.eigvals(At))))
     raise DesignError(f"design: expected a gain with all poles in {disk}, found none "
-                      f"(tried {', '.join(a[0] for a in attempts)}): {notes[-1]}")
+                      f"(tried {', '.join(a[0] for a in attempts)}): {notes[-1]}; such a gain exists "
+                      f"((2.2) is controllable and Q~ + eps I > 0), but (2.10) is out of numerical reach here: "
+                      f"(2.6) maps the open-loop poles to |z| up to {rho:.3g} (a larger r, or alpha nearer "
+                      f"the plant's poles, helps)")

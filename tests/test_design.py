@@ -174,3 +174,17 @@ def test_small_disks_design_inside_the_disk_or_refuse_only_a_disk_outside_the_ci
     _, Abar, Bbar = independent_gain(model, 1.0, 1.0)
     poles = np.linalg.eigvals(Abar - Bbar @ d.K[None, :])
     assert np.all(np.abs(poles - alpha) < r)
+
+
+def test_a_disk_far_from_the_plant_is_refused_as_out_of_numerical_reach_with_the_transformed_radius(monkeypatch):
+    import supervisor.design as design_module
+
+    def no_solution(*args, **kwargs):
+        raise DesignError("riccati schur: expected a stabilising solution, found none (forced)")
+    monkeypatch.setattr(design_module, "riccati_schur", no_solution)
+    m = MODELS["sopdt_zoh"]
+    _, Abar, _ = independent_gain(m, 1.0, 1.0)
+    rho = np.max(np.abs(np.linalg.eigvals((Abar + 0.854 * np.eye(4)) / 0.0338)))    # (2.6), computed here
+    with pytest.raises(DesignError, match=f"out of numerical reach here: .* up to {rho:.3g} ") as info:
+        design(m, r=0.0338, alpha=-0.854)
+    assert "such a gain exists" in str(info.value) and "\n" not in str(info.value)
