@@ -24,7 +24,7 @@ try:                                   # Python >= 3.11
 except ImportError:                    # Python 3.10: the same parser, as the package tomli
     import tomli as tomllib
 
-__all__ = ["Model", "check_model", "paper_model", "sopdt_model", "load_toml", "dc_gain"]
+__all__ = ["Model", "check_model", "paper_model", "is_paper_model", "sopdt_model", "load_toml", "dc_gain"]
 
 #: A dead time within this fraction of a sample of a whole number of samples is rounded to it.
 DELAY_SNAP = 1e-9
@@ -149,6 +149,13 @@ def paper_model() -> Model:
         note="the paper's model (3.2) as printed; NOT the ZOH model of (3.1): "
              "eigenvalues 0, 0, 0.632, DC gain 1.8706 (the ZOH model has DC gain 1)",
     )
+
+
+def is_paper_model(model: Model) -> bool:
+    """True for the paper's model (3.2) itself: a name starting with "paper", n = 3, its A and C."""
+    ref = paper_model()
+    return (model.name.startswith("paper") and model.n == ref.n
+            and np.allclose(model.A, ref.A, rtol=0, atol=1e-12) and np.allclose(model.C, ref.C, rtol=0, atol=1e-12))
 
 
 def _zoh_integral(Ac: np.ndarray, Bc: np.ndarray, t_s: float):

@@ -52,14 +52,13 @@ def model_from_dict(d: dict, name: str = "model") -> Model:
 def observer_for(model: Model, method: str, damping: float = 0.632) -> tuple[np.ndarray, str]:
     """The observer gain f and a label; 'paper' means f = [1, s, s^2] on the paper's model.
 
-    f = [1, s, s^2] of (3.4) is picked only for the paper's model (3.2) itself: a name
-    starting with "paper", n = 3 and the paper's A and C. Any other model asked for
-    'paper' gets the dead-beat gain of :func:`~supervisor.observer.observer_gain`.
+    f = [1, s, s^2] of (3.4) is picked only for the paper's model (3.2) itself
+    (:func:`~supervisor.models.is_paper_model`: not by name alone). Any other model
+    asked for 'paper' gets the dead-beat gain of :func:`~supervisor.observer.observer_gain`.
     """
+    from .models import is_paper_model          # imported here: this body is merged on its own
     if method == "paper":
-        ref = paper_model()
-        if model.name.startswith("paper") and model.n == ref.n and np.allclose(model.A, ref.A, rtol=0, atol=1e-12) \
-                and np.allclose(model.C, ref.C, rtol=0, atol=1e-12):
+        if is_paper_model(model):
             return paper_observer_gain(damping), f"paper f = [1, s, s^2], s = {damping:g}"
         method = "deadbeat"
     return observer_gain(model.A, model.C, method=method), method

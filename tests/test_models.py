@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from supervisor.errors import ModelError
-from supervisor.models import Model, check_model, dc_gain, load_toml, paper_model, sopdt_model
+from supervisor.models import Model, check_model, dc_gain, is_paper_model, load_toml, paper_model, sopdt_model
 
 
 def continuous_response(u_seq, gain, delay_s, T1_s, T2_s, dt_s, h_s=1e-3):
@@ -251,3 +251,11 @@ def test_sopdt_refuses_a_discretisation_that_overflows_without_warnings(args):
         warnings.simplefilter("error")
         with pytest.raises(ModelError, match="sopdt: expected a finite discretisation, found overflow"):
             sopdt_model(*args)
+
+
+def test_is_paper_model_needs_the_papers_matrices_and_not_only_its_name():
+    ref = paper_model()
+    assert is_paper_model(ref)
+    assert not is_paper_model(Model(A=np.diag([0.5, 0.3]), B=[1.0, 1.0], C=[1.0, 0.0], dt_s=1.0, name="paper 2"))
+    assert not is_paper_model(Model(A=ref.A * 0.9, B=ref.B, C=ref.C, dt_s=1.0, name="paper, slower"))
+    assert not is_paper_model(Model(A=ref.A, B=ref.B, C=ref.C, dt_s=1.0, name="mine"))
