@@ -1,4 +1,4 @@
-"""The README is a contract: its CLI reference, commands and the paper's numbers match the code."""
+"""The README is a contract: its commands and the paper's numbers match the code; the CLI reference its --help."""
 import pathlib
 import re
 import subprocess
@@ -8,10 +8,23 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 
 
-def test_cli_reference_matches_every_commands_help():
+def test_cli_reference_page_matches_every_commands_help():
     out = subprocess.run([sys.executable, "scripts/cli_reference.py", "--check"], cwd=ROOT, capture_output=True,
                          text=True, timeout=120)
     assert out.returncode == 0, out.stderr
+
+
+def test_cli_reference_check_fails_when_the_page_drifts(tmp_path, monkeypatch):
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import cli_reference
+    finally:
+        sys.path.remove(str(ROOT / "scripts"))
+    page = tmp_path / "cli.md"
+    page.write_text((ROOT / "docs" / "cli.md").read_text().replace("--gainset FILE", "--gains FILE", 1))
+    monkeypatch.setattr(cli_reference, "PAGE", page)
+    monkeypatch.setenv("COLUMNS", "100")
+    assert cli_reference.main(["--check"]) == 1
 
 
 def test_ci_runs_exactly_the_readme_test_command():
