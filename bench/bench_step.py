@@ -23,8 +23,9 @@ def rows(samples: int = 20000, blocks: int = 20) -> list[dict]:
     gs, adc = res.gainset, res.adc
     counts = [adc.to_counts(0.5 + 0.4 * ((l * 37) % 11 - 5) / 5) for l in range(samples)]
     ys = [adc.to_value(c) for c in counts]
-    s = loop.init(gs)
-    loop.set_setpoint(s, setpoint_q(1.0, gs.y_lsb, gs.sX))
+    s = loop.LoopQ31()
+    loop.init(s, gs)
+    loop.load_setpoint(s, setpoint_q(1.0, gs.y_lsb))
     ctrl = FloatController(res.design.K, res.model.A, res.model.B, res.model.C, res.f, res.u_min, res.u_max)
     u = 0.0
     size = max(1, samples // blocks)

@@ -2,6 +2,7 @@
 
 Fields are passed to the constructor, as python-can's ``CanError(message, error_code=...)``.
 """
+from .reasons import Reason
 
 
 class ContractError(ValueError):
@@ -32,11 +33,11 @@ class GainSetError(ContractError):
     ----------
     message : str
         One line naming what was expected and what was found.
-    reason : str
-        The refusal code in its wire form, the lower-case name of a
-        :class:`contract.messages.Reason` (``'malformed'``, ``'checksum'``, ``'replay'``, ...).
+    reason : contract.reasons.Reason
+        The refusal code (``Reason.MALFORMED``, ``Reason.CHECKSUM``, ``Reason.REPLAY``, ...); an
+        ack carries it on the wire as ``reason.wire``.
     """
 
-    def __init__(self, message: str, reason: str = "malformed"):
+    def __init__(self, message: str, reason: Reason = Reason.MALFORMED):
         super().__init__(message)
         self.reason = reason

@@ -18,6 +18,7 @@ import json
 from dataclasses import dataclass
 
 from .errors import GainSetError
+from .reasons import Reason
 
 SCHEMA = "modal-pid/gainset/1"
 N_MAX = 8                 # largest plant order the chip's arrays hold
@@ -57,6 +58,14 @@ class GainSet:
     checksum: str
     doc: dict           # the whole parsed document, for traceability and the queryable
 
+    @property
+    def io(self) -> tuple:
+        """(adc_bits, adc_zero, dac_bits, dac_zero): what a new set must share with the running one."""
+        return self.adc_bits, self.adc_zero, self.dac_bits, self.dac_zero
+
+    def describe_io(self) -> str:
+        return f"adc {self.adc_bits} bits zero {self.adc_zero}, dac {self.dac_bits} bits zero {self.dac_zero}"
+
 
 def canonical(doc: dict) -> bytes:
     """The canonical byte form that checksum and signature are computed over."""
@@ -93,9 +102,9 @@ def _int(doc, key, lo, hi, where=None):
     name = f"{where}.{key}" if where else key
     if isinstance(v, bool) or not isinstance(v, int):
         raise GainSetError(f"gain set: expected integer '{name}', found {type(v).__name__} {v!r}"[:200],
-                           reason="malformed")
+                           reason=Reason.MALFORMED)
     if not lo <= v <= hi:
-        raise GainSetError(f"gain set: '{name}' must be in [{lo}, {hi}], found {v}", reason="overflow")
+        raise GainSetError(f"gain set: '{name}' must be in [{lo}, {hi}], found {v}", reason=Reason.OVERFLOW)
     return v
 
 
@@ -104,24 +113,24 @@ def _coeffs(doc, key, length, rows=None):
     blk = doc.get(key)
     if not isinstance(blk, dict):
         raise GainSetError(f"gain set: expected object '{key}' with 'q' and 'shift', found {type(blk).__name__}",
-                           reason="malformed")
+                           reason=Reason.MALFORMED)
     shift = _int(blk, "shift", 0, SHIFT_MAX, key)
     q = blk.get("q")
     flat = q
     if rows is not None:
         if not isinstance(q, list) or len(q) != rows or not all(isinstance(r, list) for r in q):
-            raise GainSetError(f"gain set: '{key}.q' must be {rows} rows, found {_shape(q)}", reason="dimensions")
+            raise GainSetError(f"gain set: '{key}.q' must be {rows} rows, found {_shape(q)}", reason=Reason.DIMENSIONS)
         flat = [v for r in q for v in r]
         if any(len(r) != length for r in q):
-            raise GainSetError(f"gain set: '{key}.q' must be {rows}x{length}, found {_shape(q)}", reason="dimensions")
+            raise GainSetError(f"gain set: '{key}.q' must be {rows}x{length}, found {_shape(q)}", reason=Reason.DIMENSIONS)
         length = rows * length
     if not isinstance(flat, list) or len(flat) != length:
-        raise GainSetError(f"gain set: '{key}.q' must have {length} entries, found {_shape(q)}", reason="dimensions")
+        raise GainSetError(f"gain set: '{key}.q' must have {length} entries, found {_shape(q)}", reason=Reason.DIMENSIONS)
     for v in flat:
         if isinstance(v, bool) or not isinstance(v, int):
-            raise GainSetError(f"gain set: '{key}.q' must hold integers, found {v!r}"[:200], reason="malformed")
+            raise GainSetError(f"gain set: '{key}.q' must hold integers, found {v!r}"[:200], reason=Reason.MALFORMED)
         if not INT32_MIN <= v <= INT32_MAX:
-            raise GainSetError(f"gain set: '{key}.q' entry {v} does not fit int32", reason="overflow")
+            raise GainSetError(f"gain set: '{key}.q' entry {v} does not fit int32", reason=Reason.OVERFLOW)
     return tuple(flat), shift
 
 
@@ -136,7 +145,7 @@ def _check_accumulators(name, rows, width_bits=31):
     for row in rows:
         if sum(abs(c) for c in row) << width_bits >= (1 << 63):
             raise GainSetError(f"gain set: '{name}' row sum |q| = {sum(abs(c) for c in row)} could overflow "
-                                    f"an int64 accumulator (limit {(1 << (63 - width_bits)) - 1})", reason="overflow")
+                                    f"an int64 accumulator (limit {(1 << (63 - width_bits)) - 1})", reason=Reason.OVERFLOW)
 
 
 def parse(raw, *, node: int | None = None, key: bytes | None = None,
@@ -152,34 +161,34 @@ def parse(raw, *, node: int | None = None, key: bytes | None = None,
             doc = json.loads(bytes(raw) if not isinstance(raw, str) else raw)
         except (ValueError, UnicodeDecodeError) as exc:
             raise GainSetError(f"gain set: expected a JSON object, found invalid JSON ({exc})"[:200],
-                               reason="malformed") from None
+                               reason=Reason.MALFORMED) from None
     else:
         doc = raw
     if not isinstance(doc, dict):
-        raise GainSetError(f"gain set: expected a JSON object, found {type(doc).__name__}", reason="malformed")
+        raise GainSetError(f"gain set: expected a JSON object, found {type(doc).__name__}", reason=Reason.MALFORMED)
     if doc.get("schema") != SCHEMA:
-        raise GainSetError(f"gain set: expected schema '{SCHEMA}', found {doc.get('schema')!r}"[:200], reason="schema")
+        raise GainSetError(f"gain set: expected schema '{SCHEMA}', found {doc.get('schema')!r}"[:200], reason=Reason.SCHEMA)
     try:
         expected = compute_checksum(doc)
     except (TypeError, ValueError) as exc:
-        raise GainSetError(f"gain set: cannot be canonicalised ({exc})"[:200], reason="malformed") from None
+        raise GainSetError(f"gain set: cannot be canonicalised ({exc})"[:200], reason=Reason.MALFORMED) from None
     found = doc.get("checksum")
     if not isinstance(found, str) or not hmac.compare_digest(found, expected):
         raise GainSetError(f"gain set: checksum mismatch, expected {expected[:19]}..., found {str(found)[:19]}...",
-                           reason="checksum")
+                           reason=Reason.CHECKSUM)
     if key is not None:
         sig = doc.get("signature")
         if not isinstance(sig, str):
-            raise GainSetError("gain set: expected an 'hmac-sha256:' signature, found none", reason="signature")
+            raise GainSetError("gain set: expected an 'hmac-sha256:' signature, found none", reason=Reason.SIGNATURE)
         if not hmac.compare_digest(sig.encode(), compute_signature(doc, key).encode()):
-            raise GainSetError("gain set: signature does not match the unit's key", reason="signature")
+            raise GainSetError("gain set: signature does not match the unit's key", reason=Reason.SIGNATURE)
     doc_node = _int(doc, "node", 1, 127)
     if node is not None and doc_node != node:
-        raise GainSetError(f"gain set: for node {doc_node}, this unit is node {node}", reason="node")
+        raise GainSetError(f"gain set: for node {doc_node}, this unit is node {node}", reason=Reason.NODE)
     version = _int(doc, "version", 1, VERSION_MAX)
     n = doc.get("n")
     if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= N_MAX:
-        raise GainSetError(f"gain set: expected 'n' in 1..{N_MAX}, found {n!r}"[:200], reason="dimensions")
+        raise GainSetError(f"gain set: expected 'n' in 1..{N_MAX}, found {n!r}"[:200], reason=Reason.DIMENSIONS)
     A, sA = _coeffs(doc, "A", n, rows=n)
     B, sB = _coeffs(doc, "B", n)
     C, sC = _coeffs(doc, "C", n)
@@ -187,12 +196,12 @@ def parse(raw, *, node: int | None = None, key: bytes | None = None,
     K, sK = _coeffs(doc, "K", n + 1)
     q = doc.get("q_format")
     if not isinstance(q, dict):
-        raise GainSetError("gain set: expected object 'q_format' with 'x' and 'u'", reason="malformed")
+        raise GainSetError("gain set: expected object 'q_format' with 'x' and 'u'", reason=Reason.MALFORMED)
     sX = _int(q, "x", 0, 24, "q_format")
     sU = _int(q, "u", 0, 24, "q_format")
     io = doc.get("io")
     if not isinstance(io, dict) or not isinstance(io.get("adc"), dict) or not isinstance(io.get("dac"), dict):
-        raise GainSetError("gain set: expected object 'io' with 'adc' and 'dac'", reason="malformed")
+        raise GainSetError("gain set: expected object 'io' with 'adc' and 'dac'", reason=Reason.MALFORMED)
     adc_bits = _int(io["adc"], "bits", 2, 16, "io.adc")
     dac_bits = _int(io["dac"], "bits", 2, 16, "io.dac")
     adc_zero = _int(io["adc"], "zero", 0, (1 << adc_bits) - 1, "io.adc")
@@ -205,24 +214,24 @@ def parse(raw, *, node: int | None = None, key: bytes | None = None,
     for side in ("adc", "dac"):
         v = io[side].get("lsb")
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
-            raise GainSetError(f"gain set: expected 'io.{side}.lsb' > 0, found {v!r}"[:200], reason="malformed")
+            raise GainSetError(f"gain set: expected 'io.{side}.lsb' > 0, found {v!r}"[:200], reason=Reason.MALFORMED)
         lsbs.append(float(v))
     # the loop's own int32 quantities must have headroom in their Q-formats
     if ((1 << adc_bits) << sX) > INT32_MAX >> 1:
         raise GainSetError(f"gain set: q_format.x = {sX} leaves no int32 headroom for {adc_bits}-bit ADC counts",
-                           reason="overflow")
+                           reason=Reason.OVERFLOW)
     if ((1 << dac_bits) << sU) > INT32_MAX >> 1:
         raise GainSetError(f"gain set: q_format.u = {sU} leaves no int32 headroom for {dac_bits}-bit DAC counts",
-                           reason="overflow")
+                           reason=Reason.OVERFLOW)
     _check_accumulators("A", [A[i * n:(i + 1) * n] for i in range(n)])
     _check_accumulators("C", [C])
     _check_accumulators("K", [K])
     if sK + sX < sU:
         raise GainSetError(f"gain set: K.shift + q_format.x = {sK + sX} must be >= q_format.u = {sU}",
-                           reason="overflow")
+                           reason=Reason.OVERFLOW)
     if active_version is not None and version <= active_version:
         raise GainSetError(f"gain set: version {version} is not newer than the active version {active_version}",
-                           reason="replay")
+                           reason=Reason.REPLAY)
     return GainSet(node=doc_node, version=version, n=n, A=A, sA=sA, B=B, sB=sB, C=C, sC=sC, F=F, sF=sF,
                    K=K, sK=sK, sX=sX, sU=sU, adc_bits=adc_bits, adc_zero=adc_zero, dac_bits=dac_bits,
                    dac_zero=dac_zero, u_min=u_min, u_max=u_max, u_safe=u_safe, y_lsb=lsbs[0], u_lsb=lsbs[1],
@@ -235,7 +244,7 @@ def load(path, **checks) -> GainSet:
         with open(path, "rb") as fh:
             raw = fh.read()
     except OSError as exc:
-        raise GainSetError(f"gain set {path}: cannot be read ({exc.strerror})", reason="missing") from None
+        raise GainSetError(f"gain set {path}: cannot be read ({exc.strerror})", reason=Reason.MISSING) from None
     try:
         return parse(raw, **checks)
     except GainSetError as exc:

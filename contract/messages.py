@@ -48,72 +48,13 @@ import math
 import re
 import uuid
 from dataclasses import dataclass
-from enum import IntEnum
 
 from .errors import ContractError
+from .reasons import Reason
 
 REQUEST_RE = re.compile(r"^[A-Za-z0-9_.:-]{1,64}$")
 _SALVAGE_RE = re.compile(rb'"request"\s*:\s*"([A-Za-z0-9_.:-]{1,64})"')
 KINDS = ("gainset", "setpoint")
-
-
-class Reason(IntEnum):
-    """Why a push was refused, a closed set of codes as a chip keeps them (0: it was not).
-
-    On the wire an ack carries the code's lower-case name (:attr:`wire`):
-
-    ==========  ========  =====================================================================
-    wire        kinds     meaning
-    ==========  ========  =====================================================================
-    null        both      not refused (code 0, ``NONE``)
-    malformed   both      not a JSON envelope, a bad request id or apply_at, a request already
-                          pending, a set-point not a finite number, a document that does not parse
-    schema      gainset   the document's schema is not ``modal-pid/gainset/1``
-    checksum    gainset   the checksum does not match the content
-    signature   gainset   unsigned where the unit has a key, or signed with another key
-    node        gainset   made for another node
-    dimensions  gainset   ``n`` or a coefficient block of the wrong size
-    overflow    gainset   an integer or an accumulator outside its range
-    replay      gainset   version not newer than the active (or a staged) one
-    io          gainset   converter scaling differs from the running set
-    late        both      ``apply_at`` has already passed
-    range       setpoint  ``y0`` outside the ADC span
-    missing     file      a gain-set file that cannot be read (at start-up, not on the wire)
-    rejected    both      any other refusal (and a code this version does not know)
-    ==========  ========  =====================================================================
-
-    The gain-set codes from ``schema`` to ``replay`` (and ``malformed``) are those of
-    :class:`contract.errors.GainSetError`'s ``reason`` (map with :meth:`from_wire`).
-    """
-    NONE = 0
-    MALFORMED = 1
-    SCHEMA = 2
-    CHECKSUM = 3
-    SIGNATURE = 4
-    NODE = 5
-    DIMENSIONS = 6
-    OVERFLOW = 7
-    REPLAY = 8
-    IO = 9
-    LATE = 10
-    RANGE = 11
-    MISSING = 12
-    REJECTED = 13
-
-    @property
-    def wire(self) -> str | None:
-        """The code as it travels in JSON (``None`` for :attr:`NONE`)."""
-        return None if self is Reason.NONE else self.name.lower()
-
-    @classmethod
-    def from_wire(cls, text) -> "Reason":
-        """The code of a wire name (``None``: :attr:`NONE`; a name not known: :attr:`REJECTED`)."""
-        if text is None:
-            return cls.NONE
-        try:
-            return cls[str(text).upper()]
-        except KeyError:
-            return cls.REJECTED
 
 
 _DESCRIPTIONS = {

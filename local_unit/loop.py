@@ -81,24 +81,16 @@ def _load_coefficients(s: LoopQ31, gs: GainSet) -> None:
     s.version = gs.version
 
 
-def init(s: LoopQ31, gs: GainSet | None = None, reset_state: bool = True) -> None:
+def init(s: LoopQ31, gs: GainSet, reset_state: bool = True) -> None:
     """Fill the caller's struct ``s`` with the gain set ``gs``, as ``arm_pid_init_q31(S, resetStateFlag)``.
 
     With ``reset_state`` the loop starts at rest (xhat = 0, u at the zero count); without it the
     state is left as it is (use :func:`switch` to change gains bumplessly while running).
     The set-point is not touched (:func:`load_setpoint`).
-
-    ``init(gs)`` (a gain set as the only argument) still returns a new struct; kept until the
-    callers outside the chip pass theirs.
     """
-    if gs is None and isinstance(s, GainSet):
-        fresh = LoopQ31()
-        init(fresh, s, reset_state)
-        return fresh
     _load_coefficients(s, gs)
     if reset_state:
         reset(s)
-    return None
 
 
 def reset(s: LoopQ31, dac: int | None = None) -> None:

@@ -69,65 +69,47 @@ class AckQueue:
     ----------
     capacity : int
         Slots; a push while all are taken is dropped and counted in :attr:`dropped`.
-    legacy : callable or None
-        ``legacy(record, extra) -> tuple`` for :meth:`popleft`, the old ``deque`` reader's form.
 
     One producer and one consumer may run in different threads (a lock guards the indices,
     as a chip masks the interrupt that shares them).
     """
 
-    __slots__ = ("_slots", "_extra", "_head", "_count", "dropped", "_lock", "_legacy")
+    __slots__ = ("_slots", "_head", "_count", "dropped", "_lock")
 
-    def __init__(self, capacity: int, legacy=None):
+    def __init__(self, capacity: int):
         if not isinstance(capacity, int) or capacity < 1:
             raise ValueError(f"ack queue capacity: expected an integer >= 1, found {capacity!r}")
         self._slots = [None] * capacity
-        self._extra = [None] * capacity
         self._head = 0            # oldest queued slot
         self._count = 0
         self.dropped = 0          # records refused because the queue was full
         self._lock = threading.Lock()
-        self._legacy = legacy
 
     @property
     def capacity(self) -> int:
         return len(self._slots)
 
-    def push(self, record, extra=None) -> bool:
-        """Queue ``record`` (``extra`` rides along for :meth:`popleft` only); False if full (dropped)."""
+    def push(self, record) -> bool:
+        """Queue ``record``; False if the queue is full (the record is dropped and counted)."""
         with self._lock:
             if self._count == len(self._slots):
                 self.dropped = min(self.dropped + 1, COUNT_MAX)
                 return False
             i = (self._head + self._count) % len(self._slots)
-            self._slots[i], self._extra[i] = record, extra
+            self._slots[i] = record
             self._count += 1
             return True
 
-    def _take(self):
-        with self._lock:
-            if not self._count:
-                return None, None
-            i = self._head
-            record, extra = self._slots[i], self._extra[i]
-            self._slots[i] = self._extra[i] = None
-            self._head = (i + 1) % len(self._slots)
-            self._count -= 1
-            return record, extra
-
     def pop(self):
         """The oldest record, or None when the queue is empty."""
-        return self._take()[0]
-
-    def popleft(self) -> tuple:
-        """The oldest record in the old ``deque`` form; IndexError when empty.
-
-        Kept for ``local_unit/zenoh_link.py`` until it reads :meth:`pop`.
-        """
-        record, extra = self._take()
-        if record is None:
-            raise IndexError("pop from an empty ack queue")
-        return self._legacy(record, extra) if self._legacy else record
+        with self._lock:
+            if not self._count:
+                return None
+            i = self._head
+            record, self._slots[i] = self._slots[i], None
+            self._head = (i + 1) % len(self._slots)
+            self._count -= 1
+            return record
 
     def __len__(self) -> int:
         return self._count

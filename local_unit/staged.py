@@ -10,7 +10,7 @@ import dataclasses
 from enum import IntEnum
 from typing import NamedTuple
 
-from contract.messages import Reason, describe
+from contract.messages import Reason
 
 
 class StageKind(IntEnum):
@@ -23,8 +23,7 @@ class StageKind(IntEnum):
 class Staged:
     """A gain set or set-point waiting for its sample boundary (``apply_at`` None: the next one).
 
-    ``kind`` is a :class:`StageKind` (the names ``"gainset"``/``"setpoint"`` are still taken
-    until ``local_unit/zenoh_link.py`` passes the enum). ``value`` is the :class:`GainSet`
+    ``kind`` is a :class:`StageKind`. ``value`` is the :class:`GainSet`
     or the set-point in engineering units; :meth:`Unit.stage` fills ``q16``, the set-point's
     integer form (ADC counts from zero, Q16), so the loop never converts.
     """
@@ -35,11 +34,8 @@ class Staged:
     q16: int = 0
 
     def __post_init__(self):
-        kind = self.kind
-        try:
-            self.kind = StageKind[kind.upper()] if isinstance(kind, str) else StageKind(kind)
-        except (KeyError, ValueError):
-            raise ValueError(f"staged kind: expected StageKind.GAINSET or StageKind.SETPOINT, found {kind!r}") from None
+        if not isinstance(self.kind, StageKind):
+            raise ValueError(f"staged kind: expected StageKind.GAINSET or StageKind.SETPOINT, found {self.kind!r}")
 
 
 class AckRecord(NamedTuple):
@@ -75,15 +71,3 @@ class Record(NamedTuple):
     mode: int
     version: int
     faults: dict                   # every counter by name when the sample closed
-
-
-
-def legacy_ack(record: AckRecord, extra) -> tuple:
-    """``(token, ok, value, sample)`` as the old ack deque held it (for ``AckQueue.popleft``).
-
-    ``value``: the version, the set-point in engineering units (``extra``), or for a refusal
-    its prose, made here at the edge from the codes. Remove with ``popleft``.
-    """
-    if record.ok:
-        return record.token, True, record.value if extra is None else extra, record.sample
-    return record.token, False, describe(record.reason, expected=extra, found=record.value), record.sample

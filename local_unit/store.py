@@ -18,6 +18,7 @@ import tempfile
 
 from contract import gainset
 from contract.errors import GainSetError
+from contract.reasons import Reason
 
 
 def write_atomic(path, data: bytes) -> None:
@@ -108,7 +109,7 @@ def startup_gainset(configured=None, store=None, node: int | None = None, key: b
     if configured is None:
         if stored is None:
             raise GainSetError("local-unit: expected --gainset FILE (or a valid --store), found none",
-                               reason="missing")
+                               reason=Reason.MISSING)
         return stored
     try:
         conf = gainset.load(configured, node=node)

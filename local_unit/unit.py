@@ -31,7 +31,7 @@ from . import loop
 from .faults import FAULT_KINDS, Fault, FaultCounts, bump, new_counters
 from .fixed import INT32_MAX
 from .rings import AckQueue, RecordRing, StageBox
-from .staged import AckRecord, Record, Staged, StageKind, legacy_ack
+from .staged import AckRecord, Record, Staged, StageKind
 
 __all__ = ["Unit", "Staged", "StageKind", "AckRecord", "Record", "Fault", "FAULT_KINDS"]
 
@@ -52,8 +52,7 @@ class Unit:
     ``last_sample``, ``open_sample``, ``y0`` (set-point in force, engineering units), ``y0_q16``,
     ``faults`` (counters by name), ``acks`` (:class:`~local_unit.rings.AckQueue` of
     :class:`AckRecord`), ``records`` (:class:`~local_unit.rings.RecordRing` of :class:`Record`),
-    ``inbox`` (:class:`~local_unit.rings.StageBox` of the staged items not yet applied; ``pending``
-    is the same box).
+    ``inbox`` (:class:`~local_unit.rings.StageBox` of the staged items not yet applied).
     """
 
     def __init__(self, gs: GainSet, node: int | None = None, *, fault_limit: int = 3, setpoint: float = 0.0,
@@ -81,7 +80,7 @@ class Unit:
         self.last_sample = -1          # last sample closed
         self.dac_counter = 0
         self.inbox = StageBox(STAGE_CAPACITY)
-        self.acks = AckQueue(acks, legacy=legacy_ack)
+        self.acks = AckQueue(acks)
         self.records = RecordRing(records, len(Fault), self._record)
 
     # -- counters (count: the loop's thread; count_rejected: any) and reading (any thread) ---
@@ -97,11 +96,6 @@ class Unit:
     def fault_counts(self) -> dict:
         """``{name: count}`` of the fault counters that are not zero."""
         return self.faults.nonzero()
-
-    @property
-    def pending(self) -> StageBox:
-        """The staged items not yet applied (the same box as ``inbox``; its ``len``)."""
-        return self.inbox
 
     def latest(self) -> Record | None:
         """The newest sample's record, or None before the first sample closed."""
@@ -149,8 +143,7 @@ class Unit:
             return Reason.NODE, gs.node, self.node
         if gs.version <= self.gs.version:
             return Reason.REPLAY, gs.version, self.gs.version
-        if (gs.adc_bits != self.gs.adc_bits or gs.adc_zero != self.gs.adc_zero or gs.dac_bits != self.gs.dac_bits
-                or gs.dac_zero != self.gs.dac_zero):
+        if gs.io != self.gs.io:
             return Reason.IO, 0, None
         return Reason.NONE, 0, None
 
@@ -159,7 +152,7 @@ class Unit:
         reason, found, expected = self._refusal(gs)
         if reason is not Reason.NONE:
             self.count_rejected()
-            self.acks.push(AckRecord(item.token, False, reason, found, l), expected)
+            self.acks.push(AckRecord(item.token, False, reason, found, l))
             return
         loop.switch(self.s, gs)
         self.gs = gs
@@ -169,7 +162,7 @@ class Unit:
     def _apply_setpoint(self, item: Staged, l: int) -> None:
         self.y0, self.y0_q16 = item.value, item.q16
         loop.load_setpoint(self.s, self.y0_q16)
-        self.acks.push(AckRecord(item.token, True, Reason.NONE, self.y0_q16, l), self.y0)
+        self.acks.push(AckRecord(item.token, True, Reason.NONE, self.y0_q16, l))
 
     # -- frames ---------------------------------------------------------------------------
     def on_sync(self, sample: int) -> list:

@@ -22,27 +22,10 @@ from contract import gainset, keys
 from contract.errors import GainSetError
 from contract.messages import Ack, MessageError, Reason, decode_push, describe
 from fieldbus.zenoh_session import open_session
-from fieldbus.keyfile import read_key_file
 
 from . import payloads
-from .store import Store, startup_gainset
-from .unit import Staged
-
-
-def _io(gs) -> str:
-    """The converter scaling a pushed set must share with the running one (compared and reported)."""
-    return f"adc {gs.adc_bits} bits zero {gs.adc_zero}, dac {gs.dac_bits} bits zero {gs.dac_zero}"
-
-
-def _pop_ack(acks):
-    """The unit's next ack record ``(token, ok, reason, value, sample)``, or None."""
-    if hasattr(acks, "dropped"):                # the unit's AckQueue
-        return acks.pop()
-    # TODO(merge): remove when unit.acks is an AckQueue (this reads the old deque of (token, ok, value, sample))
-    if not acks:
-        return None
-    token, ok, value, sample = acks.popleft()
-    return (token, True, Reason.NONE, value, sample) if ok else (token, False, Reason.REJECTED, None, sample)
+from .store import Store
+from .unit import Staged, StageKind
 
 
 class ZenohLink:
@@ -109,13 +92,13 @@ class ZenohLink:
                     gs = gainset.parse(env.get("gainset"), node=self.node, key=self.key,
                                        active_version=max([self.unit.gs.version] + staged))
                 except GainSetError as exc:
-                    raise MessageError(str(exc), Reason.from_wire(exc.reason)) from None
-                if _io(gs) != _io(self.unit.gs):
-                    raise MessageError(describe(Reason.IO, _io(self.unit.gs), _io(gs)), Reason.IO)
+                    raise MessageError(str(exc), exc.reason) from None
+                if gs.io != self.unit.gs.io:
+                    raise MessageError(describe(Reason.IO, self.unit.gs.describe_io(), gs.describe_io()), Reason.IO)
                 self._check_late(env.get("apply_at"))
                 self.pending[request] = ("gainset", gs)
             self.counts["accepted"] += 1
-            self.unit.stage(Staged("gainset", gs, env.get("apply_at"), request))
+            self.unit.stage(Staged(StageKind.GAINSET, gs, env.get("apply_at"), request))
             self._wake.set()                      # the pump polls fast while anything is pending
         except MessageError as exc:
             self._reject(request or exc.request, "gainset", exc.reason, str(exc))
@@ -132,7 +115,7 @@ class ZenohLink:
                 self._check_new(request, "setpoint")
                 self._check_late(env.get("apply_at"))
                 self.pending[request] = ("setpoint", y0)
-            self.unit.stage(Staged("setpoint", y0, env.get("apply_at"), request))
+            self.unit.stage(Staged(StageKind.SETPOINT, y0, env.get("apply_at"), request))
             self._wake.set()
         except MessageError as exc:
             self._reject(request or exc.request, "setpoint", exc.reason, str(exc))
@@ -189,7 +172,7 @@ class ZenohLink:
             print(f"local-unit: node {self.node}: the unit's ack queue dropped {dropped - self._dropped} acks",
                   file=self.log, flush=True)
             self._dropped = dropped
-        while (rec := _pop_ack(self.unit.acks)) is not None:
+        while (rec := self.unit.acks.pop()) is not None:
             token, ok, reason, value, l = rec
             with self._lock:
                 entry = self.pending.pop(token, None)
@@ -206,7 +189,7 @@ class ZenohLink:
     def _loop_prose(self, reason: Reason, item, value) -> str:
         """The line for a refusal the loop returned as a code and its offending value."""
         if reason is Reason.IO:
-            return describe(reason, _io(self.unit.gs), _io(item))
+            return describe(reason, self.unit.gs.describe_io(), item.describe_io())
         expected = {Reason.NODE: self.node, Reason.REPLAY: self.unit.gs.version}.get(reason)
         return describe(reason, expected, value)
 

@@ -15,12 +15,13 @@ from contract import gainset
 from contract.scaling import Converter
 
 from .design import Design, closed_loop_poles, design, poles_in_disk
+from .diagnose import divergence_causes, response_warnings, rounding_gain
 from .augment import augment
 from .errors import ModelError, QuantisationError
 from .intsim import simulate_integer
-from .models import Model, dc_gain, paper_model, sopdt_model
+from .models import Model, dc_gain, is_paper_model, paper_model, sopdt_model
 from .observer import observer_gain, observer_poles, paper_observer_gain
-from .quantise import dequantised_K, quantise
+from .quantise import dequantised_K, precision_problems, quantise
 from .simulate import metrics, simulate
 from .spec import DesignSpec
 
@@ -44,7 +45,6 @@ def observer_for(model: Model, method: str, damping: float = 0.632) -> tuple[np.
     (:func:`~supervisor.models.is_paper_model`: not by name alone). Any other model
     asked for 'paper' gets the dead-beat gain of :func:`~supervisor.observer.observer_gain`.
     """
-    from .models import is_paper_model          # imported here: this body is merged on its own
     if method == "paper":
         if is_paper_model(model):
             return paper_observer_gain(damping), f"paper f = [1, s, s^2], s = {damping:g}"
@@ -132,8 +132,6 @@ def verify(gs: gainset.GainSet, model: Model, plant: Model, K, f, r: float, alph
     loop more than FIDELITY_COUNTS from the float loop, with its cause
     (:func:`~supervisor.diagnose.divergence_causes`: saturation, amplified rounding, overshoot).
     """
-    from .diagnose import divergence_causes, rounding_gain      # imported here: this body is merged on its own
-    from .quantise import precision_problems
     problems = []
     Abar, Bbar = augment(model.A, model.B, model.C)
     qpoles = closed_loop_poles(Abar, Bbar, dequantised_K(gs))
@@ -176,7 +174,8 @@ def build(spec: DesignSpec, key: bytes | None = None) -> Result:
     return Result(spec=spec, model=model, plant=model, design=d, f=f, observer=obs, observer_poles=opoles,
                   adc=adc, dac=dac, u_min=u_min, u_max=u_max, doc=doc, gainset=gs, float_run=fl, int_run=it,
                   max_du_counts=du, quantised_poles=qpoles,
-                  notes=[zoh_comparison()] if model.name.startswith("paper") else [])
+                  notes=([zoh_comparison()] if is_paper_model(model) else [])
+                  + response_warnings(fl, u_min, u_max, dac.lsb))
 
 
 def verify_document(doc: dict) -> list[str]:

@@ -4,7 +4,6 @@ Imported by the test modules (``from loophelpers import ...``); pytest puts this
 """
 from __future__ import annotations
 
-import types
 
 import numpy as np
 import scipy.linalg
@@ -52,13 +51,3 @@ def paper_doc(design: str = "r1", node: int = 1, version: int = 1) -> dict:
 
 def paper_gainset(design: str = "r1", node: int = 1, version: int = 1) -> gainset.GainSet:
     return gainset.parse(paper_doc(design, node, version))
-
-
-def stub_build(args):
-    """Stand-in for supervisor.pipeline.build(args): the paper model, r and alpha from the flags."""
-    design = "r1" if (args.r, args.alpha) == (1.0, 0.0) else "r02"
-    doc = paper_doc(design, node=args.node, version=args.version or 1)
-    model = types.SimpleNamespace(A=A, B=B[:, None], C=C[None, :], dt_s=1.0)
-    return types.SimpleNamespace(doc=doc, gainset=gainset.parse(doc), model=model, plant=model, adc=ADC, dac=DAC,
-                                 design=types.SimpleNamespace(K=paper_K(args.r, args.alpha)),
-                                 report=lambda: {})

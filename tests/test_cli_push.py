@@ -7,9 +7,7 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 
-import pytest
 
 from contract import gainset
 from fieldbus.zenoh_session import open_session
@@ -123,7 +121,7 @@ def test_push_apply_at_is_acked_at_exactly_that_sample(tmp_path, capsys):
         t = threading.Thread(target=lambda: result.update(rc=main(
             ["push", "--node", "1", write(tmp_path, make_doc(2)), "--zenoh-port", str(port), "--apply-at", str(at)])))
         t.start()
-        wait_until(lambda: unit.inbox.qsize() or unit.pending, 10, "the set to be staged")
+        wait_until(lambda: len(unit.inbox), 10, "the set to be staged")
         drv.running.set()
         t.join(10)
     assert result["rc"] == 0 and f"at sample {at}" in capsys.readouterr().out

@@ -2,6 +2,8 @@ import json
 
 import pytest
 
+from contract.reasons import Reason
+
 from contract import gainset
 from contract.errors import GainSetError
 
@@ -31,7 +33,7 @@ def test_each_bad_field_is_rejected_with_its_reason(paper_unconstrained, mutate,
     mutate(doc)
     with pytest.raises(GainSetError, match=match) as exc:
         gainset.parse(gainset.seal(doc))
-    assert exc.value.reason == reason
+    assert exc.value.reason is Reason.from_wire(reason)
 
 
 def test_a_changed_value_without_a_new_checksum_fails_the_checksum(paper_unconstrained):
@@ -39,14 +41,14 @@ def test_a_changed_value_without_a_new_checksum_fails_the_checksum(paper_unconst
     doc["K"]["q"][0] += 1
     with pytest.raises(GainSetError, match="checksum mismatch") as exc:
         gainset.parse(doc)
-    assert exc.value.reason == "checksum"
+    assert exc.value.reason is Reason.CHECKSUM
 
 
 def test_truncated_payload_is_malformed(paper_unconstrained):
     raw = gainset.dumps(paper_unconstrained.doc).encode()
     with pytest.raises(GainSetError, match="invalid JSON") as exc:
         gainset.parse(raw[: len(raw) // 2])
-    assert exc.value.reason == "malformed"
+    assert exc.value.reason is Reason.MALFORMED
 
 
 def test_signature_is_checked_only_with_a_key_and_covers_the_version(paper_unconstrained):
@@ -68,7 +70,7 @@ def test_replay_and_other_node_are_rejected(paper_unconstrained):
     doc = paper_unconstrained.doc
     with pytest.raises(GainSetError, match="not newer") as exc:
         gainset.parse(doc, active_version=1)
-    assert exc.value.reason == "replay"
+    assert exc.value.reason is Reason.REPLAY
     with pytest.raises(GainSetError, match="this unit is node 2"):
         gainset.parse(doc, node=2)
 
@@ -83,13 +85,13 @@ def test_load_names_the_file(tmp_path):
 
 
 def test_gainset_error_takes_its_reason_in_the_constructor_and_load_keeps_it(tmp_path):
-    err = GainSetError("gain set: expected schema 'modal-pid/gainset/1', found None", reason="schema")
-    assert err.reason == "schema" and isinstance(err, ValueError)
+    err = GainSetError("gain set: expected schema 'modal-pid/gainset/1', found None", reason=Reason.SCHEMA)
+    assert err.reason is Reason.SCHEMA and isinstance(err, ValueError)
     p = tmp_path / "g.json"
     p.write_text("{nope")
     with pytest.raises(GainSetError) as exc:
         gainset.load(p)
-    assert exc.value.reason == "malformed"
+    assert exc.value.reason is Reason.MALFORMED
     with pytest.raises(GainSetError) as exc:
         gainset.load(tmp_path / "missing.json")
-    assert exc.value.reason == "missing"
+    assert exc.value.reason is Reason.MISSING

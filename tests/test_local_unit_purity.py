@@ -160,7 +160,7 @@ def test_step_path_found_from_the_code_reaches_frames_e2e_loop_and_buffers(step_
 def test_edge_code_with_floats_is_off_the_step_path(step_path):
     _, path = step_path
     edge = {"local_unit.unit.Unit.stage", "local_unit.unit.Unit._record", "contract.scaling.setpoint_q",
-            "contract.scaling.setpoint_value", "local_unit.staged.legacy_ack", "contract.messages.describe"}
+            "contract.scaling.setpoint_value", "contract.messages.describe"}
     assert not edge & path
 
 

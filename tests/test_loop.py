@@ -61,12 +61,6 @@ def test_init_fills_the_callers_struct_and_resets_only_when_told(converters):
     assert list(s.xhat) == [0] * N_MAX and s.u_q == 0 and s.version == 1
 
 
-def test_init_with_only_a_gain_set_still_returns_a_new_struct(converters):
-    gs = _gs(converters, K_PAPER)                   # the old form, for callers outside the chip
-    s = loop.init(gs)
-    assert isinstance(s, loop.LoopQ31) and s.version == 1
-
-
 def test_load_setpoint_realigns_q16_to_the_loops_q_format_rounding_half_up(converters):
     gs = _gs(converters, K_PAPER)
     s = loop.LoopQ31()

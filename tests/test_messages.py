@@ -32,9 +32,9 @@ def test_the_reason_table_in_the_docstring_lists_exactly_the_codes():
 
 def test_every_gainset_error_reason_is_a_known_code():
     source = (pathlib.Path(__file__).resolve().parents[1] / "contract" / "gainset.py").read_text()
-    codes = set(re.findall(r'_fail\("([a-z_]+)"', source))
-    assert {"schema", "checksum", "replay", "missing"} <= codes
-    assert all(Reason.from_wire(c) is not Reason.REJECTED for c in codes), codes
+    codes = set(re.findall(r"reason=Reason\.([A-Z_]+)", source))
+    assert {"SCHEMA", "CHECKSUM", "REPLAY", "MISSING"} <= codes
+    assert all(c in Reason.__members__ for c in codes), codes
 
 
 def test_new_request_ids_are_fresh_and_valid():

@@ -35,14 +35,6 @@ def test_ack_queue_is_fifo_bounded_and_counts_what_it_drops():
     assert len(q) == 0 and q.capacity == 3
 
 
-def test_ack_queue_popleft_gives_the_old_form_and_index_error_when_empty():
-    q = AckQueue(2, legacy=lambda rec, extra: (rec, extra))
-    q.push("r", 0.5)
-    assert q.popleft() == ("r", 0.5)
-    with pytest.raises(IndexError, match="empty ack queue"):
-        q.popleft()
-
-
 @pytest.mark.parametrize("capacity", [0, -1, 1.5])
 def test_capacities_must_be_positive_integers(capacity):
     for make in (StageBox, AckQueue, lambda c: RecordRing(c, 1, tuple)):

@@ -337,7 +337,7 @@ def test_a_full_stage_box_refuses_at_once_and_counts_a_gain_set():
         b.unit.stage(Staged(StageKind.SETPOINT, 0.1, apply_at=100, token=k))
     b.unit.stage(Staged(StageKind.GAINSET, dataclasses.replace(b.gs, version=2), token="late"))
     assert b.unit.acks.pop() == AckRecord("late", False, Reason.REJECTED, 0, -1)
-    assert len(b.unit.pending) == STAGE_CAPACITY and b.unit.faults["rejected_gainset"] == 1
+    assert len(b.unit.inbox) == STAGE_CAPACITY and b.unit.faults["rejected_gainset"] == 1
 
 
 def test_records_keep_the_newest_samples_in_a_fixed_ring():

@@ -4,7 +4,6 @@ Run inside the VM (the kernel here has no CAN):
     scripts/vcan-vm.sh --rwdir .vcan-out -- python -m pytest -q -m vcan -p no:cacheprovider \\
         --basetemp=.vcan-out/tmp tests/test_vcan_bench.py
 """
-import importlib
 import os
 import pathlib
 import re
@@ -12,14 +11,13 @@ import subprocess
 import sys
 import threading
 import time
-import types
 
 import pytest
 
-import loophelpers
 from contract import frames as fr
 from fieldbus.dbc import DBC_PATH
-from supervisor.cli import bench
+from supervisor import pipeline, rig
+from supervisor.spec import DesignSpec
 
 # inside the VM (VCAN_VM=1) a missing vcan0 must fail, never skip
 pytestmark = [pytest.mark.vcan,
@@ -29,15 +27,14 @@ STEPS = 30
 
 
 def _build(r, alpha):
-    """supervisor.pipeline.build for the paper model with disk (r, alpha), or the stand-in until it exists."""
-    args = types.SimpleNamespace(r=r, alpha=alpha, node=1, version=1)
-    try:
-        pipeline = importlib.import_module("supervisor.pipeline")
-    except ModuleNotFoundError:
-        return loophelpers.stub_build(args)
-    from supervisor.cli import build_parser
-    full = build_parser().parse_args(["bench", "--r", str(r), "--alpha", str(alpha), "--version", "1"])
-    return pipeline.build(full)
+    """The paper model's design with disk (r, alpha), version 1."""
+    return pipeline.build(DesignSpec(r=r, alpha=alpha, version=1))
+
+
+def _rig(res, tmp_path, **kw):
+    """Run the rig on vcan0 with its three processes (plant-sim, local-unit, this recorder)."""
+    return rig.run(res, rig.RigConfig(steps=STEPS, setpoint=1.0, bus=("socketcan", "vcan0"),
+                                      workdir=str(tmp_path), **kw))
 
 
 def _decode(log: pathlib.Path) -> list:
@@ -54,8 +51,7 @@ def test_three_processes_on_vcan0_trace_the_papers_designs_exactly(tmp_path, r, 
     dump = subprocess.Popen(["candump", "-L", "vcan0"], stdout=log.open("w"), stderr=subprocess.PIPE)
     try:
         time.sleep(0.5)
-        report = bench.bench(res, steps=STEPS, setpoint=1.0, bus_cfg=("socketcan", "vcan0"), inprocess=False,
-                             workdir=str(tmp_path))
+        report = _rig(res, tmp_path)
         time.sleep(0.5)
     finally:
         dump.terminate()
@@ -83,9 +79,7 @@ def test_bad_frames_from_cansend_are_rejected_counted_and_the_loop_runs_on(tmp_p
     import can
     res = _build(1.0, 0.0)
     result = {}
-    driver = threading.Thread(target=lambda: result.setdefault("report", bench.bench(
-        res, steps=STEPS, setpoint=1.0, bus_cfg=("socketcan", "vcan0"), inprocess=False, period=0.25,
-        workdir=str(tmp_path))))
+    driver = threading.Thread(target=lambda: result.setdefault("report", _rig(res, tmp_path, period_s=0.25)))
     with can.Bus(interface="socketcan", channel="vcan0") as spy:
         driver.start()
         last = None
@@ -114,8 +108,7 @@ def test_a_push_over_zenoh_switches_the_unit_process_at_exactly_that_sample(tmp_
     doc = dict(disk.doc)
     from contract import gainset
     doc = gainset.seal(dict(doc, version=2))
-    report = bench.bench(free, steps=STEPS, setpoint=1.0, bus_cfg=("socketcan", "vcan0"), inprocess=False,
-                         workdir=str(tmp_path), pushes=[(12, doc)], setpoints=[(20, 1.5)], zenoh=(None, None))
+    report = _rig(free, tmp_path, pushes=((12, doc),), setpoints=((20, 1.5),), zenoh=(None, None))
     print("changes:", report["changes"])
     assert report["processes"] == 3 and report["samples_recorded"] == STEPS
     assert [(c["kind"], c["ok"], c["applied_at"]) for c in report["changes"]] == [("gainset", True, 12),

@@ -3,23 +3,22 @@
 The Unit is fed by hand from the test thread, frame by frame, so every "applied at a
 sample boundary" claim is checked against the exact sample it was applied at.
 """
-import collections
 import contextlib
 import copy
 import io
 import json
 import math
 import threading
-from typing import NamedTuple
 
 import pytest
 
 from contract import gainset, keys
 from contract.messages import Reason
 from contract.scaling import Converter
-from fieldbus.keyfile import KeyFileError
+from fieldbus.keyfile import KeyFileError, read_key_file
 from fieldbus.zenoh_session import ZenohLinkError, default_config, open_session
-from fieldbus.keyfile import read_key_file
+from local_unit.rings import AckQueue
+from local_unit.staged import AckRecord
 from local_unit.unit import Unit
 from local_unit.zenoh_link import ZenohLink
 from supervisor import link as sl
@@ -144,7 +143,7 @@ def test_push_mid_run_with_apply_at_switches_at_exactly_one_boundary_without_a_b
     with open_session(port=port) as us, ZenohLink(unit, us), open_session(port=port) as sup:
         dacs = [step(unit, io, l) for l in range(10)]
         with sl.send_gainset(sup, 1, doc2, apply_at=switch_at) as pend:
-            wait_until(lambda: unit.inbox.qsize() or unit.pending, 5, "the set to be staged")
+            wait_until(lambda: len(unit.inbox), 5, "the set to be staged")
             dacs += [step(unit, io, l) for l in range(10, steps)]
             ack = pend.wait(5.0)
     ref = simulate_integer(gs1, A, B, C, ADC, DAC, steps, setpoint=1.0, switches=[(switch_at, gainset.parse(doc2))])
@@ -193,35 +192,10 @@ def test_setpoint_is_applied_at_a_boundary_and_bad_values_are_rejected(env):
     assert env.unit.y0 == 0.5
 
 
-class AckRecord(NamedTuple):
-    """The unit's ack record as local_unit.unit will define it (TODO(merge): import it from there)."""
-    token: object
-    ok: bool
-    reason: Reason
-    value: int
-    sample: int
-
-
-class AckQueue:
-    """A stand-in for the unit's bounded ack queue: ``pop() -> AckRecord | None``, ``len``, ``dropped``."""
-
-    def __init__(self):
-        self.items, self.dropped = collections.deque(), 0
-
-    def put(self, record):
-        self.items.append(record)
-
-    def pop(self):
-        return self.items.popleft() if self.items else None
-
-    def __len__(self):
-        return len(self.items)
-
-
 @pytest.fixture
 def coded(env):
-    """The env with the unit's acks in an AckQueue the test fills by hand (the loop is never stepped)."""
-    env.unit.acks, env.link.log = AckQueue(), io.StringIO()
+    """The env with the unit's acks in a fresh AckQueue the test fills by hand (the loop is never stepped)."""
+    env.unit.acks, env.link.log = AckQueue(8), io.StringIO()
     return env
 
 
@@ -239,7 +213,7 @@ def _staged(env, kind, body):
 def test_a_refusal_the_loop_returns_as_a_code_is_acked_with_a_line_made_at_the_edge(coded, reason, value, line):
     before = coded.unit.faults["rejected_gainset"]
     with _staged(coded, "gainset", {"gainset": make_doc(6, key=KEY)}) as pend:
-        coded.unit.acks.put(AckRecord(pend.request, False, reason, value, 7))
+        coded.unit.acks.push(AckRecord(pend.request, False, reason, value, 7))
         ack = pend.wait(5.0)
     assert (ack["ok"], ack["reason"], ack["sample"], ack["version"]) == (False, reason.wire, 7, None)
     assert ack["message"].startswith(line) and "stored" not in ack
@@ -251,14 +225,14 @@ def test_a_refusal_the_loop_returns_as_a_code_is_acked_with_a_line_made_at_the_e
 
 def test_an_applied_gainset_record_is_acked_with_its_version_and_sample(coded):
     with _staged(coded, "gainset", {"gainset": make_doc(6, key=KEY)}) as pend:
-        coded.unit.acks.put(AckRecord(pend.request, True, Reason.NONE, 6, 4))
+        coded.unit.acks.push(AckRecord(pend.request, True, Reason.NONE, 6, 4))
         ack = pend.wait(5.0)
     assert (ack["ok"], ack["version"], ack["sample"], ack["reason"], ack["stored"]) == (True, 6, 4, None, None)
 
 
 def test_an_applied_setpoint_is_acked_with_the_staged_value_not_its_integer_form(coded):
     with _staged(coded, "setpoint", {"y0": 0.75}) as pend:
-        coded.unit.acks.put(AckRecord(pend.request, True, Reason.NONE, 49152, 2))
+        coded.unit.acks.push(AckRecord(pend.request, True, Reason.NONE, 49152, 2))
         ack = pend.wait(5.0)
     assert (ack["ok"], ack["y0"], ack["sample"], ack["version"]) == (True, 0.75, 2, 5)
 
