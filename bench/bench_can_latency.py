@@ -51,7 +51,7 @@ ECHO_ID = 0x7F0
 
 
 def paper_gainset(node: int) -> gainset.GainSet:
-    """The paper's r = 1 design (K printed in DIGEST.md) for ``node``."""
+    """The paper's r = 1 design (K in docs/paper.md) for ``node``."""
     return gainset.parse(quantise(A, B, C, [0.58540, 0.0, 0.58540, 0.31732], [1.0, 0.632, 0.632 ** 2],
                                   adc=ADC, dac=DAC, u_min=-2.0, u_max=2.0, node=node, version=1))
 

@@ -36,18 +36,18 @@ class Reason(IntEnum):
     :class:`contract.errors.GainSetError` carries one of these as its ``reason`` (``schema`` to
     ``replay``, ``malformed``, ``missing``).
     """
-    NONE = 0
-    MALFORMED = 1
-    SCHEMA = 2
-    CHECKSUM = 3
-    SIGNATURE = 4
-    NODE = 5
-    DIMENSIONS = 6
-    OVERFLOW = 7
-    REPLAY = 8
-    IO = 9
-    LATE = 10
-    RANGE = 11
+    NONE = 0            # not refused
+    MALFORMED = 1       # not an envelope or document that parses
+    SCHEMA = 2          # another schema
+    CHECKSUM = 3        # the checksum does not match the content
+    SIGNATURE = 4       # unsigned where a key is set, or another key
+    NODE = 5            # for another node
+    DIMENSIONS = 6      # n or a block of the wrong size
+    OVERFLOW = 7        # a value or an accumulator out of range
+    REPLAY = 8          # not newer than the active or a staged version
+    IO = 9              # converter scaling differs from the running set
+    LATE = 10           # apply_at has passed
+    RANGE = 11          # set-point outside the ADC span
     MISSING = 12
     REJECTED = 13
 

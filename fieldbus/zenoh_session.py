@@ -16,8 +16,7 @@ the loopback interface:
 
 So the first process takes the port, the others join through it, and when the holder
 dies the rest stay linked directly; the next process to start takes the free port and
-the survivors re-dial it. See ``tests/test_cli_push.py`` and the report for the
-process experiment behind this.
+the survivors re-dial it. ``tests/test_cli_push.py`` runs that experiment with processes.
 
 A user's own ``--zenoh-config FILE`` (Zenoh's JSON5) is used as it is: only a warning
 is printed when it leaves multicast scouting on. ``zenoh`` is imported inside the
