@@ -156,39 +156,14 @@ def design(model: Model, q: float = 1.0, h: float = 1.0, r: float = 1.0, alpha: 
         controllable: any poles can be placed), so the message says the failure is
         numerical and how far (2.6) pushes the open-loop poles out of the unit circle.
     """
-    if not isinstance(model, Model):
-        raise ModelError(f"design: model: expected a supervisor.models.Model, found {type(model).__name__}")
-    q, h = _positive(q, "q"), _positive(h, "h")
-    if solver not in SOLVERS:
-        raise ModelError(f"design: solver: expected one of {SOLVERS}, found {solver!r}")
-    check_disk(r, alpha)
-    r, alpha = float(r), float(alpha)
-    check_solvable(model.A, model.B, model.C)
+    q, h, r, alpha = _check_inputs(model, q, h, r, alpha, solver)
     Abar, Bbar = augment(model.A, model.B, model.C)
     At, Bt = disk_transform(Abar, Bbar, r, alpha)
-    m = model.n + 1
-    if Q_tilde is None:
-        Q = np.diag([q] + [0.0] * model.n)
-        q_text = "Q~ = Q = diag(q, 0, ..., 0)"
-    else:
-        Q = _check_Q(Q_tilde, m)
-        q_text = "Q~ = the given Q_tilde"
-    disk = f"|z-{alpha:g}|<{r:g}"
-    notes = []
-
-    attempts = [(solver, Q, q_text)]
-    if solver == "iterate":
-        attempts.append(("schur", Q, q_text))
-    scale = max(1.0, float(np.max(np.abs(Q))))
-    attempts += [("schur", Q + eps * scale * np.eye(m), f"Q~ = Q + {eps * scale:g} I") for eps in EPS_STEPS]
-
+    attempts = _attempts(solver, Q_tilde, q, model.n + 1)
+    disk, notes = f"|z-{alpha:g}|<{r:g}", []
     for k, (method, Qk, qk_text) in enumerate(attempts):
-        iterations = None
         try:
-            if method == "iterate":
-                K, _, iterations = riccati_iterate(At, Bt, Qk, h, tol=tol, max_iter=max_iter)
-            else:
-                K, _ = riccati_schur(At, Bt, Qk, h)
+            K, iterations = _solve(method, At, Bt, Qk, h, tol, max_iter)
         except DesignError as exc:
             notes.append(f"{method} with {qk_text} failed: {exc}")
             continue
@@ -196,24 +171,61 @@ def design(model: Model, q: float = 1.0, h: float = 1.0, r: float = 1.0, alpha: 
         inside = poles_in_disk(poles, r, alpha)
         if np.all(inside):
             how = f"in {iterations} iterations" if iterations is not None else "(stabilising solution)"
-            notes.append(f"used {method} {how} with {qk_text}, h~ = h: all {m} poles in {disk}")
+            notes.append(f"used {method} {how} with {qk_text}, h~ = h: all {len(poles)} poles in {disk}")
             return Design(model=model, q=q, h=h, r=r, alpha=alpha, K=K, poles=poles, in_disk=inside,
                           solver=method, solver_requested=solver, iterations=iterations, Q_tilde=Qk,
                           notes=notes)
-        out = poles[~inside]
-        why = " (mode invisible to Q~)" if all(_unseen(Abar, Qk, p) for p in out) else ""
-        how = f"converged in {iterations} iterations to" if iterations is not None else "(stabilising solution) gave"
-        if k + 1 < len(attempts):
-            nxt, _, nxt_text = attempts[k + 1]
-            label = "the stabilising (Schur) solution" if nxt == "schur" else nxt
-            instead = f"; trying {label} with {nxt_text} instead"
-        else:
-            instead = ""
-        notes.append(f"{method} with {qk_text} {how} a gain with pole(s) {_fmt(out)} outside the disk "
-                     f"{disk}{why}{instead}")
+        notes.append(_miss_note(attempts, k, iterations, poles[~inside], Abar, disk))
     rho = float(np.max(np.abs(np.linalg.eigvals(At))))
     raise DesignError(f"design: expected a gain with all poles in {disk}, found none "
                       f"(tried {', '.join(a[0] for a in attempts)}): {notes[-1]}; such a gain exists "
                       f"((2.2) is controllable and Q~ + eps I > 0), but (2.10) is out of numerical reach here: "
                       f"(2.6) maps the open-loop poles to |z| up to {rho:.3g} (a larger r, or alpha nearer "
                       f"the plant's poles, helps)")
+
+
+def _check_inputs(model, q, h, r, alpha, solver) -> tuple:
+    """(q, h, r, alpha) as floats once the model, weights, solver, disk and section 2's conditions pass."""
+    if not isinstance(model, Model):
+        raise ModelError(f"design: model: expected a supervisor.models.Model, found {type(model).__name__}")
+    q, h = _positive(q, "q"), _positive(h, "h")
+    if solver not in SOLVERS:
+        raise ModelError(f"design: solver: expected one of {SOLVERS}, found {solver!r}")
+    check_disk(r, alpha)
+    check_solvable(model.A, model.B, model.C)
+    return q, h, float(r), float(alpha)
+
+
+def _attempts(solver: str, Q_tilde, q: float, m: int) -> list:
+    """(method, Q~, label) in the order tried: as asked, then the stabilising solution, then Q~ + eps I."""
+    if Q_tilde is None:
+        Q, q_text = np.diag([q] + [0.0] * (m - 1)), "Q~ = Q = diag(q, 0, ..., 0)"
+    else:
+        Q, q_text = _check_Q(Q_tilde, m), "Q~ = the given Q_tilde"
+    attempts = [(solver, Q, q_text)]
+    if solver == "iterate":
+        attempts.append(("schur", Q, q_text))
+    scale = max(1.0, float(np.max(np.abs(Q))))
+    return attempts + [("schur", Q + eps * scale * np.eye(m), f"Q~ = Q + {eps * scale:g} I") for eps in EPS_STEPS]
+
+
+def _solve(method: str, At, Bt, Qk, h: float, tol: float, max_iter: int) -> tuple:
+    """(K, iterations or None) of (2.10) by the paper's recursion or scipy's Schur DARE."""
+    if method == "iterate":
+        K, _, iterations = riccati_iterate(At, Bt, Qk, h, tol=tol, max_iter=max_iter)
+        return K, iterations
+    K, _ = riccati_schur(At, Bt, Qk, h)
+    return K, None
+
+
+def _miss_note(attempts: list, k: int, iterations, out, Abar, disk: str) -> str:
+    """Why attempt ``k`` was not used (poles ``out`` outside the disk) and what is tried next."""
+    method, Qk, qk_text = attempts[k]
+    why = " (mode invisible to Q~)" if all(_unseen(Abar, Qk, p) for p in out) else ""
+    how = f"converged in {iterations} iterations to" if iterations is not None else "(stabilising solution) gave"
+    instead = ""
+    if k + 1 < len(attempts):
+        nxt, _, nxt_text = attempts[k + 1]
+        label = "the stabilising (Schur) solution" if nxt == "schur" else nxt
+        instead = f"; trying {label} with {nxt_text} instead"
+    return f"{method} with {qk_text} {how} a gain with pole(s) {_fmt(out)} outside the disk {disk}{why}{instead}"

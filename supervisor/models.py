@@ -4,7 +4,7 @@
 * :func:`sopdt_model` -- the exact zero-order-hold (ZOH) discretisation of the
   plant (3.1), K e^(-tau s) / ((T1 s + 1)(T2 s + 1)), with as many samples of dead time
   as the local unit's N_MAX states hold;
-* :func:`load_toml` -- a model from a TOML file with keys ``A``, ``B``, ``C``, ``dt``.
+* :func:`supervisor.model_file.load_toml` -- a model from a TOML file.
 """
 from __future__ import annotations
 
@@ -19,12 +19,7 @@ from contract.gainset import N_MAX
 
 from .errors import ModelError
 
-try:                                   # Python >= 3.11
-    import tomllib
-except ImportError:                    # Python 3.10: the same parser, as the package tomli
-    import tomli as tomllib
-
-__all__ = ["Model", "check_model", "paper_model", "is_paper_model", "sopdt_model", "load_toml", "dc_gain"]
+__all__ = ["Model", "check_model", "paper_model", "is_paper_model", "sopdt_model", "dc_gain"]
 
 #: A dead time within this fraction of a sample of a whole number of samples is rounded to it.
 DELAY_SNAP = 1e-9
@@ -121,7 +116,7 @@ class Model:
         return self.A.shape[0]
 
     def as_dict(self) -> dict:
-        """JSON-able dict in the :func:`load_toml` layout: A rows, B column and C row as flat lists, dt."""
+        """JSON-able dict in the :func:`supervisor.model_file.load_toml` layout: A rows, B column and C row as flat lists, dt."""
         return {"A": self.A.tolist(), "B": self.B[:, 0].tolist(), "C": self.C[0].tolist(), "dt": self.dt_s}
 
 
@@ -221,6 +216,20 @@ def sopdt_model(gain: float, delay_s: float, T1_s: float, T2_s: float = 0.0, dt_
         A value that is not finite or out of range, or a dead time of more samples than
         the local unit's n <= N_MAX states can hold (checked before any matrix is built).
     """
+    _check_sopdt(gain, delay_s, T1_s, T2_s, dt_s)
+    Ac, Bc = _lag(gain, T1_s, T2_s)
+    d, theta = _delay_samples(delay_s, dt_s, N_MAX - Ac.shape[0])
+    A, B = _with_delay_registers(Ac, Bc, dt_s, d, theta)
+    C = np.zeros((1, A.shape[0]))
+    C[0, 0] = 1.0
+    order = "second" if T2_s > 0 else "first"
+    return Model(A=A, B=B, C=C, dt_s=float(dt_s),
+                 name=f"sopdt K={gain:g} tau={delay_s:g}s T1={T1_s:g}s T2={T2_s:g}s dt={dt_s:g}s",
+                 note=f"exact ZOH discretisation of a {order}-order lag with {delay_s:g} s dead time "
+                      f"({d} whole samples + {theta:g} s fractional, {A.shape[0] - Ac.shape[0]} delayed-input states)")
+
+
+def _check_sopdt(gain, delay_s, T1_s, T2_s, dt_s) -> None:
     for key, v in (("gain", gain), ("delay_s", delay_s), ("T1_s", T1_s), ("T2_s", T2_s), ("dt_s", dt_s)):
         if isinstance(v, bool) or not isinstance(v, Real) or not math.isfinite(v):
             raise ModelError(f"sopdt: {key}: expected a finite number, found {v!r}")
@@ -229,104 +238,31 @@ def sopdt_model(gain: float, delay_s: float, T1_s: float, T2_s: float = 0.0, dt_
     if delay_s < 0 or T1_s <= 0 or T2_s < 0 or dt_s <= 0:
         raise ModelError(f"sopdt: expected delay_s >= 0, T1_s > 0, T2_s >= 0, dt_s > 0, "
                          f"found {delay_s}, {T1_s}, {T2_s}, {dt_s}")
+
+
+def _lag(gain: float, T1_s: float, T2_s: float) -> tuple:
+    """(Ac, Bc) of the continuous lag: second order with y = x1 if T2 > 0, else first order."""
     if T2_s > 0:   # x1' = (-x1 + x2)/T1, x2' = (-x2 + K u)/T2, y = x1
-        Ac = np.array([[-1.0 / T1_s, 1.0 / T1_s], [0.0, -1.0 / T2_s]])
-        Bc = np.array([[0.0], [gain / T2_s]])
-    else:          # x1' = (-x1 + K u)/T1
-        Ac = np.array([[-1.0 / T1_s]])
-        Bc = np.array([[gain / T1_s]])
+        return np.array([[-1.0 / T1_s, 1.0 / T1_s], [0.0, -1.0 / T2_s]]), np.array([[0.0], [gain / T2_s]])
+    return np.array([[-1.0 / T1_s]]), np.array([[gain / T1_s]])   # x1' = (-x1 + K u)/T1
+
+
+def _with_delay_registers(Ac, Bc, dt_s: float, d: int, theta: float) -> tuple:
+    """(A, B): the ZOH lag fed by u(l-d) and u(l-d-1), plus the shift register of delayed inputs."""
     nc = Ac.shape[0]
-    d, theta = _delay_samples(delay_s, dt_s, N_MAX - nc)
     Phi, _ = _zoh_integral(Ac, Bc, dt_s)
-    _, Gamma0 = _zoh_integral(Ac, Bc, dt_s - theta)
-    Gamma1 = np.zeros((nc, 1))
-    if theta > 0:
-        Phi_rest, _ = _zoh_integral(Ac, Bc, dt_s - theta)
-        _, G_theta = _zoh_integral(Ac, Bc, theta)
-        Gamma1 = Phi_rest @ G_theta
+    Phi_rest, Gamma0 = _zoh_integral(Ac, Bc, dt_s - theta)
     m = d + (1 if theta > 0 else 0)
-    n = nc + m
-    A = np.zeros((n, n))
-    B = np.zeros((n, 1))
+    A, B = np.zeros((nc + m, nc + m)), np.zeros((nc + m, 1))
     A[:nc, :nc] = Phi
     if d == 0:
         B[:nc] = Gamma0
     else:
         A[:nc, nc + d - 1:nc + d] = Gamma0           # u(l-d) is register d
     if theta > 0:
-        A[:nc, nc + d:nc + d + 1] += Gamma1          # u(l-d-1) is register d+1
+        A[:nc, nc + d:nc + d + 1] += Phi_rest @ _zoh_integral(Ac, Bc, theta)[1]   # u(l-d-1): register d+1
     if m:
         B[nc, 0] = 1.0                               # register 1 <- u(l)
         for i in range(1, m):
             A[nc + i, nc + i - 1] = 1.0              # register i+1 <- register i
-    C = np.zeros((1, n))
-    C[0, 0] = 1.0
-    order = "second" if T2_s > 0 else "first"
-    return Model(A=A, B=B, C=C, dt_s=float(dt_s),
-                 name=f"sopdt K={gain:g} tau={delay_s:g}s T1={T1_s:g}s T2={T2_s:g}s dt={dt_s:g}s",
-                 note=f"exact ZOH discretisation of a {order}-order lag with {delay_s:g} s dead time "
-                      f"({d} whole samples + {theta:g} s fractional, {m} delayed-input states)")
-
-
-def _toml_number(value, key: str, source: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ModelError(f"{source}: {key}: expected a number, found {value!r}")
-    return float(value)
-
-
-def _toml_vector(doc: dict, key: str, source: str) -> list:
-    value = doc[key]
-    if not isinstance(value, list) or not value:
-        raise ModelError(f"{source}: {key}: expected a non-empty list of numbers, found {value!r}")
-    if all(isinstance(v, list) and len(v) == 1 for v in value):     # [[b1], [b2], ...]
-        value = [v[0] for v in value]
-    elif len(value) == 1 and isinstance(value[0], list):               # [[c1, c2, ...]]
-        value = value[0]
-    return [_toml_number(v, f"{key}[{i}]", source) for i, v in enumerate(value)]
-
-
-def load_toml(path) -> Model:
-    """Read a model from a TOML file.
-
-    Layout::
-
-        name = "paper (3.2)"          # optional
-        dt = 1.0                      # seconds
-        A = [[0, 1, 0], [0, 0, 1], [0, 0, 0.632]]   # list of rows
-        B = [0.968, 0.264, 0.235]     # the input column
-        C = [1, 0, 0]                 # the output row
-
-    Raises
-    ------
-    ModelError
-        Naming the file and the key: unreadable file, TOML syntax error, missing key,
-        a value that is not a number, or wrong shapes (via :func:`check_model`).
-    """
-    source = str(path)
-    try:
-        with open(path, "rb") as fh:
-            doc = tomllib.load(fh)
-    except OSError as exc:
-        raise ModelError(f"{source}: expected a readable TOML file, found {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ModelError(f"{source}: TOML syntax error: {exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ModelError(f"{source}: expected a UTF-8 TOML file, found byte 0x{exc.object[exc.start]:02x} "
-                         f"at offset {exc.start} that is not UTF-8") from None
-    for key in ("A", "B", "C", "dt"):
-        if key not in doc:
-            raise ModelError(f"{source}: expected key {key!r}, found keys {sorted(doc)}")
-    rows = doc["A"]
-    if not isinstance(rows, list) or not rows or not all(isinstance(r, list) for r in rows):
-        raise ModelError(f"{source}: A: expected a list of rows (lists of numbers), found {rows!r}")
-    if len({len(r) for r in rows}) != 1:
-        raise ModelError(f"{source}: A: expected rows of equal length, found lengths {[len(r) for r in rows]}")
-    A = [[_toml_number(v, f"A[{i}][{j}]", source) for j, v in enumerate(r)] for i, r in enumerate(rows)]
-    B = _toml_vector(doc, "B", source)
-    C = _toml_vector(doc, "C", source)
-    dt_s = _toml_number(doc["dt"], "dt", source)
-    name = doc.get("name", source)
-    if not isinstance(name, str):
-        raise ModelError(f"{source}: name: expected a string, found {name!r}")
-    A, B, C, dt_s = check_model(A, B, C, dt_s, source)
-    return Model(A=A, B=B, C=C, dt_s=dt_s, name=name, note=f"loaded from {source}")
+    return A, B

@@ -87,6 +87,18 @@ def schedule(spec, steps: int, key: str) -> np.ndarray:
     return np.array([schedule_at(entries, l) for l in range(steps)], dtype=float)
 
 
+def _check_run(steps, noise_std) -> None:
+    if not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise ModelError(f"simulate: steps: expected an integer >= 1, found {steps!r}")
+    if not (math.isfinite(noise_std) and noise_std >= 0):
+        raise ModelError(f"simulate: noise_std: expected a finite number >= 0, found {noise_std!r}")
+
+
+def _through(converter, value: float) -> float:
+    """``value`` as the converter passes it (quantised to a count), or as it is without one."""
+    return value if converter is None else converter.to_value(converter.to_counts(value))
+
+
 def simulate(model: Model, K, f, steps: int, setpoint=1.0, u_min: float = -math.inf,
              u_max: float = math.inf, adc=None, dac=None, plant_model: Model | None = None,
              noise_std: float = 0.0, seed: int = 0, disturbance=None) -> dict:
@@ -121,31 +133,20 @@ def simulate(model: Model, K, f, steps: int, setpoint=1.0, u_min: float = -math.
         ``du`` (applied increment u(l) - u(l-1), u(-1) = 0), ``x_hat`` (steps, n),
         ``observer_poles`` (n,).
     """
-    if not isinstance(steps, (int, np.integer)) or steps < 1:
-        raise ModelError(f"simulate: steps: expected an integer >= 1, found {steps!r}")
-    if not (math.isfinite(noise_std) and noise_std >= 0):
-        raise ModelError(f"simulate: noise_std: expected a finite number >= 0, found {noise_std!r}")
+    _check_run(steps, noise_std)
     plant_model = model if plant_model is None else plant_model
     plant = LinearPlant(plant_model.A, plant_model.B, plant_model.C)
     ctrl = FloatController(K, model.A, model.B, model.C, f, u_min, u_max)
-    y0 = schedule(setpoint, steps, "setpoint")
-    d = schedule(disturbance, steps, "disturbance")
-    rng = np.random.default_rng(seed)
-    noise = rng.normal(0.0, noise_std, steps) if noise_std > 0 else np.zeros(steps)
+    y0, d = schedule(setpoint, steps, "setpoint"), schedule(disturbance, steps, "disturbance")
+    noise = np.random.default_rng(seed).normal(0.0, noise_std, steps) if noise_std > 0 else np.zeros(steps)
     y, y_meas, u, du = (np.zeros(steps) for _ in range(4))
     x_hat = np.zeros((steps, model.n))
     u_prev = 0.0
     for l in range(steps):
         y[l] = plant.output()
-        ym = y[l] + noise[l]
-        if adc is not None:
-            ym = adc.to_value(adc.to_counts(ym))
-        y_meas[l] = ym
-        uc = ctrl.step(ym, y0[l], u_prev)
-        u[l] = dac.to_value(dac.to_counts(uc)) if dac is not None else uc
-        du[l] = u[l] - u_prev
-        x_hat[l] = ctrl.x_hat
-        u_prev = u[l]
+        y_meas[l] = _through(adc, y[l] + noise[l])
+        u[l] = _through(dac, ctrl.step(y_meas[l], y0[l], u_prev))
+        du[l], x_hat[l], u_prev = u[l] - u_prev, ctrl.x_hat, u[l]
         plant.step(u[l], d[l])
     sample = np.arange(steps)
     return {"sample": sample, "t_s": sample * model.dt_s, "y0": y0, "y": y, "y_meas": y_meas,

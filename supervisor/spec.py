@@ -17,7 +17,8 @@ from contract.frames import check_node
 from contract.scaling import Converter
 
 from .errors import ModelError
-from .models import Model, load_toml, paper_model, sopdt_model
+from .model_file import load_toml
+from .models import Model, paper_model, sopdt_model
 
 MODEL_KINDS = ("paper", "sopdt", "path")
 

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from supervisor.errors import ModelError
-from supervisor.models import Model, check_model, dc_gain, is_paper_model, load_toml, paper_model, sopdt_model
+from supervisor.model_file import load_toml
+from supervisor.models import Model, check_model, dc_gain, is_paper_model, paper_model, sopdt_model
 
 
 def continuous_response(u_seq, gain, delay_s, T1_s, T2_s, dt_s, h_s=1e-3):
@@ -209,14 +210,14 @@ def test_models_fall_back_to_tomli_where_tomllib_is_missing(monkeypatch, tmp_pat
         import tomllib as real
     except ImportError:                  # on Python 3.10 itself
         real = pytest.importorskip("tomli")
-    import supervisor.models as models
+    import supervisor.model_file as model_file
     fake = types.ModuleType("tomli")
     fake.load, fake.TOMLDecodeError = real.load, real.TOMLDecodeError
     monkeypatch.setitem(sys.modules, "tomllib", None)              # `import tomllib` raises ImportError
     monkeypatch.setitem(sys.modules, "tomli", fake)
-    spec = importlib.util.spec_from_file_location("supervisor._models_py310", models.__file__)
+    spec = importlib.util.spec_from_file_location("supervisor._model_file_py310", model_file.__file__)
     py310 = importlib.util.module_from_spec(spec)
-    monkeypatch.setitem(sys.modules, spec.name, py310)             # a fresh copy; supervisor.models is untouched
+    monkeypatch.setitem(sys.modules, spec.name, py310)             # a fresh copy; supervisor.model_file is untouched
     spec.loader.exec_module(py310)
     assert py310.tomllib is fake
     p = tmp_path / "m.toml"
