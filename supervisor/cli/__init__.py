@@ -6,6 +6,7 @@ import importlib
 import sys
 
 SUBCOMMANDS = ("design", "plot", "bench", "demo", "push", "setpoint", "status", "watch")
+SUBCOMMANDS += ("identify",)  # supervisor/cli/identify.py
 
 
 def build_parser() -> argparse.ArgumentParser:
