@@ -30,6 +30,7 @@ MIN_SAMPLES = 20        #: fewer samples than this are refused
 FIT_MIN_PCT = 50.0      #: a best fit below this: no stable FOPDT/SOPDT describes the data
 SLOW_MAX = 10.0         #: a fitted T1 over this many record lengths: the response does not settle
 T2_NEGLIGIBLE = 0.01    #: under ``auto`` an SOPDT with T2 < this * T1 loses to the FOPDT
+FLAT_START = 3         #: u constant over this many first samples: the record starts at rest under u(0)
 LR_U0 = 10.83          #: chi2(1) at p = 0.001: the likelihood ratio that frees u0 (a transient at the start)
 SOPDT_KEYS = ("gain", "delay", "T1", "T2", "dt")
 _FD_STEP = 1e-5         # central-difference step of the sigma Jacobian, in the optimiser's coordinates
@@ -393,10 +394,14 @@ def identify(t_or_dt, u, y, structure: str = "auto", starts: int = 4, seed: int 
 
 
 def _offsets(data: TraceData, kind: str, starts: int, rng):
-    """Fit ``kind`` at rest under u(0), then with u0 free; keep u0 free only if the likelihood ratio
-    N ln(RSS_rest / RSS_free) exceeds ``LR_U0`` (else a step at 0 delayed could mimic the real step)."""
+    """Fit ``kind`` at rest under u(0). If u moves within the first ``FLAT_START`` samples (a record
+    that starts in a transient, like a bench trace), fit again with u0 free and keep that only if the
+    likelihood ratio N ln(RSS_rest / RSS_free) exceeds ``LR_U0``. After a flat start u0 stays u(0):
+    a step of the unseen input at sample 0, delayed, would mimic the recorded step."""
     x = _fit(data, kind, starts, rng)
     rest = _result(data, kind, x)
+    if np.all(data.du[0, :FLAT_START] == 0.0):
+        return data, x, {kind: rest}
     free_data = dataclasses.replace(data, free_u0=True)
     xf = _fit(free_data, kind, starts, rng, x)
     free = _result(free_data, kind, xf)
