@@ -119,10 +119,11 @@ def _physical(x, dt: float) -> tuple[float, float, float]:
     FOPDT: x = [tau/dt, ln(T1/dt)]. SOPDT: x = [tau/dt, ln(S/dt), q] with S = T1 + T2 and
     q = 4 T1 T2 / S^2 in (0, 1], so T1,2 = S (1 +- sqrt(1 - q)) / 2: smooth through T1 = T2.
     """
+    tau = float(x[0]) * dt
     if len(x) == 2:
-        return x[0] * dt, math.exp(x[1]) * dt, 0.0
+        return tau, math.exp(x[1]) * dt, 0.0
     S, w = math.exp(x[1]) * dt, math.sqrt(max(1.0 - x[2], 0.0))
-    return x[0] * dt, 0.5 * S * (1.0 + w), 0.5 * S * (1.0 - w)
+    return tau, 0.5 * S * (1.0 + w), 0.5 * S * (1.0 - w)
 
 
 def _jacobian_physical(x, dt: float, sigma_q: float, nlin: int) -> np.ndarray:
@@ -255,7 +256,7 @@ class Identified:
     sigma : dict
         1 sigma of ``gain``, ``delay``, ``T1``, ``T2``, ``residence`` (tau + T1 + T2), ``y_offset``.
     fit_pct, aic : float
-        NRMSE fit 100 (1 - ||y - yhat|| / ||y - mean(y)||); N ln(RSS / N) + 2 p (p = 5 or 6, offsets included).
+        NRMSE fit 100 (1 - ||y - yhat|| / ||y - mean(y)||); N ln(RSS / N) + 2 p (p = 4 or 5, + 1 if u0 fitted).
     whiteness, ljung_box_p : float
         Fraction of residual autocorrelations at lags 1..``whiteness_lags`` inside +-1.96/sqrt(N);
         the Ljung-Box p-value of the same lags.
@@ -370,6 +371,12 @@ def identify(t_or_dt, u, y, structure: str = "auto", starts: int = 4, seed: int 
         Optimiser starts per structure: the 28 %/63 % step heuristic, then seeded perturbations.
     seed : int
         Seed of the perturbations.
+
+    Returns
+    -------
+    Identified
+        The chosen model; y_ss0 is always fitted, u0 only when the record starts in a transient
+        (see :func:`_offsets`).
 
     Raises
     ------
