@@ -30,6 +30,7 @@ MIN_SAMPLES = 20        #: fewer samples than this are refused
 FIT_MIN_PCT = 50.0      #: a best fit below this: no stable FOPDT/SOPDT describes the data
 SLOW_MAX = 10.0         #: a fitted T1 over this many record lengths: the response does not settle
 T2_NEGLIGIBLE = 0.01    #: under ``auto`` an SOPDT with T2 < this * T1 loses to the FOPDT
+Q_SIGMAS = 2.0         #: ... and so does one whose second-lag weight q is within this many sigma of 0
 FLAT_START = 3         #: u constant over this many first samples: the record starts at rest under u(0)
 LR_U0 = 10.83          #: chi2(1) at p = 0.001: the likelihood ratio that frees u0 (a transient at the start)
 SOPDT_KEYS = ("gain", "delay", "T1", "T2", "dt")
@@ -331,9 +332,9 @@ def _result(data: TraceData, kind: str, x) -> Identified:
 
 
 def _negligible_T2(s: Identified) -> bool:
-    """T2 < 1 % of T1, or the second lag's weight q = 4 T1 T2 / (T1 + T2)^2 within 3 sigma of 0."""
+    """T2 < 1 % of T1, or the second lag's weight q = 4 T1 T2 / (T1 + T2)^2 within 2 sigma of 0."""
     c = s.candidates["sopdt"]
-    return s.T2 < T2_NEGLIGIBLE * s.T1 or c["q"] < 3.0 * c["sigma_q"]
+    return s.T2 < T2_NEGLIGIBLE * s.T1 or c["q"] < Q_SIGMAS * c["sigma_q"]
 
 
 def _check(best: Identified) -> Identified:
@@ -366,7 +367,7 @@ def identify(t_or_dt, u, y, structure: str = "auto", starts: int = 4, seed: int 
         Input (held over each sample) and output (sampled at the instants), equal lengths.
     structure : {"auto", "fopdt", "sopdt"}
         ``auto`` fits both and takes the smaller AIC, unless the SOPDT's T2 is negligible
-        (T2 < 1 % of T1, or its weight q within 3 sigma of 0): then the FOPDT wins.
+        (T2 < 1 % of T1, or its weight q within 2 sigma of 0): then the FOPDT wins.
     starts : int
         Optimiser starts per structure: the 28 %/63 % step heuristic, then seeded perturbations.
     seed : int
