@@ -9,7 +9,7 @@ import pytest
 from supervisor.cli import main
 from supervisor.cli.bench import write_trace
 from supervisor.identify import model_from_sopdt_toml
-from test_identify import random_plant, record
+from test_identify import record
 
 PLANT = (1.5, 0.4, 4.0, 2.5, 0.25)
 
