@@ -19,7 +19,7 @@ while (($#)); do
 done
 
 if ((apt)); then
-    pkgs=(qemu-system-x86 linux-image-amd64 busybox-static can-utils iproute2 kmod)
+    pkgs=(qemu-system-x86 linux-image-amd64 busybox-static can-utils iproute2 kmod gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)
     missing=()
     for p in "${pkgs[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
     if ((${#missing[@]})); then
