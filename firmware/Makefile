@@ -1,0 +1,87 @@
+# firmware/ - the local unit in C99, one source for two targets.
+#
+#   make [all]      host + m0
+#   make host       build/libunit.so (ctypes harness) and build/host/selftest
+#   make host-asan  build/asan/selftest with -fsanitize=address,undefined (aborts on any finding)
+#   make m0         Cortex-M0 images for QEMU's microbit (nRF51): selftest.elf, unit.elf, core.elf
+#   make size       flash and RAM of the M0 unit (stack measured), the SLCAN link listed apart
+#   make clean
+#
+# Options: N_MAX=4 (largest plant order, default 4; outputs go to build/n<N_MAX>/ unless 4),
+# BUILD=dir, GAINSET=doc.json and SETPOINT_Q=int (a gain set compiled into unit.elf).
+
+N_MAX ?= 4
+BUILD ?= build$(if $(filter-out 4,$(N_MAX)),/n$(N_MAX))
+HOST_CC ?= gcc
+ARM_CC ?= arm-none-eabi-gcc
+ARM_SIZE ?= arm-none-eabi-size
+PYTHON ?= python3
+GAINSET ?=
+SETPOINT_Q ?= 0
+
+WARN := -std=c99 -Wall -Wextra -Werror -pedantic -Wshadow -Wconversion -Wno-sign-conversion
+DEFS := -DN_MAX=$(N_MAX) -Iinclude
+CORE := src/fixed.c src/loop.c src/e2e.c src/frames.c
+APP := src/app.c
+SELFTEST := src/selftest.c
+SLCAN := src/slcan.c
+
+HOST_CFLAGS := $(WARN) $(DEFS) -O2 -g
+ASAN_FLAGS := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
+M0_CFLAGS := $(WARN) $(DEFS) -mcpu=cortex-m0 -mthumb -mfloat-abi=soft -Os -g -ffreestanding \
+             -ffunction-sections -fdata-sections -fstack-usage -fcallgraph-info=su
+M0_LDFLAGS := -mcpu=cortex-m0 -mthumb -mfloat-abi=soft -nostartfiles -nostdlib -T m0/nrf51.ld \
+              -Wl,--gc-sections -Wl,--no-warn-rwx-segments
+M0_PLATFORM := m0/startup.c m0/libc_min.c
+
+.PHONY: all host host-asan m0 size clean FORCE
+.SECONDARY:
+all: host m0
+
+host: $(BUILD)/libunit.so $(BUILD)/host/selftest
+host-asan: $(BUILD)/asan/selftest
+m0: $(BUILD)/m0/selftest.elf $(BUILD)/m0/unit.elf $(BUILD)/m0/core.elf
+
+$(BUILD)/libunit.so: $(CORE) $(APP) $(SLCAN) $(wildcard include/*.h) | $(BUILD)/
+	$(HOST_CC) $(HOST_CFLAGS) -ffreestanding -fPIC -shared -o $@ $(CORE) $(APP) $(SLCAN)
+
+$(BUILD)/host/selftest: $(CORE) $(SELFTEST) host/io_host.c $(wildcard include/*.h) | $(BUILD)/host/
+	$(HOST_CC) $(HOST_CFLAGS) -o $@ $(CORE) $(SELFTEST) host/io_host.c
+
+$(BUILD)/asan/selftest: $(CORE) $(SELFTEST) host/io_host.c $(wildcard include/*.h) | $(BUILD)/asan/
+	$(HOST_CC) $(HOST_CFLAGS) $(ASAN_FLAGS) -o $@ $(CORE) $(SELFTEST) host/io_host.c
+
+# M0: one object per source, per image kind (stack-usage files beside each object)
+$(BUILD)/m0/obj/%.o: %.c $(wildcard include/*.h) | $(BUILD)/m0/obj/src/ $(BUILD)/m0/obj/m0/
+	$(ARM_CC) $(M0_CFLAGS) -c -o $@ $<
+
+$(BUILD)/m0/obj/gainset_default.o: $(BUILD)/m0/gainset_default.c include/gainset.h
+	$(ARM_CC) $(M0_CFLAGS) -c -o $@ $<
+
+# regenerated on every run, rewritten only when GAINSET or SETPOINT_Q changed what it holds
+$(BUILD)/m0/gainset_default.c: FORCE | $(BUILD)/m0/
+	$(PYTHON) tools/gainset_c.py --setpoint-q $(SETPOINT_Q) --out $@ $(GAINSET)
+
+m0obj = $(patsubst %.c,$(BUILD)/m0/obj/%.o,$(1))
+SELFTEST_OBJS := $(call m0obj,$(CORE) $(SELFTEST) $(M0_PLATFORM) m0/io_m0.c m0/uart.c m0/main_selftest.c)
+UNIT_OBJS := $(call m0obj,$(CORE) $(APP) $(M0_PLATFORM) m0/main_unit.c $(SLCAN) m0/uart.c m0/canlink_slcan.c) \
+             $(BUILD)/m0/obj/gainset_default.o
+CORE_OBJS := $(call m0obj,$(CORE) $(APP) $(M0_PLATFORM) m0/main_unit.c m0/canlink_none.c) \
+             $(BUILD)/m0/obj/gainset_default.o
+
+$(BUILD)/m0/selftest.elf: $(SELFTEST_OBJS) m0/nrf51.ld
+	$(ARM_CC) $(M0_LDFLAGS) -Wl,-Map=$(@:.elf=.map) -o $@ $(SELFTEST_OBJS) -lgcc
+$(BUILD)/m0/unit.elf: $(UNIT_OBJS) m0/nrf51.ld
+	$(ARM_CC) $(M0_LDFLAGS) -Wl,-Map=$(@:.elf=.map) -o $@ $(UNIT_OBJS) -lgcc
+$(BUILD)/m0/core.elf: $(CORE_OBJS) m0/nrf51.ld
+	$(ARM_CC) $(M0_LDFLAGS) -Wl,-Map=$(@:.elf=.map) -o $@ $(CORE_OBJS) -lgcc
+
+size: m0
+	$(PYTHON) tools/size.py --size $(ARM_SIZE) --n-max $(N_MAX) --objdir $(BUILD)/m0/obj \
+	    --core $(BUILD)/m0/core.elf --unit $(BUILD)/m0/unit.elf
+
+%/:
+	mkdir -p $@
+
+clean:
+	rm -rf build

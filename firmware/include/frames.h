@@ -1,0 +1,90 @@
+/*
+ * frames.h - CAN frames of one control loop as data, with a strict symmetric codec
+ * (twin of contract/frames.py: same identifiers, layouts and error kinds).
+ *
+ *   SYNC       0x080         DLC 2  sample u16
+ *   EMCY       0x080 + node  DLC 8  code u16, register u8, faults u16, sample u16, mode u8
+ *   ADC        0x280 + node  DLC 8  crc, counter u4 | status u4, value u16, sample u16, 0 u16
+ *   DAC        0x300 + node  DLC 8  crc, counter u4 | status u4, value u16, sample u16, version u16
+ *   HEARTBEAT  0x700 + node  DLC 1  NMT state u8
+ *
+ * ADC and DAC are E2E protected (e2e.h) with data id 0xD000 | cob_id.
+ */
+#ifndef FW_FRAMES_H
+#define FW_FRAMES_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#define FRAME_SYNC_ID 0x080u
+#define FRAME_EMCY_BASE 0x080u
+#define FRAME_ADC_BASE 0x280u
+#define FRAME_DAC_BASE 0x300u
+#define FRAME_HEARTBEAT_BASE 0x700u
+#define FRAME_DATA_ID_BASE 0xD000u
+#define FRAME_NODE_MIN 1u
+#define FRAME_NODE_MAX 127u
+
+enum { FRAME_SYNC = 0, FRAME_EMCY = 1, FRAME_ADC = 2, FRAME_DAC = 3, FRAME_HEARTBEAT = 4 };
+
+/* error kinds of contract.frames.FrameError.kind; encode reports a bad field as FIELD */
+#define FRAME_OK 0
+#define FRAME_ERR_ID (-1)
+#define FRAME_ERR_LENGTH (-2)
+#define FRAME_ERR_CRC (-3)
+#define FRAME_ERR_FIELD (-4)
+
+/* status bits (the high nibble of byte 1, as on the wire) */
+#define FRAME_ADC_OVERRANGE 0x10u
+#define FRAME_ADC_SENSOR_FAULT 0x20u
+#define FRAME_DAC_SAFE 0x10u
+#define FRAME_DAC_HELD 0x20u
+#define FRAME_DAC_SATURATED 0x40u
+
+typedef struct {
+    uint32_t id;                /* 11-bit arbitration id */
+    uint8_t len;                /* 0..8 */
+    uint8_t data[8];
+} can_frame_t;
+
+typedef struct {
+    uint32_t faults;            /* EMCY: fault count (sent saturated at 65535) */
+    uint16_t sample;            /* SYNC, ADC, DAC, EMCY: low 16 bits of the sample number */
+    uint16_t value;             /* ADC, DAC: the converter count */
+    uint16_t version;           /* DAC: low 16 bits of the gain-set version */
+    uint16_t code;              /* EMCY: emergency code */
+    uint8_t kind;               /* FRAME_SYNC .. FRAME_HEARTBEAT */
+    uint8_t node;               /* 1..127 (0 for SYNC) */
+    uint8_t counter;            /* ADC, DAC: E2E alive counter (sent mod 16) */
+    uint8_t status;             /* ADC, DAC: FRAME_ADC_* / FRAME_DAC_* bits */
+    uint8_t state;              /* HEARTBEAT: NMT state 0..127 */
+    uint8_t reg;                /* EMCY: error register */
+    uint8_t mode;               /* EMCY: unit mode (0 normal, 1 hold, 2 safe) */
+} frame_t;
+
+/* The E2E data id of a cob id. */
+uint16_t frames_data_id(uint32_t cob_id);
+
+/* Kind (>= 0) and node of an arbitration id of this contract, else FRAME_ERR_ID. */
+int frames_kind_of(uint32_t id, uint8_t *node);
+
+/* frame -> (id, data); ADC and DAC get their counter and CRC here. FRAME_OK or FRAME_ERR_FIELD. */
+int frames_encode(const frame_t *f, can_frame_t *out);
+
+/* (id, data) -> frame; FRAME_OK or the error kind (ID, LENGTH, CRC, FIELD) contract.frames raises. */
+int frames_decode(uint32_t id, const uint8_t *data, size_t len, int check_crc, frame_t *out);
+
+/*
+ * The same, one kind at a time (what frames_encode / frames_decode dispatch to), so that
+ * an image links only the kinds it sends and receives. Each decoder checks the id's kind.
+ */
+int frames_encode_sync(const frame_t *f, can_frame_t *out);
+int frames_encode_pdo(const frame_t *f, can_frame_t *out);          /* ADC or DAC */
+int frames_encode_heartbeat(const frame_t *f, can_frame_t *out);
+int frames_encode_emcy(const frame_t *f, can_frame_t *out);
+int frames_decode_sync(uint32_t id, const uint8_t *data, size_t len, frame_t *out);
+int frames_decode_pdo(uint32_t id, const uint8_t *data, size_t len, int check_crc, frame_t *out);
+int frames_decode_heartbeat(uint32_t id, const uint8_t *data, size_t len, frame_t *out);
+int frames_decode_emcy(uint32_t id, const uint8_t *data, size_t len, frame_t *out);
+
+#endif

@@ -1,0 +1,17 @@
+/*
+ * io.h - the byte stream a test image talks over (host: stdin/stdout; M0: the nRF51 UART),
+ * and how it stops (host: exit; M0: semihosting SYS_EXIT_EXTENDED).
+ */
+#ifndef FW_IO_H
+#define FW_IO_H
+
+/* Next byte of input, blocking; -1 at the end of the input. */
+int io_getc(void);
+
+/* Send one byte. */
+void io_putc(int c);
+
+/* Stop the program with an exit status (0 success). */
+void io_exit(int status);
+
+#endif

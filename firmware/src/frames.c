@@ -1,0 +1,209 @@
+/*
+ * frames.c - encode/decode of SYNC, ADC, DAC, EMCY and heartbeat, byte-exact with
+ * contract/frames.py (little-endian payloads, checks in the same order).
+ */
+#include "frames.h"
+
+#include "e2e.h"
+
+static void put16(uint8_t *p, uint32_t v)
+{
+    p[0] = (uint8_t)(v & 0xFFu);
+    p[1] = (uint8_t)((v >> 8) & 0xFFu);
+}
+
+static uint16_t get16(const uint8_t *p)
+{
+    return (uint16_t)(p[0] | (p[1] << 8));
+}
+
+uint16_t frames_data_id(uint32_t cob_id)
+{
+    return (uint16_t)(FRAME_DATA_ID_BASE | (cob_id & 0x0FFFu));
+}
+
+int frames_kind_of(uint32_t id, uint8_t *node)
+{
+    static const uint16_t base[4] = {FRAME_EMCY_BASE, FRAME_ADC_BASE, FRAME_DAC_BASE, FRAME_HEARTBEAT_BASE};
+    int i;
+
+    if (id == FRAME_SYNC_ID) {
+        *node = 0;
+        return FRAME_SYNC;
+    }
+    for (i = 0; i < 4; i++) {
+        if (id >= base[i] + FRAME_NODE_MIN && id <= base[i] + FRAME_NODE_MAX) {
+            *node = (uint8_t)(id - base[i]);
+            return FRAME_EMCY + i;      /* EMCY, ADC, DAC, HEARTBEAT in base[] order */
+        }
+    }
+    return FRAME_ERR_ID;
+}
+
+static int bad_node(const frame_t *f)
+{
+    return f->node < FRAME_NODE_MIN || f->node > FRAME_NODE_MAX;
+}
+
+int frames_encode_sync(const frame_t *f, can_frame_t *out)
+{
+    out->id = FRAME_SYNC_ID;
+    out->len = 2;
+    put16(out->data, f->sample);
+    return FRAME_OK;
+}
+
+int frames_encode_pdo(const frame_t *f, can_frame_t *out)
+{
+    uint32_t cob;
+
+    if (bad_node(f) || (f->kind != FRAME_ADC && f->kind != FRAME_DAC)) {
+        return FRAME_ERR_FIELD;
+    }
+    cob = (f->kind == FRAME_ADC ? FRAME_ADC_BASE : FRAME_DAC_BASE) + f->node;
+    out->id = cob;
+    out->len = 8;
+    out->data[0] = 0;
+    out->data[1] = f->status & (f->kind == FRAME_ADC ? 0x30u : 0x70u);
+    put16(&out->data[2], f->value);
+    put16(&out->data[4], f->sample);
+    put16(&out->data[6], f->kind == FRAME_DAC ? f->version : 0u);
+    e2e_protect(frames_data_id(cob), out->data, 8, f->counter);
+    return FRAME_OK;
+}
+
+int frames_encode_heartbeat(const frame_t *f, can_frame_t *out)
+{
+    if (bad_node(f) || f->state > 0x7Fu) {
+        return FRAME_ERR_FIELD;
+    }
+    out->id = FRAME_HEARTBEAT_BASE + f->node;
+    out->len = 1;
+    out->data[0] = f->state;
+    return FRAME_OK;
+}
+
+int frames_encode_emcy(const frame_t *f, can_frame_t *out)
+{
+    if (bad_node(f)) {
+        return FRAME_ERR_FIELD;
+    }
+    out->id = FRAME_EMCY_BASE + f->node;
+    out->len = 8;
+    put16(&out->data[0], f->code);
+    out->data[2] = f->reg;
+    put16(&out->data[3], f->faults > 0xFFFFu ? 0xFFFFu : f->faults);
+    put16(&out->data[5], f->sample);
+    out->data[7] = f->mode;
+    return FRAME_OK;
+}
+
+int frames_encode(const frame_t *f, can_frame_t *out)
+{
+    switch (f->kind) {
+    case FRAME_SYNC: return frames_encode_sync(f, out);
+    case FRAME_ADC:
+    case FRAME_DAC: return frames_encode_pdo(f, out);
+    case FRAME_HEARTBEAT: return frames_encode_heartbeat(f, out);
+    case FRAME_EMCY: return frames_encode_emcy(f, out);
+    default: return FRAME_ERR_FIELD;
+    }
+}
+
+/* kind_of and the length check every decoder starts with; the kind or an error */
+static int head(uint32_t id, size_t len, frame_t *out)
+{
+    static const uint8_t dlc_of[5] = {2, 8, 8, 8, 1};
+    uint8_t node;
+    int kind = frames_kind_of(id, &node);
+
+    if (kind < 0) {
+        return FRAME_ERR_ID;
+    }
+    if (len != dlc_of[kind]) {
+        return FRAME_ERR_LENGTH;
+    }
+    out->kind = (uint8_t)kind;
+    out->node = node;
+    out->faults = 0;
+    out->sample = out->value = out->version = out->code = 0;
+    out->counter = out->status = out->state = out->reg = out->mode = 0;
+    return kind;
+}
+
+int frames_decode_sync(uint32_t id, const uint8_t *data, size_t len, frame_t *out)
+{
+    int kind = head(id, len, out);
+
+    if (kind < 0 || kind != FRAME_SYNC) {
+        return kind < 0 ? kind : FRAME_ERR_ID;
+    }
+    out->sample = get16(data);
+    return FRAME_OK;
+}
+
+int frames_decode_heartbeat(uint32_t id, const uint8_t *data, size_t len, frame_t *out)
+{
+    int kind = head(id, len, out);
+
+    if (kind < 0 || kind != FRAME_HEARTBEAT) {
+        return kind < 0 ? kind : FRAME_ERR_ID;
+    }
+    out->state = data[0];
+    return FRAME_OK;
+}
+
+int frames_decode_emcy(uint32_t id, const uint8_t *data, size_t len, frame_t *out)
+{
+    int kind = head(id, len, out);
+
+    if (kind < 0 || kind != FRAME_EMCY) {
+        return kind < 0 ? kind : FRAME_ERR_ID;
+    }
+    out->code = get16(&data[0]);
+    out->reg = data[2];
+    out->faults = get16(&data[3]);
+    out->sample = get16(&data[5]);
+    out->mode = data[7];
+    return FRAME_OK;
+}
+
+int frames_decode_pdo(uint32_t id, const uint8_t *data, size_t len, int check_crc, frame_t *out)
+{
+    int kind = head(id, len, out);
+    uint8_t status;
+
+    if (kind < 0 || (kind != FRAME_ADC && kind != FRAME_DAC)) {
+        return kind < 0 ? kind : FRAME_ERR_ID;
+    }
+    if (check_crc && data[0] != e2e_frame_crc(frames_data_id(id), data, 8)) {
+        return FRAME_ERR_CRC;
+    }
+    status = data[1] & 0xF0u;
+    out->version = get16(&data[6]);
+    if (kind == FRAME_ADC ? ((status & 0xC0u) || out->version) : (status & 0x80u)) {
+        return FRAME_ERR_FIELD;
+    }
+    if (kind == FRAME_ADC) {
+        out->version = 0;
+    }
+    out->counter = data[1] & 0x0Fu;
+    out->status = status;
+    out->value = get16(&data[2]);
+    out->sample = get16(&data[4]);
+    return FRAME_OK;
+}
+
+int frames_decode(uint32_t id, const uint8_t *data, size_t len, int check_crc, frame_t *out)
+{
+    uint8_t node;
+
+    switch (frames_kind_of(id, &node)) {
+    case FRAME_SYNC: return frames_decode_sync(id, data, len, out);
+    case FRAME_ADC:
+    case FRAME_DAC: return frames_decode_pdo(id, data, len, check_crc, out);
+    case FRAME_HEARTBEAT: return frames_decode_heartbeat(id, data, len, out);
+    case FRAME_EMCY: return frames_decode_emcy(id, data, len, out);
+    default: return FRAME_ERR_ID;
+    }
+}

@@ -1,0 +1,143 @@
+/*
+ * loop.c - velocity form of (2.14) with the observer (3.4), bit-exact with local_unit/loop.py.
+ *
+ * Every sum of products is an int64 accumulator (fx_mac), shifted once and saturated
+ * to int32. Storing the clamped u is the anti-windup: the integral never runs past
+ * the limits.
+ */
+#include "loop.h"
+
+#include "fixed.h"
+
+/* The output limits of gs in Q sU; (u - dac_zero) << sU fits int32 in a checked gain set. */
+static void load_limits(loop_q31_t *S, const gainset_t *gs)
+{
+    S->gs = gs;
+    S->u_min_q = fx_sat32(fx_align((int64_t)gs->u_min - gs->dac_zero, 0, gs->sU));
+    S->u_max_q = fx_sat32(fx_align((int64_t)gs->u_max - gs->dac_zero, 0, gs->sU));
+}
+
+static void zero_estimate(loop_q31_t *S)
+{
+    int i;
+
+    for (i = 0; i < N_MAX; i++) {
+        S->xhat[i] = 0;
+    }
+}
+
+/* u_q <- clamp(u_rel), and the DAC count it rounds to. */
+static void set_output(loop_q31_t *S, int64_t u_rel)
+{
+    S->u_q = (int32_t)fx_clamp(u_rel, S->u_min_q, S->u_max_q);
+    S->dac_prev = (int32_t)fx_rshift_round(S->u_q, S->gs->sU);
+}
+
+int loop_init(loop_q31_t *S, const gainset_t *gs, int reset_state)
+{
+    if (gs->n < 1 || gs->n > N_MAX) {
+        return LOOP_ERR_N;
+    }
+    load_limits(S, gs);
+    if (reset_state) {
+        S->y0_q = 0;
+        loop_reset(S, gs->dac_zero);
+    }
+    return LOOP_OK;
+}
+
+void loop_reset(loop_q31_t *S, int32_t dac)
+{
+    zero_estimate(S);
+    loop_hold(S, dac);
+}
+
+void loop_hold(loop_q31_t *S, int32_t dac)
+{
+    set_output(S, fx_align((int64_t)dac - S->gs->dac_zero, 0, S->gs->sU));
+}
+
+void loop_set_setpoint(loop_q31_t *S, int64_t y0_q)
+{
+    S->y0_q = fx_sat32(y0_q);
+}
+
+int loop_switch(loop_q31_t *S, const gainset_t *gs)
+{
+    const gainset_t *old = S->gs;
+    int64_t u_abs_q, y0_abs;
+    int i;
+
+    if (gs->n < 1 || gs->n > N_MAX) {
+        return LOOP_ERR_N;
+    }
+    u_abs_q = fx_add64(S->u_q, fx_align(old->dac_zero, 0, old->sU));
+    y0_abs = fx_add64(S->y0_q, fx_align(old->adc_zero, 0, old->sX));
+    if (gs->n == old->n) {
+        for (i = 0; i < gs->n; i++) {
+            S->xhat[i] = fx_sat32(fx_align(S->xhat[i], old->sX, gs->sX));
+        }
+    } else {
+        zero_estimate(S);
+    }
+    y0_abs = fx_align(y0_abs, old->sX, gs->sX);
+    u_abs_q = fx_align(u_abs_q, old->sU, gs->sU);
+    load_limits(S, gs);
+    set_output(S, fx_sub64(u_abs_q, fx_align(gs->dac_zero, 0, gs->sU)));
+    S->y0_q = fx_sat32(fx_sub64(y0_abs, fx_align(gs->adc_zero, 0, gs->sX)));
+    return LOOP_OK;
+}
+
+/* x0 = A xhat + B u(l-1), in Q sX (the prediction half of (3.4)). */
+static void predict(loop_q31_t *S)
+{
+    const gainset_t *gs = S->gs;
+    int n = gs->n, sA = gs->sA;
+    int i, j;
+
+    for (i = 0; i < n; i++) {
+        const int32_t *row = &gs->A[i * n];
+        int64_t acc = 0;
+
+        for (j = 0; j < n; j++) {
+            acc = fx_mac(acc, row[j], S->xhat[j]);                          /* Q(sA + sX) */
+        }
+        acc = fx_add64(acc, fx_align((int64_t)gs->B[i] * S->dac_prev, gs->sB, sA + gs->sX));
+        S->x0[i] = fx_sat32(fx_rshift_round(acc, sA));                      /* Q sX */
+    }
+}
+
+void loop_coast(loop_q31_t *S)
+{
+    int i;
+
+    predict(S);
+    for (i = 0; i < S->gs->n; i++) {
+        S->xhat[i] = S->x0[i];
+    }
+}
+
+int32_t loop_step(loop_q31_t *S, int32_t adc)
+{
+    const gainset_t *gs = S->gs;
+    int n = gs->n, sX = gs->sX;
+    int32_t yq, innov;
+    int64_t acc = 0, du;
+    int i;
+
+    yq = fx_sat32(fx_align((int64_t)adc - gs->adc_zero, 0, sX));            /* Q sX */
+    predict(S);
+    for (i = 0; i < n; i++) {
+        acc = fx_mac(acc, gs->C[i], S->x0[i]);                              /* Q(sC + sX) */
+    }
+    innov = fx_sat32(fx_sub64(yq, fx_rshift_round(acc, gs->sC)));           /* Q sX */
+    du = fx_mac(0, gs->K[0], fx_sat32((int64_t)S->y0_q - yq));              /* Q(sK + sX) */
+    for (i = 0; i < n; i++) {
+        int32_t x_new = fx_sat32(fx_add64(S->x0[i],
+                                          fx_rshift_round((int64_t)gs->F[i] * innov, gs->sF)));
+        du = fx_msub(du, gs->K[i + 1], fx_sat32((int64_t)x_new - S->xhat[i]));
+        S->xhat[i] = x_new;
+    }
+    set_output(S, fx_add64(S->u_q, fx_rshift_round(du, gs->sK + sX - gs->sU)));  /* Q sU */
+    return fx_sat32((int64_t)S->dac_prev + gs->dac_zero);
+}
