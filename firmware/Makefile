@@ -42,8 +42,8 @@ host: $(BUILD)/libunit.so $(BUILD)/host/selftest
 host-asan: $(BUILD)/asan/selftest
 m0: $(BUILD)/m0/selftest.elf $(BUILD)/m0/unit.elf $(BUILD)/m0/core.elf
 
-$(BUILD)/libunit.so: $(CORE) $(APP) $(SLCAN) $(wildcard include/*.h) | $(BUILD)/
-	$(HOST_CC) $(HOST_CFLAGS) -ffreestanding -fPIC -shared -o $@ $(CORE) $(APP) $(SLCAN)
+$(BUILD)/libunit.so: $(CORE) $(APP) $(SLCAN) host/abi.c $(wildcard include/*.h) | $(BUILD)/
+	$(HOST_CC) $(HOST_CFLAGS) -ffreestanding -fPIC -shared -Wl,-Bsymbolic -o $@ $(CORE) $(APP) $(SLCAN) host/abi.c
 
 $(BUILD)/host/selftest: $(CORE) $(SELFTEST) host/io_host.c $(wildcard include/*.h) | $(BUILD)/host/
 	$(HOST_CC) $(HOST_CFLAGS) -o $@ $(CORE) $(SELFTEST) host/io_host.c

@@ -106,11 +106,11 @@ static void get_array(int32_t *dst, int count, int *bad)
 
 static int get_gainset(void)
 {
-    int64_t h[19];
+    int64_t h[18];
     gainset_t *g;
     int n, bad = 0;
 
-    if (get_ints(h, 19) || h[0] < 0 || h[0] > 1 || h[2] < 1 || h[2] > N_MAX) {
+    if (get_ints(h, 18) || h[0] < 0 || h[0] > 1 || h[2] < 1 || h[2] > N_MAX) {
         return -1;
     }
     g = &slots[h[0]];

@@ -1,0 +1,30 @@
+/*
+ * abi.c - sizes and build options of the host library, so that its ctypes mirror
+ * (tools/fwharness.py) can check it lays the structs out as the compiler did.
+ */
+#include <stddef.h>
+
+#include "app.h"
+#include "slcan.h"
+
+int fw_n_max(void);
+size_t fw_sizeof(int which);
+
+int fw_n_max(void)
+{
+    return N_MAX;
+}
+
+size_t fw_sizeof(int which)
+{
+    switch (which) {
+    case 0: return sizeof(gainset_t);
+    case 1: return sizeof(loop_q31_t);
+    case 2: return sizeof(frame_t);
+    case 3: return sizeof(can_frame_t);
+    case 4: return sizeof(e2e_rx_t);
+    case 5: return sizeof(slcan_t);
+    case 6: return sizeof(app_t);
+    default: return 0;
+    }
+}

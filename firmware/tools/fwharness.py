@@ -1,0 +1,279 @@
+"""Drive the firmware from Python: build it, load the host library with ctypes, run the M0 images in QEMU.
+
+Used by ``tests/test_firmware*.py`` and ``bench/bench_firmware.py`` (they put this folder on
+``sys.path``). The ctypes structs mirror ``firmware/include/*.h`` field for field; ``Lib``
+checks their sizes against the compiled library (``fw_sizeof``) before anything runs.
+"""
+from __future__ import annotations
+
+import ctypes as ct
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+FIRMWARE = Path(__file__).resolve().parent.parent
+HOST_TOOLS = ("make", "gcc")
+M0_TOOLS = ("make", "arm-none-eabi-gcc", "arm-none-eabi-size", "arm-none-eabi-nm", "qemu-system-arm")
+QEMU = ("qemu-system-arm", "-M", "microbit", "-display", "none", "-monitor", "none",
+        "-semihosting-config", "enable=on,target=native")
+
+
+class FirmwareError(RuntimeError):
+    """A build or an emulator run that did not do what was asked."""
+
+
+def missing(tools=M0_TOOLS) -> list[str]:
+    """The tools of ``tools`` not on PATH."""
+    return [t for t in tools if shutil.which(t) is None]
+
+
+def build_dir(n_max: int = 4, build: str | os.PathLike | None = None) -> Path:
+    """Where ``make`` puts its output for ``n_max`` (the Makefile's default rule), or ``build``."""
+    if build is not None:
+        return Path(build)
+    return FIRMWARE / ("build" if n_max == 4 else f"build/n{n_max}")
+
+
+def make(*targets: str, n_max: int = 4, build=None, timeout: float = 300, **variables) -> str:
+    """Run ``make -C firmware TARGETS N_MAX=.. [BUILD=..] [VAR=..]``; its stdout, or FirmwareError."""
+    argv = ["make", "-s", "-C", str(FIRMWARE), *targets, f"N_MAX={n_max}"]
+    if build is not None:
+        argv.append(f"BUILD={Path(build).resolve()}")
+    argv += [f"{k}={v}" for k, v in variables.items()]
+    res = subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
+    if res.returncode:
+        raise FirmwareError(f"{' '.join(argv)} failed ({res.returncode}):\n{res.stdout}{res.stderr}")
+    return res.stdout
+
+
+# -- ctypes mirror of the headers ---------------------------------------------------------------
+
+def _structs(n: int) -> dict:
+    i32, u8, u16, u32, u64 = ct.c_int32, ct.c_uint8, ct.c_uint16, ct.c_uint32, ct.c_uint64
+
+    class Gainset(ct.Structure):
+        _fields_ = [("version", u64), ("A", i32 * (n * n)), ("B", i32 * n), ("C", i32 * n), ("F", i32 * n),
+                    ("K", i32 * (n + 1)), ("adc_zero", i32), ("dac_zero", i32), ("u_min", i32), ("u_max", i32),
+                    ("u_safe", i32)] + [(k, u8) for k in ("node", "n", "sA", "sB", "sC", "sF", "sK", "sX", "sU",
+                                                          "adc_bits", "dac_bits")]
+
+    class Loop(ct.Structure):
+        _fields_ = [("gs", ct.POINTER(Gainset)), ("xhat", i32 * n), ("x0", i32 * n), ("u_q", i32),
+                    ("dac_prev", i32), ("y0_q", i32), ("u_min_q", i32), ("u_max_q", i32)]
+
+    class Frame(ct.Structure):
+        _fields_ = [("faults", u32), ("sample", u16), ("value", u16), ("version", u16), ("code", u16)] + \
+                   [(k, u8) for k in ("kind", "node", "counter", "status", "state", "reg", "mode")]
+
+    class CanFrame(ct.Structure):
+        _fields_ = [("id", u32), ("len", u8), ("data", u8 * 8)]
+
+    class E2eRx(ct.Structure):
+        _fields_ = [("lost", u32), ("data_id", u16), ("max_delta", u8), ("last", u8)]
+
+    class Slcan(ct.Structure):
+        _fields_ = [("line", ct.c_char * 30), ("len", u8), ("overflow", u8), ("open", u8), ("bitrate", u8)]
+
+    class App(ct.Structure):
+        _fields_ = [("loop", Loop), ("buf", Gainset * 2), ("staged", ct.POINTER(Gainset)), ("adc_rx", E2eRx),
+                    ("y0_q", i32), ("adc_max", u16), ("node", u8), ("loaded", u8), ("dac_counter", u8)]
+
+    return {"Gainset": Gainset, "Loop": Loop, "Frame": Frame, "CanFrame": CanFrame, "E2eRx": E2eRx,
+            "Slcan": Slcan, "App": App}
+
+
+_SIZE_ORDER = ("Gainset", "Loop", "Frame", "CanFrame", "E2eRx", "Slcan", "App")
+_SIGNATURES = {
+    "fx_sat32": (ct.c_int32, [ct.c_int64]),
+    "fx_add64": (ct.c_int64, [ct.c_int64, ct.c_int64]),
+    "fx_sub64": (ct.c_int64, [ct.c_int64, ct.c_int64]),
+    "fx_mac": (ct.c_int64, [ct.c_int64, ct.c_int32, ct.c_int32]),
+    "fx_msub": (ct.c_int64, [ct.c_int64, ct.c_int32, ct.c_int32]),
+    "fx_rshift_round": (ct.c_int64, [ct.c_int64, ct.c_int]),
+    "fx_align": (ct.c_int64, [ct.c_int64, ct.c_int, ct.c_int]),
+    "fx_clamp": (ct.c_int64, [ct.c_int64, ct.c_int64, ct.c_int64]),
+    "loop_init": (ct.c_int, ["Loop*", "Gainset*", ct.c_int]),
+    "loop_reset": (None, ["Loop*", ct.c_int32]),
+    "loop_hold": (None, ["Loop*", ct.c_int32]),
+    "loop_set_setpoint": (None, ["Loop*", ct.c_int64]),
+    "loop_switch": (ct.c_int, ["Loop*", "Gainset*"]),
+    "loop_coast": (None, ["Loop*"]),
+    "loop_step": (ct.c_int32, ["Loop*", ct.c_int32]),
+    "e2e_crc8": (ct.c_uint8, [ct.c_char_p, ct.c_size_t, ct.c_uint8]),
+    "e2e_frame_crc": (ct.c_uint8, [ct.c_uint16, ct.c_char_p, ct.c_size_t]),
+    "e2e_protect": (None, [ct.c_uint16, ct.c_char_p, ct.c_size_t, ct.c_uint8]),
+    "e2e_rx_init": (ct.c_int, ["E2eRx*", ct.c_uint16, ct.c_uint8]),
+    "e2e_rx_check": (ct.c_int, ["E2eRx*", ct.c_char_p, ct.c_size_t]),
+    "frames_data_id": (ct.c_uint16, [ct.c_uint32]),
+    "frames_kind_of": (ct.c_int, [ct.c_uint32, ct.POINTER(ct.c_uint8)]),
+    "frames_encode": (ct.c_int, ["Frame*", "CanFrame*"]),
+    "frames_decode": (ct.c_int, [ct.c_uint32, ct.c_char_p, ct.c_size_t, ct.c_int, "Frame*"]),
+    "slcan_init": (None, ["Slcan*"]),
+    "slcan_feed": (ct.c_int, ["Slcan*", ct.c_uint8, "CanFrame*", ct.c_char_p]),
+    "slcan_format": (ct.c_size_t, ["CanFrame*", ct.c_char_p]),
+    "app_init": (None, ["App*", ct.c_uint8, "Gainset*", ct.c_int32]),
+    "app_staging": ("Gainset*", ["App*"]),
+    "app_stage": (None, ["App*", "Gainset*"]),
+    "app_on_frame": (ct.c_int, ["App*", "CanFrame*", "CanFrame*"]),
+    "app_heartbeat": (None, ["App*", ct.c_int, "CanFrame*"]),
+    "fw_n_max": (ct.c_int, []),
+    "fw_sizeof": (ct.c_size_t, [ct.c_int]),
+}
+
+
+class Lib:
+    """The host build (``libunit.so``) with typed functions and its structs (``lib.Gainset`` ...)."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.dll = ct.CDLL(str(self.path))
+        self.dll.fw_n_max.restype = ct.c_int
+        self.n_max = self.dll.fw_n_max()
+        self.__dict__.update(_structs(self.n_max))
+        self.dll.fw_sizeof.restype, self.dll.fw_sizeof.argtypes = ct.c_size_t, [ct.c_int]
+        for i, name in enumerate(_SIZE_ORDER):
+            want, have = self.dll.fw_sizeof(i), ct.sizeof(getattr(self, name))
+            if want != have:
+                raise FirmwareError(f"{self.path}: struct {name}: expected {want} bytes as compiled, "
+                                    f"the ctypes mirror has {have}")
+        for name, (res, args) in _SIGNATURES.items():
+            fn = getattr(self.dll, name)
+            fn.restype = self._type(res)
+            fn.argtypes = [self._type(a) for a in args]
+            setattr(self, name, fn)
+
+    def _type(self, t):
+        if isinstance(t, str):
+            return ct.POINTER(getattr(self, t.rstrip("*")))
+        return t
+
+    def gainset(self, gs) -> ct.Structure:
+        """A ``gainset_t`` holding what ``contract.gainset.GainSet`` ``gs`` holds for the loop."""
+        if gs.n > self.n_max:
+            raise FirmwareError(f"gain set of order {gs.n}: this library holds at most N_MAX = {self.n_max}")
+        c = self.Gainset()
+        for name in ("version", "adc_zero", "dac_zero", "u_min", "u_max", "u_safe", "node", "n", "sA", "sB",
+                     "sC", "sF", "sK", "sX", "sU", "adc_bits", "dac_bits"):
+            setattr(c, name, getattr(gs, name))
+        for name in ("A", "B", "C", "F", "K"):
+            arr = getattr(c, name)
+            for i, v in enumerate(getattr(gs, name)):
+                arr[i] = v
+        return c
+
+
+def load(n_max: int = 4, build=None) -> Lib:
+    """Build (incrementally) and load the host library for ``n_max``."""
+    make("host", n_max=n_max, build=build)
+    return Lib(build_dir(n_max, build) / "libunit.so")
+
+
+# -- the selftest.h line protocol ---------------------------------------------------------------
+
+def gainset_line(slot: int, gs) -> str:
+    """The ``G`` command that stages ``gs`` (a contract GainSet) in ``slot``."""
+    head = [slot, gs.node, gs.n, gs.sA, gs.sB, gs.sC, gs.sF, gs.sK, gs.sX, gs.sU, gs.adc_bits, gs.dac_bits,
+            gs.adc_zero, gs.dac_zero, gs.u_min, gs.u_max, gs.u_safe, gs.version]
+    return "G " + " ".join(str(int(v)) for v in [*head, *gs.A, *gs.B, *gs.C, *gs.F, *gs.K])
+
+
+def run_selftest(argv: list[str], script: str, timeout: float = 60) -> list[str]:
+    """Feed ``script`` to a selftest image (host argv, or a QEMU command line); its reply lines.
+
+    The first line must be ``ready`` and the run must end with exit status 0 (``X 0``)."""
+    try:
+        res = subprocess.run(argv, input=script.encode(), capture_output=True, timeout=timeout)
+    except subprocess.TimeoutExpired as exc:
+        raise FirmwareError(f"{argv[0]}: no exit within {timeout} s; output so far: {exc.stdout!r}"[:400]) from None
+    lines = res.stdout.decode(errors="replace").splitlines()
+    if res.returncode or not lines or lines[0] != "ready":
+        raise FirmwareError(f"{' '.join(argv)}: expected 'ready' and exit 0, found exit {res.returncode}, "
+                            f"output {res.stdout[:200]!r}, stderr {res.stderr.decode(errors='replace')[:2000]}")
+    return lines[1:]
+
+
+def qemu_argv(elf, *extra: str, serial: str = "stdio") -> list[str]:
+    """The QEMU command line that runs ``elf`` on the microbit with its UART on ``serial``."""
+    return [*QEMU, "-serial", serial, *extra, "-kernel", str(elf)]
+
+
+def need(tools=M0_TOOLS) -> None:
+    """In a test: skip when a tool is missing, or fail when the environment variable CI is set."""
+    import pytest
+    gone = missing(tools)
+    if gone:
+        msg = f"firmware toolchain missing: {', '.join(gone)} (scripts/install.sh --apt installs it)"
+        if os.environ.get("CI"):
+            pytest.fail(msg)
+        pytest.skip(msg)
+
+
+# -- gain sets from the supervisor's own design pipeline ----------------------------------------
+
+class Case:
+    """One gain set with what made it: the plant model (engineering units) and the converters."""
+
+    def __init__(self, gs, model, adc, dac):
+        self.gs, self.model, self.adc, self.dac = gs, model, adc, dac
+
+
+def _random_plant(rng):
+    from supervisor.models import paper_model, sopdt_model
+    if rng.random() < 0.1:
+        return paper_model()
+    n_target = int(rng.integers(1, 9))
+    nc = 1 if n_target == 1 else int(rng.integers(1, 3))
+    m = n_target - nc                      # delayed-input states: d whole samples (+1 for a fraction)
+    frac = m > 0 and rng.random() < 0.5
+    delay = (m - 1 + rng.uniform(0.1, 0.9)) if frac else float(m)
+    gain = float(rng.choice([-1.0, 1.0]) * rng.uniform(0.2, 3.0))
+    T2 = float(rng.uniform(0.2, 4.0)) if nc == 2 else 0.0
+    return sopdt_model(gain, delay, float(rng.uniform(0.3, 6.0)), T2, 1.0)
+
+
+def _random_converters(rng):
+    from contract.scaling import Converter
+    adc = Converter.from_range(int(rng.integers(6, 17)), -float(rng.uniform(0.0, 4.0)), float(rng.uniform(0.5, 6.0)))
+    dac = Converter.from_range(int(rng.integers(6, 17)), -float(rng.uniform(0.2, 4.0)), float(rng.uniform(0.2, 4.0)))
+    return adc, dac
+
+
+def random_cases(count: int, seed: int = 1, designs_per_plant: int = 3, converters_per_design: int = 6):
+    """``count`` Cases: random SOPDT plants (n = 1..8) and the paper's, random disks, weights,
+    observers and converters, through ``supervisor.design.design``, ``observer_gain``,
+    ``quantise`` and ``contract.gainset.parse`` (designs the pipeline refuses are drawn again)."""
+    import numpy as np
+
+    from contract import gainset
+    from contract.errors import ContractError
+    from supervisor.design import design
+    from supervisor.errors import SupervisorError
+    from supervisor.observer import observer_gain
+    from supervisor.quantise import quantise
+
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < count:
+        model = _random_plant(rng)
+        for _ in range(designs_per_plant):
+            r = float(rng.uniform(0.15, 1.0))
+            alpha = float(rng.uniform(-0.2, 1.0 - r)) if r < 1.0 else 0.0
+            try:
+                d = design(model, q=float(rng.uniform(0.1, 10.0)), h=float(rng.uniform(0.1, 10.0)), r=r, alpha=alpha)
+                f = observer_gain(model.A, model.C, method=str(rng.choice(["deadbeat", "kalman"])))
+            except SupervisorError:
+                continue
+            for _ in range(converters_per_design):
+                adc, dac = _random_converters(rng)
+                lo, hi = sorted(rng.uniform(dac.lo, dac.hi, 2))
+                try:
+                    doc = quantise(model.A, model.B, model.C, d.K, f, adc=adc, dac=dac, u_min=float(lo),
+                                   u_max=float(hi), u_safe=float(np.clip(0.0, lo, hi)),
+                                   node=int(rng.integers(1, 128)), version=len(out) + 1)
+                    out.append(Case(gainset.parse(doc), model, adc, dac))
+                except (SupervisorError, ContractError):
+                    continue
+                if len(out) == count:
+                    return out
+    return out
