@@ -8,13 +8,15 @@
 #   make clean
 #
 # Options: N_MAX=4 (largest plant order, default 4; outputs go to build/n<N_MAX>/ unless 4),
-# BUILD=dir, GAINSET=doc.json and SETPOINT_Q=int (a gain set compiled into unit.elf).
+# BUILD=dir, GAINSET=doc.json and SETPOINT_Q=int (a gain set compiled into unit.elf),
+# SIZE_FLAGS=--json (size as one JSON object).
 
 N_MAX ?= 4
 BUILD ?= build$(if $(filter-out 4,$(N_MAX)),/n$(N_MAX))
 HOST_CC ?= gcc
 ARM_CC ?= arm-none-eabi-gcc
 ARM_SIZE ?= arm-none-eabi-size
+ARM_OBJDUMP ?= arm-none-eabi-objdump
 PYTHON ?= python3
 GAINSET ?=
 SETPOINT_Q ?= 0
@@ -76,9 +78,11 @@ $(BUILD)/m0/unit.elf: $(UNIT_OBJS) m0/nrf51.ld
 $(BUILD)/m0/core.elf: $(CORE_OBJS) m0/nrf51.ld
 	$(ARM_CC) $(M0_LDFLAGS) -Wl,-Map=$(@:.elf=.map) -o $@ $(CORE_OBJS) -lgcc
 
+# the budget (the paper's chip: 4 KiB flash, 1 KiB RAM) applies to the unit core at N_MAX = 4
+BUDGET := $(if $(filter 4,$(N_MAX)),--budget-flash 4096 --budget-ram 1024)
 size: m0
-	$(PYTHON) tools/size.py --size $(ARM_SIZE) --n-max $(N_MAX) --objdir $(BUILD)/m0/obj \
-	    --core $(BUILD)/m0/core.elf --unit $(BUILD)/m0/unit.elf
+	$(PYTHON) tools/size.py --size $(ARM_SIZE) --objdump $(ARM_OBJDUMP) --n-max $(N_MAX) $(BUDGET) \
+	    --core $(BUILD)/m0/core.elf --core-objs "$(CORE_OBJS)" --unit $(BUILD)/m0/unit.elf --unit-objs "$(UNIT_OBJS)" $(SIZE_FLAGS)
 
 %/:
 	mkdir -p $@

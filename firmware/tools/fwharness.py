@@ -277,3 +277,66 @@ def random_cases(count: int, seed: int = 1, designs_per_plant: int = 3, converte
                 if len(out) == count:
                     return out
     return out
+
+
+class Script:
+    """A selftest.h command script and the replies ``local_unit.loop`` predicts for it, built together."""
+
+    def __init__(self):
+        self.lines: list[str] = []
+        self.expect: list[str] = []
+        self.slots = [None, None]
+        self.s = None
+
+    def _add(self, line: str, reply: str) -> None:
+        self.lines.append(line)
+        self.expect.append(reply)
+
+    def gainset(self, slot: int, gs) -> None:
+        self.slots[slot] = gs
+        self._add(gainset_line(slot, gs), "ok")
+
+    def init(self, slot: int) -> None:
+        from local_unit import loop
+        self.s = loop.init(self.slots[slot])
+        self._add(f"I {slot} 1", "0")
+
+    def switch(self, slot: int) -> None:
+        from local_unit import loop
+        loop.switch(self.s, self.slots[slot])
+        self._add(f"W {slot}", "0")
+
+    def setpoint(self, y0_q: int) -> None:
+        from local_unit import loop
+        loop.set_setpoint(self.s, y0_q)
+        self._add(f"P {y0_q}", "ok")
+
+    def steps(self, adcs) -> list[int]:
+        from local_unit import loop
+        dacs = [loop.step(self.s, a) for a in adcs]
+        self._add("Y " + " ".join(map(str, adcs)), " ".join(map(str, dacs)))
+        return dacs
+
+    def coast(self) -> None:
+        from local_unit import loop
+        loop.coast(self.s)
+        self._add("O", "ok")
+
+    def hold(self, dac: int) -> None:
+        from local_unit import loop
+        loop.hold(self.s, dac)
+        self._add(f"H {dac}", "ok")
+
+    def state(self) -> None:
+        s = self.s
+        self._add("S", " ".join(map(str, [s.u_q, s.dac_prev, s.y0_q, *list(s.xhat)[:s.n]])))
+
+    def text(self) -> str:
+        return "\n".join(self.lines + ["X 0", ""])
+
+    def mismatches(self, replies: list[str]) -> list[tuple]:
+        """(line number, command, expected, found) for every reply that differs (and a missing tail)."""
+        out = [(i, c[:60], e, r) for i, (c, e, r) in enumerate(zip(self.lines, self.expect, replies)) if e != r]
+        if len(replies) != len(self.expect):
+            out.append((len(replies), "(reply count)", len(self.expect), len(replies)))
+        return out
