@@ -340,3 +340,53 @@ class Script:
         if len(replies) != len(self.expect):
             out.append((len(replies), "(reply count)", len(self.expect), len(replies)))
         return out
+
+
+def _free_port() -> int:
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_qemu_tcp(elf, attempts: int = 5, timeout: float = 20.0):
+    """QEMU running ``elf`` with its UART on a TCP server at 127.0.0.1:PORT; (process, port).
+
+    QEMU waits for the one client before it starts the guest, and says so on stderr: that
+    line is the readiness signal (no sleep). A port taken in between is retried on another."""
+    import selectors
+    import time
+    for _ in range(attempts):
+        port = _free_port()
+        proc = subprocess.Popen(qemu_argv(elf, serial=f"tcp:127.0.0.1:{port},server=on,wait=on"),
+                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        sel = selectors.DefaultSelector()
+        sel.register(proc.stderr, selectors.EVENT_READ)
+        deadline, text = time.monotonic() + timeout, b""
+        while time.monotonic() < deadline and b"\n" not in text:
+            if sel.select(timeout=max(0.0, deadline - time.monotonic())):
+                chunk = os.read(proc.stderr.fileno(), 4096)
+                if not chunk:
+                    break
+                text += chunk
+        sel.close()
+        if b"waiting for connection" in text:
+            return proc, port
+        stop(proc)
+        if b"in use" not in text:
+            raise FirmwareError(f"qemu-system-arm did not start its serial server: {text.decode(errors='replace')}")
+    raise FirmwareError(f"no free port for QEMU's serial server after {attempts} attempts")
+
+
+def stop(proc, timeout: float = 10.0) -> None:
+    """End a process this module started (by its own handle) and reap it."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    for stream in (proc.stdout, proc.stderr):
+        if stream:
+            stream.close()
