@@ -151,3 +151,17 @@ def test_make_size_grows_the_ram_with_n_max_and_applies_no_budget_at_8(m0):
     # + K 4*4 = 256 B and the loop's xhat and x0 by 2*4*4 = 32 B (all int32, no padding added)
     assert eight["core"]["static_ram"] - four["core"]["static_ram"] == 2 * 256 + 32
     assert eight["budget"] == {"flash": None, "ram": None} and eight["over"] is False
+
+
+def test_qemu_trace_counts_one_int64_product_per_multiply_of_the_loop(m0):
+    """Per step the loop forms n^2 + n (prediction) + n (C x0) + n (F innov) + n + 1 (K) products;
+    each is one call of the same 64-bit multiply, so MULS per product is the same for n = 3 and 8."""
+    import icount
+    cases = fw.random_cases(400, seed=3)
+    elf = fw.build_dir(8) / "m0" / "selftest.elf"
+    per_product = []
+    for n in (3, 8):
+        r = icount.count_step(elf, next(c.gs for c in cases if c.gs.n == n), steps=8)
+        assert r["instructions"] < r["cycles"] < 3 * r["instructions"]
+        per_product.append(r["muls"] / (n * n + 4 * n + 1))
+    assert per_product[0] == per_product[1] and per_product[0] == int(per_product[0]) > 0
