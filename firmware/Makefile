@@ -36,7 +36,7 @@ M0_LDFLAGS := -mcpu=cortex-m0 -mthumb -mfloat-abi=soft -nostartfiles -nostdlib -
               -Wl,--gc-sections -Wl,--no-warn-rwx-segments
 M0_PLATFORM := m0/startup.c m0/libc_min.c
 
-.PHONY: all host host-asan m0 size clean FORCE
+.PHONY: all host host-asan m0 size clean FORCE print-%
 .SECONDARY:
 all: host m0
 
@@ -47,11 +47,11 @@ m0: $(BUILD)/m0/selftest.elf $(BUILD)/m0/unit.elf $(BUILD)/m0/core.elf
 $(BUILD)/libunit.so: $(CORE) $(APP) $(SLCAN) host/abi.c $(wildcard include/*.h) | $(BUILD)/
 	$(HOST_CC) $(HOST_CFLAGS) -ffreestanding -fPIC -shared -Wl,-Bsymbolic -o $@ $(CORE) $(APP) $(SLCAN) host/abi.c
 
-$(BUILD)/host/selftest: $(CORE) $(SELFTEST) host/io_host.c $(wildcard include/*.h) | $(BUILD)/host/
-	$(HOST_CC) $(HOST_CFLAGS) -o $@ $(CORE) $(SELFTEST) host/io_host.c
+$(BUILD)/host/selftest: $(CORE) $(APP) $(SELFTEST) host/io_host.c $(wildcard include/*.h) | $(BUILD)/host/
+	$(HOST_CC) $(HOST_CFLAGS) -o $@ $(CORE) $(APP) $(SELFTEST) host/io_host.c
 
-$(BUILD)/asan/selftest: $(CORE) $(SELFTEST) host/io_host.c $(wildcard include/*.h) | $(BUILD)/asan/
-	$(HOST_CC) $(HOST_CFLAGS) $(ASAN_FLAGS) -o $@ $(CORE) $(SELFTEST) host/io_host.c
+$(BUILD)/asan/selftest: $(CORE) $(APP) $(SELFTEST) host/io_host.c $(wildcard include/*.h) | $(BUILD)/asan/
+	$(HOST_CC) $(HOST_CFLAGS) $(ASAN_FLAGS) -o $@ $(CORE) $(APP) $(SELFTEST) host/io_host.c
 
 # M0: one object per source, per image kind (stack-usage files beside each object)
 $(BUILD)/m0/obj/%.o: %.c $(wildcard include/*.h) | $(BUILD)/m0/obj/src/ $(BUILD)/m0/obj/m0/
@@ -65,7 +65,7 @@ $(BUILD)/m0/gainset_default.c: FORCE | $(BUILD)/m0/
 	$(PYTHON) tools/gainset_c.py --setpoint-q $(SETPOINT_Q) --out $@ $(GAINSET)
 
 m0obj = $(patsubst %.c,$(BUILD)/m0/obj/%.o,$(1))
-SELFTEST_OBJS := $(call m0obj,$(CORE) $(SELFTEST) $(M0_PLATFORM) m0/io_m0.c m0/uart.c m0/main_selftest.c)
+SELFTEST_OBJS := $(call m0obj,$(CORE) $(APP) $(SELFTEST) $(M0_PLATFORM) m0/io_m0.c m0/uart.c m0/main_selftest.c)
 UNIT_OBJS := $(call m0obj,$(CORE) $(APP) $(M0_PLATFORM) m0/main_unit.c $(SLCAN) m0/uart.c m0/canlink_slcan.c) \
              $(BUILD)/m0/obj/gainset_default.o
 CORE_OBJS := $(call m0obj,$(CORE) $(APP) $(M0_PLATFORM) m0/main_unit.c m0/canlink_none.c) \
@@ -89,3 +89,7 @@ size: m0
 
 clean:
 	rm -rf build
+
+# make print-VAR: the value of a variable (the tests read the object lists of the images)
+print-%:
+	@echo $($*)

@@ -165,3 +165,15 @@ def test_qemu_trace_counts_one_int64_product_per_multiply_of_the_loop(m0):
         assert r["instructions"] < r["cycles"] < 3 * r["instructions"]
         per_product.append(r["muls"] / (n * n + 4 * n + 1))
     assert per_product[0] == per_product[1] and per_product[0] == int(per_product[0]) > 0
+
+
+def test_stack_bound_of_make_size_holds_against_a_painted_stack_in_qemu(m0):
+    """The selftest image's stack bound (same method as the unit's) is not exceeded when it runs."""
+    import size
+    objs = fw.make("print-SELFTEST_OBJS").split()
+    bound = size.measure(m0 / "selftest.elf", [fw.FIRMWARE / o for o in objs], "arm-none-eabi-size",
+                         "arm-none-eabi-objdump")
+    sc = _paper_script(samples=20)
+    script = sc.text().replace("X 0\n", "A 20 2100\nM\nX 0\n")
+    used = int(fw.run_selftest(fw.qemu_argv(m0 / "selftest.elf"), script)[-1])
+    assert 0 < used <= bound["stack"] - bound["exception_bytes"]

@@ -22,6 +22,11 @@ void io_putc(int c)
     }
 }
 
+long io_stack_used(void)
+{
+    return -1;
+}
+
 void io_exit(int status)
 {
     fflush(stdout);

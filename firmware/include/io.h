@@ -11,6 +11,9 @@ int io_getc(void);
 /* Send one byte. */
 void io_putc(int c);
 
+/* Bytes of stack used so far (a painted-stack high-water mark), or -1 where not measured. */
+long io_stack_used(void);
+
 /* Stop the program with an exit status (0 success). */
 void io_exit(int status);
 

@@ -5,8 +5,11 @@
 #include "selftest.h"
 #include "uart.h"
 
+void io_paint_stack(void);
+
 int main(void)
 {
+    io_paint_stack();
     uart_init();
     io_exit(selftest_run());
     return 0;

@@ -5,10 +5,12 @@
 
 #include <stdint.h>
 
+#include "app.h"
 #include "io.h"
 #include "loop.h"
 
 static loop_q31_t S;
+static app_t app;
 static gainset_t slots[2];
 static volatile int32_t bench_sink;
 static int last_char;            /* the byte that ended the last number */
@@ -181,6 +183,33 @@ static void run_bench(int64_t count, int64_t adc)
     put_int(bench_sink);
 }
 
+/* count ADC frames (counters 0..15 in turn) through app_on_frame: the whole per-sample work */
+static void run_frames(int64_t count, int64_t adc)
+{
+    static can_frame_t in[16];
+    can_frame_t out;
+    frame_t f = {0};
+    int64_t i;
+    int sent = 0;
+
+    app_init(&app, slots[0].node, &slots[0], S.y0_q);
+    f.kind = FRAME_ADC;
+    f.node = slots[0].node;
+    for (i = 0; i < 16; i++) {
+        f.value = (uint16_t)(adc + (i & 7));
+        f.sample = (uint16_t)i;
+        f.counter = (uint8_t)i;
+        (void)frames_encode_pdo(&f, &in[i]);
+    }
+    sent = app_on_frame(&app, &in[15], &out);      /* the first frame also loads the staged set */
+    bench_begin();
+    for (i = 0; i < count; i++) {
+        sent += app_on_frame(&app, &in[i & 15], &out);
+    }
+    bench_end();
+    put_int(sent);
+}
+
 /* One command whose letter is cmd; returns 0, or 1 to stop (status in *status). */
 static int command(int cmd, int *status)
 {
@@ -199,6 +228,8 @@ static int command(int cmd, int *status)
     case 'O': loop_coast(&S); put_str("ok"); break;
     case 'S': put_state(); break;
     case 'B': if (get_ints(a, 2)) { return -1; } run_bench(a[0], a[1]); break;
+    case 'A': if (get_ints(a, 2)) { return -1; } run_frames(a[0], a[1]); break;
+    case 'M': put_int(io_stack_used()); break;
     case 'X': if (get_ints(a, 1)) { return -1; } *status = (int)a[0]; return 1;
     default: return -1;
     }

@@ -66,7 +66,8 @@ def cycles_of(mnemonic: str, operands: str, taken: bool) -> int:
     return 1
 
 
-def trace_counts(log: str, insns: dict, funcs: dict, exclude=("selftest_run", "command", "run_bench")) -> dict:
+def trace_counts(log: str, insns: dict, funcs: dict,
+                 exclude=("selftest_run", "command", "run_bench", "run_frames")) -> dict:
     """Instructions, cycles and MULS between the bench markers of one trace, the driver excluded."""
     begin, end = funcs["bench_begin"][0], funcs["bench_end"][0]
     skip = [funcs[f] for f in exclude if f in funcs]
@@ -94,11 +95,13 @@ def trace_counts(log: str, insns: dict, funcs: dict, exclude=("selftest_run", "c
     return {"instructions": n_insn, "cycles": n_cyc, "muls": n_mul}
 
 
-def count_step(elf, gs, steps: int = 20, adc: int | None = None, timeout: float = 120) -> dict:
-    """Per-step instructions, cycles and MULS of ``loop_step`` for the contract GainSet ``gs`` in QEMU."""
+def count_step(elf, gs, steps: int = 20, adc: int | None = None, timeout: float = 120,
+               command: str = "B") -> dict:
+    """Per-step instructions, cycles and MULS of ``loop_step`` for the contract GainSet ``gs`` in QEMU;
+    with ``command="A"`` of the whole sample: an ADC frame through ``app_on_frame`` to its DAC frame."""
     adc = gs.adc_zero + 37 if adc is None else adc
     script = "\n".join([fw.gainset_line(0, gs), "I 0 1", "P 65536", "Y " + " ".join([str(adc)] * 5),
-                        f"B {steps} {adc}", "X 0", ""])
+                        f"{command} {steps} {adc}", "X 0", ""])
     insns, funcs = instructions(elf)
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "trace.log"
@@ -116,9 +119,10 @@ def main(argv=None) -> int:
     cases = fw.random_cases(400, seed=3)
     for n in (3, 8):
         gs = next(c.gs for c in cases if c.gs.n == n)
-        r = count_step(args.elf, gs)
-        print(f"n = {n}: {r['instructions']:.0f} instructions, {r['cycles']:.0f} cycles "
-              f"({r['muls']:.0f} MULS) per loop_step: {r['cycles'] / args.mhz:.0f} us at {args.mhz:g} MHz")
+        for what, cmd in (("loop_step", "B"), ("ADC frame -> DAC frame", "A")):
+            r = count_step(args.elf, gs, command=cmd)
+            print(f"n = {n}, {what}: {r['instructions']:.0f} instructions, {r['cycles']:.0f} cycles "
+                  f"({r['muls']:.0f} MULS): {r['cycles'] / args.mhz:.0f} us at {args.mhz:g} MHz")
     return 0
 
 
