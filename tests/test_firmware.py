@@ -51,6 +51,15 @@ def test_sat32_and_the_saturating_adds_match_python_at_the_edges(lib8):
         assert lib8.fx_sub64(a, b) == fixed.sat64(a - b)
 
 
+def test_mul_is_the_exact_product_of_two_int32(lib8):
+    rng = random.Random(7)
+    ops = _edge_values(rng, *I32, 2000)
+    for a in ops:
+        b = rng.choice(ops)
+        assert lib8.fx_mul(a, b) == a * b
+    assert lib8.fx_mul(fixed.INT32_MIN, fixed.INT32_MIN) == 1 << 62
+
+
 def test_mac_and_msub_saturate_the_int64_accumulator_as_python_does(lib8):
     rng = random.Random(2)
     accs = _edge_values(rng, *I64, 200)

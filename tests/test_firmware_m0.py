@@ -155,7 +155,7 @@ def test_make_size_grows_the_ram_with_n_max_and_applies_no_budget_at_8(m0):
 
 def test_qemu_trace_counts_one_int64_product_per_multiply_of_the_loop(m0):
     """Per step the loop forms n^2 + n (prediction) + n (C x0) + n (F innov) + n + 1 (K) products;
-    each is one call of the same 64-bit multiply, so MULS per product is the same for n = 3 and 8."""
+    each is one fx_mul (16 x 16 partial products), so MULS per product is the same for n = 3 and 8."""
     import icount
     cases = fw.random_cases(400, seed=3)
     elf = fw.build_dir(8) / "m0" / "selftest.elf"

@@ -29,6 +29,9 @@ int64_t fx_add64(int64_t a, int64_t b);
 /* a - b saturated to int64. */
 int64_t fx_sub64(int64_t a, int64_t b);
 
+/* a*b of two int32, exact in int64 (four 16 x 16 products: the M0's MULS is 32 x 32 -> 32). */
+int64_t fx_mul(int32_t a, int32_t b);
+
 /* acc + a*b, saturated to int64 (the int32 x int32 product itself always fits). */
 int64_t fx_mac(int64_t acc, int32_t a, int32_t b);
 

@@ -1,22 +1,21 @@
 /*
  * e2e.c - CRC-8 SAE J1850 and the E2E receiver, byte-exact with contract/e2e.py.
  *
- * The CRC is computed bitwise: a 256-byte table would cost 256 B of the 4 KiB flash
- * to save ~8 shift/xor steps per byte on 9-byte inputs (two frames per sample).
+ * The CRC runs a nibble at a time: a 16-byte table (four steps of the bitwise CRC,
+ * poly 0x1D, from each high nibble) instead of the usual 256 bytes, about six times
+ * faster than bit by bit (two 9-byte CRCs per sample) for 16 B of flash.
  */
 #include "e2e.h"
 
-#define POLY 0x1Du
+static const uint8_t nibble[16] = {
+    0x00, 0x1D, 0x3A, 0x27, 0x74, 0x69, 0x4E, 0x53, 0xE8, 0xF5, 0xD2, 0xCF, 0x9C, 0x81, 0xA6, 0xBB,
+};
 
 static uint8_t crc_byte(uint8_t crc, uint8_t b)
 {
-    int k;
-
     crc ^= b;
-    for (k = 0; k < 8; k++) {
-        crc = (uint8_t)((crc & 0x80u) ? (uint8_t)(crc << 1) ^ POLY : (uint8_t)(crc << 1));
-    }
-    return crc;
+    crc = (uint8_t)((crc << 4) ^ nibble[crc >> 4]);
+    return (uint8_t)((crc << 4) ^ nibble[crc >> 4]);
 }
 
 uint8_t e2e_crc8(const uint8_t *data, size_t len, uint8_t crc)

@@ -41,14 +41,27 @@ int64_t fx_sub64(int64_t a, int64_t b)
     return a - b;
 }
 
+int64_t fx_mul(int32_t a, int32_t b)
+{
+    uint32_t ua = a < 0 ? 0u - (uint32_t)a : (uint32_t)a;        /* |a| <= 2^31 */
+    uint32_t ub = b < 0 ? 0u - (uint32_t)b : (uint32_t)b;
+    uint32_t al = ua & 0xFFFFu, ah = ua >> 16, bl = ub & 0xFFFFu, bh = ub >> 16;
+    uint32_t ll = al * bl, lh = al * bh, hl = ah * bl;
+    uint32_t mid = (ll >> 16) + (lh & 0xFFFFu) + (hl & 0xFFFFu);  /* < 3 * 2^16 */
+    uint32_t hi = ah * bh + (lh >> 16) + (hl >> 16) + (mid >> 16);
+    uint64_t m = ((uint64_t)hi << 32) | ((mid << 16) | (ll & 0xFFFFu));   /* |a b| <= 2^62 */
+
+    return (a < 0) != (b < 0) ? -(int64_t)m : (int64_t)m;
+}
+
 int64_t fx_mac(int64_t acc, int32_t a, int32_t b)
 {
-    return fx_add64(acc, (int64_t)a * b);
+    return fx_add64(acc, fx_mul(a, b));
 }
 
 int64_t fx_msub(int64_t acc, int32_t a, int32_t b)
 {
-    return fx_add64(acc, -((int64_t)a * b));       /* |a*b| <= 2^62: the negation fits */
+    return fx_add64(acc, -fx_mul(a, b));           /* |a*b| <= 2^62: the negation fits */
 }
 
 /* floor(v / 2^s) for 0 < s < 64, without shifting a negative value. */

@@ -102,7 +102,7 @@ static void predict(loop_q31_t *S)
         for (j = 0; j < n; j++) {
             acc = fx_mac(acc, row[j], S->xhat[j]);                          /* Q(sA + sX) */
         }
-        acc = fx_add64(acc, fx_align((int64_t)gs->B[i] * S->dac_prev, gs->sB, sA + gs->sX));
+        acc = fx_add64(acc, fx_align(fx_mul(gs->B[i], S->dac_prev), gs->sB, sA + gs->sX));
         S->x0[i] = fx_sat32(fx_rshift_round(acc, sA));                      /* Q sX */
     }
 }
@@ -134,7 +134,7 @@ int32_t loop_step(loop_q31_t *S, int32_t adc)
     du = fx_mac(0, gs->K[0], fx_sat32((int64_t)S->y0_q - yq));              /* Q(sK + sX) */
     for (i = 0; i < n; i++) {
         int32_t x_new = fx_sat32(fx_add64(S->x0[i],
-                                          fx_rshift_round((int64_t)gs->F[i] * innov, gs->sF)));
+                                          fx_rshift_round(fx_mul(gs->F[i], innov), gs->sF)));
         du = fx_msub(du, gs->K[i + 1], fx_sat32((int64_t)x_new - S->xhat[i]));
         S->xhat[i] = x_new;
     }

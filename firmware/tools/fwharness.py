@@ -88,6 +88,7 @@ _SIGNATURES = {
     "fx_sat32": (ct.c_int32, [ct.c_int64]),
     "fx_add64": (ct.c_int64, [ct.c_int64, ct.c_int64]),
     "fx_sub64": (ct.c_int64, [ct.c_int64, ct.c_int64]),
+    "fx_mul": (ct.c_int64, [ct.c_int32, ct.c_int32]),
     "fx_mac": (ct.c_int64, [ct.c_int64, ct.c_int32, ct.c_int32]),
     "fx_msub": (ct.c_int64, [ct.c_int64, ct.c_int32, ct.c_int32]),
     "fx_rshift_round": (ct.c_int64, [ct.c_int64, ct.c_int]),
