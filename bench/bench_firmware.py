@@ -21,6 +21,7 @@ from bench.common import print_table, row
 from local_unit import loop
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "firmware" / "tools"))
+import fwcases  # noqa: E402
 import fwharness as fw  # noqa: E402
 import icount  # noqa: E402
 
@@ -28,7 +29,7 @@ import icount  # noqa: E402
 def _m0_rows(steps: int) -> list[dict]:
     fw.make("m0", n_max=8)
     elf = fw.build_dir(8) / "m0" / "selftest.elf"
-    cases = fw.random_cases(400, seed=3)
+    cases = fwcases.random_cases(400, seed=3)
     n3, n8 = (icount.count_step(elf, next(c.gs for c in cases if c.gs.n == n), steps=steps) for n in (3, 8))
     return [row("M0 loop_step n=8, cycles (QEMU count, 16 MHz M0 timings)", n8["cycles"], n3["cycles"],
                 "the same for n=3", unit="cycles"),
@@ -38,7 +39,7 @@ def _m0_rows(steps: int) -> list[dict]:
 
 def _host_row(samples: int, blocks: int) -> dict:
     lib = fw.load(8)
-    gs = next(c.gs for c in fw.random_cases(50, seed=3) if c.gs.n == 3)
+    gs = next(c.gs for c in fwcases.random_cases(50, seed=3) if c.gs.n == 3)
     cgs, S = lib.gainset(gs), lib.Loop()
     lib.loop_init(ct.byref(S), ct.byref(cgs), 1)
     s = loop.init(gs)

@@ -12,6 +12,7 @@ from local_unit import fixed, loop
 from supervisor.models import dc_gain
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "firmware" / "tools"))
+import fwcases  # noqa: E402
 import fwharness as fw  # noqa: E402
 
 I32 = (fixed.INT32_MIN, fixed.INT32_MAX)
@@ -32,7 +33,7 @@ def lib4():
 
 @pytest.fixture(scope="module")
 def cases():
-    return fw.random_cases(1000, seed=12)
+    return fwcases.random_cases(1000, seed=12)
 
 
 def _edge_values(rng, lo, hi, count):

@@ -14,6 +14,7 @@ from contract.scaling import SETPOINT_SHIFT, setpoint_q
 from local_unit.fixed import align
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "firmware" / "tools"))
+import fwcases  # noqa: E402
 import fwharness as fw  # noqa: E402
 
 FLOAT_OR_HEAP = re.compile(r"\b(__aeabi_[fd]\w*|__aeabi_[il]2[fd]|__\w+[sd]f[23]|__float\w+|__fix\w+|"
@@ -30,7 +31,7 @@ def m0():
 
 @pytest.fixture(scope="module")
 def cases():
-    return fw.random_cases(120, seed=21)
+    return fwcases.random_cases(120, seed=21)
 
 
 def test_m0_images_link_no_float_helper_and_no_heap(m0):
@@ -44,7 +45,7 @@ def _paper_script(samples=200):
     """The paper's disk design (r = 0.2, alpha = 0.8) in a closed loop around its model (3.2)."""
     from loophelpers import A, B, C, paper_gainset
     gs = paper_gainset("r02")
-    sc = fw.Script()
+    sc = fwcases.Script()
     sc.gainset(0, gs)
     sc.init(0)
     sc.setpoint(align(setpoint_q(1.0, gs.y_lsb, SETPOINT_SHIFT), SETPOINT_SHIFT, gs.sX))
@@ -69,7 +70,7 @@ def test_qemu_m0_runs_the_paper_disk_design_count_for_count_with_local_unit_over
 
 def _random_script(cases, rng, n_max):
     """Random designs with outages (coast), holds, set-point changes and switches between two sets."""
-    sc = fw.Script()
+    sc = fwcases.Script()
     usable = [c for c in cases if c.gs.n <= n_max]
     for a, b in zip(usable[0::2], usable[1::2]):
         sc.gainset(0, a.gs)
@@ -157,7 +158,7 @@ def test_qemu_trace_counts_one_int64_product_per_multiply_of_the_loop(m0):
     """Per step the loop forms n^2 + n (prediction) + n (C x0) + n (F innov) + n + 1 (K) products;
     each is one fx_mul (16 x 16 partial products), so MULS per product is the same for n = 3 and 8."""
     import icount
-    cases = fw.random_cases(400, seed=3)
+    cases = fwcases.random_cases(400, seed=3)
     elf = fw.build_dir(8) / "m0" / "selftest.elf"
     per_product = []
     for n in (3, 8):

@@ -24,6 +24,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+import fwcases
 import fwharness as fw
 
 _TRACE = re.compile(r"Trace \d+: \S+ \[[0-9a-f]+/([0-9a-f]+)/")
@@ -116,7 +117,7 @@ def main(argv=None) -> int:
                    help="a selftest image built with N_MAX >= 8 (make m0 N_MAX=8)")
     p.add_argument("--mhz", type=float, default=16.0)
     args = p.parse_args(argv)
-    cases = fw.random_cases(400, seed=3)
+    cases = fwcases.random_cases(400, seed=3)
     for n in (3, 8):
         gs = next(c.gs for c in cases if c.gs.n == n)
         for what, cmd in (("loop_step", "B"), ("ADC frame -> DAC frame", "A")):
