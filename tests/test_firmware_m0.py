@@ -117,15 +117,15 @@ def test_host_build_under_ubsan_stays_silent_on_hostile_gain_sets():
     fw.make("host-asan", n_max=8)
     rng = random.Random(11)
     lines = []
-    for _ in range(300):
-        n = rng.randint(1, 8)
+    for i in range(300):
+        n, slot = rng.randint(1, 8), i % 2
         q = lambda: rng.choice([-(1 << 31), (1 << 31) - 1, 0, -1, rng.randint(-(1 << 31), (1 << 31) - 1)])
-        head = [0, 1, n] + [rng.choice([0, 1, 30, 31, 63, 64, 255]) for _ in range(7)] + [16, 16] + \
+        head = [slot, 1, n] + [rng.choice([0, 1, 30, 31, 63, 64, 255]) for _ in range(7)] + [16, 16] + \
                [rng.choice([0, 65535, -(1 << 31), (1 << 31) - 1]) for _ in range(5)] + [1]
         lines.append("G " + " ".join(map(str, head + [q() for _ in range(n * n + 4 * n + 1)])))
-        lines.append("I 0 1")
+        lines.append(f"I {slot} 1" if i < 2 or rng.random() < 0.3 else f"W {slot}")   # switches change n
         lines.append("Y " + " ".join(str(q()) for _ in range(5)))
-        lines += ["O", f"H {q()}", f"P {rng.randint(-(1 << 62), 1 << 62)}", "W 0", "Y 0 1 2", "S"]
+        lines += ["O", f"H {q()}", f"R {q()}", f"P {rng.randint(-(1 << 62), 1 << 62)}", "Y 0 1 2", "S"]
     exe = fw.build_dir(8) / "asan" / "selftest"
     res = subprocess.run([str(exe)], input=("\n".join(lines + ["X 0", ""])).encode(), capture_output=True, timeout=120)
     assert res.returncode == 0 and res.stderr == b"", res.stderr.decode()[:2000]
