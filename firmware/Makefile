@@ -36,7 +36,7 @@ M0_LDFLAGS := -mcpu=cortex-m0 -mthumb -mfloat-abi=soft -nostartfiles -nostdlib -
               -Wl,--gc-sections -Wl,--no-warn-rwx-segments
 M0_PLATFORM := m0/startup.c m0/libc_min.c
 
-.PHONY: all host host-asan m0 size clean FORCE print-%
+.PHONY: all host host-asan m0 size clean FORCE
 .SECONDARY:
 all: host m0
 

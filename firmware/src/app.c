@@ -50,7 +50,7 @@ static void boundary(app_t *a)
     }
     if (rc == LOOP_OK) {
         a->loaded = 1;
-        a->adc_max = (uint16_t)((1u << gs->adc_bits) - 1u);
+        a->adc_max = (uint16_t)(gs->adc_bits >= 16 ? 0xFFFFu : (1u << gs->adc_bits) - 1u);
     }
 }
 

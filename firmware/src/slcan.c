@@ -46,14 +46,15 @@ static int32_t hexn(const char *p, int count)
 /* "tIIIL<data>" -> frame; 0 or -1 */
 static int parse_frame(const slcan_t *s, can_frame_t *f)
 {
-    int32_t id = hexn(&s->line[1], 3), dlc;
+    int32_t id, dlc;
     int i;
 
-    if (s->len < 5 || id < 0 || id > 0x7FF) {
+    if (s->len < 5) {
         return -1;
     }
+    id = hexn(&s->line[1], 3);
     dlc = hexn(&s->line[4], 1);
-    if (dlc < 0 || dlc > 8 || s->len != 5 + 2 * dlc) {
+    if (id < 0 || id > 0x7FF || dlc < 0 || dlc > 8 || s->len != 5 + 2 * dlc) {
         return -1;
     }
     f->id = (uint32_t)id;
