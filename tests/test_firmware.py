@@ -119,7 +119,8 @@ def _run_pair(lib, case, other, rng, steps=40):
     cgs, cother = lib.gainset(case.gs), lib.gainset(other.gs)
     S = lib.Loop()
     assert lib.loop_init(ct.byref(S), ct.byref(cgs), 1) == 0
-    s = loop.init(case.gs)
+    s = loop.LoopQ31()
+    loop.init(s, case.gs)
     A, B, C = case.model.A, case.model.B.reshape(-1), case.model.C.reshape(-1)
     x = np.zeros(A.shape[0])
     running = case

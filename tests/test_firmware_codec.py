@@ -216,7 +216,8 @@ def test_interim_app_answers_adc_frames_with_the_dac_frames_of_local_unit(lib):
     app = lib.App()
     y0_q = align(setpoint_q(1.0, gs.y_lsb, SETPOINT_SHIFT), SETPOINT_SHIFT, gs.sX)
     lib.app_init(ct.byref(app), gs.node, ct.byref(cgs), y0_q)
-    s = loop.init(gs)
+    s = loop.LoopQ31()
+    loop.init(s, gs)
     loop.set_setpoint(s, y0_q)
     rng = random.Random(7)
     counter = 0

@@ -1,5 +1,6 @@
 """The M0 unit on a bus: QEMU's nRF51 UART as an SLCAN adapter, opened by python-can's "slcan" interface."""
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -15,12 +16,13 @@ import fwharness as fw  # noqa: E402
 
 
 def _serial_or_skip():
-    """python-can's slcan interface needs pyserial, which the project does not install yet."""
+    """python-can's slcan interface needs pyserial (a dependency in pyproject.toml); CI must have it."""
     try:
         import serial  # noqa: F401
     except ImportError:
-        pytest.skip("pyserial is not installed (python-can[serial]): python-can's slcan interface cannot "
-                    "open socket:// URLs")
+        if os.environ.get("CI"):
+            raise
+        pytest.skip("pyserial is not installed: python-can's slcan interface cannot open socket:// URLs")
 
 
 @pytest.fixture
@@ -50,7 +52,8 @@ def test_python_can_slcan_opens_the_m0_unit_and_gets_local_unit_dac_frames_back(
         boot, state = bus.recv(timeout=10), bus.recv(timeout=10)            # sent when the channel opened
         assert (boot.arbitration_id, bytes(boot.data)) == fr.encode(fr.Heartbeat(node=gs.node, state=fr.NMT_BOOTUP))
         assert (state.arbitration_id, bytes(state.data)) == fr.encode(fr.Heartbeat(node=gs.node))
-        s = loop.init(gs)
+        s = loop.LoopQ31()
+        loop.init(s, gs)
         loop.set_setpoint(s, y0_q)
         for l in range(30):
             adc = gs.adc_zero + 10 * l

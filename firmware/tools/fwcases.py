@@ -95,7 +95,8 @@ class Script:
 
     def init(self, slot: int) -> None:
         from local_unit import loop
-        self.s = loop.init(self.slots[slot])
+        self.s = loop.LoopQ31()
+        loop.init(self.s, self.slots[slot])
         self._add(f"I {slot} 1", "0")
 
     def switch(self, slot: int) -> None:
