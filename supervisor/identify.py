@@ -19,7 +19,8 @@ from scipy.signal import lfilter
 from scipy.stats import chi2
 
 from .errors import ModelError, SupervisorError
-from .models import Model, _toml_number, sopdt_model
+from .model_file import _toml_number
+from .models import Model, sopdt_model
 from .simulate import _crossing_time
 
 __all__ = ["IdentifyError", "Identified", "TraceData", "prepare", "output_error", "bounds", "step_start", "identify",
@@ -102,7 +103,7 @@ def _unit_response(dt: float, du: np.ndarray, delay: float, T1: float, T2: float
     With the model's documented state order [x1, (x2), u(l-1), ..., u(l-m)] the lag sees u(l-j)
     through the tap G_j (G_0 = B[:nc], G_j = A[:nc, nc+j-1]): Y = C (zI - Phi)^-1 sum_j G_j z^-j U.
     """
-    m = sopdt_model(1.0, delay, T1, T2, dt)
+    m = sopdt_model(1.0, delay, T1, T2, dt, max_states=du.shape[-1] + 4)   # the fit explores beyond the chip's n
     nc = 2 if T2 > 0 else 1
     taps = np.hstack([m.B[:nc], m.A[:nc, nc:]])        # column j = G_j
     if nc == 1:
@@ -286,9 +287,14 @@ class Identified:
     u0_fitted: bool = False
     candidates: dict = field(default_factory=dict)
 
-    def model(self) -> Model:
-        """The discrete model :func:`supervisor.models.sopdt_model` (exact ZOH) of these parameters."""
-        return sopdt_model(self.gain, self.delay, self.T1, self.T2, self.dt)
+    def model(self, max_states: int | None = None) -> Model:
+        """The discrete model :func:`supervisor.models.sopdt_model` (exact ZOH) of these parameters.
+
+        ``max_states`` None: as many delay states as the record could show (a design then checks
+        the local unit's n <= N_MAX); an integer: at most that many.
+        """
+        return sopdt_model(self.gain, self.delay, self.T1, self.T2, self.dt,
+                           max_states=self.n_samples + 4 if max_states is None else max_states)
 
     def predict(self, u) -> np.ndarray:
         """The model's output y_ss0 + K g(u - u0) for the input samples ``u`` (from the steady state)."""

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from supervisor.cli import main
-from supervisor.cli.bench import write_trace
+from supervisor.rig import write_trace
 from supervisor.identify import model_from_sopdt_toml
 from test_identify import record
 
@@ -106,11 +106,11 @@ def test_bad_input_is_one_error_line_and_exit_2(capsys, tmp_path, data, make, fl
 
 def test_a_closed_loop_trace_from_the_design_pipeline_is_identified(capsys, tmp_path):
     """A bench-like trace: the designed loop on the ZOH plant, from rest, through the ADC and DAC."""
-    from conftest import design_args
     from supervisor.pipeline import build
     from supervisor.simulate import simulate
-    res = build(design_args("--model", "sopdt", "--gain", "1", "--delay", "0.3", "--T1", "1.5", "--T2", "1.2",
-                            "--dt", "0.25", "--version", "1"))
+    from supervisor.spec import DesignSpec, ModelSpec
+    res = build(DesignSpec(model=ModelSpec(kind="sopdt", gain=1.0, delay_s=0.3, T1_s=1.5, T2_s=1.2, dt_s=0.25),
+                           version=1))
     run = simulate(res.model, res.design.K, res.f, 120, setpoint=[(0, 1.0), (60, 2.0)], u_min=res.u_min,
                    u_max=res.u_max, adc=res.adc, dac=res.dac, plant_model=res.plant, noise_std=0.01, seed=3)
     path = tmp_path / "loop.csv"
