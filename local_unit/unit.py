@@ -39,6 +39,7 @@ STAGE_CAPACITY = 8        # staged items waiting for their boundary (a full box 
 ACK_CAPACITY = 8          # ack records the link has not popped yet
 RECORD_CAPACITY = 4096    # closed samples kept for telemetry and traces
 FAULT_LIMIT_MAX = 255     # consecutive faulty samples are counted in a byte
+RESYNC_SYNCS = 3          # past SYNCs in sequence after which a restarted producer is followed
 
 _FRAME_FAULT = {"id": Fault.UNKNOWN_ID, "length": Fault.LENGTH, "crc": Fault.CRC, "field": Fault.FIELD}
 _E2E_FAULT = {E2EStatus.WRONG_CRC: Fault.CRC, E2EStatus.REPEATED: Fault.REPEATED,

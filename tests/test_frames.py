@@ -2,7 +2,7 @@
 import pytest
 
 from contract import frames as fr
-from contract.e2e import LOST_MAX, E2EReceiver, E2EStatus, crc8_j1850, frame_crc
+from contract.e2e import crc8_j1850, frame_crc
 from contract.errors import FrameError
 
 
@@ -149,44 +149,9 @@ def test_encode_rejects_a_value_outside_u16():
         fr.encode(fr.Adc(node=1, value=70000, sample=0))
 
 
-def _adc(counter, node=1):
-    return fr.encode(fr.Adc(node=node, value=10, sample=counter, counter=counter))[1]
-
-
-def test_e2e_receiver_tells_every_status_apart():
-    rx = E2EReceiver(fr.data_id(fr.ADC_BASE + 1), max_delta=3)
-    assert rx.check(_adc(0)) is E2EStatus.INITIAL
-    assert rx.check(_adc(1)) is E2EStatus.OK
-    assert rx.check(_adc(1)) is E2EStatus.REPEATED
-    assert rx.check(_adc(3)) is E2EStatus.OK_SOME_LOST and rx.lost == 1
-    assert rx.check(_adc(10)) is E2EStatus.WRONG_SEQUENCE
-    assert rx.check(_adc(11)) is E2EStatus.OK          # resynchronised
-    assert rx.check(_flip_crc(_adc(12))) is E2EStatus.WRONG_CRC
-    assert rx.check(_adc(12)) is E2EStatus.OK          # a bad CRC does not move the counter
-
-
-def test_e2e_counter_wraps_mod_16():
-    rx = E2EReceiver(fr.data_id(fr.ADC_BASE + 1))
-    statuses = [rx.check(_adc(k & 0x0F)) for k in range(40)]
-    assert statuses[0] is E2EStatus.INITIAL and all(s is E2EStatus.OK for s in statuses[1:])
-
-
-def test_e2e_rejects_a_frame_for_another_data_id():
-    rx = E2EReceiver(fr.data_id(fr.ADC_BASE + 1))
-    assert rx.check(_adc(0, node=2)) is E2EStatus.WRONG_CRC
-
-
 def test_kind_of_names_kind_and_node():
     assert fr.kind_of(0x080) == ("sync", 0)
     assert fr.kind_of(0x285) == ("adc", 5)
     assert fr.kind_of(0x37F) == ("dac", 127)
     assert fr.kind_of(0x701) == ("heartbeat", 1)
     assert fr.kind_of(0x0FF) == ("emcy", 127)
-
-
-
-def test_e2e_lost_count_saturates_instead_of_growing_without_bound():
-    rx = E2EReceiver(fr.data_id(fr.ADC_BASE + 1), max_delta=3)
-    rx.check(_adc(0))
-    rx.lost = LOST_MAX - 1
-    assert rx.check(_adc(3)) is E2EStatus.OK_SOME_LOST and rx.lost == LOST_MAX

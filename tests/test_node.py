@@ -103,15 +103,16 @@ def test_no_adc_within_the_timeout_expires_the_sample_by_the_passed_clock(buses)
     assert node.deadline is None
 
 
-def test_error_frames_are_counted_remote_frames_skipped(buses):
+def test_error_remote_and_extended_frames_are_each_counted_under_their_kind(buses):
     node, unit, peer = _make(buses)
     peer.send(can.Message(is_error_frame=True, arbitration_id=0, data=b""))
     peer.send(can.Message(is_remote_frame=True, arbitration_id=0x281, dlc=8, is_extended_id=False))
+    peer.send(can.Message(is_remote_frame=True, arbitration_id=0x701, dlc=0, is_extended_id=False))
+    peer.send(can.Message(is_remote_frame=True, arbitration_id=0x281, dlc=8, is_extended_id=True))
     peer.send(can.Message(arbitration_id=0x281, data=bytes(8), is_extended_id=True))
     while node.step_once(0):
         pass
-    assert unit.faults["bus_error"] == 1 and unit.faults["unknown_id"] == 1
-    assert sum(unit.faults.values()) == 2
+    assert unit.fault_counts() == {"bus_error": 1, "remote": 3, "unknown_id": 1}
 
 
 @pytest.mark.parametrize("exc", [can.CanOperationError("No buffer space available"), OSError(105, "ENOBUFS")])

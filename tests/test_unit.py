@@ -10,7 +10,9 @@ from contract.e2e import frame_crc
 from contract.messages import Reason
 from local_unit.faults import Fault
 from local_unit.fixed import INT32_MAX
-from local_unit.unit import STAGE_CAPACITY, AckRecord, Staged, StageKind, Unit
+from contract.scaling import setpoint_q
+from local_unit import loop
+from local_unit.unit import RESYNC_SYNCS, STAGE_CAPACITY, AckRecord, Staged, StageKind, Unit
 from loophelpers import ADC, DAC, DESIGNS, A, B, C, F, K_R1, paper_gainset, paper_K
 from plant_sim.plant import LinearPlant, PlantIO
 from supervisor.models import paper_model
@@ -26,10 +28,13 @@ class Bench:
         self.io = PlantIO(LinearPlant(A, B, C), ADC, DAC)
         self.l, self.counter, self.last_adc = 0, 0, None
 
-    def adc_frame(self, l=None, value=None, **kw):
+    def adc_frame(self, l=None, value=None, counter=None, **kw):
+        """ADC(l) (default: the current sample) with the next counter; an explicit ``counter`` is not the plant's."""
         frame = fr.Adc(node=1, value=self.io.sample(self.l) if value is None else value,
-                       sample=(self.l if l is None else l) & 0xFFFF, counter=self.counter, **kw)
-        self.counter = (self.counter + 1) & 0x0F
+                       sample=(self.l if l is None else l) & 0xFFFF,
+                       counter=self.counter if counter is None else counter, **kw)
+        if counter is None:
+            self.counter = (self.counter + 1) & 0x0F
         self.last_adc = fr.encode(frame)
         return self.last_adc
 
@@ -387,3 +392,158 @@ def test_memory_is_flat_over_100000_samples_through_the_frame_interface():
     assert unit.faults["timeout"] > 0 and unit.faults["late"] > 0
     # what does not return is allocator free lists (bounded), never a per-sample object
     assert growth < 64 * 1024, f"grew {growth} bytes over {n} samples"
+
+
+# -- the reliability issue (9): defects 1, 2, 3 and 6, each test failed before its fix ------------------------
+
+def _dacs(out):
+    return [fr.decode(*f) for f in out if fr.kind_of(f[0])[0] == "dac"]
+
+
+def _run_to(b, last):
+    sent = {}
+    while b.l <= last:
+        b.good_sample()
+        sent[b.l - 1] = b.last_adc
+    return sent
+
+
+def test_a_replayed_adc_of_a_closed_sample_is_refused_counted_and_not_stepped():
+    b = Bench()
+    sent = _run_to(b, 20)
+    state = (list(b.unit.s.xhat), b.unit.s.u_q)
+    assert b.unit.on_frame(*sent[5]) == []                     # ADC(5) again, after sample 20 closed
+    assert b.unit.faults["late"] == 1 and b.unit.last_sample == 20 and b.unit.open_sample is None
+    assert (list(b.unit.s.xhat), b.unit.s.u_q) == state      # not stepped on the 15-sample-old value
+    dac, _ = b.good_sample()                                   # and sample 21 steps as if nothing came
+    assert dac.sample == 21 and not dac.held and b.unit.fault_counts() == {"late": 1}
+
+
+@pytest.mark.parametrize("offset", [-16, -5, -1, 1, 3])
+def test_a_crc_valid_adc_of_another_sample_does_not_use_up_the_e2e_counter(offset):
+    b = Bench()
+    _run_to(b, 20)
+    b.sync()
+    assert b.unit.on_frame(*b.adc_frame(l=b.l + offset, counter=b.counter)) == []   # the counter ADC(21) will carry
+    assert b.unit.fault_counts() == {"late": 1}
+    dac, _ = b.finish(b.unit.on_frame(*b.adc_frame()))         # the genuine ADC(21) with that counter
+    assert dac.sample == 21 and not dac.held and b.unit.fault_counts() == {"late": 1}
+
+
+def test_an_adc_after_its_deadline_but_before_the_next_sync_does_not_step_again():
+    b = Bench()
+    _run_to(b, 4)
+    b.sync()
+    expired = b.unit.expire()                                  # sample 5 closed at its deadline: held
+    late = b.unit.on_frame(*b.adc_frame())                     # ADC(5) comes after all, before SYNC(6)
+    assert len(_dacs(expired + late)) == 1 and _dacs(expired)[0].held
+    assert b.unit.faults["late"] == 1 and b.unit.last_sample == 5
+    b.finish(expired)
+    dac, _ = b.good_sample()
+    assert dac.sample == 6 and not dac.held
+
+
+@pytest.mark.parametrize("same_counter", [False, True])
+def test_a_sensor_fault_adc_then_the_genuine_one_closes_the_sample_once(same_counter):
+    b = Bench()
+    _run_to(b, 2)
+    b.sync()
+    counter = b.counter
+    out = b.unit.on_frame(*b.adc_frame(sensor_fault=True))    # ADC(3) with the sensor fault: held
+    out += b.unit.on_frame(*b.adc_frame(counter=counter if same_counter else None))   # the genuine ADC(3)
+    assert len(_dacs(out)) == 1 and _dacs(out)[0].held and b.unit.last_sample == 3
+    assert b.unit.faults["sensor"] == 1 and b.unit.faults["late"] + b.unit.faults["repeated"] == 1
+
+
+@pytest.mark.parametrize("kind", ["sync", "adc"])
+@pytest.mark.parametrize("offset", [0x8000, 0x8001, 0xC000, -1, -15])
+def test_a_frame_far_from_the_sample_number_cannot_move_staged_apply_ats(kind, offset):
+    b = Bench()
+    _run_to(b, 20)
+    b.unit.stage(Staged(StageKind.SETPOINT, 0.5, apply_at=25, token="sp"))
+    far = (20 + offset) & 0xFFFF
+    frame = fr.encode(fr.Sync(sample=far)) if kind == "sync" else b.adc_frame(l=far, counter=b.counter)
+    assert b.unit.on_frame(*frame) == []
+    assert (b.unit.last_sample, b.unit.open_sample, len(b.unit.inbox)) == (20, None, 1)
+    assert b.unit.fault_counts() == {"late": 1}
+    setpoints = [b.good_sample() and b.unit.latest().y0 for _ in range(6)]          # samples 21..26
+    assert setpoints == [1.0] * 4 + [0.5] * 2 and b.unit.acks.pop().sample == 25
+
+
+def test_a_producer_that_restarts_its_numbering_is_followed_forward_after_syncs_in_sequence():
+    b = Bench()
+    _run_to(b, 4)
+    b.l = 0                                                    # the SYNC producer restarts at 0
+    for _ in range(RESYNC_SYNCS - 1):
+        assert b.sync() == []                                  # a past sample: refused, counted
+        b.l += 1
+    assert b.unit.fault_counts() == {"late": RESYNC_SYNCS - 1} and b.unit.last_sample == 4
+    dac, _ = b.good_sample()                                   # the next in sequence: followed
+    assert b.unit.last_sample == 0x10000 + RESYNC_SYNCS - 1 and dac.sample == RESYNC_SYNCS - 1 and not dac.held
+
+
+def _reference_loop(gs, setpoint=1.0):
+    s = loop.LoopQ31()
+    loop.init(s, gs)
+    loop.load_setpoint(s, setpoint_q(setpoint, gs.y_lsb))
+    return s
+
+
+@pytest.mark.parametrize("limit", range(1, 9))
+def test_every_outage_holds_then_goes_safe_after_exactly_n_then_recovers_bumplessly_losing_nothing_more(limit):
+    for k in range(1, limit + 4):
+        b = Bench(fault_limit=limit)
+        ref = _reference_loop(b.gs)
+        for _ in range(10):
+            adc = b.io.sample(b.l)
+            dac, _ = b.good_sample()
+            assert dac.value == loop.step(ref, adc)
+        good = dac.value
+        for j in range(1, k + 1):                              # ADC(l) sent (its counter moves), never arrives
+            b.sync()
+            b.adc_frame()
+            if j == limit:
+                loop.hold(ref, b.gs.u_safe)
+            loop.coast(ref)
+            dac, out = b.finish(b.unit.expire())
+            assert (dac.held, dac.safe) == ((False, True) if j >= limit else (True, False)), (k, j)
+            assert dac.value == (b.gs.u_safe if j >= limit else good)
+            assert emcy_codes(out) == ([fr.EMCY_SAFE_OUTPUT] if j == limit else [])
+        adc = b.io.sample(b.l)
+        dac, out = b.good_sample()                             # the first frame after the outage is taken
+        assert not dac.held and not dac.safe and dac.value == loop.step(ref, adc), (limit, k)
+        assert emcy_codes(out) == ([fr.EMCY_NO_ERROR] if k >= limit else [])
+        assert b.unit.fault_counts() == {"timeout": k, "lost": k}, (limit, k)
+
+
+def test_the_recovery_emcy_carries_the_normal_mode():
+    b = Bench(fault_limit=2)
+    _run_to(b, 9)
+    for _ in range(2):
+        b.sync()
+        b.finish(b.unit.expire())
+    _, out = b.good_sample()
+    emcy = [fr.decode(*f) for f in out if fr.kind_of(f[0])[0] == "emcy"]
+    assert [(e.code, e.mode) for e in emcy] == [(fr.EMCY_NO_ERROR, fr.MODE_NORMAL)]
+
+
+def test_a_sensor_fault_frame_counts_sensor_only_not_also_timeout():
+    b = Bench()
+    b.good_sample()
+    b.sync()
+    b.finish(b.unit.on_frame(*b.adc_frame(sensor_fault=True)))
+    assert b.unit.fault_counts() == {"sensor": 1}
+
+
+def test_a_bit_flip_anywhere_in_an_adc_frame_is_a_crc_fault_never_a_field_fault():
+    b = Bench()
+    b.good_sample()
+    b.sync()
+    i, d = b.adc_frame(counter=b.counter)
+    for bit in range(64):
+        flipped = bytearray(d)
+        flipped[bit // 8] ^= 1 << (bit % 8)
+        assert b.unit.on_frame(i, bytes(flipped)) == []
+    assert b.unit.fault_counts() == {"crc": 64}
+    dac, _ = b.finish(b.unit.on_frame(*b.adc_frame()))       # the frame itself is still taken
+    assert not dac.held
