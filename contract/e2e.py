@@ -52,10 +52,10 @@ def protect(data_id: int, data: bytearray, counter: int) -> bytearray:
 
 class E2EStatus(str, Enum):
     INITIAL = "initial"              # first frame seen: accepted
-    OK = "ok"                        # counter advanced by one
-    OK_SOME_LOST = "some_lost"       # counter advanced by 2..max_delta: accepted, losses counted
+    OK = "ok"                        # counter advanced by one: accepted
+    OK_SOME_LOST = "some_lost"       # counter advanced within the window, frames lost: accepted, losses counted
     REPEATED = "repeated"            # same counter again: rejected
-    WRONG_SEQUENCE = "wrong_sequence"  # counter jumped further than max_delta: rejected
+    WRONG_SEQUENCE = "wrong_sequence"  # counter jumped beyond the window: rejected
     WRONG_CRC = "wrong_crc"          # CRC mismatch: rejected
 
     @property
@@ -63,36 +63,82 @@ class E2EStatus(str, Enum):
         return self in (E2EStatus.INITIAL, E2EStatus.OK, E2EStatus.OK_SOME_LOST)
 
 
+COUNTER_SPAN = 16             # a 4-bit counter tells at most 15 lost frames apart
+
+
 class E2EReceiver:
     """The receiving side's check of one protected data id.
 
-    A WRONG_SEQUENCE frame resynchronises the counter (the next in-sequence frame is OK),
-    as the profiles' ``SyncCounter`` does with a window of one frame.
+    ``span`` is how many frames the sender has sent since the last accepted one, as far
+    as the receiver knows (1 by default; the unit passes the samples since the last
+    accepted frame, so a frame after k missed samples has ``span`` = k + 1). The window
+    of accepted counter jumps follows it: a jump ``delta`` = (counter - last) mod 16 is
+
+    * REPEATED if it is 0 and the window is under 16,
+    * accepted if 1 <= delta <= max(``max_delta``, ``span``), or always once that
+      window reaches 16 (the counter can no longer tell): ``span`` - 1 frames lost when
+      the counter agrees with the span (delta = span mod 16, or span >= 16), else
+      delta - 1,
+    * WRONG_SEQUENCE beyond it.
+
+    :meth:`classify` looks without changing anything; :meth:`accept` takes an accepted
+    frame's counter. :meth:`check` does both, and a WRONG_SEQUENCE frame resynchronises
+    the counter (the next in-sequence frame is OK), as the profiles' ``SyncCounter``
+    does with a window of one frame. A receiver that must check more than the counter
+    before it takes a frame (the unit: its sample number) classifies first, accepts after.
     """
 
     def __init__(self, data_id: int, max_delta: int = 3):
-        if not 1 <= max_delta <= 14:
-            raise ValueError(f"max_delta: expected 1..14, found {max_delta}")
+        if isinstance(max_delta, bool) or not isinstance(max_delta, int) or not 1 <= max_delta <= 14:
+            raise ValueError(f"max_delta: expected 1..14, found {max_delta!r}")
         self.data_id = data_id
         self.max_delta = max_delta
         self.last = None
         self.lost = 0
 
-    def check(self, data: bytes) -> E2EStatus:
-        """Classify one received frame payload (counter state advances on accepted and resynced frames)."""
+    @staticmethod
+    def _span(span) -> int:
+        if isinstance(span, bool) or not isinstance(span, int) or span < 1:
+            raise ValueError(f"span: expected an integer >= 1, found {span!r}")
+        return span
+
+    def classify(self, data: bytes, span: int = 1) -> E2EStatus:
+        """The status of one received payload if ``span`` frames were due; the state does not change."""
+        span = self._span(span)
         if len(data) < 2 or data[0] != frame_crc(self.data_id, data):
             return E2EStatus.WRONG_CRC
-        ctr = data[1] & 0x0F
         if self.last is None:
-            self.last = ctr
             return E2EStatus.INITIAL
-        delta = (ctr - self.last) & 0x0F
-        if delta == 0:
-            return E2EStatus.REPEATED
+        delta = ((data[1] & 0x0F) - self.last) & 0x0F
+        window = max(self.max_delta, span)
+        if window < COUNTER_SPAN:
+            if delta == 0:
+                return E2EStatus.REPEATED
+            if delta > window:
+                return E2EStatus.WRONG_SEQUENCE
+        return E2EStatus.OK if self._lost(delta, span) == 0 else E2EStatus.OK_SOME_LOST
+
+    @staticmethod
+    def _lost(delta: int, span: int) -> int:
+        return span - 1 if span >= COUNTER_SPAN or delta == span else delta - 1
+
+    def accept(self, data: bytes, span: int = 1) -> None:
+        """Take the counter of a payload :meth:`classify` accepted (same ``span``), counting the frames lost."""
+        span = self._span(span)
+        ctr = data[1] & 0x0F
+        if self.last is not None:
+            self.lost = min(self.lost + self._lost((ctr - self.last) & 0x0F, span), LOST_MAX)
         self.last = ctr
-        if delta == 1:
-            return E2EStatus.OK
-        if delta <= self.max_delta:
-            self.lost = min(self.lost + delta - 1, LOST_MAX)
-            return E2EStatus.OK_SOME_LOST
-        return E2EStatus.WRONG_SEQUENCE
+
+    def resync(self, data: bytes) -> None:
+        """Take the counter of a WRONG_SEQUENCE payload, losing nothing: the next in-sequence frame is OK."""
+        self.last = data[1] & 0x0F
+
+    def check(self, data: bytes, span: int = 1) -> E2EStatus:
+        """Classify one payload and take its counter if accepted (resynchronise if WRONG_SEQUENCE)."""
+        status = self.classify(data, span)
+        if status.accepted:
+            self.accept(data, span)
+        elif status is E2EStatus.WRONG_SEQUENCE:
+            self.resync(data)
+        return status

@@ -7,15 +7,19 @@ frame      id            direction  DLC  payload (little-endian)
 =========  ============  =========  ===  ==============================================
 SYNC       0x080         producer   2    sample u16
 EMCY       0x080 + node  unit       8    code u16, register u8, faults u16, sample u16, mode u8
-ADC        0x280 + node  plant->u   8    crc u8, counter u4 | status u4, value u16, sample u16, 0 u16
-           (TPDO2)                       status: bit4 overrange, bit5 sensor fault
+ADC        0x280 + node  plant->u   8    crc u8, counter u4 | status u4, value u16, sample u16, applied u16
+           (TPDO2)                       status: bit4 overrange, bit5 sensor fault, bit6 applied valid
 DAC        0x300 + node  unit->pl   8    crc u8, counter u4 | status u4, value u16, sample u16, version u16
            (RPDO2)                       status: bit4 safe output, bit5 held, bit6 saturated
 HEARTBEAT  0x700 + node  unit       1    NMT state u8 (0 boot-up, 4 stopped, 5 operational, 0x7F pre-op)
 =========  ============  =========  ===  ==============================================
 
 ADC and DAC are E2E protected (see :mod:`contract.e2e`) with data id
-``0xD000 | cob_id``. The DBC file ``pid_loop.dbc`` beside this module describes the
+``0xD000 | cob_id``. ``applied`` is the DAC count the I/O node is applying while it
+samples (the value it holds from the last DAC frame, the zero count at its start), valid
+when status bit 6 is set and 0 otherwise: a unit with no sample history resumes from it.
+Bit 7 of the status nibble is reserved (0). The CRC is checked before the reserved fields,
+so a bit-flipped frame is a CRC fault. The DBC file ``pid_loop.dbc`` beside this module describes the
 same bits for DBC tools; a test keeps the two in agreement.
 """
 from __future__ import annotations
@@ -66,10 +70,20 @@ def extend_sample(last: int, s16: int) -> int:
         extend_sample(last, s16) = last + 1 + ((s16 - last - 1) mod 2**16)
 
     Before any sample it is ``s16`` itself (a node may join a running bus). A frame of a sample
-    already past maps almost 2**16 ahead; a receiver that must tell a late frame apart checks
-    ``extend_sample(last, s16) - last > SAMPLE_WINDOW``.
+    already past maps almost 2**16 ahead; :func:`sample_ahead` tells it apart.
     """
     return last + 1 + ((s16 - last - 1) & 0xFFFF)
+
+
+def sample_ahead(last: int, s16: int) -> int | None:
+    """``extend_sample(last, s16)`` if that is less than ``SAMPLE_WINDOW`` ahead of ``last``, else None.
+
+    None means a past sample (or one exactly half the 16-bit range away, which is as
+    likely past as ahead): a receiver drops it rather than let it move its sample number.
+    Before any sample (``last`` < 0) every number is ahead.
+    """
+    l = extend_sample(last, s16)
+    return l if last < 0 or l - last < SAMPLE_WINDOW else None
 
 
 @dataclass(frozen=True)
@@ -85,6 +99,7 @@ class Adc:
     counter: int = 0
     overrange: bool = False
     sensor_fault: bool = False
+    applied: int | None = None     # the DAC count the I/O node applies (None: not reported, bit 6 clear)
 
 
 @dataclass(frozen=True)
@@ -131,9 +146,11 @@ def encode(frame) -> tuple[int, bytes]:
         return SYNC_ID, struct.pack("<H", _u16("sync sample", frame.sample))
     node = check_node(frame.node)
     if isinstance(frame, Adc):
-        status = (0x10 if frame.overrange else 0) | (0x20 if frame.sensor_fault else 0)
+        applied = None if frame.applied is None else _u16("adc applied dac", frame.applied)
+        status = (0x10 if frame.overrange else 0) | (0x20 if frame.sensor_fault else 0) | \
+            (0 if applied is None else 0x40)
         cob = ADC_BASE + node
-        data = bytearray(_PDO.pack(0, status, _u16("adc value", frame.value), frame.sample & 0xFFFF, 0))
+        data = bytearray(_PDO.pack(0, status, _u16("adc value", frame.value), frame.sample & 0xFFFF, applied or 0))
         return cob, bytes(protect(data_id(cob), data, frame.counter))
     if isinstance(frame, Dac):
         status = (0x10 if frame.safe else 0) | (0x20 if frame.held else 0) | (0x40 if frame.saturated else 0)
@@ -185,11 +202,11 @@ def decode(arbitration_id: int, data: bytes, *, check_crc: bool = True):
     _, ctr_status, value, sample, extra = _PDO.unpack(data)
     ctr, status = ctr_status & 0x0F, ctr_status & 0xF0
     if kind == "adc":
-        if status & 0xC0 or extra:
+        if status & 0x80 or (extra and not status & 0x40):
             raise FrameError(f"ADC frame 0x{arbitration_id:03X}: reserved bits set "
-                             f"(status 0x{status:02X}, bytes 6-7 0x{extra:04X})", kind="field")
-        return Adc(node=node, value=value, sample=sample, counter=ctr,
-                   overrange=bool(status & 0x10), sensor_fault=bool(status & 0x20))
+                             f"(status 0x{status:02X}, bytes 6-7 0x{extra:04X} with no applied DAC)", kind="field")
+        return Adc(node=node, value=value, sample=sample, counter=ctr, overrange=bool(status & 0x10),
+                   sensor_fault=bool(status & 0x20), applied=extra if status & 0x40 else None)
     if status & 0x80:
         raise FrameError(f"DAC frame 0x{arbitration_id:03X}: reserved status bit 7 set", kind="field")
     return Dac(node=node, value=value, sample=sample, counter=ctr, safe=bool(status & 0x10),

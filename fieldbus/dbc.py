@@ -40,8 +40,10 @@ def build() -> Database:
                     comment="CiA 301 SYNC; carries the 16-bit sample number")]
     for node in range(f.NODE_MIN, f.NODE_MAX + 1):
         msgs.append(_pdo("ADC", f.ADC_BASE + node, node,
-                         [("Overrange", 12, "ADC over range"), ("SensorFault", 13, "sensor fault")],
-                         "Reserved", "reserved, 0", "PLANT_IO", "LOCAL_UNIT"))
+                         [("Overrange", 12, "ADC over range"), ("SensorFault", 13, "sensor fault"),
+                          ("AppliedValid", 14, "AppliedDac holds the DAC count applied")],
+                         "AppliedDac", "DAC count the I/O node applies (0 unless AppliedValid)",
+                         "PLANT_IO", "LOCAL_UNIT"))
         msgs.append(_pdo("DAC", f.DAC_BASE + node, node,
                          [("Safe", 12, "unit drives its safe output"), ("Held", 13, "output held (ADC fault)"),
                           ("Saturated", 14, "output at a limit")],

@@ -3,7 +3,12 @@
 The names (lower case) are the JSON keys of telemetry, state and bench output::
 
     timeout crc repeated wrong_sequence length field unknown_id late sensor lost
-    bus_error send_error rejected_gainset
+    bus_error send_error rejected_gainset remote
+
+Each bad frame is counted once, under the first check it fails, in the order the unit
+checks: error frame (``bus_error``), remote frame (``remote``), extended or unknown
+identifier (``unknown_id``), length, CRC, reserved fields, E2E counter (``repeated``,
+``wrong_sequence``), sample number (``late``), converter status (``sensor``).
 
 The counters live in an ``array('i')`` indexed by :class:`Fault`, as a C array indexed by
 an enum would; :class:`FaultCounts` reads them by name for the edges.
@@ -19,19 +24,20 @@ from .fixed import INT32_MAX
 
 class Fault(IntEnum):
     """What went wrong, one counter each (the index into the counter array)."""
-    TIMEOUT = 0            # a sample closed with no valid ADC frame by its deadline
-    CRC = 1                # E2E CRC mismatch
+    TIMEOUT = 0            # a sample closed at its deadline with no ADC frame for it
+    CRC = 1                # E2E CRC mismatch (checked before the reserved fields)
     REPEATED = 2           # E2E: the same alive counter again
     WRONG_SEQUENCE = 3     # E2E: the alive counter jumped too far
     LENGTH = 4             # a frame of the wrong data length
     FIELD = 5              # a reserved bit or value outside the contract
     UNKNOWN_ID = 6         # an identifier this contract does not have
-    LATE = 7               # an ADC frame of another (a past) sample
-    SENSOR = 8             # the ADC said sensor fault or overrange, or a count beyond the converter
+    LATE = 7               # a SYNC or ADC frame of a past sample, or an ADC frame of a sample not open
+    SENSOR = 8             # the ADC said sensor fault or overrange, or a count beyond the converter (not a timeout)
     LOST = 9               # E2E: frames lost between two accepted ones (the receiver's total)
     BUS_ERROR = 10         # an error frame, or the bus failed on receive
     SEND_ERROR = 11        # a frame the bus would not take (dropped, never retried)
     REJECTED_GAINSET = 12  # a gain set refused, by the link or at the sample boundary
+    REMOTE = 13            # a remote (RTR) frame: the contract has none
 
     @property
     def key(self) -> str:

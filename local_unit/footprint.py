@@ -44,12 +44,15 @@ class LoopQ31(ct.Structure):
 
 
 class UnitState(ct.Structure):
-    """The sample state machine: sample numbers, fault counters, E2E receiver, mode."""
-    _fields_ = [("open_sample", ct.c_uint32), ("last_sample", ct.c_uint32), ("rejected_seen", ct.c_int32),
-                ("faults", ct.c_int32 * len(Fault)), ("e2e_lost", ct.c_uint32),
+    """The sample state machine: sample numbers, fault counters, E2E receiver, producer resync, mode."""
+    _fields_ = [("open_sample", ct.c_uint32), ("last_sample", ct.c_uint32), ("adc_sample", ct.c_uint32),
+                ("rejected_seen", ct.c_int32), ("faults", ct.c_int32 * len(Fault)), ("e2e_lost", ct.c_uint32),
+                ("resync_s16", ct.c_uint16),
                 ("node", ct.c_uint8), ("fault_limit", ct.c_uint8), ("consecutive", ct.c_uint8),
-                ("mode", ct.c_uint8), ("flags", ct.c_uint8),        # bit0 sample open, bit1 e2e seen
-                ("e2e_last", ct.c_uint8), ("e2e_max_delta", ct.c_uint8), ("dac_counter", ct.c_uint8)]
+                ("mode", ct.c_uint8),
+                ("flags", ct.c_uint8),        # bit0 sample open, bit1 e2e seen, bit2 adc taken, bit3 fresh (no history)
+                ("e2e_last", ct.c_uint8), ("e2e_max_delta", ct.c_uint8), ("dac_counter", ct.c_uint8),
+                ("resync_run", ct.c_uint8)]
 
 
 class Chip(ct.Structure):

@@ -14,7 +14,10 @@ Storing the saturated u is the anti-windup: the integral never runs past the lim
 
 The instance struct (``LoopQ31``) holds coefficients and state as a C struct would;
 ``init`` / ``reset`` / ``step`` are the verbs (``arm_pid_init_q31`` shape): the caller owns
-the struct and ``init(s, gs)`` fills it.
+the struct and ``init(s, gs)`` fills it; ``hold``, ``coast``, ``switch`` and ``resume``
+serve the unit's fault, gain-set and restart paths. No intermediate of any of them can
+leave int64 for a gain set that :func:`contract.gainset.parse` accepts: the bounds are
+derived operation by operation in :mod:`contract.bounds`.
 """
 from __future__ import annotations
 
@@ -163,20 +166,58 @@ def coast(s: LoopQ31) -> None:
         s.xhat[i] = s.x0[i]
 
 
+def _innovation(s: LoopQ31, yq: int) -> int:
+    """Predict x0 (3.4) and return y - C x0 in Q sX (``yq``: y in Q sX)."""
+    predict(s)
+    acc = 0
+    for j in range(s.n):
+        acc = mac(acc, s.C[j], s.x0[j])                             # Q(sC + sX)
+    return sat32(yq - rshift_round(acc, s.sC))                      # Q sX
+
+
+def _corrected(s: LoopQ31, i: int, innov: int) -> int:
+    """xhat_i(l) = x0_i + f_i (y - C x0) of (3.4), Q sX."""
+    return sat32(s.x0[i] + rshift_round(s.F[i] * innov, s.sF))
+
+
+def _measured(s: LoopQ31, adc: int) -> int:
+    """The ADC count as y in Q sX, from ``adc_zero``."""
+    return sat32((adc - s.adc_zero) << s.sX)
+
+
 def step(s: LoopQ31, adc: int) -> int:
     """One sample: ADC count of y(l) in, DAC count of u(l) out (absolute counts)."""
     n, sX = s.n, s.sX
-    yq = sat32((adc - s.adc_zero) << sX)                            # Q sX
-    predict(s)
-    acc = 0
-    for j in range(n):
-        acc = mac(acc, s.C[j], s.x0[j])                             # Q(sC + sX)
-    innov = sat32(yq - rshift_round(acc, s.sC))                     # Q sX
+    yq = _measured(s, adc)                                          # Q sX
+    innov = _innovation(s, yq)
     du = mac(0, s.K[0], sat32(s.y0_q - yq))                         # Q(sK + sX)
     for i in range(n):
-        x_new = sat32(s.x0[i] + rshift_round(s.F[i] * innov, s.sF))  # Q sX
+        x_new = _corrected(s, i, innov)                             # Q sX
         du = mac(du, -s.K[i + 1], sat32(x_new - s.xhat[i]))
         s.xhat[i] = x_new
     s.u_q = clamp(s.u_q + rshift_round(du, s.sK + sX - s.sU), s.u_min_q, s.u_max_q)  # Q sU
     s.dac_prev = rshift_round(s.u_q, s.sU)
     return s.dac_prev + s.dac_zero
+
+
+RESUME_ITERATIONS = 4 * N_MAX     # observer passes of :func:`resume` (a dead-beat observer needs n)
+
+
+def resume(s: LoopQ31, adc: int, dac: int) -> None:
+    """Take over a running plant bumplessly: u(l-1) = ``dac``, and an estimate that fits it.
+
+    ``dac`` (absolute counts) is what the plant is applying and ``adc`` the newest ADC
+    count. After :func:`hold`, the observer (3.4) is run ``RESUME_ITERATIONS`` times on
+    that one measurement with u held, from the current estimate: it converges to the
+    estimate at which the observer stands still, xhat = x0 + f (y - C x0) with
+    x0 = A xhat + B u (the plant's steady state for (u, y); exact after n passes for a
+    dead-beat f, at the observer poles' rate otherwise). The next :func:`step` then moves
+    u only by K1 (y0 - y) plus what the new measurement changes, instead of by the jump
+    of the estimate from zero. The output u is not changed.
+    """
+    hold(s, dac)
+    yq = _measured(s, adc)
+    for _ in range(RESUME_ITERATIONS):
+        innov = _innovation(s, yq)
+        for i in range(s.n):
+            s.xhat[i] = _corrected(s, i, innov)

@@ -3,8 +3,10 @@
 Everything with time or I/O lives here, never in the loop: the clock and the bus are
 passed in, so a test steps :meth:`Node.step_once` with a fake clock and a virtual bus
 and never sleeps. Bad frames never stop the node; every fault is counted by
-``unit.count`` (``bus_error`` for error frames, ``send_error`` for frames the bus
-would not take: those are dropped, not retried, so a stale output is never sent late).
+``unit.count``: ``bus_error`` for error frames, ``remote`` for remote (RTR) frames,
+``unknown_id`` for extended identifiers (the contract has only 11-bit ones),
+``send_error`` for frames the bus would not take (dropped, not retried, so a stale
+output is never sent late).
 
 Opening the bus and logging it are the PC side's business (:mod:`fieldbus.can_bus`).
 """
@@ -73,12 +75,13 @@ class Node:
 
     # -- input -----------------------------------------------------------------------------
     def handle(self, msg) -> None:
-        """One received message: error frames counted, remote frames skipped, data frames to the unit."""
+        """One received message: error, remote and extended frames counted, 11-bit data frames to the unit."""
         tell(self.listeners, msg)
         if msg.is_error_frame:
             self.unit.count(Fault.BUS_ERROR)
             return
         if msg.is_remote_frame:
+            self.unit.count(Fault.REMOTE)
             return
         if msg.is_extended_id:
             self.unit.count(Fault.UNKNOWN_ID)

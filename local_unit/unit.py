@@ -1,11 +1,20 @@
 """The local unit's sample state machine: frames in, frames out, no I/O of its own.
 
-A sample l opens with SYNC(l) and closes either with a valid ADC(l) frame (the loop
-steps and DAC(l) goes out) or with ``expire()`` at its deadline (no valid frame: the
-output is held, the model coasts). After ``fault_limit`` consecutive faulty samples
-the unit drives its safe output and says so in an EMCY frame; the first good sample
-after that resumes the velocity form from the safe output (bumpless) and clears it.
-Sample numbers only move forward (:func:`contract.frames.extend_sample`).
+A sample l opens with SYNC(l) and closes once, with one DAC frame: on a valid ADC(l) the
+loop steps; at ``expire()`` (its deadline) or on a sensor-fault ADC(l) the output is held
+and the model coasts. After ``fault_limit`` consecutive faulty samples the unit drives
+its safe output (EMCY 0xFF10); the first good sample resumes the velocity form from it
+(bumpless) with EMCY 0x0000 in mode normal.
+
+Sample numbers only move forward: a SYNC or ADC frame not ahead of the open (or last)
+sample by less than ``SAMPLE_WINDOW`` (:func:`contract.frames.sample_ahead`) is counted
+``late`` and dropped, so it never steps a sample again nor moves a staged ``apply_at``;
+``RESYNC_SYNCS`` such SYNCs in sequence (a restarted producer) are followed, forward. An
+ADC frame is checked by identifier, length, CRC, reserved fields, E2E counter, then
+sample number; only a frame for its sample takes the counter, whose window follows the
+outage (:class:`contract.e2e.E2EReceiver` with ``span`` = samples since the last one).
+With no sample history (started, or restarted from its store) the unit takes u(l-1)
+from the first valid ADC frame's applied DAC (:func:`loop.hold`), not the zero count.
 
 Gain sets and set-points staged from another thread (Zenoh) wait in ``inbox`` and are
 applied only at a sample boundary, before the sample that first uses them. Each one
@@ -21,7 +30,7 @@ import dataclasses
 import threading
 
 from contract import frames as fr
-from contract.e2e import E2EReceiver, E2EStatus
+from contract.e2e import COUNTER_SPAN, E2EReceiver, E2EStatus
 from contract.errors import FrameError
 from contract.gainset import GainSet
 from contract.messages import Reason
@@ -79,6 +88,9 @@ class Unit:
         self.mode = fr.MODE_NORMAL
         self.open_sample = None        # sample number awaiting its ADC frame
         self.last_sample = -1          # last sample closed
+        self._adc_sample = None        # sample of the last accepted ADC frame (the E2E span counts from it)
+        self._fresh = True             # no ADC frame taken yet: the first one gives u(l-1)
+        self._resync_s16, self._resync_run = 0, 0   # past SYNCs in sequence (a restarted producer)
         self.dac_counter = 0
         self.inbox = StageBox(STAGE_CAPACITY)
         self.acks = AckQueue(acks)
@@ -166,15 +178,34 @@ class Unit:
         self.acks.push(AckRecord(item.token, True, Reason.NONE, self.y0_q16, l))
 
     # -- frames ---------------------------------------------------------------------------
+    def _producer_restarted(self, s16: int) -> bool:
+        """Count a past SYNC; True once ``RESYNC_SYNCS`` of them came in sequence."""
+        in_sequence = self._resync_run > 0 and s16 == (self._resync_s16 + 1) & 0xFFFF
+        self._resync_run = self._resync_run + 1 if in_sequence else 1
+        self._resync_s16 = s16
+        return self._resync_run >= RESYNC_SYNCS
+
     def on_sync(self, sample: int) -> list:
         """SYNC(sample): close a sample still open (its ADC never came) and open this one.
 
-        The SYNC of the sample already open, again, changes nothing.
+        The SYNC of the sample already open, again, changes nothing; a SYNC of a past
+        sample is counted ``late`` and changes nothing either, unless it is the
+        ``RESYNC_SYNCS``-th in sequence (the producer restarted): then it opens the next
+        sample with its low 16 bits, forward.
         """
-        if self.open_sample is not None and sample == self.open_sample & 0xFFFF:
+        opened = self.open_sample
+        if opened is not None and sample == opened & 0xFFFF:
             return []
-        out = self.expire() if self.open_sample is not None else []
-        self.open_sample = fr.extend_sample(self.last_sample, sample)
+        ref = self.last_sample if opened is None else opened
+        l = fr.sample_ahead(ref, sample)
+        if l is None:
+            if not self._producer_restarted(sample):
+                self.count(Fault.LATE)
+                return []
+            l = fr.extend_sample(ref, sample)
+        self._resync_run = 0
+        out = self.expire() if opened is not None else []
+        self.open_sample = l
         return out
 
     def on_frame(self, arbitration_id: int, data: bytes) -> list:
@@ -187,42 +218,65 @@ class Unit:
         if kind != "sync" and (kind != "adc" or node != self.node):
             return []                  # another node's or another kind of traffic: not ours
         try:
-            frame = fr.decode(arbitration_id, data, check_crc=False)
+            frame = fr.decode(arbitration_id, data)     # the CRC before the reserved fields
         except FrameError as exc:
             self.count(_FRAME_FAULT[exc.kind])
             return []
         if kind == "sync":
             return self.on_sync(frame.sample)
-        status = self.adc_rx.check(data)
+        return self._on_adc(frame, data)
+
+    def _sample_of(self, s16: int) -> int | None:
+        """The sample an ADC frame numbered ``s16`` closes: the open one, or the one it opens
+        if none is (its SYNC was lost); None if it is another (a past) sample."""
+        if self.open_sample is not None:
+            return self.open_sample if s16 == self.open_sample & 0xFFFF else None
+        return fr.sample_ahead(self.last_sample, s16)
+
+    def _on_adc(self, frame: fr.Adc, data: bytes) -> list:
+        """An ADC frame of this node with a good CRC: E2E counter and sample number, then step or hold."""
+        l = self._sample_of(frame.sample)
+        if l is None:                  # only an exact repeat of the counter tells more than "late"
+            status = self.adc_rx.classify(data, COUNTER_SPAN - 1)
+            self.count(Fault.REPEATED if status is E2EStatus.REPEATED else Fault.LATE)
+            return []
+        span = 1 if self._adc_sample is None else l - self._adc_sample
+        status = self.adc_rx.classify(data, span)
         fault = _E2E_FAULT.get(status)
         if fault is not None:
+            if status is E2EStatus.WRONG_SEQUENCE:
+                self.adc_rx.resync(data)
             self.count(fault)
             return []
-        if status is E2EStatus.OK_SOME_LOST:
-            self._faults[Fault.LOST] = min(self.adc_rx.lost, INT32_MAX)
-        return self._on_adc(frame)
+        self.adc_rx.accept(data, span)
+        self._faults[Fault.LOST] = min(self.adc_rx.lost, INT32_MAX)
+        self._adc_sample, self.open_sample, self._resync_run = l, l, 0
+        good = not (frame.sensor_fault or frame.overrange or frame.value > (1 << self.gs.adc_bits) - 1)
+        if self._fresh:
+            self._take_over(frame, good)
+        return self._step(frame.value) if good else self._faulty(Fault.SENSOR)
 
-    def _on_adc(self, frame: fr.Adc) -> list:
-        """An accepted ADC frame of this node: step its sample, or hold on a sensor fault."""
-        if self.open_sample is None:   # no SYNC seen (e.g. SYNC lost): the frame opens its sample, unless past
-            l = fr.extend_sample(self.last_sample, frame.sample)
-            if self.last_sample >= 0 and l - self.last_sample > fr.SAMPLE_WINDOW:
-                self.count(Fault.LATE)
-                return []
-            self.open_sample = l
-        if frame.sample != self.open_sample & 0xFFFF:
-            self.count(Fault.LATE)
-            return []
-        if frame.sensor_fault or frame.overrange or frame.value > (1 << self.gs.adc_bits) - 1:
-            self.count(Fault.SENSOR)
-            return self.expire()
-        return self._step(frame.value)
+    def _take_over(self, frame: fr.Adc, good: bool) -> None:
+        """No sample history yet: start from the DAC count the I/O node applies (bumpless restart).
+
+        Not reported, or the zero count (what an I/O node holds before any DAC frame): the
+        plant is at rest and the loop starts from rest, as it always did. Otherwise
+        :func:`loop.resume` fits the estimate to this measurement; with no valid
+        measurement yet only the output is taken, and the next good frame resumes.
+        """
+        if frame.applied is None or frame.applied == self.gs.dac_zero:
+            self._fresh = False
+        elif good:
+            loop.resume(self.s, frame.value, frame.applied)
+            self._fresh = False
+        else:
+            loop.hold(self.s, frame.applied)
 
     def _step(self, adc: int) -> list:
         l = self.open_sample
         out = self._boundary(l)
         if self.mode == fr.MODE_SAFE:
-            out.append(self._emcy(fr.EMCY_NO_ERROR))
+            out.append(self._emcy(fr.EMCY_NO_ERROR, mode=fr.MODE_NORMAL))
         self.mode = fr.MODE_NORMAL
         self.consecutive = 0
         dac = loop.step(self.s, adc)
@@ -232,11 +286,15 @@ class Unit:
 
     def expire(self) -> list:
         """The open sample's deadline passed with no valid ADC frame: hold (or go safe)."""
+        return self._faulty(Fault.TIMEOUT)
+
+    def _faulty(self, fault: Fault) -> list:
+        """Close the open sample with no valid measurement (counted once, as ``fault``): hold or go safe."""
         l = self.open_sample
         if l is None:
             return []
         out = self._boundary(l)
-        self.count(Fault.TIMEOUT)
+        self.count(fault)
         if self.consecutive < self.fault_limit:
             self.consecutive += 1
         if self.consecutive >= self.fault_limit:

@@ -1,8 +1,9 @@
 """The plant's I/O node on CAN: one or more simulated plants (one per node id) on one bus.
 
 Per sample l it is the SYNC producer (unless told another node is), sends ADC(l) of
-every plant (``PlantIO.sample(l)``, E2E counter +1 mod 16 per node), takes DAC(l) of
-every node and holds it over the sample (``PlantIO.apply(l, dac)``). These are the
+every plant (``PlantIO.sample(l)``, E2E counter +1 mod 16 per node, and the DAC count it
+applies, the zero count until a first DAC frame came, so a restarted unit resumes from
+it), takes DAC(l) of every node and holds it over the sample (``PlantIO.apply(l, dac)``). These are the
 calls :func:`supervisor.intsim.simulate_integer` makes, in the same order, so the
 numbers are bit-identical.
 
@@ -87,7 +88,8 @@ class PlantNode:
             self._send(*fr.encode(fr.Sync(sample=l & 0xFFFF)))
         for n, io in self.plants.items():
             self._adc[n] = io.sample(l)
-            self._send(*fr.encode(fr.Adc(node=n, value=self._adc[n], sample=l & 0xFFFF, counter=self.counter[n])))
+            self._send(*fr.encode(fr.Adc(node=n, value=self._adc[n], sample=l & 0xFFFF, counter=self.counter[n],
+                                         applied=self.held[n])))
             self.counter[n] = (self.counter[n] + 1) & 0x0F
 
     def on_message(self, msg) -> None:

@@ -27,9 +27,11 @@ def test_dbc_has_every_frame_of_every_node(db):
 
 def _random_frames(rng, node):
     yield (fr.Adc(node=node, value=rng.randrange(1 << 16), sample=rng.randrange(1 << 16),
-                  counter=rng.randrange(16), overrange=rng.random() < 0.5, sensor_fault=rng.random() < 0.5),
+                  counter=rng.randrange(16), overrange=rng.random() < 0.5, sensor_fault=rng.random() < 0.5,
+                  applied=rng.choice([None, 0, rng.randrange(1 << 16)])),
            lambda f, d: {"Value": f.value, "Sample": f.sample, "Counter": f.counter, "Overrange": int(f.overrange),
-                         "SensorFault": int(f.sensor_fault), "Reserved": 0, "CRC": d[0]})
+                         "SensorFault": int(f.sensor_fault), "AppliedValid": int(f.applied is not None),
+                         "AppliedDac": f.applied or 0, "CRC": d[0]})
     yield (fr.Dac(node=node, value=rng.randrange(1 << 16), sample=rng.randrange(1 << 16), counter=rng.randrange(16),
                   safe=rng.random() < 0.5, held=rng.random() < 0.5, saturated=rng.random() < 0.5,
                   version=rng.randrange(1 << 16)),
@@ -56,7 +58,8 @@ def test_cantools_decodes_the_codecs_frames_to_the_same_fields(db):
 def test_cantools_encoded_adc_with_the_codecs_crc_decodes_in_the_codec(db):
     rng = random.Random(7)
     for node in rng.sample(range(1, 128), 10):
-        ref = fr.Adc(node=node, value=rng.randrange(4096), sample=rng.randrange(1 << 16), counter=rng.randrange(16))
+        ref = fr.Adc(node=node, value=rng.randrange(4096), sample=rng.randrange(1 << 16), counter=rng.randrange(16),
+                     applied=rng.randrange(4096))
         arbitration_id, data = fr.encode(ref)
         msg = db.get_message_by_frame_id(arbitration_id)
         again = msg.encode(db.decode_message(arbitration_id, data))

@@ -10,21 +10,22 @@ from loophelpers import paper_gainset
 
 
 def test_layout_sizes_are_what_a_32_bit_c_compiler_gives_by_hand():
-    assert (N_MAX, len(Fault), ACK_CAPACITY, STAGE_CAPACITY, footprint.CHIP_RECORDS) == (8, 13, 8, 8, 1)
+    assert (N_MAX, len(Fault), ACK_CAPACITY, STAGE_CAPACITY, footprint.CHIP_RECORDS) == (8, 14, 8, 8, 1)
     # Coefficients: A 64*4 = 256, B C F 3*8*4 = 96, K 9*4 = 36 -> 388; u_min_q u_max_q 8 -> 396;
     # uint64 version aligned to 8: 4 padding -> 400 + 8 = 408; 3 uint16 -> 414; 8 int8/uint8 -> 422;
     # size rounded up to the alignment 8 -> 424
     assert ctypes.sizeof(footprint.Coefficients) == 424
     # LoopQ31: coefficients 424, xhat and x0 2*32, u_q dac_prev y0_q 12 -> 500, rounded to 8 -> 504
     assert ctypes.sizeof(footprint.LoopQ31) == 504
-    # UnitState: 3 uint32/int32 12, faults 13*4 52, e2e_lost 4 -> 68, 8 bytes -> 76 (alignment 4)
-    assert ctypes.sizeof(footprint.UnitState) == 76
-    # Chip: 504 + 424 + 76 = 1004, rounded to 8 -> 1008
-    assert footprint.control() == 1008
-    # AckSlot 8+4+2+1+1 = 16; StagedSlot 4+4+2+1+1 = 12; RecordSlot 8+4+4+52+2+2+1 = 73 -> 80
+    # UnitState: 4 uint32/int32 16, faults 14*4 56, e2e_lost 4 -> 76, resync_s16 2 -> 78, 9 bytes -> 87,
+    # rounded to the alignment 4 -> 88
+    assert ctypes.sizeof(footprint.UnitState) == 88
+    # Chip: 504 + 424 + 88 = 1016, a multiple of 8
+    assert footprint.control() == 1016
+    # AckSlot 8+4+2+1+1 = 16; StagedSlot 4+4+2+1+1 = 12; RecordSlot 8+4+4+56+2+2+1 = 77 -> 80
     # LinkBuffers: 8*16 = 128, 4 + 4*1 -> 136, 8*12 = 96 -> 232, 1*80 -> 312
     assert ctypes.sizeof(footprint.LinkBuffers) == 312
-    assert footprint.total() == 1008 + 312
+    assert footprint.total() == 1016 + 312
 
 
 def test_table_rows_sum_to_the_total():

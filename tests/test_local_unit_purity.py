@@ -154,7 +154,8 @@ def test_step_path_found_from_the_code_reaches_frames_e2e_loop_and_buffers(step_
             "local_unit.loop.switch", "local_unit.loop.load_setpoint", "local_unit.fixed.mac",
             "local_unit.faults.bump", "local_unit.rings.AckQueue.push", "local_unit.rings.RecordRing.write",
             "local_unit.rings.StageBox.take_due", "contract.frames.decode", "contract.frames.encode",
-            "contract.frames.extend_sample", "contract.e2e.E2EReceiver.check", "contract.e2e.crc8_j1850"} <= path
+            "contract.frames.extend_sample", "contract.frames.sample_ahead", "contract.e2e.E2EReceiver.classify",
+            "contract.e2e.E2EReceiver.accept", "contract.e2e.crc8_j1850", "local_unit.loop.resume"} <= path
 
 
 def test_edge_code_with_floats_is_off_the_step_path(step_path):

@@ -196,6 +196,41 @@ def test_sync_first_then_adc_counters_increment_mod_16(pair):
     assert [a.sample for a in adcs] == list(range(20))
 
 
+def test_each_adc_frame_reports_the_dac_the_plant_applies_from_the_zero_count_on(pair):
+    pn, peer = pair
+    for l, value in enumerate([2500, None, 1800]):     # DAC(1) never comes: 2500 stays applied
+        pn.open(l)
+        if value is not None:
+            pn.on_message(_dac_msg(value, l, l))
+        pn.close()
+    pn.open(3)
+    adcs = [fr.decode(m.arbitration_id, m.data) for m in iter(lambda: peer.recv(0), None)
+            if m.arbitration_id == fr.ADC_BASE + 1]
+    assert [a.applied for a in adcs] == [DAC.zero, 2500, 2500, 1800]
+
+
+def test_a_unit_restarted_mid_run_resumes_from_the_dac_the_plant_applies():
+    channel = f"plant-{uuid.uuid4().hex}"
+    pbus = _bus(channel)
+    pn = PlantNode(pbus, {1: PlantIO(LinearPlant(A, B, C), ADC, DAC)})
+    try:
+        for first, steps in ((0, 40), (40, 20)):            # the unit is killed after 40 samples, then restarted
+            stop, ubus = threading.Event(), _bus(channel)
+            unit = Unit(paper_gainset("r1"), setpoint=1.0)
+            t = threading.Thread(target=run_unit, args=(ubus, unit), kwargs=dict(stop=stop, max_samples=steps))
+            t.start()
+            pn.lockstep(steps, first=first)
+            stop.set()
+            t.join(5)
+            ubus.shutdown()
+    finally:
+        pbus.shutdown()
+    dacs = [dac for _, _, dac in pn.trace[1]]
+    # the restarted unit's DAC counter starts over: the plant's E2E check refuses its first frame once (held)
+    assert (pn.stats["bad_frame"], pn.stats["missing"], unit.last_sample) == (1, 1, 59) and dacs[40] == dacs[39]
+    assert max(abs(d - dacs[39]) for d in dacs[40:]) <= 2      # settled before: no bump after the restart
+
+
 def test_follow_mode_takes_sync_from_another_producer():
     channel = f"plant-{uuid.uuid4().hex}"
     stop = threading.Event()

@@ -235,15 +235,6 @@ def test_sample_numbers_extend_across_the_16_bit_wrap():
     assert b.unit.last_sample == 0x10000
 
 
-def test_a_sync_of_a_past_sample_never_moves_the_sample_number_back():
-    b = Bench()
-    for _ in range(5):
-        b.good_sample()                            # samples 0..4
-    b.l = 0                                        # the producer restarts at 0
-    b.good_sample()
-    assert b.unit.last_sample == 0x10000           # forward, to the next number with these low bits
-
-
 def test_a_repeated_sync_of_the_open_sample_changes_nothing():
     b = Bench()
     b.good_sample()
@@ -547,3 +538,52 @@ def test_a_bit_flip_anywhere_in_an_adc_frame_is_a_crc_fault_never_a_field_fault(
     assert b.unit.fault_counts() == {"crc": 64}
     dac, _ = b.finish(b.unit.on_frame(*b.adc_frame()))       # the frame itself is still taken
     assert not dac.held
+
+
+# -- the fault campaign's row 4: a restarted unit resumes from the DAC the I/O node applies -------------------
+
+@pytest.mark.parametrize("design", ["r1", "r02"])
+def test_a_restarted_unit_resumes_bumplessly_from_the_applied_dac_of_its_first_adc_frame(design):
+    b = Bench(design)
+    _run_to(b, 39)                                              # settled at the set-point
+    applied = b.io.dac.to_counts(b.io.u)                        # what the plant holds: DAC(39)
+    assert abs(applied - b.gs.dac_zero) > 100                   # far from the zero count a fresh start would use
+    restarted = Unit(b.gs, setpoint=1.0)                        # no sample history (its store gave the set)
+    for _ in range(10):
+        sync = fr.encode(fr.Sync(sample=b.l))
+        frame = b.adc_frame(applied=b.io.dac.to_counts(b.io.u))
+        (dac,) = _dacs(restarted.on_frame(*sync) + restarted.on_frame(*frame))
+        going, _ = b.finish(b.unit.on_frame(*sync) + b.unit.on_frame(*frame))      # the unit that was never stopped
+        assert abs(dac.value - going.value) <= 2 and not dac.held, (b.l, dac.value, going.value)
+    fresh = Bench(design)
+    _run_to(fresh, 39)
+    fresh.unit = Unit(fresh.gs, setpoint=1.0)
+    assert abs(fresh.good_sample()[0].value - applied) > 100    # what a start from the zero count does instead
+
+
+def test_a_restarted_unit_whose_first_frame_has_a_sensor_fault_holds_what_the_plant_applies():
+    b = Bench()
+    b.sync()
+    dac, _ = b.finish(b.unit.on_frame(*b.adc_frame(applied=2500, sensor_fault=True)))
+    assert dac.held and dac.value == 2500
+
+
+def test_only_the_first_adc_frame_sets_the_output_later_applied_values_are_not_read():
+    runs = []
+    for later in (0, 4095):
+        b = Bench()
+        dacs = []
+        for k in range(5):
+            b.sync()
+            dac, _ = b.finish(b.unit.on_frame(*b.adc_frame(applied=b.gs.dac_zero + 300 if k == 0 else later)))
+            dacs.append(dac.value)
+        runs.append(dacs)
+    assert runs[0] == runs[1] and runs[0][0] != Bench().good_sample()[0].value
+
+
+def test_a_unit_fed_frames_without_the_applied_dac_starts_from_the_zero_count():
+    b = Bench()
+    b.sync()
+    b.unit.on_frame(*b.adc_frame())
+    ref = _reference_loop(b.gs)
+    assert b.unit.latest().dac == loop.step(ref, b.unit.latest().adc)
