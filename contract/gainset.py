@@ -15,8 +15,10 @@ from __future__ import annotations
 import hashlib
 import hmac
 import json
+import math
 from dataclasses import dataclass
 
+from . import bounds
 from .errors import GainSetError
 from .reasons import Reason
 
@@ -140,12 +142,17 @@ def _shape(q):
     return type(q).__name__
 
 
-def _check_accumulators(name, rows, width_bits=31):
-    """Worst case of an int64 sum of int32 operands times these coefficients must not overflow."""
-    for row in rows:
-        if sum(abs(c) for c in row) << width_bits >= (1 << 63):
-            raise GainSetError(f"gain set: '{name}' row sum |q| = {sum(abs(c) for c in row)} could overflow "
-                                    f"an int64 accumulator (limit {(1 << (63 - width_bits)) - 1})", reason=Reason.OVERFLOW)
+def _check_accumulators(**gain_set) -> None:
+    """Refuse a set for which an intermediate of the loop can leave int64 (or an int32 negation), naming it.
+
+    The bounds, for any int32 state and any converter count in range, are derived term by
+    term in :mod:`contract.bounds`, mirroring ``local_unit.loop``.
+    """
+    term = bounds.first_overflow(**gain_set)
+    if term is not None:
+        kind = "int64" if term.limit == bounds.INT64_MAX else "int32"
+        raise GainSetError(f"gain set: {term.name} can reach 2^{math.log2(term.bound):.1f}, beyond {kind}",
+                           reason=Reason.OVERFLOW)
 
 
 def parse(raw, *, node: int | None = None, key: bytes | None = None,
@@ -154,7 +161,8 @@ def parse(raw, *, node: int | None = None, key: bytes | None = None,
 
     ``raw`` is bytes/str (a payload or file) or an already-decoded dict. Checks, in order:
     malformed, schema, checksum, signature (only when ``key`` is given), node, dimensions,
-    overflow (int32 values, int64 accumulators, Q-formats), replay (``version <= active_version``).
+    overflow (int32 values, Q-formats, every int64 intermediate of the loop by
+    :mod:`contract.bounds`), replay (``version <= active_version``).
     """
     if isinstance(raw, (bytes, bytearray, memoryview, str)):
         try:
@@ -223,9 +231,8 @@ def parse(raw, *, node: int | None = None, key: bytes | None = None,
     if ((1 << dac_bits) << sU) > INT32_MAX >> 1:
         raise GainSetError(f"gain set: q_format.u = {sU} leaves no int32 headroom for {dac_bits}-bit DAC counts",
                            reason=Reason.OVERFLOW)
-    _check_accumulators("A", [A[i * n:(i + 1) * n] for i in range(n)])
-    _check_accumulators("C", [C])
-    _check_accumulators("K", [K])
+    _check_accumulators(n=n, A=A, sA=sA, B=B, sB=sB, C=C, sC=sC, F=F, sF=sF, K=K, sK=sK, sX=sX, sU=sU,
+                        adc_bits=adc_bits, adc_zero=adc_zero, dac_bits=dac_bits, dac_zero=dac_zero)
     if sK + sX < sU:
         raise GainSetError(f"gain set: K.shift + q_format.x = {sK + sX} must be >= q_format.u = {sU}",
                            reason=Reason.OVERFLOW)
