@@ -161,8 +161,7 @@ def parse(raw, *, node: int | None = None, key: bytes | None = None,
 
     ``raw`` is bytes/str (a payload or file) or an already-decoded dict. Checks, in order:
     malformed, schema, checksum, signature (only when ``key`` is given), node, dimensions,
-    overflow (int32 values, Q-formats, every int64 intermediate of the loop by
-    :mod:`contract.bounds`), replay (``version <= active_version``).
+    overflow (int32 values, int64 accumulators, Q-formats), replay (``version <= active_version``).
     """
     if isinstance(raw, (bytes, bytearray, memoryview, str)):
         try:
