@@ -3,6 +3,7 @@
 :class:`Staged` goes in (``Unit.stage``); :class:`AckRecord` comes out of ``Unit.acks``, one per
 staged item applied or refused, as codes (:class:`contract.messages.Reason`), never prose;
 :class:`Record` is what reading ``Unit.records`` gives for one closed sample.
+:func:`refusal` is the boundary's check of a staged gain set against the running one.
 """
 from __future__ import annotations
 
@@ -60,6 +61,21 @@ class AckRecord(NamedTuple):
     reason: Reason
     value: int
     sample: int
+
+
+def refusal(gs, node: int, active) -> tuple:
+    """(Reason, offending value) for a gain set ``gs`` staged on unit ``node`` running ``active``.
+
+    ``Reason.NONE`` if it may run; else the first of: another node's (its node id), not newer
+    than the active version (its version), other converters (0).
+    """
+    if gs.node != node:
+        return Reason.NODE, gs.node
+    if gs.version <= active.version:
+        return Reason.REPLAY, gs.version
+    if gs.io != active.io:
+        return Reason.IO, 0
+    return Reason.NONE, 0
 
 
 class Record(NamedTuple):

@@ -40,7 +40,7 @@ from . import loop
 from .faults import FAULT_KINDS, Fault, FaultCounts, bump, new_counters
 from .fixed import INT32_MAX
 from .rings import AckQueue, RecordRing, StageBox
-from .staged import AckRecord, Record, Staged, StageKind
+from .staged import AckRecord, Record, Staged, StageKind, refusal
 
 __all__ = ["Unit", "Staged", "StageKind", "AckRecord", "Record", "Fault", "FAULT_KINDS"]
 
@@ -68,10 +68,9 @@ class Unit:
     def __init__(self, gs: GainSet, node: int | None = None, *, fault_limit: int = 3, setpoint: float = 0.0,
                  max_delta: int = 3, records: int = RECORD_CAPACITY, acks: int = ACK_CAPACITY):
         self.node = fr.check_node(gs.node if node is None else node)
-        if isinstance(fault_limit, bool) or not isinstance(fault_limit, int) or fault_limit < 1:
-            raise ValueError(f"fault_limit: expected an integer >= 1, found {fault_limit!r}")
-        if fault_limit > FAULT_LIMIT_MAX:
-            raise ValueError(f"fault_limit: expected an integer <= {FAULT_LIMIT_MAX}, found {fault_limit!r}")
+        if isinstance(fault_limit, bool) or not isinstance(fault_limit, int) or not 1 <= fault_limit <= FAULT_LIMIT_MAX:
+            bound = f"<= {FAULT_LIMIT_MAX}" if isinstance(fault_limit, int) and fault_limit > 1 else ">= 1"
+            raise ValueError(f"fault_limit: expected an integer {bound}, found {fault_limit!r}")
         self.gs = gs
         self.fault_limit = fault_limit
         self.s = loop.LoopQ31()
@@ -150,19 +149,9 @@ class Unit:
         self._rejected_seen = rejected
         return [self._emcy(fr.EMCY_GAINSET_REJECTED)]
 
-    def _refusal(self, gs: GainSet) -> tuple:
-        """(Reason, offending value, the unit's own value) for a staged set; Reason.NONE if it may run."""
-        if gs.node != self.node:
-            return Reason.NODE, gs.node, self.node
-        if gs.version <= self.gs.version:
-            return Reason.REPLAY, gs.version, self.gs.version
-        if gs.io != self.gs.io:
-            return Reason.IO, 0, None
-        return Reason.NONE, 0, None
-
     def _apply_gainset(self, item: Staged, l: int) -> None:
         gs = item.value
-        reason, found, expected = self._refusal(gs)
+        reason, found = refusal(gs, self.node, self.gs)
         if reason is not Reason.NONE:
             self.count_rejected()
             self.acks.push(AckRecord(item.token, False, reason, found, l))
@@ -188,10 +177,8 @@ class Unit:
     def on_sync(self, sample: int) -> list:
         """SYNC(sample): close a sample still open (its ADC never came) and open this one.
 
-        The SYNC of the sample already open, again, changes nothing; a SYNC of a past
-        sample is counted ``late`` and changes nothing either, unless it is the
-        ``RESYNC_SYNCS``-th in sequence (the producer restarted): then it opens the next
-        sample with its low 16 bits, forward.
+        The open sample's SYNC again changes nothing; a past sample's is counted ``late``, unless
+        ``RESYNC_SYNCS`` came in sequence (a restarted producer): that one opens a sample, forward.
         """
         opened = self.open_sample
         if opened is not None and sample == opened & 0xFFFF:
@@ -227,8 +214,7 @@ class Unit:
         return self._on_adc(frame, data)
 
     def _sample_of(self, s16: int) -> int | None:
-        """The sample an ADC frame numbered ``s16`` closes: the open one, or the one it opens
-        if none is (its SYNC was lost); None if it is another (a past) sample."""
+        """The sample an ADC frame closes: the open one, or the next (SYNC lost); None: another, past."""
         if self.open_sample is not None:
             return self.open_sample if s16 == self.open_sample & 0xFFFF else None
         return fr.sample_ahead(self.last_sample, s16)
@@ -259,10 +245,8 @@ class Unit:
     def _take_over(self, frame: fr.Adc, good: bool) -> None:
         """No sample history yet: start from the DAC count the I/O node applies (bumpless restart).
 
-        Not reported, or the zero count (what an I/O node holds before any DAC frame): the
-        plant is at rest and the loop starts from rest, as it always did. Otherwise
-        :func:`loop.resume` fits the estimate to this measurement; with no valid
-        measurement yet only the output is taken, and the next good frame resumes.
+        None, or the zero count (held before any DAC frame): from rest, as a fresh start always was.
+        Otherwise :func:`loop.resume`; with no valid measurement yet, the output only (:func:`loop.hold`).
         """
         if frame.applied is None or frame.applied == self.gs.dac_zero:
             self._fresh = False

@@ -2,7 +2,10 @@
 
 It calls the very code the two processes run (``local_unit.loop`` for the chip,
 ``plant_sim.plant.PlantIO`` for the plant and its converters) in the same order,
-so a lockstep run over CAN must give the same DAC count every sample.
+so a lockstep run over CAN must give the same DAC count every sample. The loop starts
+at rest here, as a fresh unit on the bus does: the I/O node's first ADC frame reports
+its zero count as the applied DAC, and a unit takes over from rest at that count (a
+unit restarted mid-run resumes from the count reported, ``local_unit.loop.resume``).
 """
 from __future__ import annotations
 
