@@ -134,6 +134,10 @@ class E2EReceiver:
         """Take the counter of a WRONG_SEQUENCE payload, losing nothing: the next in-sequence frame is OK."""
         self.last = data[1] & 0x0F
 
+    def reset(self) -> None:
+        """Forget the counter (a sender that restarted): the next frame is INITIAL. ``lost`` is kept."""
+        self.last = None
+
     def check(self, data: bytes, span: int = 1) -> E2EStatus:
         """Classify one payload and take its counter if accepted (resynchronise if WRONG_SEQUENCE)."""
         status = self.classify(data, span)

@@ -190,6 +190,8 @@ class Unit:
                 self.count(Fault.LATE)
                 return []
             l = fr.extend_sample(ref, sample)
+            self.adc_rx.reset()                        # a restarted I/O node's counter starts over too
+            self._adc_sample = None
         self._resync_run = 0
         out = self.expire() if opened is not None else []
         self.open_sample = l

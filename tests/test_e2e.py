@@ -93,3 +93,11 @@ def test_a_span_that_is_not_a_sample_count_is_refused(bad):
     rx = E2EReceiver(0xD281)
     with pytest.raises(ValueError, match=f"span: expected an integer >= 1, found {bad!r}"):
         rx.classify(_adc(0), span=bad)
+
+
+def test_reset_forgets_the_counter_so_a_restarted_sender_starts_initial():
+    rx = E2EReceiver(fr.data_id(fr.ADC_BASE + 1))
+    rx.check(_adc(0))
+    rx.check(_adc(2))
+    rx.reset()
+    assert rx.check(_adc(9)) is E2EStatus.INITIAL and rx.lost == 1

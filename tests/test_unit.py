@@ -469,8 +469,10 @@ def test_a_producer_that_restarts_its_numbering_is_followed_forward_after_syncs_
         assert b.sync() == []                                  # a past sample: refused, counted
         b.l += 1
     assert b.unit.fault_counts() == {"late": RESYNC_SYNCS - 1} and b.unit.last_sample == 4
+    b.counter = 7                                              # the I/O node's counter starts over too
     dac, _ = b.good_sample()                                   # the next in sequence: followed
     assert b.unit.last_sample == 0x10000 + RESYNC_SYNCS - 1 and dac.sample == RESYNC_SYNCS - 1 and not dac.held
+    assert b.unit.fault_counts() == {"late": RESYNC_SYNCS - 1}  # the numbering's jump is not counted as lost
 
 
 def _reference_loop(gs, setpoint=1.0):
