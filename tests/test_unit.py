@@ -589,3 +589,33 @@ def test_a_unit_fed_frames_without_the_applied_dac_starts_from_the_zero_count():
     b.unit.on_frame(*b.adc_frame())
     ref = _reference_loop(b.gs)
     assert b.unit.latest().dac == loop.step(ref, b.unit.latest().adc)
+
+
+def test_under_replays_and_random_numbers_samples_only_move_forward_each_closing_once():
+    rng = np.random.default_rng(9)
+    b = Bench()
+    sent, dac_samples = [], []
+    for _ in range(3000):
+        r = rng.random()
+        if r < 0.5:
+            out = b.sync()
+            frame = b.adc_frame()
+            sent.append(frame)
+            out += b.unit.on_frame(*frame) if rng.random() < 0.8 else b.unit.expire()
+            if rng.random() < 0.1:
+                out += b.unit.on_frame(*frame)                 # the same frame twice
+            b.l += 1
+        elif r < 0.7 and sent:
+            out = b.unit.on_frame(*sent[int(rng.integers(len(sent)))])            # a replay
+        elif r < 0.85:
+            out = b.unit.on_frame(*fr.encode(fr.Sync(sample=int(rng.integers(1 << 16)))))
+        else:
+            out = b.unit.on_frame(*b.adc_frame(l=int(rng.integers(1 << 16)), counter=int(rng.integers(16))))
+        out += b.unit.expire() if rng.random() < 0.2 else []
+        dac_samples += [d.sample for d in _dacs(out)]
+        for d in _dacs(out):
+            b.io.apply(b.l, d.value)
+    closed = [r.sample for r in b.unit.records]
+    assert all(x < y for x, y in zip(closed, closed[1:])), "a sample number went back or closed twice"
+    assert len(dac_samples) == len(closed) == len(set(closed))            # exactly one DAC frame per sample
+    assert [s & 0xFFFF for s in closed] == dac_samples
