@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from contract import gainset
+from contract.errors import GainSetError
 from contract.scaling import Converter
 
 from .design import Design, closed_loop_poles, design, poles_in_disk
@@ -167,7 +168,10 @@ def build(spec: DesignSpec, key: bytes | None = None) -> Result:
     doc = quantise(model.A, model.B, model.C, d.K, f, adc=adc, dac=dac, u_min=u_min, u_max=u_max,
                    u_safe=spec.u_safe, node=spec.node, version=spec.version,
                    design=design_record(d, model, model, f, obs, opoles), key=key)
-    gs = gainset.parse(doc)
+    try:
+        gs = gainset.parse(doc)
+    except GainSetError as exc:          # e.g. an accumulator bound of contract.bounds the shifts cannot meet
+        raise QuantisationError(f"design refused: the quantised gain set breaks the contract: {exc}") from None
     problems, qpoles, fl, it, du = verify(gs, model, model, d.K, f, d.r, d.alpha, adc, dac, u_min, u_max)
     if problems:
         raise QuantisationError("design refused: " + "; ".join(problems))

@@ -72,7 +72,8 @@ def _random_frame(rng):
     return rng.choice([
         fr.Sync(sample=sample),
         fr.Adc(node=node, value=rng.getrandbits(16), sample=sample, counter=rng.getrandbits(8),
-               overrange=rng.random() < 0.3, sensor_fault=rng.random() < 0.3),
+               overrange=rng.random() < 0.3, sensor_fault=rng.random() < 0.3,
+               applied=rng.choice([None, 0, rng.getrandbits(16)])),
         fr.Dac(node=node, value=rng.getrandbits(16), sample=sample, counter=rng.getrandbits(8),
                safe=rng.random() < 0.3, held=rng.random() < 0.3, saturated=rng.random() < 0.3,
                version=rng.getrandbits(16)),
@@ -92,8 +93,12 @@ def _to_c(lib, frame):
             setattr(f, name, getattr(frame, name))
     if isinstance(frame, fr.Emergency):
         f.reg = frame.register
+    if isinstance(frame, fr.Adc):
+        f.version = frame.applied or 0
     f.status = sum(bit for flag, bit in (("overrange", 0x10), ("sensor_fault", 0x20), ("safe", 0x10),
                                         ("held", 0x20), ("saturated", 0x40)) if getattr(frame, flag, False))
+    if isinstance(frame, fr.Adc) and frame.applied is not None:
+        f.status |= 0x40
     return f
 
 
@@ -107,7 +112,8 @@ def _from_c(f):
         return fr.Emergency(node=node, code=f.code, register=f.reg, faults=f.faults, sample=f.sample, mode=f.mode)
     if cls is fr.Adc:
         return fr.Adc(node=node, value=f.value, sample=f.sample, counter=f.counter,
-                      overrange=bool(f.status & 0x10), sensor_fault=bool(f.status & 0x20))
+                      overrange=bool(f.status & 0x10), sensor_fault=bool(f.status & 0x20),
+                      applied=f.version if f.status & 0x40 else None)
     return fr.Dac(node=node, value=f.value, sample=f.sample, counter=f.counter, safe=bool(f.status & 0x10),
                   held=bool(f.status & 0x20), saturated=bool(f.status & 0x40), version=f.version)
 

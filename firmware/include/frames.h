@@ -4,7 +4,8 @@
  *
  *   SYNC       0x080         DLC 2  sample u16
  *   EMCY       0x080 + node  DLC 8  code u16, register u8, faults u16, sample u16, mode u8
- *   ADC        0x280 + node  DLC 8  crc, counter u4 | status u4, value u16, sample u16, 0 u16
+ *   ADC        0x280 + node  DLC 8  crc, counter u4 | status u4, value u16, sample u16, applied u16
+ *                                   (status bit 6: bytes 6-7 carry the DAC count the I/O node applies)
  *   DAC        0x300 + node  DLC 8  crc, counter u4 | status u4, value u16, sample u16, version u16
  *   HEARTBEAT  0x700 + node  DLC 1  NMT state u8
  *
@@ -51,7 +52,8 @@ typedef struct {
     uint32_t faults;            /* EMCY: fault count (sent saturated at 65535) */
     uint16_t sample;            /* SYNC, ADC, DAC, EMCY: low 16 bits of the sample number */
     uint16_t value;             /* ADC, DAC: the converter count */
-    uint16_t version;           /* DAC: low 16 bits of the gain-set version */
+    uint16_t version;           /* DAC: low 16 bits of the gain-set version; ADC: the applied DAC count
+                                   (valid when status bit 6 is set, else 0) */
     uint16_t code;              /* EMCY: emergency code */
     uint8_t kind;               /* FRAME_SYNC .. FRAME_HEARTBEAT */
     uint8_t node;               /* 1..127 (0 for SYNC) */

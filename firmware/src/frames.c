@@ -64,10 +64,10 @@ int frames_encode_pdo(const frame_t *f, can_frame_t *out)
     out->id = cob;
     out->len = 8;
     out->data[0] = 0;
-    out->data[1] = f->status & (f->kind == FRAME_ADC ? 0x30u : 0x70u);
+    out->data[1] = f->status & 0x70u;
     put16(&out->data[2], f->value);
     put16(&out->data[4], f->sample);
-    put16(&out->data[6], f->kind == FRAME_DAC ? f->version : 0u);
+    put16(&out->data[6], (f->kind == FRAME_DAC || (f->status & 0x40u)) ? f->version : 0u);
     e2e_protect(frames_data_id(cob), out->data, 8, f->counter);
     return FRAME_OK;
 }
@@ -181,11 +181,8 @@ int frames_decode_pdo(uint32_t id, const uint8_t *data, size_t len, int check_cr
     }
     status = data[1] & 0xF0u;
     out->version = get16(&data[6]);
-    if (kind == FRAME_ADC ? ((status & 0xC0u) || out->version) : (status & 0x80u)) {
+    if ((status & 0x80u) || (kind == FRAME_ADC && out->version && !(status & 0x40u))) {
         return FRAME_ERR_FIELD;
-    }
-    if (kind == FRAME_ADC) {
-        out->version = 0;
     }
     out->counter = data[1] & 0x0Fu;
     out->status = status;
