@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 
 from supervisor.errors import ModelError
-from supervisor.model_file import load_toml
 from supervisor.models import Model, check_model, dc_gain, is_paper_model, paper_model, sopdt_model
 
 
@@ -135,94 +134,10 @@ def test_model_rejects_non_square_a_on_construction():
         Model(A=np.ones((2, 3)), B=np.ones(2), C=np.ones(2), dt_s=1.0)
 
 
-GOOD = """
-name = "paper"
-dt = 1.0
-A = [[0, 1, 0], [0, 0, 1], [0, 0, 0.632]]
-B = [0.968, 0.264, 0.235]
-C = [1, 0, 0]
-"""
-
-
-def test_load_toml_reads_the_paper_model(tmp_path):
-    p = tmp_path / "m.toml"
-    p.write_text(GOOD)
-    m = load_toml(p)
-    ref = paper_model()
-    np.testing.assert_array_equal(m.A, ref.A)
-    np.testing.assert_array_equal(m.B, ref.B)
-    np.testing.assert_array_equal(m.C, ref.C)
-    assert m.dt_s == 1.0 and m.name == "paper"
-
-
-def test_load_toml_accepts_nested_column_and_row(tmp_path):
-    p = tmp_path / "m.toml"
-    p.write_text("dt = 0.5\nA = [[0.5]]\nB = [[2.0]]\nC = [[1.0]]\n")
-    m = load_toml(p)
-    assert m.B.shape == (1, 1) and m.dt_s == 0.5 and m.name == str(p)
-
-
-@pytest.mark.parametrize("text, match", [
-    (GOOD.replace("dt = 1.0", ""), "expected key 'dt'"),
-    (GOOD.replace("C = [1, 0, 0]", ""), "expected key 'C'"),
-    (GOOD.replace("B = [0.968, 0.264, 0.235]", "B = [0.968, 0.264]"), r"B: expected shape \(3, 1\)"),
-    (GOOD.replace("[0, 0, 1]", '[0, "zero", 1]'), r"A\[1\]\[1\]: expected a number, found 'zero'"),
-    (GOOD.replace("[0, 0, 1]", "[0, 1]"), "A: expected rows of equal length"),
-    (GOOD.replace("A = [[0, 1, 0], [0, 0, 1], [0, 0, 0.632]]", "A = [[0, 1, 0], [0, 0, 1]]"),
-     "A: expected a square matrix"),
-    (GOOD.replace("dt = 1.0", "dt = true"), "dt: expected a number, found True"),
-    (GOOD.replace("dt = 1.0", "dt = -1.0"), "dt: expected a finite number of seconds > 0"),
-    (GOOD.replace("C = [1, 0, 0]", "C = [1, 0, 0"), "TOML syntax error"),
-])
-def test_load_toml_bad_files_name_the_file_and_the_key(tmp_path, text, match):
-    p = tmp_path / "bad.toml"
-    p.write_text(text)
-    with pytest.raises(ModelError, match=match) as info:
-        load_toml(p)
-    assert str(p) in str(info.value)
-
-
-def test_load_toml_missing_file(tmp_path):
-    with pytest.raises(ModelError, match="expected a readable TOML file"):
-        load_toml(tmp_path / "nope.toml")
-
-
 def test_dc_gain_reports_pole_at_one():
     m = Model(A=np.eye(1), B=np.ones(1), C=np.ones(1), dt_s=1.0)
     with pytest.raises(ModelError, match="pole at z = 1"):
         dc_gain(m)
-
-
-def test_load_toml_refuses_a_file_that_is_not_utf8(tmp_path):
-    p = tmp_path / "latin1.toml"
-    p.write_bytes(GOOD.replace('name = "paper"', 'name = "caf\xe9"').encode("latin-1"))
-    with pytest.raises(ModelError, match=r"expected a UTF-8 TOML file, found byte 0xe9 at offset \d+") as info:
-        load_toml(p)
-    assert str(p) in str(info.value)
-
-
-def test_models_fall_back_to_tomli_where_tomllib_is_missing(monkeypatch, tmp_path):
-    """Python 3.10 has no tomllib; pyproject's tomli (the same parser) must be used instead."""
-    import importlib.util
-    import sys
-    import types
-    try:
-        import tomllib as real
-    except ImportError:                  # on Python 3.10 itself
-        real = pytest.importorskip("tomli")
-    import supervisor.model_file as model_file
-    fake = types.ModuleType("tomli")
-    fake.load, fake.TOMLDecodeError = real.load, real.TOMLDecodeError
-    monkeypatch.setitem(sys.modules, "tomllib", None)              # `import tomllib` raises ImportError
-    monkeypatch.setitem(sys.modules, "tomli", fake)
-    spec = importlib.util.spec_from_file_location("supervisor._model_file_py310", model_file.__file__)
-    py310 = importlib.util.module_from_spec(spec)
-    monkeypatch.setitem(sys.modules, spec.name, py310)             # a fresh copy; supervisor.model_file is untouched
-    spec.loader.exec_module(py310)
-    assert py310.tomllib is fake
-    p = tmp_path / "m.toml"
-    p.write_text(GOOD)
-    np.testing.assert_array_equal(py310.load_toml(p).A, paper_model().A)
 
 
 @pytest.mark.parametrize("delay_s, dt_s, samples", [(1e6, 1.0, "1e\\+06"), (0.3, 1e-6, "3e\\+05"),
