@@ -22,7 +22,7 @@ from .errors import ModelError
 from .models import Model
 from .observer import observer_poles
 
-__all__ = ["FloatController", "simulate", "metrics", "phase_metrics", "schedule"]
+__all__ = ["FloatController", "simulate", "metrics", "phase_metrics", "schedule", "crossing_time"]
 
 
 class FloatController:
@@ -153,7 +153,7 @@ def simulate(model: Model, K, f, steps: int, setpoint=1.0, u_min: float = -math.
             "u": u, "du": du, "x_hat": x_hat, "observer_poles": observer_poles(model.A, model.C, f)}
 
 
-def _crossing_time(s: np.ndarray, level: float) -> float:
+def crossing_time(s: np.ndarray, level: float) -> float:
     """First (linearly interpolated) sample index where s reaches level; inf if never."""
     idx = np.flatnonzero(s >= level)
     if idx.size == 0:
@@ -202,7 +202,7 @@ def phase_metrics(result: dict, start: int = 0, stop: int | None = None, q: floa
         out.update(rise_time_s=math.nan, settling_time_s=math.nan, overshoot_pct=math.nan, oscillations=0)
         return out
     s = (y - before) / S
-    out["rise_time_s"] = float((_crossing_time(s, 0.9) - _crossing_time(s, 0.1)) * dt_s)
+    out["rise_time_s"] = float((crossing_time(s, 0.9) - crossing_time(s, 0.1)) * dt_s)
     outside = np.abs(y - final) > band * abs(S)
     if not outside.any():
         out["settling_time_s"] = 0.0

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from supervisor.cli import main
-from supervisor.cli.bench import write_trace
-from supervisor.identify import model_from_sopdt_toml
+from supervisor.rig import write_trace
+from supervisor.model_file import load_toml
+from supervisor.models import sopdt_model
 from test_identify import record
 
 PLANT = (1.5, 0.4, 4.0, 2.5, 0.25)
@@ -70,8 +71,34 @@ def test_output_writes_a_model_file_that_reads_back_as_the_reported_model(capsys
     with open(model, "rb") as fh:
         doc = tomllib.load(fh)
     assert rc == 0 and {k: doc[k] for k in rep["model"]} == {**rep["model"], "kind": "sopdt"}
-    m = model_from_sopdt_toml(doc, str(model))
+    m = load_toml(model)
     assert m.dt_s == PLANT[4] and m.n >= 2
+
+
+def test_design_takes_the_model_file_identify_writes(capsys, tmp_path, trace):
+    """``identify -o`` then ``design --model`` designs for exactly sopdt_model of the reported parameters."""
+    model = tmp_path / "plant.toml"
+    rc, out, _ = _run(capsys, "identify", trace, "--dt", PLANT[4], "--json", "-o", model)
+    m = json.loads(out)["model"]
+    rc_design, out, err = _run(capsys, "design", "--model", model, "--json")
+    assert rc == 0 and rc_design == 0, err
+    rep = json.loads(out)
+    expected = sopdt_model(m["gain"], m["delay"], m["T1"], m["T2"], m["dt"])
+    for key in ("A", "B", "C"):
+        assert np.array_equal(np.array(rep["model"][key]).reshape(getattr(expected, key).shape),
+                              getattr(expected, key))
+    assert rep["model"]["dt"] == PLANT[4] and rep["model"]["name"] == f"identified {m['kind']}"
+    assert str(model) in rep["model"]["note"] and all(rep["in_disk"])
+
+
+def test_design_refuses_an_identified_dead_time_longer_than_the_unit_holds_naming_the_file(capsys, tmp_path, trace):
+    """A FOPDT forced onto this plant takes most of T2 = 2.5 s into its dead time: over 7 samples of 0.25 s."""
+    model = tmp_path / "fo.toml"
+    rc, out, _ = _run(capsys, "identify", trace, "--dt", PLANT[4], "--structure", "fopdt", "--json", "-o", model)
+    assert rc == 0 and json.loads(out)["model"]["delay"] > 7 * PLANT[4]
+    rc, out, err = _run(capsys, "design", "--model", model)
+    assert rc == 2 and out == "" and len(err.strip().splitlines()) == 1
+    assert err.startswith(f"error: {model}: sopdt: delay_s: expected a dead time of at most 7 samples")
 
 
 def test_plot_writes_a_png_and_the_human_report_names_the_fit(capsys, tmp_path, trace):
@@ -106,11 +133,11 @@ def test_bad_input_is_one_error_line_and_exit_2(capsys, tmp_path, data, make, fl
 
 def test_a_closed_loop_trace_from_the_design_pipeline_is_identified(capsys, tmp_path):
     """A bench-like trace: the designed loop on the ZOH plant, from rest, through the ADC and DAC."""
-    from conftest import design_args
     from supervisor.pipeline import build
     from supervisor.simulate import simulate
-    res = build(design_args("--model", "sopdt", "--gain", "1", "--delay", "0.3", "--T1", "1.5", "--T2", "1.2",
-                            "--dt", "0.25", "--version", "1"))
+    from supervisor.spec import DesignSpec, ModelSpec
+    res = build(DesignSpec(model=ModelSpec(kind="sopdt", gain=1.0, delay_s=0.3, T1_s=1.5, T2_s=1.2, dt_s=0.25),
+                           version=1))
     run = simulate(res.model, res.design.K, res.f, 120, setpoint=[(0, 1.0), (60, 2.0)], u_min=res.u_min,
                    u_max=res.u_max, adc=res.adc, dac=res.dac, plant_model=res.plant, noise_std=0.01, seed=3)
     path = tmp_path / "loop.csv"

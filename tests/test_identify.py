@@ -10,8 +10,8 @@ import pytest
 
 from contract.scaling import Converter
 from plant_sim.plant import LinearPlant
-from supervisor.errors import ModelError
-from supervisor.identify import Identified, IdentifyError, identify, model_from_sopdt_toml, write_toml
+from supervisor.identify import Identified, IdentifyError, identify, write_toml
+from supervisor.model_file import load_toml
 from supervisor.models import sopdt_model
 
 SPAN = (-2.0, 4.0)
@@ -85,7 +85,8 @@ def test_gain_step_response_and_residence_time_are_within_what_the_data_can_show
     n = len(y)
     assert ident.gain == pytest.approx(plant[0], rel=0.03)
     true_step = step_response(sopdt_model(*plant), n)
-    assert np.max(np.abs(step_response(ident.model(), n) - true_step)) <= 0.03 * abs(plant[0])
+    ident_step = ident.predict(ident.u_offset + np.ones(n)) - ident.y_offset   # a fitted dead time may exceed
+    assert np.max(np.abs(ident_step - true_step)) <= 0.03 * abs(plant[0])      # what model() (the unit) holds
     assert ident.delay + ident.T1 + ident.T2 == pytest.approx(_residence(plant), rel=0.05)
     assert ident.T1 >= ident.T2 >= 0.0 and ident.delay >= 0.0
 
@@ -227,32 +228,8 @@ def test_the_toml_written_reads_back_as_the_same_model(tmp_path, kind):
         doc = tomllib.load(fh)
     assert doc["kind"] == "sopdt" and (doc["gain"], doc["delay"], doc["T1"], doc["T2"], doc["dt"]) == \
         (ident.gain, ident.delay, ident.T1, ident.T2, ident.dt)
-    model, direct = model_from_sopdt_toml(doc, str(path)), ident.model()
+    model, direct = load_toml(path), ident.model()
     for key in ("A", "B", "C"):
         assert np.array_equal(getattr(model, key), getattr(direct, key))
     assert model.dt_s == ident.dt and "fit" in path.read_text().splitlines()[0]
 
-
-GOOD = {"kind": "sopdt", "gain": 1.5, "delay": 0.3, "T1": 2.0, "T2": 0.5, "dt": 0.25}
-
-
-@pytest.mark.parametrize("change, match", [
-    ({"kind": "abc"}, "m.toml: kind: expected \"sopdt\", found 'abc'"),
-    ({"T2": None}, "m.toml: expected keys kind, gain, delay, T1, T2, dt .and name., found no 'T2'"),
-    ({"tau": 0.3}, "found unknown key 'tau'"),
-    ({"gain": "1.5"}, "m.toml: gain: expected a number, found '1.5'"),
-    ({"T1": 0.0}, "m.toml: sopdt: expected delay_s >= 0, T1_s > 0"),
-    ({"gain": 0.0}, "m.toml: sopdt: gain: expected K != 0"),
-    ({"name": 3}, "m.toml: name: expected a string, found 3"),
-])
-def test_a_bad_sopdt_model_file_is_refused_naming_the_key(change, match):
-    doc = {k: v for k, v in {**GOOD, **change}.items() if v is not None}
-    with pytest.raises(ModelError, match=match):
-        model_from_sopdt_toml(doc, "m.toml")
-
-
-def test_a_sopdt_model_file_gives_the_exact_zoh_model_with_its_name():
-    model = model_from_sopdt_toml({**GOOD, "name": "oven"}, "m.toml")
-    direct = sopdt_model(1.5, 0.3, 2.0, 0.5, 0.25)
-    assert model.name == "oven" and "m.toml" in model.note
-    assert np.array_equal(model.A, direct.A) and np.array_equal(model.B, direct.B)
