@@ -1,4 +1,5 @@
-"""One PNG comparing designs: responses on the left, the z-plane on the right (figure 1)."""
+"""PNG figures: designs compared (responses on the left, the z-plane on the right, figure 1), the
+demo's bus trace, and an identified model against its data."""
 from __future__ import annotations
 
 import matplotlib
@@ -7,7 +8,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["plot_designs"]
+__all__ = ["plot_designs", "plot_demo", "plot_fit"]
 
 
 def _finish(fig, ax_z, path, title) -> None:
@@ -19,6 +20,11 @@ def _finish(fig, ax_z, path, title) -> None:
     ax_z.set_ylabel("Im z")
     ax_z.set_title("controller poles (x), observer poles (o)")
     ax_z.legend(loc="lower left", fontsize=7)
+    _save(fig, path, title)
+
+
+def _save(fig, path, title) -> None:
+    """Title the figure (if ``title``), lay it out and write it as a PNG."""
     if title:
         fig.suptitle(title)
     fig.tight_layout()
@@ -106,3 +112,27 @@ def plot_demo(path, report: dict, designs, observer_poles, push_samples=(), dt_s
         obs = np.asarray(obs, dtype=complex)
         ax_z.plot(obs.real, obs.imag, "o", color=color, mfc="none", ms=8, label=f"observer {_label(des)}")
     _finish(fig, ax_z, path, title)
+
+
+def plot_fit(path, t, u, y, y_fit, title: str | None = None) -> None:
+    """Write a PNG of an identified model against its data: measured y (dots) and the model's
+    output (line) above u (held), against time.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Output PNG file.
+    t, u, y, y_fit : array_like
+        Sample times (s), input, measured output and the model's output
+        (:meth:`supervisor.identify.Identified.predict`), equal lengths.
+    title : str, optional
+    """
+    fig, (ax_y, ax_u) = plt.subplots(2, 1, sharex=True, figsize=(9, 6), height_ratios=(2, 1))
+    ax_y.plot(t, y, ".", color="C0", ms=4, label="y (data)")
+    ax_y.plot(t, y_fit, "-", color="C3", lw=1.5, label="y (model)")
+    ax_y.set_ylabel("y")
+    ax_y.legend(loc="best", fontsize=8)
+    ax_u.step(t, u, where="post", color="C1")
+    ax_u.set_ylabel("u")
+    ax_u.set_xlabel("t [s]")
+    _save(fig, path, title)

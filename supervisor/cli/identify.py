@@ -73,25 +73,6 @@ def _sample_time(t, dt, path: str):
     return t if t is not None else dt
 
 
-def plot_fit(path: str, t, u, y, y_fit, title: str) -> None:
-    """A PNG: measured y (dots) and the model's output (line) above u (held), against time."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, (ax_y, ax_u) = plt.subplots(2, 1, sharex=True, figsize=(9, 6), height_ratios=(2, 1))
-    ax_y.plot(t, y, ".", color="C0", ms=4, label="y (data)")
-    ax_y.plot(t, y_fit, "-", color="C3", lw=1.5, label="y (model)")
-    ax_y.set_ylabel("y")
-    ax_y.legend(loc="best", fontsize=8)
-    ax_u.step(t, u, where="post", color="C1")
-    ax_u.set_ylabel("u")
-    ax_u.set_xlabel("t [s]")
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, format="png", dpi=100)
-    plt.close(fig)
-
-
 def _human(rep: dict, path: str) -> str:
     m, s = rep["model"], rep["sigma"]
     w = rep["whiteness"]
@@ -116,6 +97,7 @@ def run(args) -> int:
         if args.output:
             write_toml(res, args.output, source=args.trace)
         if args.plot:
+            from ..plot import plot_fit             # matplotlib: imported only for a figure
             times = t if t is not None else [l * res.dt for l in range(len(y))]
             plot_fit(args.plot, times, u, y, res.predict(u), f"{res.kind}: fit {res.fit_pct:.1f} %")
     except USER_ERRORS as exc:
