@@ -10,6 +10,7 @@ import pytest
 
 from contract.scaling import Converter
 from plant_sim.plant import LinearPlant
+from supervisor.errors import ModelError
 from supervisor.identify import Identified, IdentifyError, identify, write_toml
 from supervisor.model_file import load_toml
 from supervisor.models import sopdt_model
@@ -77,6 +78,19 @@ def test_fitted_response_is_the_sopdt_model_stepped_as_a_state_space(delay, T2):
                        y_offset=0.25, u_offset=0.4)
     expected = 0.25 + step_response(sopdt_model(-1.7, delay, 2.0, T2, 0.5), len(u), u - 0.4)
     assert np.allclose(ident.predict(u), expected, atol=1e-12)
+
+
+@pytest.mark.parametrize("delay, T2", [(4.7, 0.8), (9.0, 0.0), (13.1, 1.2)])
+def test_a_fitted_dead_time_may_exceed_what_the_unit_holds_and_stays_the_exact_zoh_response(delay, T2):
+    """Dead times of 9 to 26 samples (sopdt_model stops at 6 or 7) against an RK4 run of the continuous plant."""
+    from test_models import continuous_response
+    u = np.repeat(np.random.default_rng(2).uniform(-1.0, 1.0, 8), 5)
+    ident = Identified(kind="sopdt", gain=1.3, delay=delay, T1=2.0, T2=T2, dt=0.5, sigma={}, fit_pct=0.0,
+                       aic=0.0, whiteness=1.0, ljung_box_p=1.0, whiteness_lags=1, n_samples=len(u),
+                       y_offset=0.0, u_offset=0.0)
+    assert np.allclose(ident.predict(u), continuous_response(u, 1.3, delay, 2.0, T2, 0.5), atol=1e-9)
+    with pytest.raises(ModelError, match="delay_s: expected a dead time of at most"):
+        ident.model()
 
 
 @pytest.mark.parametrize("kind, seed", [(k, s) for k in ("fopdt", "sopdt") for s in range(8)])
