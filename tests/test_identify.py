@@ -11,7 +11,8 @@ import pytest
 from contract.scaling import Converter
 from plant_sim.plant import LinearPlant
 from supervisor.errors import ModelError
-from supervisor.identify import Identified, IdentifyError, identify, model_from_sopdt_toml, write_toml
+from supervisor.identify import Identified, IdentifyError, identify, write_toml
+from supervisor.model_file import load_toml
 from supervisor.models import sopdt_model
 
 SPAN = (-2.0, 4.0)
@@ -79,13 +80,27 @@ def test_fitted_response_is_the_sopdt_model_stepped_as_a_state_space(delay, T2):
     assert np.allclose(ident.predict(u), expected, atol=1e-12)
 
 
+@pytest.mark.parametrize("delay, T2", [(4.7, 0.8), (9.0, 0.0), (13.1, 1.2)])
+def test_a_fitted_dead_time_may_exceed_what_the_unit_holds_and_stays_the_exact_zoh_response(delay, T2):
+    """Dead times of 9 to 26 samples (sopdt_model stops at 6 or 7) against an RK4 run of the continuous plant."""
+    from test_models import continuous_response
+    u = np.repeat(np.random.default_rng(2).uniform(-1.0, 1.0, 8), 5)
+    ident = Identified(kind="sopdt", gain=1.3, delay=delay, T1=2.0, T2=T2, dt=0.5, sigma={}, fit_pct=0.0,
+                       aic=0.0, whiteness=1.0, ljung_box_p=1.0, whiteness_lags=1, n_samples=len(u),
+                       y_offset=0.0, u_offset=0.0)
+    assert np.allclose(ident.predict(u), continuous_response(u, 1.3, delay, 2.0, T2, 0.5), atol=1e-9)
+    with pytest.raises(ModelError, match="delay_s: expected a dead time of at most"):
+        ident.model()
+
+
 @pytest.mark.parametrize("kind, seed", [(k, s) for k in ("fopdt", "sopdt") for s in range(8)])
 def test_gain_step_response_and_residence_time_are_within_what_the_data_can_show(kind, seed):
     plant, (t, u, y), ident = _identified(kind, seed)
     n = len(y)
     assert ident.gain == pytest.approx(plant[0], rel=0.03)
     true_step = step_response(sopdt_model(*plant), n)
-    assert np.max(np.abs(step_response(ident.model(), n) - true_step)) <= 0.03 * abs(plant[0])
+    ident_step = ident.predict(ident.u_offset + np.ones(n)) - ident.y_offset   # a fitted dead time may exceed
+    assert np.max(np.abs(ident_step - true_step)) <= 0.03 * abs(plant[0])      # what model() (the unit) holds
     assert ident.delay + ident.T1 + ident.T2 == pytest.approx(_residence(plant), rel=0.05)
     assert ident.T1 >= ident.T2 >= 0.0 and ident.delay >= 0.0
 
@@ -227,32 +242,8 @@ def test_the_toml_written_reads_back_as_the_same_model(tmp_path, kind):
         doc = tomllib.load(fh)
     assert doc["kind"] == "sopdt" and (doc["gain"], doc["delay"], doc["T1"], doc["T2"], doc["dt"]) == \
         (ident.gain, ident.delay, ident.T1, ident.T2, ident.dt)
-    model, direct = model_from_sopdt_toml(doc, str(path)), ident.model()
+    model, direct = load_toml(path), ident.model()
     for key in ("A", "B", "C"):
         assert np.array_equal(getattr(model, key), getattr(direct, key))
     assert model.dt_s == ident.dt and "fit" in path.read_text().splitlines()[0]
 
-
-GOOD = {"kind": "sopdt", "gain": 1.5, "delay": 0.3, "T1": 2.0, "T2": 0.5, "dt": 0.25}
-
-
-@pytest.mark.parametrize("change, match", [
-    ({"kind": "abc"}, "m.toml: kind: expected \"sopdt\", found 'abc'"),
-    ({"T2": None}, "m.toml: expected keys kind, gain, delay, T1, T2, dt .and name., found no 'T2'"),
-    ({"tau": 0.3}, "found unknown key 'tau'"),
-    ({"gain": "1.5"}, "m.toml: gain: expected a number, found '1.5'"),
-    ({"T1": 0.0}, "m.toml: sopdt: expected delay_s >= 0, T1_s > 0"),
-    ({"gain": 0.0}, "m.toml: sopdt: gain: expected K != 0"),
-    ({"name": 3}, "m.toml: name: expected a string, found 3"),
-])
-def test_a_bad_sopdt_model_file_is_refused_naming_the_key(change, match):
-    doc = {k: v for k, v in {**GOOD, **change}.items() if v is not None}
-    with pytest.raises(ModelError, match=match):
-        model_from_sopdt_toml(doc, "m.toml")
-
-
-def test_a_sopdt_model_file_gives_the_exact_zoh_model_with_its_name():
-    model = model_from_sopdt_toml({**GOOD, "name": "oven"}, "m.toml")
-    direct = sopdt_model(1.5, 0.3, 2.0, 0.5, 0.25)
-    assert model.name == "oven" and "m.toml" in model.note
-    assert np.array_equal(model.A, direct.A) and np.array_equal(model.B, direct.B)
