@@ -166,11 +166,11 @@ def _zoh_integral(Ac: np.ndarray, Bc: np.ndarray, t_s: float):
     return E[:n, :n], E[:n, n:]
 
 
-def _delay_samples(delay_s: float, dt_s: float, m_max: int, n_max: int = N_MAX) -> tuple[int, float]:
+def _delay_samples(delay_s: float, dt_s: float, m_max: int) -> tuple[int, float]:
     """tau = d dt + theta (0 <= theta < dt), refused before anything is built if d + [theta > 0] > m_max."""
     samples = delay_s / dt_s
     too_long = ModelError(f"sopdt: delay_s: expected a dead time of at most {m_max} samples of dt_s = {dt_s:g} s "
-                          f"(the local unit holds n <= {n_max} states), found {delay_s:g} s = {samples:.4g} samples")
+                          f"(the local unit holds n <= {N_MAX} states), found {delay_s:g} s = {samples:.4g} samples")
     if not samples <= m_max + 1:            # also inf
         raise too_long
     d = math.floor(samples)
@@ -184,8 +184,7 @@ def _delay_samples(delay_s: float, dt_s: float, m_max: int, n_max: int = N_MAX) 
     return d, theta
 
 
-def sopdt_model(gain: float, delay_s: float, T1_s: float, T2_s: float = 0.0, dt_s: float = 1.0,
-                max_states: int = N_MAX) -> Model:
+def sopdt_model(gain: float, delay_s: float, T1_s: float, T2_s: float = 0.0, dt_s: float = 1.0) -> Model:
     """Exact ZOH discretisation of (3.1): W(s) = K e^(-tau s) / ((T1 s + 1)(T2 s + 1)).
 
     ``T2_s = 0`` gives first order plus dead time; ``T1_s == T2_s`` is allowed.
@@ -210,19 +209,16 @@ def sopdt_model(gain: float, delay_s: float, T1_s: float, T2_s: float = 0.0, dt_
         Time constants, seconds; T1 > 0, T2 >= 0.
     dt_s : float
         Sample time, seconds.
-    max_states : int
-        At most this many states (default ``N_MAX``, what the local unit holds); identification
-        allows more while it explores, a design never does.
 
     Raises
     ------
     ModelError
         A value that is not finite or out of range, or a dead time of more samples than
-        ``max_states`` states can hold (checked before any matrix is built).
+        the local unit's n <= N_MAX states can hold (checked before any matrix is built).
     """
     _check_sopdt(gain, delay_s, T1_s, T2_s, dt_s)
     Ac, Bc = _lag(gain, T1_s, T2_s)
-    d, theta = _delay_samples(delay_s, dt_s, max_states - Ac.shape[0], max_states)
+    d, theta = _delay_samples(delay_s, dt_s, N_MAX - Ac.shape[0])
     A, B = _with_delay_registers(Ac, Bc, dt_s, d, theta)
     C = np.zeros((1, A.shape[0]))
     C[0, 0] = 1.0
