@@ -9,12 +9,29 @@ supervisor; the README's "The gain-set document" has the full table. Integrity:
 
 ``canonical`` is ``json.dumps(sort_keys=True, separators=(",", ":"), ensure_ascii=True)``,
 so the signature covers the version and the checksum.
+
+Bounds, checked on the raw bytes before any JSON is parsed (:func:`loads`), wherever a
+document enters: a file (``local-unit --gainset``, the unit's store, ``supervisor push``),
+or a Zenoh push (:func:`contract.messages.decode_push`, one level and 1 KiB more for its
+envelope). A document beyond them is refused as ``malformed``, naming the bound:
+
+==================  ==========  ======================================================
+bound               value       why
+==================  ==========  ======================================================
+``MAX_DOC_BYTES``   65536       a real n = 8 set is about 7 KiB with its design record
+``MAX_DEPTH``       16          a real set nests 5 deep (``design.model.A`` rows)
+``VERSION_AHEAD_MS`` 86400000   a unit refuses a version more than one day (in ms) ahead
+                                of its own UTC clock in ms (versions default to UTC ms),
+                                so no single push can set the replay floor out of reach
+==================  ==========  ======================================================
 """
 from __future__ import annotations
 
 import hashlib
 import hmac
 import json
+import os
+import re
 from dataclasses import dataclass
 
 from .errors import GainSetError
@@ -25,6 +42,11 @@ N_MAX = 8                 # largest plant order the chip's arrays hold
 SHIFT_MAX = 30            # a Q-format beyond this cannot hold a useful int32
 INT32_MIN, INT32_MAX = -(1 << 31), (1 << 31) - 1
 VERSION_MAX = (1 << 63) - 1
+MAX_DOC_BYTES = 64 * 1024        # largest document, bytes of UTF-8 JSON
+MAX_DEPTH = 16                   # deepest nesting of arrays and objects (the document itself is 1)
+VERSION_AHEAD_MS = 86_400_000    # a unit refuses a version this far ahead of its UTC clock in ms
+
+_TOKEN = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"|[\[\]{}]', re.S)     # a whole string, or a bracket
 
 
 @dataclass(frozen=True)
@@ -97,6 +119,62 @@ def dumps(doc: dict) -> str:
     return json.dumps(doc, indent=2, sort_keys=True, allow_nan=False) + "\n"
 
 
+def bounded_text(raw, max_bytes: int = MAX_DOC_BYTES, max_depth: int = MAX_DEPTH) -> str:
+    """``raw`` (UTF-8 bytes or str) as text, once it is within the size and nesting bounds.
+
+    A scan, not a parse: brackets inside strings (escapes included) do not count, so
+    :func:`json.loads` of the result can never recurse deeper than ``max_depth``.
+
+    Raises
+    ------
+    ValueError
+        One line without a prefix: "expected at most N bytes, found M", "expected JSON
+        nested at most D deep, found more (at character i)" or "expected UTF-8, ...".
+    """
+    size = len(raw) if not isinstance(raw, str) else len(raw.encode("utf-8", "surrogatepass"))
+    if size > max_bytes:
+        raise ValueError(f"expected at most {max_bytes} bytes, found {size}")
+    try:
+        text = raw if isinstance(raw, str) else bytes(raw).decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"expected UTF-8 JSON, found {exc.reason} at byte {exc.start}") from None
+    depth = 0
+    for m in _TOKEN.finditer(text):
+        c = m.group()
+        if c in "[{":
+            depth += 1
+            if depth > max_depth:
+                raise ValueError(f"expected JSON nested at most {max_depth} deep, found more (at character "
+                                 f"{m.start()})")
+        elif c in "]}":
+            depth -= 1
+    return text
+
+
+def _within(raw, max_bytes: int = MAX_DOC_BYTES, max_depth: int = MAX_DEPTH) -> str:
+    """:func:`bounded_text`, its refusal a :class:`GainSetError` (``Reason.MALFORMED``)."""
+    try:
+        return bounded_text(raw, max_bytes, max_depth)
+    except ValueError as exc:
+        raise GainSetError(f"gain set: {exc}"[:200], reason=Reason.MALFORMED) from None
+
+
+def loads(raw, max_bytes: int = MAX_DOC_BYTES, max_depth: int = MAX_DEPTH):
+    """:func:`json.loads` of a gain-set document, once it is within its bounds (:func:`bounded_text`).
+
+    Raises
+    ------
+    GainSetError
+        ``Reason.MALFORMED``: beyond a bound, not UTF-8, or not JSON (one line).
+    """
+    text = _within(raw, max_bytes, max_depth)
+    try:
+        return json.loads(text)
+    except ValueError as exc:
+        raise GainSetError(f"gain set: expected a JSON object, found invalid JSON ({exc})"[:200],
+                           reason=Reason.MALFORMED) from None
+
+
 def _int(doc, key, lo, hi, where=None):
     v = doc.get(key) if isinstance(doc, dict) else None
     name = f"{where}.{key}" if where else key
@@ -153,17 +231,23 @@ def parse(raw, *, node: int | None = None, key: bytes | None = None,
     """Parse and check a gain set; raise :class:`GainSetError` (with ``.reason``) on the first fault.
 
     ``raw`` is bytes/str (a payload or file) or an already-decoded dict. Checks, in order:
-    malformed, schema, checksum, signature (only when ``key`` is given), node, dimensions,
+    the bounds (:data:`MAX_DOC_BYTES`, :data:`MAX_DEPTH`, before any parsing; a dict by its
+    canonical form), malformed, schema, checksum, signature (only when ``key`` is given), node, dimensions,
     overflow (int32 values, int64 accumulators, Q-formats), replay (``version <= active_version``).
     """
     if isinstance(raw, (bytes, bytearray, memoryview, str)):
-        try:
-            doc = json.loads(bytes(raw) if not isinstance(raw, str) else raw)
-        except (ValueError, UnicodeDecodeError) as exc:
-            raise GainSetError(f"gain set: expected a JSON object, found invalid JSON ({exc})"[:200],
-                               reason=Reason.MALFORMED) from None
+        doc = loads(raw)
     else:
         doc = raw
+        try:
+            _within(canonical(doc))     # a decoded document is held to the same bounds
+        except RecursionError:
+            raise GainSetError(f"gain set: expected JSON nested at most {MAX_DEPTH} deep, found more",
+                               reason=Reason.MALFORMED) from None
+        except GainSetError:
+            raise
+        except (TypeError, ValueError) as exc:
+            raise GainSetError(f"gain set: cannot be canonicalised ({exc})"[:200], reason=Reason.MALFORMED) from None
     if not isinstance(doc, dict):
         raise GainSetError(f"gain set: expected a JSON object, found {type(doc).__name__}", reason=Reason.MALFORMED)
     if doc.get("schema") != SCHEMA:
@@ -238,13 +322,28 @@ def parse(raw, *, node: int | None = None, key: bytes | None = None,
                    checksum=doc["checksum"], doc=doc)
 
 
-def load(path, **checks) -> GainSet:
-    """Read and :func:`parse` a gain-set file; errors name the file."""
+def read_file(path) -> bytes:
+    """The bytes of a gain-set file; one larger than :data:`MAX_DOC_BYTES` is refused by its size, unread.
+
+    Raises
+    ------
+    GainSetError
+        Naming the file: ``Reason.MISSING`` (cannot be read) or ``Reason.MALFORMED`` (too large).
+    """
     try:
         with open(path, "rb") as fh:
-            raw = fh.read()
+            size = os.fstat(fh.fileno()).st_size
+            if size <= MAX_DOC_BYTES:
+                return fh.read(MAX_DOC_BYTES + 1)      # a pipe has no size: the scan bounds it
     except OSError as exc:
         raise GainSetError(f"gain set {path}: cannot be read ({exc.strerror})", reason=Reason.MISSING) from None
+    raise GainSetError(f"{path}: gain set: expected at most {MAX_DOC_BYTES} bytes, found {size}",
+                       reason=Reason.MALFORMED)
+
+
+def load(path, **checks) -> GainSet:
+    """Read (:func:`read_file`) and :func:`parse` a gain-set file; errors name the file."""
+    raw = read_file(path)
     try:
         return parse(raw, **checks)
     except GainSetError as exc:

@@ -50,8 +50,11 @@ import uuid
 from dataclasses import dataclass
 
 from .errors import ContractError
+from .gainset import MAX_DEPTH, MAX_DOC_BYTES, bounded_text
 from .reasons import Reason
 
+MAX_PUSH_BYTES = MAX_DOC_BYTES + 1024       # a push envelope: one gain set and 1 KiB of envelope
+MAX_PUSH_DEPTH = MAX_DEPTH + 1              # the envelope is one level around the document
 REQUEST_RE = re.compile(r"^[A-Za-z0-9_.:-]{1,64}$")
 _SALVAGE_RE = re.compile(rb'"request"\s*:\s*"([A-Za-z0-9_.:-]{1,64})"')
 KINDS = ("gainset", "setpoint")
@@ -128,15 +131,21 @@ def encode_push(request: str, apply_at: int | None, body: dict) -> str:
 def decode_push(raw: bytes, kind: str) -> tuple[str, dict]:
     """``(request, envelope)`` of a push payload of ``kind``; raise :class:`MessageError` if it is not one.
 
-    The request id is recovered even from a truncated payload (``MessageError.request``),
-    so its sender gets the ack. The gain-set document itself is not checked here
+    The payload's size and nesting are bounded first (:data:`MAX_PUSH_BYTES`,
+    :data:`MAX_PUSH_DEPTH`: :func:`contract.gainset.bounded_text`), before it is parsed.
+    The request id is recovered even from a truncated or refused payload
+    (``MessageError.request``), so its sender gets the ack. The gain-set document itself is not checked here
     (:func:`contract.gainset.parse` is).
     """
     m = _SALVAGE_RE.search(raw[:4096])
     salvaged = m.group(1).decode("ascii") if m else None
     try:
-        env = json.loads(raw)
-    except (ValueError, UnicodeDecodeError) as exc:
+        text = bounded_text(raw, MAX_PUSH_BYTES, MAX_PUSH_DEPTH)
+    except ValueError as exc:
+        raise MessageError(f"{kind}: {exc}"[:200], request=salvaged) from None
+    try:
+        env = json.loads(text)
+    except ValueError as exc:
         raise MessageError(f"{kind}: expected a JSON envelope, found invalid JSON ({exc})"[:200],
                            request=salvaged) from None
     if not isinstance(env, dict):
@@ -186,7 +195,8 @@ class Ack:
     def from_json(cls, raw) -> "Ack | None":
         """An ack from its JSON text (bytes or str) or dict; None if it is not one."""
         try:
-            d = json.loads(raw) if isinstance(raw, (bytes, bytearray, str)) else dict(raw)
+            d = json.loads(bounded_text(raw, MAX_PUSH_BYTES, MAX_PUSH_DEPTH)) \
+                if isinstance(raw, (bytes, bytearray, str)) else dict(raw)
             kind, ok = d["kind"], d["ok"]
             if kind not in KINDS or not isinstance(ok, bool):
                 return None

@@ -31,6 +31,8 @@ class Reason(IntEnum):
     range       setpoint  ``y0`` outside the ADC span
     missing     file      a gain-set file that cannot be read (at start-up, not on the wire)
     rejected    both      any other refusal (and a code this version does not know)
+    ahead       both      ``apply_at`` beyond the staging horizon, or a version too far ahead of
+                          the unit's clock (see ``local_unit.zenoh_link``)
     ==========  ========  =====================================================================
 
     :class:`contract.errors.GainSetError` carries one of these as its ``reason`` (``schema`` to
@@ -48,8 +50,9 @@ class Reason(IntEnum):
     IO = 9              # converter scaling differs from the running set
     LATE = 10           # apply_at has passed
     RANGE = 11          # set-point outside the ADC span
-    MISSING = 12
-    REJECTED = 13
+    MISSING = 12        # a gain-set file that cannot be read
+    REJECTED = 13       # any other refusal
+    AHEAD = 14          # apply_at beyond the staging horizon, or a version beyond the clock bound
 
     @property
     def wire(self) -> str | None:

@@ -10,7 +10,7 @@ from contract.messages import Ack, MessageError, Reason, decode_push, describe, 
 
 # the wire names as the docs (README, the reason table) spell them, written out by hand
 WIRE_NAMES = ["malformed", "schema", "checksum", "signature", "node", "dimensions", "overflow", "replay", "io",
-              "late", "range", "missing", "rejected"]
+              "late", "range", "missing", "rejected", "ahead"]
 DOC = {"schema": "modal-pid/gainset/1", "node": 1, "version": 6}
 
 
@@ -176,3 +176,42 @@ def test_describe_names_what_was_expected_and_what_was_found():
     assert describe(Reason.SCHEMA) == "schema"
     assert describe(Reason.OVERFLOW, "int32", 1 << 31) == f"overflow: expected int32, found {1 << 31}"
     assert all("\n" not in describe(r, 1, 2) for r in Reason)
+
+
+# -- the push envelope's bounds, checked before json.loads (issue 9, defect 4) -----------------------
+
+def test_the_push_bounds_are_one_level_and_1_kib_above_the_gain_sets():
+    from contract import gainset
+    assert m.MAX_PUSH_BYTES == gainset.MAX_DOC_BYTES + 1024 and m.MAX_PUSH_DEPTH == gainset.MAX_DEPTH + 1
+
+
+@pytest.mark.parametrize("kind", ["gainset", "setpoint"])
+def test_a_deeply_nested_push_is_malformed_with_the_request_id_salvaged(kind):
+    raw = b'{"request": "deep-1", "apply_at": null, "gainset": ' + b"[" * 20_000 + b"]" * 20_000 + b"}"
+    with pytest.raises(MessageError, match=rf"{kind}: expected JSON nested at most {m.MAX_PUSH_DEPTH} deep") as exc:
+        decode_push(raw, kind)
+    assert (exc.value.reason, exc.value.request) == (Reason.MALFORMED, "deep-1")
+
+
+def test_a_push_larger_than_its_bound_is_malformed_with_the_request_id_salvaged():
+    raw = encode_push("big-1", None, {"gainset": dict(DOC, notes="x" * (10 << 20))}).encode()
+    with pytest.raises(MessageError, match=rf"expected at most {m.MAX_PUSH_BYTES} bytes, found {len(raw)}") as exc:
+        decode_push(raw, "gainset")
+    assert (exc.value.reason, exc.value.request) == (Reason.MALFORMED, "big-1")
+
+
+def test_a_push_at_the_depth_bound_decodes():
+    from contract import gainset
+    inner = "[" * (gainset.MAX_DEPTH - 1) + "]" * (gainset.MAX_DEPTH - 1)
+    request, env = decode_push(('{"request": "ok-1", "gainset": {"x": %s}}' % inner).encode(), "gainset")
+    assert request == "ok-1" and isinstance(env["gainset"]["x"], list)
+
+
+def test_a_deeply_nested_ack_is_not_an_ack():
+    assert Ack.from_json(b'{"request": "r", "kind": "gainset", "ok": false, "message": ' + b"[" * 50_000
+                         + b"]" * 50_000 + b"}") is None
+
+
+def test_the_ahead_code_reads_as_its_own_line():
+    line = describe(Reason.AHEAD, "apply_at <= 100", 5000)
+    assert line == "ahead: expected apply_at <= 100, found 5000" and Reason.AHEAD == 14

@@ -7,7 +7,6 @@ on stderr), when no unit answered, or when level 1's verification refuses the se
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 from contract import gainset
@@ -63,13 +62,19 @@ def other_model(session, node: int, doc: dict) -> str | None:
 
 
 def read_doc(path: str) -> dict:
+    """The JSON object in ``path``, within the gain-set bounds (size, nesting) before it is parsed.
+
+    Raises
+    ------
+    ValueError
+        One line naming the file: unreadable, beyond a bound, not JSON, or not an object
+        (:class:`~contract.errors.GainSetError` for the first two).
+    """
+    raw = gainset.read_file(path)                 # a GainSetError (a ValueError) names the file
     try:
-        with open(path, "rb") as fh:
-            doc = json.loads(fh.read())
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot be read ({exc.strerror})") from None
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: expected a gain-set JSON document, found invalid JSON ({exc})") from None
+        doc = gainset.loads(raw)
+    except GainSetError as exc:
+        raise ValueError(f"{path}: {exc}") from None
     if not isinstance(doc, dict):
         raise ValueError(f"{path}: expected a JSON object, found {type(doc).__name__}")
     return doc
