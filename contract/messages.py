@@ -55,6 +55,7 @@ from .reasons import Reason
 
 MAX_PUSH_BYTES = MAX_DOC_BYTES + 1024       # a push envelope: one gain set and 1 KiB of envelope
 MAX_PUSH_DEPTH = MAX_DEPTH + 1              # the envelope is one level around the document
+APPLY_AT_HORIZON = 0x8000                   # apply_at at most this many samples past the last closed one
 REQUEST_RE = re.compile(r"^[A-Za-z0-9_.:-]{1,64}$")
 _SALVAGE_RE = re.compile(rb'"request"\s*:\s*"([A-Za-z0-9_.:-]{1,64})"')
 KINDS = ("gainset", "setpoint")

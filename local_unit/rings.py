@@ -18,7 +18,8 @@ COUNT_MAX = (1 << 31) - 1     # a drop counter saturates here (int32), never wra
 class StageBox:
     """At most ``capacity`` staged items in arrival order: put from any thread, taken at a boundary.
 
-    An item stays until it is due (:meth:`take_due`); a put into a full box is refused.
+    An item stays until it is due (:meth:`take_due`) or is removed by its token (:meth:`remove`);
+    a put into a full box is refused.
     ``qsize`` answers as ``queue.Queue`` does (the edges and tests ask it).
     """
 
@@ -40,20 +41,35 @@ class StageBox:
             self._count += 1
             return True
 
+    @property
+    def capacity(self) -> int:
+        return len(self._slots)
+
     def take_due(self, l: int):
         """The oldest item due at sample ``l`` (``apply_at`` None or <= ``l``), removed; None if none is."""
         with self._lock:
-            slots = self._slots
             for i in range(self._count):
-                at = slots[i].apply_at
+                at = self._slots[i].apply_at
                 if at is None or at <= l:
-                    item = slots[i]
-                    for j in range(i + 1, self._count):
-                        slots[j - 1] = slots[j]
-                    self._count -= 1
-                    slots[self._count] = None
-                    return item
+                    return self._take(i)
             return None
+
+    def remove(self, token):
+        """The item staged with ``token``, removed (a set superseded before its boundary); None if none is."""
+        with self._lock:
+            for i in range(self._count):
+                if self._slots[i].token == token:
+                    return self._take(i)
+            return None
+
+    def _take(self, i: int):
+        slots = self._slots
+        item = slots[i]
+        for j in range(i + 1, self._count):
+            slots[j - 1] = slots[j]
+        self._count -= 1
+        slots[self._count] = None
+        return item
 
     def qsize(self) -> int:
         return self._count

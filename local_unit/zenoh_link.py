@@ -8,6 +8,10 @@ after the store was written), publishes telemetry from ``unit.records`` at most 
 ``telemetry_period_s`` and sends the queued rejections. The loop returns reason codes;
 the prose of a refusal is made here (:func:`contract.messages.describe`). Keys:
 ``contract.keys``; payloads: ``contract.messages`` and :mod:`local_unit.payloads`.
+
+What a push must pass before it is staged (bounds, the clock bound on versions, replay
+against the floor and the staged sets, the ``apply_at`` horizon, room in the stage box) is
+:mod:`local_unit.admission`; a set superseded by a newer one due sooner is refused at once.
 """
 from __future__ import annotations
 
@@ -23,9 +27,9 @@ from contract.errors import GainSetError
 from contract.messages import Ack, MessageError, Reason, decode_push, describe
 from fieldbus.zenoh_session import open_session
 
-from . import payloads
+from . import admission, payloads
 from .store import Store
-from .unit import Staged, StageKind
+from .unit import STAGE_CAPACITY, Staged, StageKind
 
 
 class ZenohLink:
@@ -44,17 +48,22 @@ class ZenohLink:
         Shortest interval between telemetry messages.
     log : file or None
         Where rejections are reported (one line each; default stderr).
+    wall_clock_s : callable
+        The unit's UTC clock, s (the version bound; the attribute of that name can be replaced).
     """
 
     def __init__(self, unit, session, key: bytes | None = None, store: Store | None = None,
-                 telemetry_period_s: float = 0.1, log=None):
+                 telemetry_period_s: float = 0.1, log=None, wall_clock_s=time.time):
         if not telemetry_period_s > 0:
             raise ValueError(f"telemetry_period_s: expected seconds > 0, found {telemetry_period_s!r}")
         self.unit, self.session, self.key, self.store = unit, session, key, store
         self.node = unit.node
         self.period = float(telemetry_period_s)
         self.log = log or sys.stderr
-        self.pending: dict[str, tuple] = {}        # request -> ("gainset", GainSet) or ("setpoint", y0)
+        self.wall_clock_s = wall_clock_s
+        self.floor = max(unit.gs.version, store.floor() if store is not None else 0)   # highest version applied
+        self.room = min(getattr(unit.inbox, "capacity", STAGE_CAPACITY), unit.acks.capacity)
+        self.pending: dict[str, tuple] = {}        # request -> (kind, GainSet or y0, apply_at)
         self.counts = collections.Counter()        # accepted / rejected / acked / telemetry
         self._lock = threading.Lock()
         self._out: collections.deque[Ack] = collections.deque()     # acks waiting for the pump
@@ -85,23 +94,29 @@ class ZenohLink:
         request = None
         try:
             request, env = decode_push(bytes(sample.payload.to_bytes()), "gainset")
+            at = env.get("apply_at")
             with self._lock:
                 self._check_new(request, "gainset")
-                staged = [v.version for k, v in self.pending.values() if k == "gainset"]
                 try:
-                    gs = gainset.parse(env.get("gainset"), node=self.node, key=self.key,
-                                       active_version=max([self.unit.gs.version] + staged))
+                    gs = gainset.parse(env.get("gainset"), node=self.node, key=self.key)
                 except GainSetError as exc:
                     raise MessageError(str(exc), exc.reason) from None
+                staged, due = self._staged(), admission.due(at, self.unit.last_sample)
+                admission.check_version(gs.version, due, now_ms=int(self.wall_clock_s() * 1000),
+                                        active=self.unit.gs.version, floor=self.floor, staged=staged.values())
                 if gs.io != self.unit.gs.io:
                     raise MessageError(describe(Reason.IO, self.unit.gs.describe_io(), gs.describe_io()), Reason.IO)
-                self._check_late(env.get("apply_at"))
-                self.pending[request] = ("gainset", gs)
+                admission.check_staging(at, self.unit.last_sample, len(self.pending), self.room, "gainset")
+                superseded = {req: staged[req] for req in admission.superseded(gs.version, due, staged)}
+                self.pending[request] = ("gainset", gs, at)
             self.counts["accepted"] += 1
-            self.unit.stage(Staged(StageKind.GAINSET, gs, env.get("apply_at"), request))
+            self.unit.stage(Staged(StageKind.GAINSET, gs, at, request))
+            self._drop(superseded, (gs.version, due))
             self._wake.set()                      # the pump polls fast while anything is pending
         except MessageError as exc:
             self._reject(request or exc.request, "gainset", exc.reason, str(exc))
+        except Exception as exc:                  # never leave a push un-acked (nor a traceback in Zenoh's thread)
+            self._unhandled(request, "gainset", exc)
 
     def _on_setpoint(self, sample) -> None:
         request = None
@@ -113,20 +128,42 @@ class ZenohLink:
                                    Reason.RANGE)
             with self._lock:
                 self._check_new(request, "setpoint")
-                self._check_late(env.get("apply_at"))
-                self.pending[request] = ("setpoint", y0)
+                admission.check_staging(env.get("apply_at"), self.unit.last_sample, len(self.pending), self.room,
+                                        "setpoint")
+                self.pending[request] = ("setpoint", y0, env.get("apply_at"))
             self.unit.stage(Staged(StageKind.SETPOINT, y0, env.get("apply_at"), request))
             self._wake.set()
         except MessageError as exc:
             self._reject(request or exc.request, "setpoint", exc.reason, str(exc))
+        except Exception as exc:
+            self._unhandled(request, "setpoint", exc)
+
+    def _unhandled(self, request, kind: str, exc: Exception) -> None:
+        """A bug's exception in a callback: refused (``rejected``) unless the item was staged already."""
+        line = f"{kind}: not handled ({type(exc).__name__}: {exc})"[:200]
+        if request is not None and request in self.pending:     # staged: the loop will ack it
+            print(f"local-unit: node {self.node}: {line}", file=self.log, flush=True)
+        else:
+            self._reject(request, kind, Reason.REJECTED, line)
 
     def _check_new(self, request: str, kind: str) -> None:
         if request in self.pending:
             raise MessageError(f"{kind}: request {request} is already pending")
 
-    def _check_late(self, apply_at) -> None:
-        if apply_at is not None and apply_at <= self.unit.last_sample:
-            raise MessageError(describe(Reason.LATE, self.unit.last_sample, apply_at), Reason.LATE)
+    def _staged(self) -> dict:
+        """``{request: (version, due)}`` of the gain sets pending (call with the lock held)."""
+        last = self.unit.last_sample
+        return {req: (gs.version, admission.due(at, last)) for req, (kind, gs, at) in self.pending.items()
+                if kind == "gainset"}
+
+    def _drop(self, superseded: dict, new: tuple) -> None:
+        """Take superseded sets out of the stage box and refuse them now (one the loop took already stays)."""
+        for req, old in superseded.items():
+            if self.unit.inbox.remove(req) is None:
+                continue
+            with self._lock:
+                self.pending.pop(req, None)
+            self._reject(req, "gainset", Reason.REPLAY, admission.superseded_line(old, new))
 
     def _reject(self, request, kind: str, reason: Reason, message: str, sample: int | None = None) -> None:
         """Count, log in one line and queue the ``ok: false`` ack of a refusal (``sample``: the loop's)."""
@@ -178,12 +215,13 @@ class ZenohLink:
                 entry = self.pending.pop(token, None)
             if entry is None:
                 continue
-            kind, item = entry
+            kind, item, _ = entry
             if not ok:
                 self._reject(token, kind, reason, self._loop_prose(reason, item, value), sample=l)
             elif kind == "setpoint":
                 self._out.append(Ack(token, kind, True, self.unit.gs.version, sample=l, y0=item))
             else:
+                self.floor = max(self.floor, value)
                 self._out.append(Ack(token, kind, True, value, sample=l, stored=self._save(item)))
 
     def _loop_prose(self, reason: Reason, item, value) -> str:

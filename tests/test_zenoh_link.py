@@ -104,6 +104,12 @@ REJECTIONS = {
     "replay of the active version": (lambda: envelope(make_doc(5, key=KEY)), "replay"),
     "replay of an older version": (lambda: envelope(make_doc(3, key=KEY)), "replay"),
     "other converter scaling": (lambda: envelope(_other_io()), "io"),
+    "nested 20,000 deep": (lambda: b'{"request": "req-1", "gainset": ' + b"[" * 20_000 + b"]" * 20_000 + b"}",
+                           "malformed"),
+    "a valid 100 KB gain set": (lambda: envelope(gainset.seal(dict(make_doc(6), notes="x" * 100_000), KEY)),
+                                "malformed"),
+    "a version no clock reaches": (lambda: envelope(make_doc((1 << 63) - 1, key=KEY)), "ahead"),
+    "apply_at beyond the horizon": (lambda: envelope(make_doc(6, key=KEY), apply_at=1 << 40), "ahead"),
 }
 
 
@@ -154,14 +160,87 @@ def test_push_mid_run_with_apply_at_switches_at_exactly_one_boundary_without_a_b
     assert abs(dacs[switch_at] - dacs[switch_at - 1]) <= 3
 
 
-def test_a_set_newer_than_active_but_not_than_one_already_staged_is_a_replay(env):
+def test_a_staged_set_blocks_only_the_lower_versions_due_after_it_and_says_it_is_staged(env):
     acks = Acks(env.sup)
     raw_push(env.sup, envelope(make_doc(8, key=KEY), "far", apply_at=1000))
     wait_until(lambda: env.link.pending, 5, "v8 to be staged")
-    raw_push(env.sup, envelope(make_doc(7, key=KEY), "older"))
-    ack = acks.get("older")
+    raw_push(env.sup, envelope(make_doc(7, key=KEY), "later", apply_at=1001))
+    ack = acks.get("later")
     assert (ack["ok"], ack["reason"]) == (False, "replay")
-    assert "8" in ack["message"]
+    assert ack["message"] == "gain set: version 7 is not newer than the staged version 8 (due at sample 1000)"
+    raw_push(env.sup, envelope(make_doc(7, key=KEY), "sooner"))    # due first: v8 still follows it
+    wait_until(lambda: "sooner" in env.link.pending, 5, "v7 to be staged")
+    step(env.unit, env.io, 0)
+    assert acks.get("sooner")["ok"] and env.unit.gs.version == 7 and "far" in env.link.pending
+
+
+def test_a_newer_set_due_sooner_supersedes_a_staged_one_which_is_refused_at_once(env):
+    acks = Acks(env.sup)
+    raw_push(env.sup, envelope(make_doc(8, key=KEY), "far", apply_at=1000))
+    wait_until(lambda: env.link.pending, 5, "v8 to be staged")
+    raw_push(env.sup, envelope(make_doc(9, key=KEY), "newer", apply_at=10))
+    ack = acks.get("far")
+    assert (ack["ok"], ack["reason"]) == (False, "replay")
+    assert ack["message"] == "gain set: staged version 8 (due at sample 1000) superseded by version 9 (due at sample 10)"
+    assert list(env.link.pending) == ["newer"] and len(env.unit.inbox) == 1
+
+
+def test_a_version_more_than_a_day_ahead_of_the_units_clock_is_refused(env):
+    now_ms = 1_700_000_000_000
+    env.link.wall_clock_s = lambda: now_ms / 1000
+    acks = Acks(env.sup)
+    limit = now_ms + gainset.VERSION_AHEAD_MS
+    raw_push(env.sup, envelope(make_doc(limit + 1, key=KEY), "ahead"))
+    ack = acks.get("ahead")
+    assert (ack["ok"], ack["reason"]) == (False, "ahead")
+    assert ack["message"] == (f"gain set: expected a version <= {limit} (a day past this unit's clock in ms), "
+                              f"found {limit + 1}")
+    raw_push(env.sup, envelope(make_doc(limit, key=KEY), "at-limit"))
+    wait_until(lambda: "at-limit" in env.link.pending, 5, "the set at the limit to be staged")
+
+
+def test_apply_at_is_refused_beyond_the_staging_horizon_and_accepted_at_it(env):
+    from contract.messages import APPLY_AT_HORIZON
+    step(env.unit, env.io, 0)
+    acks = Acks(env.sup)
+    raw_push(env.sup, envelope(make_doc(6, key=KEY), "far", apply_at=APPLY_AT_HORIZON + 1))
+    assert acks.get("far")["message"] == (f"apply_at {APPLY_AT_HORIZON + 1} is beyond the staging horizon "
+                                          f"(expected <= {APPLY_AT_HORIZON}: last sample 0 + {APPLY_AT_HORIZON})")
+    raw_push(env.sup, b'{"request": "sp", "apply_at": %d, "y0": 0.5}' % (APPLY_AT_HORIZON + 1), keys.setpoint(1))
+    assert acks.get("sp")["reason"] == "ahead"
+    raw_push(env.sup, envelope(make_doc(6, key=KEY), "edge", apply_at=APPLY_AT_HORIZON))
+    wait_until(lambda: "edge" in env.link.pending, 5, "the set at the horizon to be staged")
+
+
+class StuckAcks(AckQueue):
+    """An ack queue the link never gets anything out of (records pile up until it is full)."""
+
+    def pop(self):
+        return None
+
+
+def test_pushes_beyond_the_stage_box_are_refused_at_the_edge_so_pending_stays_bounded(env):
+    env.unit.acks = StuckAcks(8)
+    acks = Acks(env.sup)
+    for i in range(12):
+        raw_push(env.sup, envelope(make_doc(6 + i, key=KEY), f"r{i}", apply_at=100 + i))
+    for i in range(8, 12):
+        ack = acks.get(f"r{i}")
+        assert (ack["ok"], ack["reason"]) == (False, "rejected") and "8 staged items" in ack["message"]
+    assert len(env.link.pending) == 8 == len(env.unit.inbox)
+
+
+def test_an_unexpected_error_in_the_callback_is_still_acked_and_counted(env, monkeypatch):
+    def boom(*a, **k):
+        raise RuntimeError("disk on fire")
+    payload = envelope(make_doc(6, key=KEY))
+    monkeypatch.setattr(gainset, "parse", boom)
+    acks = Acks(env.sup)
+    before = env.unit.faults["rejected_gainset"]
+    raw_push(env.sup, payload)
+    ack = acks.get("req-1")
+    assert (ack["ok"], ack["reason"]) == (False, "rejected") and ack["message"] == "gainset: not handled (RuntimeError: disk on fire)"
+    assert env.unit.faults["rejected_gainset"] == before + 1
 
 
 def test_apply_at_in_the_past_is_rejected_as_late(env):
