@@ -15,15 +15,15 @@ document enters: a file (``local-unit --gainset``, the unit's store, ``superviso
 or a Zenoh push (:func:`contract.messages.decode_push`, one level and 1 KiB more for its
 envelope). A document beyond them is refused as ``malformed``, naming the bound:
 
-==================  ==========  ======================================================
-bound               value       why
-==================  ==========  ======================================================
-``MAX_DOC_BYTES``   65536       a real n = 8 set is about 7 KiB with its design record
-``MAX_DEPTH``       16          a real set nests 5 deep (``design.model.A`` rows)
-``VERSION_AHEAD_MS`` 86400000   a unit refuses a version more than one day (in ms) ahead
-                                of its own UTC clock in ms (versions default to UTC ms),
-                                so no single push can set the replay floor out of reach
-==================  ==========  ======================================================
+====================  ==========  ====================================================
+bound                 value       why
+====================  ==========  ====================================================
+``MAX_DOC_BYTES``     65536       a real n = 8 set is about 7 KiB with its design record
+``MAX_DEPTH``         16          a real set nests 5 deep (``design.model.A`` rows)
+``VERSION_AHEAD_MS``  86400000    a unit refuses a version more than a day (in ms) past
+                                  its own UTC clock in ms (versions default to UTC ms),
+                                  so no single push sets the replay floor out of reach
+====================  ==========  ====================================================
 """
 from __future__ import annotations
 

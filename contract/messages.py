@@ -23,7 +23,20 @@ state           {"node", "version", "gainset": <document>, "mode", "sample", "y0
 Request ids are 1-64 characters of ``[A-Za-z0-9_.:-]`` (the supervisor sends a uuid4 hex,
 :func:`new_request`). ``apply_at`` is the absolute sample number whose computation first
 uses the new value (null: the next sample boundary); one already passed is refused as
-``late``.
+``late``, one more than ``APPLY_AT_HORIZON`` samples past the unit's last closed sample
+as ``ahead``.
+
+Bounds of a push, checked on its raw bytes before it is parsed (:func:`decode_push`); a
+payload beyond them is refused as ``malformed`` and acked with its salvaged request id:
+
+====================  ========  ====================================================
+bound                 value     why
+====================  ========  ====================================================
+``MAX_PUSH_BYTES``    66560     one gain set (``MAX_DOC_BYTES``) and 1 KiB of envelope
+``MAX_PUSH_DEPTH``    17        the envelope is one level around the document
+``APPLY_AT_HORIZON``  32768     the reach of the 16-bit sample number of the CAN frames
+                                (``SAMPLE_WINDOW``): a staged item is due within it
+====================  ========  ====================================================
 
 Acks: ``ok: true`` is sent only once the loop applied the item at a sample boundary
 (``sample`` is that sample; ``version`` the gain set in force). A gain set's ok-ack goes
@@ -50,12 +63,13 @@ import uuid
 from dataclasses import dataclass
 
 from .errors import ContractError
+from .frames import SAMPLE_WINDOW
 from .gainset import MAX_DEPTH, MAX_DOC_BYTES, bounded_text
 from .reasons import Reason
 
 MAX_PUSH_BYTES = MAX_DOC_BYTES + 1024       # a push envelope: one gain set and 1 KiB of envelope
 MAX_PUSH_DEPTH = MAX_DEPTH + 1              # the envelope is one level around the document
-APPLY_AT_HORIZON = 0x8000                   # apply_at at most this many samples past the last closed one
+APPLY_AT_HORIZON = SAMPLE_WINDOW            # apply_at at most this many samples past the last closed one
 REQUEST_RE = re.compile(r"^[A-Za-z0-9_.:-]{1,64}$")
 _SALVAGE_RE = re.compile(rb'"request"\s*:\s*"([A-Za-z0-9_.:-]{1,64})"')
 KINDS = ("gainset", "setpoint")

@@ -25,7 +25,8 @@ class Reason(IntEnum):
     node        gainset   made for another node
     dimensions  gainset   ``n`` or a coefficient block of the wrong size
     overflow    gainset   an integer or an accumulator outside its range
-    replay      gainset   version not newer than the active (or a staged) one
+    replay      gainset   version not newer than the replay floor (the highest version applied),
+                          or than a staged set due no later; or a staged set superseded
     io          gainset   converter scaling differs from the running set
     late        both      ``apply_at`` has already passed
     range       setpoint  ``y0`` outside the ADC span
@@ -46,7 +47,7 @@ class Reason(IntEnum):
     NODE = 5            # for another node
     DIMENSIONS = 6      # n or a block of the wrong size
     OVERFLOW = 7        # a value or an accumulator out of range
-    REPLAY = 8          # not newer than the active or a staged version
+    REPLAY = 8          # not newer than the replay floor or a staged set due first; or superseded
     IO = 9              # converter scaling differs from the running set
     LATE = 10           # apply_at has passed
     RANGE = 11          # set-point outside the ADC span

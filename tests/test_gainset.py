@@ -187,3 +187,9 @@ def test_local_unit_and_supervisor_push_refuse_a_deep_file_in_one_line(tmp_path,
     assert supervisor_main(["push", str(deep), "--node", "1"]) == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 2 and all(l.startswith("error: ") and "nested at most" in l for l in lines), lines
+
+
+def test_the_bounds_table_in_the_docstring_shows_the_constants():
+    import re
+    rows = dict(re.findall(r"^``([A-Z_]+)``\s+(\d+)\s", gainset.__doc__, re.M))
+    assert rows == {name: str(getattr(gainset, name)) for name in ("MAX_DOC_BYTES", "MAX_DEPTH", "VERSION_AHEAD_MS")}

@@ -215,3 +215,8 @@ def test_a_deeply_nested_ack_is_not_an_ack():
 def test_the_ahead_code_reads_as_its_own_line():
     line = describe(Reason.AHEAD, "apply_at <= 100", 5000)
     assert line == "ahead: expected apply_at <= 100, found 5000" and Reason.AHEAD == 14
+
+
+def test_the_push_bounds_table_in_the_docstring_shows_the_constants():
+    rows = dict(re.findall(r"^``([A-Z_]+)``\s+(\d+)\s", m.__doc__, re.M))
+    assert rows == {name: str(getattr(m, name)) for name in ("MAX_PUSH_BYTES", "MAX_PUSH_DEPTH", "APPLY_AT_HORIZON")}
