@@ -33,7 +33,7 @@ class Reason(IntEnum):
     missing     file      a gain-set file that cannot be read (at start-up, not on the wire)
     rejected    both      any other refusal (and a code this version does not know)
     ahead       both      ``apply_at`` beyond the staging horizon, or a version too far ahead of
-                          the unit's clock (see ``local_unit.zenoh_link``)
+                          the unit's clock (see ``local_unit.admission``)
     ==========  ========  =====================================================================
 
     :class:`contract.errors.GainSetError` carries one of these as its ``reason`` (``schema`` to
