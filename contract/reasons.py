@@ -25,12 +25,15 @@ class Reason(IntEnum):
     node        gainset   made for another node
     dimensions  gainset   ``n`` or a coefficient block of the wrong size
     overflow    gainset   an integer or an accumulator outside its range
-    replay      gainset   version not newer than the active (or a staged) one
+    replay      gainset   version not newer than the replay floor (the highest version applied),
+                          or than a staged set due no later; or a staged set superseded
     io          gainset   converter scaling differs from the running set
     late        both      ``apply_at`` has already passed
     range       setpoint  ``y0`` outside the ADC span
     missing     file      a gain-set file that cannot be read (at start-up, not on the wire)
     rejected    both      any other refusal (and a code this version does not know)
+    ahead       both      ``apply_at`` beyond the staging horizon, or a version too far ahead of
+                          the unit's clock (see ``local_unit.admission``)
     ==========  ========  =====================================================================
 
     :class:`contract.errors.GainSetError` carries one of these as its ``reason`` (``schema`` to
@@ -44,12 +47,13 @@ class Reason(IntEnum):
     NODE = 5            # for another node
     DIMENSIONS = 6      # n or a block of the wrong size
     OVERFLOW = 7        # a value or an accumulator out of range
-    REPLAY = 8          # not newer than the active or a staged version
+    REPLAY = 8          # not newer than the replay floor or a staged set due first; or superseded
     IO = 9              # converter scaling differs from the running set
     LATE = 10           # apply_at has passed
     RANGE = 11          # set-point outside the ADC span
-    MISSING = 12
-    REJECTED = 13
+    MISSING = 12        # a gain-set file that cannot be read
+    REJECTED = 13       # any other refusal
+    AHEAD = 14          # apply_at beyond the staging horizon, or a version beyond the clock bound
 
     @property
     def wire(self) -> str | None:
