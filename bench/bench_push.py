@@ -115,7 +115,7 @@ def run(pushes: int = 200, period_s: float = 0.001, port: int | None = None) -> 
     base = paper_doc(1)
     docs = [gainset.seal(dict(base, version=v)) for v in range(2, pushes + 2)]
     unit, stop = Unit(gainset.parse(base), setpoint=1.0), threading.Event()
-    with open_session(port=port) as us, ZenohLink(unit, us), open_session(port=port) as sup:
+    with open_session(port=port) as us, ZenohLink(unit, us, allow_unsigned=True), open_session(port=port) as sup:
         t = threading.Thread(target=drive, args=(unit, period_s, stop), daemon=True)
         t.start()
         try:

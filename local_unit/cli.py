@@ -8,12 +8,20 @@ A link to the supervisor (Zenoh) plugs in through :func:`add_link_args` and
 :func:`start_link`: the link is started before the loop runs and closed after it,
 through the same :class:`contextlib.ExitStack` as the bus and the log. This module is
 the only one that reads the parsed flags; the rest of the unit takes plain values.
+
+The link's key is ``--key-file``, else the default key file (:func:`fieldbus.keyfile.load_key`).
+With a key the unit accepts only gain sets signed with it; without one it refuses every
+pushed set, unless started with ``--allow-unsigned`` (``docs/security.md``). The start set
+(``--gainset``, from the unit's own disk) need not be signed; a ``--store`` set must be,
+when there is a key. Flag values that could hang or break the unit are refused first
+(:func:`check_args`).
 """
 from __future__ import annotations
 
 import argparse
 import contextlib
 import json
+import os
 import sys
 import threading
 
@@ -21,10 +29,11 @@ from contract.errors import ContractError
 from contract.frames import check_node
 from fieldbus.can_bus import BusConfigError, log_listeners, open_bus
 from fieldbus.cliargs import add_bus_args, add_zenoh_args, error
-from fieldbus.keyfile import read_key_file
+from fieldbus.cliinput import input_file, integer, name, number, output_file, seconds
+from fieldbus.keyfile import default_path, load_key
 from fieldbus.signals import stop_on_signals
 
-from . import footprint
+from . import footprint, payloads
 from .node import run
 from .store import startup_gainset
 from .unit import Unit
@@ -36,7 +45,11 @@ def add_link_args(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("supervisor link (Zenoh, loopback only)")
     add_zenoh_args(g, no_zenoh=True)
     g.add_argument("--key-file", metavar="FILE", default=None,
-                   help="HMAC key (hex digits or raw bytes, >= 16 bytes): accept only gain sets signed with it")
+                   help="HMAC key (hex digits or raw bytes, >= 16 bytes): accept only gain sets signed with it "
+                        "(default: the default key file, see supervisor keygen)")
+    g.add_argument("--allow-unsigned", action="store_true",
+                   help="run without a key and accept unsigned gain sets from anyone on the Zenoh network "
+                        "(without a key and without this flag, every pushed set is refused)")
     g.add_argument("--store", metavar="FILE", default=None,
                    help="persist the last applied gain set here and restart from it")
     g.add_argument("--telemetry-period", metavar="S", type=float, default=0.1,
@@ -47,8 +60,12 @@ def start_link(args, unit: Unit, stack: contextlib.ExitStack, key: bytes | None 
     """Hook: start the supervisor link for ``unit`` and register its close on ``stack``; None: no link."""
     if args.no_zenoh:
         return None
+    if key is None and not args.allow_unsigned:
+        print(f"local-unit: no key (--key-file, or {default_path()}): every pushed gain set will be refused; "
+              "run `supervisor keygen` or start with --allow-unsigned", file=sys.stderr, flush=True)
     return stack.enter_context(open_link(unit, config_path=args.zenoh_config, port=args.zenoh_port, key=key,
-                                         store_path=args.store, telemetry_period_s=args.telemetry_period))
+                                         store_path=args.store, telemetry_period_s=args.telemetry_period,
+                                         allow_unsigned=args.allow_unsigned))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -72,6 +89,37 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def check_args(args) -> None:
+    """Refuse flag values the unit cannot use (``ValueError``, one line) before anything starts."""
+    if args.max_samples is not None:
+        integer(args.max_samples, "--max-samples", 1)
+    for flag, value in (("--adc-timeout", args.adc_timeout), ("--heartbeat", args.heartbeat),
+                        ("--telemetry-period", args.telemetry_period)):
+        seconds(value, flag)
+    number(args.setpoint, "--setpoint")
+    if args.node is not None:
+        check_node(args.node)
+    name(args.interface, "-i/--interface")
+    name(args.channel, "-c/--channel")
+    input_file(args.gainset, "--gainset")
+    input_file(args.zenoh_config, "--zenoh-config")
+    output_file(args.store, "--store")
+    output_file(args.log, "--log")
+    if args.allow_unsigned and args.key_file:
+        raise ValueError(f"--allow-unsigned: expected no --key-file (a unit with a key accepts only sets signed "
+                         f"with it), found --key-file {args.key_file}")
+
+
+def unit_key(args) -> bytes | None:
+    """The unit's HMAC key: ``--key-file``, else the default key file; None with ``--allow-unsigned``."""
+    if not args.allow_unsigned:
+        return load_key(args.key_file)
+    if os.path.lexists(default_path()):
+        print(f"local-unit: --allow-unsigned: the default key {default_path()} is not used; "
+              "any well-formed gain set is accepted", file=sys.stderr, flush=True)
+    return None
+
+
 def load_gainset(args, key: bytes | None = None):
     """The gain set to start from: the newer of ``--gainset`` and ``--store`` (see local_unit.store)."""
     if not args.gainset and not args.store:
@@ -90,16 +138,16 @@ def main(argv=None) -> int:
     if args.footprint:
         print(footprint.report())
         return 0
-    if args.max_samples is not None and args.max_samples < 1:
-        return error(f"--max-samples: expected an integer >= 1, found {args.max_samples}")
-    if not args.adc_timeout > 0:
-        return error(f"--adc-timeout: expected seconds > 0, found {args.adc_timeout}")
     stop, node = threading.Event(), None
     try:
-        if args.node is not None:
-            check_node(args.node)
-        key = read_key_file(args.key_file) if args.key_file else None
-        unit = Unit(load_gainset(args, key), args.node, fault_limit=args.fault_limit, setpoint=args.setpoint)
+        check_args(args)
+        key = unit_key(args)
+        gs = load_gainset(args, key)
+        span = payloads.adc(gs)             # the bound the link puts on a pushed set-point too
+        if not span.lo <= args.setpoint <= span.hi:
+            raise ValueError(f"--setpoint: expected a value in the gain set's ADC span [{span.lo:.6g}, "
+                             f"{span.hi:.6g}], found {args.setpoint!r}")
+        unit = Unit(gs, args.node, fault_limit=args.fault_limit, setpoint=args.setpoint)
         with contextlib.ExitStack() as stack:
             stack.enter_context(stop_on_signals(stop))     # first: a SIGTERM from here on ends cleanly
             bus = stack.enter_context(open_bus(args.interface, args.channel))
@@ -109,6 +157,8 @@ def main(argv=None) -> int:
                        max_samples=args.max_samples, listeners=listeners)
     except (ContractError, BusConfigError, OSError, ValueError) as exc:
         return error(exc)
+    except RecursionError:      # a JSON document nested too deeply for the parser
+        return error("local-unit: expected a gain-set JSON document, found one nested too deeply to parse")
     print(json.dumps(summary(unit, node)), flush=True)
     return 0
 

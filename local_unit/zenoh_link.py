@@ -28,6 +28,10 @@ from .store import Store
 from .unit import Staged, StageKind
 
 
+NO_KEY = ("gain set: this unit has no key and refuses every pushed set; give it the supervisor's key "
+          "(supervisor keygen, then --key-file or the default key file) or start it with --allow-unsigned")
+
+
 class ZenohLink:
     """Serve one :class:`~local_unit.unit.Unit` on an open Zenoh session (a context manager).
 
@@ -37,7 +41,10 @@ class ZenohLink:
     session : zenoh.Session
         Opened by the caller (see :func:`fieldbus.zenoh_session.open_session`), not closed here.
     key : bytes or None
-        HMAC key: when set, only signed gain sets are accepted.
+        HMAC key: when set, only gain sets signed with it are accepted.
+    allow_unsigned : bool
+        Without a key, every pushed gain set is refused (``signature``) unless this is True;
+        then any well-formed set is accepted (``local-unit --allow-unsigned``). Ignored with a key.
     store : Store or None
         Where an applied gain set is persisted before its ack goes out.
     telemetry_period_s : float
@@ -47,10 +54,11 @@ class ZenohLink:
     """
 
     def __init__(self, unit, session, key: bytes | None = None, store: Store | None = None,
-                 telemetry_period_s: float = 0.1, log=None):
+                 telemetry_period_s: float = 0.1, log=None, allow_unsigned: bool = False):
         if not telemetry_period_s > 0:
             raise ValueError(f"telemetry_period_s: expected seconds > 0, found {telemetry_period_s!r}")
         self.unit, self.session, self.key, self.store = unit, session, key, store
+        self.allow_unsigned = bool(allow_unsigned) and key is None
         self.node = unit.node
         self.period = float(telemetry_period_s)
         self.log = log or sys.stderr
@@ -89,6 +97,8 @@ class ZenohLink:
                 self._check_new(request, "gainset")
                 staged = [v.version for k, v in self.pending.values() if k == "gainset"]
                 try:
+                    if self.key is None and not self.allow_unsigned:
+                        raise GainSetError(NO_KEY, reason=Reason.SIGNATURE)
                     gs = gainset.parse(env.get("gainset"), node=self.node, key=self.key,
                                        active_version=max([self.unit.gs.version] + staged))
                 except GainSetError as exc:
@@ -243,13 +253,15 @@ class ZenohLink:
 
 @contextlib.contextmanager
 def open_link(unit, *, config_path=None, port=None, key: bytes | None = None, store_path=None,
-              telemetry_period_s: float = 0.1):
+              telemetry_period_s: float = 0.1, allow_unsigned: bool = False):
     """Open a Zenoh session and a :class:`ZenohLink` for ``unit``; close both on exit (yields the link).
 
     ``config_path``, ``port``: as :func:`fieldbus.zenoh_session.open_session`; ``key``: accept only
-    gain sets signed with it; ``store_path``: persist each applied set there (:class:`~local_unit.store.Store`).
+    gain sets signed with it; ``allow_unsigned``: without a key, accept unsigned sets (else none);
+    ``store_path``: persist each applied set there (:class:`~local_unit.store.Store`).
     """
     store = Store(store_path) if store_path else None
     with open_session(config_path, port) as session:
-        with ZenohLink(unit, session, key=key, store=store, telemetry_period_s=telemetry_period_s) as link:
+        with ZenohLink(unit, session, key=key, store=store, telemetry_period_s=telemetry_period_s,
+                       allow_unsigned=allow_unsigned) as link:
             yield link

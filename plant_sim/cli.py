@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import sys
 import threading
 
@@ -19,6 +20,7 @@ from contract.gainset import load
 from contract.scaling import Converter
 from fieldbus.can_bus import BusConfigError, log_listeners, open_bus
 from fieldbus.cliargs import add_bus_args, error
+from fieldbus.cliinput import INT32_MAX, input_file, integer, name, number, output_file, seconds
 from fieldbus.signals import stop_on_signals
 
 from .node import PlantNode
@@ -62,13 +64,18 @@ def plant_from_doc(doc: dict, which: str = "true", source: str = "gain set") -> 
 
 
 def parse_disturbance(specs) -> list:
+    """``SAMPLE:VALUE`` texts as [(sample, value)] (a sample the chip can count to, a finite value)."""
     out = []
     for spec in specs:
+        sample, _, value = spec.partition(":")
         try:
-            sample, value = spec.split(":")
-            out.append((int(sample), float(value)))
+            l, d = int(sample), float(value)
         except ValueError:
-            raise ContractError(f"--disturbance: expected SAMPLE:VALUE (e.g. 20:0.5), found {spec!r}") from None
+            l, d = -1, math.nan
+        if not 0 <= l <= INT32_MAX or not math.isfinite(d):
+            raise ContractError(f"--disturbance: expected SAMPLE:VALUE with SAMPLE 0..{INT32_MAX} and a finite VALUE "
+                                f"(e.g. 20:0.5), found {spec!r}")
+        out.append((l, d))
     return out
 
 
@@ -100,18 +107,38 @@ def build_plants(args) -> dict:
         adc = Converter(**{k: io_doc["adc"][k] for k in ("bits", "lsb", "zero")})
         dac = Converter(**{k: io_doc["dac"][k] for k in ("bits", "lsb", "zero")})
         plant = plant_from_doc(gs.doc, args.plant_model, source=str(path))
+        check_against_span(args.noise, disturbance, adc, dac)
         plants[node] = PlantIO(plant, adc, dac, noise_std=args.noise, seed=args.seed, disturbance=disturbance)
     return plants
 
 
+def check_args(args) -> None:
+    """Refuse flag values that could hang or break the node (``ValueError``, one line) before it starts."""
+    integer(args.steps, "--steps", 1)
+    if args.period is not None:
+        seconds(args.period, "--period")
+    seconds(args.dac_timeout, "--dac-timeout")
+    number(args.noise, "--noise", 0.0)
+    integer(args.seed, "--seed", 0, 2**64 - 1)
+    name(args.interface, "-i/--interface")
+    name(args.channel, "-c/--channel")
+    for path in args.gainset:
+        input_file(path, "--gainset")
+    output_file(args.log, "--log")
+
+
+def check_against_span(noise: float, disturbance, adc: Converter, dac: Converter) -> None:
+    """A noise std above the ADC's span only saturates it; no DAC output can offset a load above its span."""
+    number(noise, "--noise (a std within the ADC span)", 0.0, adc.hi - adc.lo)
+    for _, d in disturbance:
+        number(d, "--disturbance VALUE (a load within the DAC span)", -(dac.hi - dac.lo), dac.hi - dac.lo)
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    if args.steps < 1:
-        return error(f"--steps: expected an integer >= 1, found {args.steps}")
-    if args.period is not None and not args.period > 0:
-        return error(f"--period: expected seconds > 0, found {args.period}")
     stop = threading.Event()
     try:
+        check_args(args)
         plants = build_plants(args)
         with contextlib.ExitStack() as stack:
             stack.enter_context(stop_on_signals(stop))     # first: a SIGTERM from here on ends cleanly
@@ -129,6 +156,10 @@ def main(argv=None) -> int:
                 node.lockstep(args.steps, dac_timeout_s=args.dac_timeout, stop=stop)
     except (ContractError, BusConfigError, OSError, ValueError) as exc:
         return error(exc)
+    except RecursionError:      # a JSON document nested too deeply for the parser
+        return error("plant-sim: expected a gain-set JSON document, found one nested too deeply to parse")
+    except OverflowError:       # a diverging plant: its output left the float range
+        return error("plant-sim: the simulated plant diverged (its output left the float range)", 1)
     y_final = {n: io.plant.output() for n, io in plants.items()}
     print(json.dumps({"plant_sim": {"mode": mode, "nodes": sorted(plants), "stats": node.stats,
                                     "y_final": y_final}}), flush=True)

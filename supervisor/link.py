@@ -15,15 +15,25 @@ from __future__ import annotations
 
 import collections
 import json
+import os
 import queue
 import threading
 import time
 
 from contract import keys
 from contract.messages import Ack, encode_push, new_request
+from fieldbus.zenoh_session import DEFAULT_PORT, PORT_ENV, ZenohLinkError, default_port
 
-NO_UNIT_HINT = ("check that local-unit runs with --node {node} and the same Zenoh settings "
-                "(--zenoh-port / --zenoh-config; default tcp/127.0.0.1:7447)")
+
+def no_unit_hint(node: int) -> str:
+    """What to check when no unit answered: its node, and the Zenoh settings (the default port in force here)."""
+    try:
+        port = default_port()
+    except ZenohLinkError:
+        port = DEFAULT_PORT
+    origin = f" from ${PORT_ENV}" if os.environ.get(PORT_ENV) else ""
+    return (f"check that local-unit runs with --node {node} and the same Zenoh settings "
+            f"(--zenoh-port / --zenoh-config; default tcp/127.0.0.1:{port}{origin})")
 
 
 class LinkError(OSError):
@@ -68,7 +78,7 @@ class Pending:
             while not self._pub.matching_status.matching:
                 if time.monotonic() >= deadline:
                     raise LinkError(f"no unit answered on node {node}: nothing subscribes to {key} after "
-                                    f"{match_timeout_s:g} s; " + NO_UNIT_HINT.format(node=node))
+                                    f"{match_timeout_s:g} s; " + no_unit_hint(node))
                 time.sleep(0.005)
             self.sent_at = time.monotonic()
             self._pub.put(payload)
@@ -127,7 +137,7 @@ def _finish(p: Pending, deadline: float, session, confirm=None) -> dict:
             ack = Ack(p.request, p.kind, True, state.get("version"), message="ack lost; confirmed by the state query")
             return p.result(ack, time.monotonic())
     raise LinkError(f"no unit answered on node {p.node}: no ack for request {p.request} within the timeout; "
-                    "is its loop running (samples arriving)? " + NO_UNIT_HINT.format(node=p.node))
+                    "is its loop running (samples arriving)? " + no_unit_hint(p.node))
 
 
 def push(session, node: int, doc: dict, apply_at=None, timeout_s: float = 5.0) -> dict:

@@ -18,11 +18,13 @@ import math
 import os
 import tempfile
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from contract import gainset as gsmod
+from fieldbus import keyfile
+from fieldbus.can_bus import resolve_bus_config
 from plant_sim.plant import LinearPlant, PlantIO
 
 from .intsim import simulate_integer
@@ -83,6 +85,9 @@ class RigConfig:
         (sample, gain-set document): staged over Zenoh so that sample is the first computed with it.
     setpoints : tuple of (int, float)
         (sample, y0): the set-point from that sample on, over Zenoh.
+    key_file : str or None
+        The units' HMAC key, which also signs ``pushes``; None: the default key file
+        (:func:`fieldbus.keyfile.ensure_default_key` makes it if there is none).
     """
 
     steps: int
@@ -96,6 +101,7 @@ class RigConfig:
     zenoh: tuple | None = None
     pushes: tuple = ()
     setpoints: tuple = ()
+    key_file: str | None = None
 
     def __post_init__(self):
         if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
@@ -176,6 +182,11 @@ def run(res, cfg: RigConfig, *, progress=None) -> dict:
     ``progress(done, total)`` is called as DAC frames come in (e.g. a progress bar).
     """
     gs, node = res.gainset, res.gainset.node
+    if cfg.zenoh is not None:         # the units' key (made if none exists) signs every push
+        resolve_bus_config(*cfg.bus)  # a bus refused outright makes no key
+        cfg = replace(cfg, key_file=cfg.key_file or str(keyfile.ensure_default_key()))
+        key = keyfile.read_key_file(cfg.key_file)
+        cfg = replace(cfg, pushes=tuple((l, gsmod.seal(doc, key)) for l, doc in cfg.pushes))
     switches = check_pushes(gs, cfg.pushes)
     live = LiveSchedule(node, cfg.pushes, cfg.setpoints, cfg.zenoh) if (cfg.pushes or cfg.setpoints) else None
     with contextlib.ExitStack() as stack:

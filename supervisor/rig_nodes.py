@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from contract import frames as fr
 from contract.errors import FrameError
 from fieldbus.can_bus import log_listeners, open_bus
+from fieldbus.keyfile import read_key_file
 from local_unit.node import run as run_unit
 from local_unit.unit import Unit
 from local_unit.zenoh_link import open_link
@@ -92,8 +93,9 @@ def run_inprocess(gainsets: dict, plants: dict, cfg: RigConfig, *, before_plant=
         rec = Recorder.open(stack, cfg.bus, list(gainsets), cfg.steps, cfg.log, progress)
         units = {n: Unit(gs, n, setpoint=cfg.setpoint) for n, gs in gainsets.items()}
         if cfg.zenoh is not None:
+            key = read_key_file(cfg.key_file) if cfg.key_file else None
             for u in units.values():
-                stack.enter_context(open_link(u, config_path=cfg.zenoh[0], port=cfg.zenoh[1]))
+                stack.enter_context(open_link(u, config_path=cfg.zenoh[0], port=cfg.zenoh[1], key=key))
         unit_buses = {n: stack.enter_context(open_bus(*cfg.bus)) for n in units}
         pnode = PlantNode(stack.enter_context(open_bus(*cfg.bus)), plants)
         threads = [threading.Thread(target=run_unit, args=(unit_buses[n], u), daemon=True,
@@ -149,7 +151,8 @@ def _commands(paths: dict, cfg: RigConfig) -> tuple[dict, list]:
     """The local-unit command of each node and the one plant-sim command serving them all."""
     bus = ["-i", cfg.bus[0], "-c", cfg.bus[1]]
     units = {n: [sys.executable, "-m", "local_unit.cli", "--gainset", str(p), "--node", str(n),
-                 "--setpoint", repr(cfg.setpoint), "--max-samples", str(cfg.steps), *bus, *zenoh_flags(cfg.zenoh)]
+                 "--setpoint", repr(cfg.setpoint), "--max-samples", str(cfg.steps), *bus, *zenoh_flags(cfg.zenoh),
+                 *(["--key-file", cfg.key_file] if cfg.key_file else [])]
              for n, p in paths.items()}
     plant = [sys.executable, "-m", "plant_sim.cli", *[a for p in paths.values() for a in ("--gainset", str(p))],
              "--nodes", ",".join(map(str, paths)), "--steps", str(cfg.steps), *bus]

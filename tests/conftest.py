@@ -1,6 +1,14 @@
 """Shared fixtures: the paper's model and designs as gain sets (built by the real pipeline)."""
 from __future__ import annotations
 
+import atexit
+import itertools
+import os
+import re
+import shutil
+import tempfile
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -11,6 +19,10 @@ PAPER_A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.632]])
 PAPER_B = np.array([0.968, 0.264, 0.235])
 PAPER_C = np.array([1.0, 0.0, 0.0])
 PAPER_F = np.array([1.0, 0.632, 0.632 ** 2])
+_KEY_IDS = itertools.count()
+_KEY_ROOT = tempfile.mkdtemp(prefix="modal-pid-keys-")     # the whole suite, before any fixture runs
+atexit.register(shutil.rmtree, _KEY_ROOT, True)
+os.environ["MODAL_PID_KEY_FILE"] = os.path.join(_KEY_ROOT, "suite", "key")
 
 
 @pytest.fixture(autouse=True, scope="session")
@@ -25,6 +37,19 @@ def _zenoh_off_the_default_port():
         os.environ.pop("MODAL_PID_ZENOH_PORT", None)
     else:
         os.environ["MODAL_PID_ZENOH_PORT"] = old
+
+
+@pytest.fixture(autouse=True)
+def _key_file_off_the_real_home(request, monkeypatch):
+    """No test (nor any process a test starts) reads or writes the real default key file.
+
+    ``$MODAL_PID_KEY_FILE`` (fieldbus.keyfile.KEY_ENV) points into a temp dir from import on
+    (session fixtures included), and each test gets its own path there, absent until the
+    test, a ``supervisor keygen`` or a bench/demo run makes it; subprocesses inherit it.
+    """
+    path = Path(_KEY_ROOT) / f"{next(_KEY_IDS)}-{re.sub(r'[^A-Za-z0-9_.-]', '_', request.node.name)[:40]}" / "key"
+    monkeypatch.setenv("MODAL_PID_KEY_FILE", str(path))
+    return path
 
 
 @pytest.fixture(scope="session")

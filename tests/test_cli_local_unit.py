@@ -99,8 +99,9 @@ def test_bad_node_is_refused(gs_file, capsys):
 
 
 @pytest.mark.parametrize("flags, text", [(["--fault-limit", "0"], "fault_limit: expected an integer >= 1, found 0"),
-                                         (["--adc-timeout", "0"], "--adc-timeout: expected seconds > 0, found 0.0"),
-                                         (["--max-samples", "0"], "--max-samples: expected an integer >= 1, found 0")])
+                                         (["--adc-timeout", "0"], "--adc-timeout: expected seconds in (0, 3600], found 0"),
+                                         (["--max-samples", "0"], "--max-samples: expected an integer 1..2147483647, "
+                                                                  "found 0")])
 def test_bad_numbers_are_one_line_errors(gs_file, capsys, flags, text):
     assert cli.main(["--gainset", gs_file, "-i", "virtual", *flags]) == 2
     assert text in _one_error_line(capsys)

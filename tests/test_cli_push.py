@@ -27,7 +27,8 @@ KEY = bytes(range(32))
 def running_unit(port, version=1, key=None, node=1):
     """A unit with its link, stepped every 5 ms by a fake driver thread."""
     unit = Unit(make_gs(version, node=node, key=key), setpoint=1.0)
-    with open_session(port=port) as s, ZenohLink(unit, s, key=key, telemetry_period_s=0.05, log=io.StringIO()) as lk, \
+    with open_session(port=port) as s, ZenohLink(unit, s, key=key, telemetry_period_s=0.05, log=io.StringIO(),
+                                                 allow_unsigned=key is None) as lk, \
             Driver(unit, 0.005) as drv:
         yield unit, lk, drv
 

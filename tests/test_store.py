@@ -94,7 +94,8 @@ def test_the_unit_restarts_from_the_set_stored_after_a_push(tmp_path):
     st = Store(path)
     real_save = st.save
     st.save = lambda doc: (saved_by.append(threading.current_thread().name), real_save(doc))
-    with open_session(port=port) as us, ZenohLink(unit, us, store=st), open_session(port=port) as sup:
+    with open_session(port=port) as us, ZenohLink(unit, us, store=st, allow_unsigned=True), \
+            open_session(port=port) as sup:
         with sl.send_gainset(sup, 1, make_doc(2, design="r02")) as pend:
             wait_until(lambda: unit.inbox.qsize(), 5, "the set to be staged")
             assert not path.exists()                     # not stored before the loop applied it
@@ -109,7 +110,8 @@ def test_the_unit_restarts_from_the_set_stored_after_a_push(tmp_path):
 def test_a_store_that_cannot_be_written_still_acks_but_says_stored_false(tmp_path, capsys):
     port = free_port()
     unit, io = Unit(make_gs(1), setpoint=1.0), plant_io()
-    with open_session(port=port) as us, ZenohLink(unit, us, store=Store(tmp_path / "no" / "dir.json")), \
+    with open_session(port=port) as us, ZenohLink(unit, us, store=Store(tmp_path / "no" / "dir.json"),
+                                                      allow_unsigned=True), \
             open_session(port=port) as sup:
         with sl.send_gainset(sup, 1, make_doc(2)) as pend:
             wait_until(lambda: unit.inbox.qsize(), 5, "the set to be staged")

@@ -140,7 +140,7 @@ def test_push_mid_run_with_apply_at_switches_at_exactly_one_boundary_without_a_b
     port, switch_at, steps = free_port(), 25, 60
     gs1, doc2 = make_gs(1), make_doc(2, design="r02")
     unit, io = Unit(gs1, setpoint=1.0), plant_io()
-    with open_session(port=port) as us, ZenohLink(unit, us), open_session(port=port) as sup:
+    with open_session(port=port) as us, ZenohLink(unit, us, allow_unsigned=True), open_session(port=port) as sup:
         dacs = [step(unit, io, l) for l in range(10)]
         with sl.send_gainset(sup, 1, doc2, apply_at=switch_at) as pend:
             wait_until(lambda: len(unit.inbox), 5, "the set to be staged")
@@ -347,7 +347,7 @@ def test_acl_example_parses_and_only_the_supervisor_may_write_gain_sets(tmp_path
         return c
     unit = Unit(make_gs(1), setpoint=1.0)
     io = plant_io()
-    with zenoh.open(conf) as us, ZenohLink(unit, us), zenoh.open(client("observer")) as obs, \
+    with zenoh.open(conf) as us, ZenohLink(unit, us, allow_unsigned=True), zenoh.open(client("observer")) as obs, \
             zenoh.open(client("supervisor")) as sup:
         wait_until(lambda: len(us.info.peers_zid()) == 2, 5, "both clients to connect")
         with sl.send_gainset(obs, 1, make_doc(2)) as pend:       # the observer's put never reaches the unit

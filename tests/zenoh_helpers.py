@@ -6,6 +6,7 @@ Also runnable as a unit process for the multi-process tests::
 
 It prints ``ready <zid>`` once its link is up, steps the unit on the simulated plant
 every ``--period`` seconds, and on SIGTERM prints ``samples N max_step_s T`` and exits.
+Without ``--key-file`` its link accepts unsigned sets (a test double, not ``local-unit``).
 """
 from __future__ import annotations
 
@@ -121,7 +122,8 @@ def main(argv=None) -> int:
     key = read_key_file(args.key_file) if args.key_file else None
     unit = Unit(startup_gainset(args.gainset, args.store, node=args.node, key=key), args.node, setpoint=1.0)
     with open_session(port=args.port) as session, \
-            ZenohLink(unit, session, key=key, store=Store(args.store) if args.store else None), \
+            ZenohLink(unit, session, key=key, store=Store(args.store) if args.store else None,
+                      allow_unsigned=key is None), \
             Driver(unit, args.period) as drv:
         print(f"ready {session.zid()}", flush=True)
         stop.wait()

@@ -8,6 +8,7 @@ import sys
 from fieldbus.cliargs import error
 
 SUBCOMMANDS = ("design", "plot", "bench", "demo", "push", "setpoint", "status", "watch", "router")
+SUBCOMMANDS += ("keygen",)
 
 
 def build_parser() -> argparse.ArgumentParser:

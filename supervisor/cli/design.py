@@ -6,7 +6,7 @@ import json
 import sys
 
 from contract import gainset
-from fieldbus.keyfile import read_key_file
+from fieldbus.keyfile import load_key
 
 from .common import USER_ERRORS, add_design_args, error, spec_from_args, subcommand_main
 
@@ -19,15 +19,11 @@ def add_subparser(sub) -> argparse.ArgumentParser:
     add_design_args(p)
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.add_argument("-o", "--output", metavar="GAINSET.json", help="write the gain set document here")
-    p.add_argument("--key-file", metavar="FILE", help="sign the gain set with the HMAC key in FILE")
+    p.add_argument("--key-file", metavar="FILE",
+                   help="sign the gain set with the HMAC key in FILE (default: the default key file when it exists)")
     p.add_argument("--plot", metavar="FIG.png", help="also write the response and z-plane figure")
     p.set_defaults(func=run)
     return p
-
-
-def read_key(path: str | None) -> bytes | None:
-    """The signing key in ``path`` (hex or raw bytes, see ``fieldbus.keyfile.read_key_file``), or None."""
-    return None if path is None else read_key_file(path)
 
 
 def _human(rep: dict) -> str:
@@ -61,7 +57,7 @@ def _z(p) -> str:
 def run(args) -> int:
     from ..pipeline import build
     try:
-        key = read_key(args.key_file)
+        key = load_key(args.key_file)          # --key-file wins over the default key file
         res = build(spec_from_args(args), key=key)
         if args.output:
             with open(args.output, "w") as fh:

@@ -12,7 +12,7 @@ import sys
 
 from contract import gainset
 from contract.errors import GainSetError
-from fieldbus.keyfile import read_key_file
+from fieldbus.keyfile import load_key
 from fieldbus.zenoh_session import ZenohLinkError
 
 from .. import link
@@ -28,7 +28,8 @@ def add_subparser(sub) -> argparse.ArgumentParser:
     p.add_argument("--apply-at", type=int, default=None, metavar="SAMPLE",
                    help="switch exactly at this sample (default: the next sample boundary)")
     p.add_argument("--key-file", metavar="FILE", default=None,
-                   help="re-seal and sign the set with the HMAC key in FILE (hex or raw bytes)")
+                   help="re-seal and sign the set with the HMAC key in FILE (hex or raw bytes; "
+                        "default: the default key file when it exists)")
     p.add_argument("--force", action="store_true", help="push even if level 1's verification refuses the set")
     p.add_argument("--timeout", type=float, default=5.0, metavar="S", help="seconds to wait for the ack (default 5)")
     add_zenoh_group(p)
@@ -84,8 +85,9 @@ def run(args) -> int:
         return error(f"--timeout: expected seconds > 0, found {args.timeout}")
     try:
         doc = read_doc(args.gainset)
-        if args.key_file:
-            doc = gainset.seal(doc, read_key_file(args.key_file))
+        key = load_key(args.key_file)           # --key-file wins over the default key file
+        if key is not None:
+            doc = gainset.seal(doc, key)
     except (ValueError, OSError) as exc:
         return error(exc)
     if doc.get("node") != args.node and not args.force:
