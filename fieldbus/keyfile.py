@@ -99,8 +99,9 @@ def load_key(key_file=None) -> bytes | None:
 def generate(path=None, *, force: bool = False) -> Path:
     """Write a new key (32 random bytes as hex) to ``path`` (default :func:`default_path`); returns the path.
 
-    The directory is made 0700 if it is missing; the file is created 0600 with ``O_EXCL``
-    (with ``force``: beside it, then renamed over the old key).
+    The directory is made 0700 if it is missing. The key is written to a file beside it,
+    created 0600 with ``O_EXCL``, then hard-linked to ``path`` (which fails if a key is there,
+    so a reader never sees a half-written key) or, with ``force``, renamed over the old key.
 
     Raises
     ------
@@ -108,30 +109,29 @@ def generate(path=None, *, force: bool = False) -> Path:
         The file cannot be written; :class:`KeyExistsError` when a key is already there (and not ``force``).
     """
     path = Path(path) if path is not None else default_path()
-    if os.path.lexists(path) and not force:
-        raise KeyExistsError(f"key file {path}: expected no file there, found one (--force replaces it)")
     if path.is_dir():
         raise KeyFileError(f"key file {path}: expected a file path, found a directory")
+    if os.path.lexists(path) and not force:
+        raise KeyExistsError(f"key file {path}: expected no file there, found one (--force replaces it)")
     try:
         os.makedirs(path.parent, mode=0o700, exist_ok=True)
     except OSError as exc:
         raise KeyFileError(f"key file {path}: cannot make its directory {path.parent} ({exc.strerror})") from None
-    target = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp") if force else path
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
     try:
-        fd = os.open(target, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
         with os.fdopen(fd, "w") as fh:
             fh.write(secrets.token_hex(NEW_KEY_BYTES) + "\n")
             fh.flush()
             os.fsync(fh.fileno())
-        if force:
-            os.replace(target, path)
+        (os.replace if force else os.link)(tmp, path)    # link: atomic, and never over an existing key
     except FileExistsError:
         raise KeyExistsError(f"key file {path}: expected no file there, found one (--force replaces it)") from None
     except OSError as exc:
-        if target != path:
-            with contextlib.suppress(OSError):
-                os.unlink(target)
         raise KeyFileError(f"key file {path}: cannot be written ({exc.strerror})") from None
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
     return path
 
 

@@ -120,3 +120,14 @@ def test_a_push_the_unit_would_refuse_is_not_sent_at_all():
     with pytest.raises(ValueError, match="'apply_at' a sample number >= 0"):
         sl.push(s, 1, {"version": 7}, apply_at=-1, timeout_s=0.05)
     assert not s.sent and not s.entities
+
+
+def test_the_no_unit_hint_names_the_port_the_environment_sets(monkeypatch):
+    monkeypatch.setenv("MODAL_PID_ZENOH_PORT", "7511")
+    with pytest.raises(sl.LinkError, match=r"default tcp/127\.0\.0\.1:7511 from \$MODAL_PID_ZENOH_PORT\)$"):
+        sl.push(Session(matching=False), 1, {"version": 7}, timeout_s=0.02)
+    with pytest.raises(sl.LinkError, match=r"no ack .*default tcp/127\.0\.0\.1:7511 from \$MODAL_PID_ZENOH_PORT\)$"):
+        sl.push(Session(), 1, {"version": 7}, timeout_s=0.02)
+    monkeypatch.delenv("MODAL_PID_ZENOH_PORT")
+    assert sl.no_unit_hint(3).endswith("--node 3 and the same Zenoh settings (--zenoh-port / --zenoh-config; "
+                                       "default tcp/127.0.0.1:7447)")
