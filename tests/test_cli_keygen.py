@@ -71,3 +71,25 @@ def test_a_push_signs_with_the_default_key_for_a_unit_that_checks_with_it(tmp_pa
     with open_session(port=port) as s, ZenohLink(unit, s, key=key, log=io.StringIO()), Driver(unit, 0.005):
         assert main(["push", "--node", "1", str(path), "--zenoh-port", str(port)]) == 0
     assert unit.gs.version == 2 and "applied gain set version 2" in capsys.readouterr().out
+
+
+def test_bench_makes_the_default_key_for_its_run_and_its_unit_applies_the_signed_push(tmp_path, capsys):
+    disk = tmp_path / "disk.json"
+    assert main(["design", "--r", "0.2", "--alpha", "0.8", "--version", "2", "-o", str(disk)]) == 0
+    assert "signature" not in json.loads(disk.read_text()) and load_default() is None
+    capsys.readouterr()
+    rc = main(["bench", "--json", "--steps", "20", "--version", "1", "-i", "virtual", "--push-at", "8", str(disk),
+               "--zenoh-port", str(free_port())])
+    out, err = capsys.readouterr()
+    report = json.loads(out)
+    assert rc == 0 and [(c["ok"], c["applied_at"]) for c in report["changes"]] == [(True, 8)]
+    assert load_default() is not None and "note: made a new HMAC key" in err
+
+
+def test_the_rigs_unit_processes_get_the_rigs_key_file(tmp_path):
+    from local_unit.cli import build_parser
+    from supervisor import rig, rig_nodes
+    cfg = rig.RigConfig(steps=3, bus=("socketcan", "vcan0"), zenoh=(None, None), key_file=str(tmp_path / "k"))
+    units, _ = rig_nodes._commands({1: tmp_path / "g.json"}, cfg)
+    args = build_parser().parse_args(units[1][3:])
+    assert args.key_file == str(tmp_path / "k") and not args.allow_unsigned

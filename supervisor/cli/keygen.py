@@ -22,7 +22,7 @@ def add_subparser(sub) -> argparse.ArgumentParser:
                                    f"(${KEY_ENV}, else $XDG_CONFIG_HOME/modal-pid/key, else "
                                    "~/.config/modal-pid/key), which every process then uses.")
     p.add_argument("-o", "--output", metavar="PATH", default=None,
-                   help="write the key here instead (give it to local-unit and supervisor as --key-file)")
+                   help="write the key to PATH instead (then pass PATH as --key-file)")
     p.add_argument("--force", action="store_true",
                    help="replace an existing key (units with the old one then refuse new sets)")
     p.set_defaults(func=run)
