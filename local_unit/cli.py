@@ -110,6 +110,15 @@ def check_args(args) -> None:
                          f"with it), found --key-file {args.key_file}")
 
 
+def check_setpoint(gs, y0: float) -> float:
+    """``y0`` if it lies in the gain set's ADC span: the bound the link puts on a pushed set-point too."""
+    span = payloads.adc(gs)
+    if not span.lo <= y0 <= span.hi:
+        raise ValueError(f"--setpoint: expected a value in the gain set's ADC span [{span.lo:.6g}, {span.hi:.6g}], "
+                         f"found {y0!r}")
+    return y0
+
+
 def unit_key(args) -> bytes | None:
     """The unit's HMAC key: ``--key-file``, else the default key file; None with ``--allow-unsigned``."""
     if not args.allow_unsigned:
@@ -143,11 +152,7 @@ def main(argv=None) -> int:
         check_args(args)
         key = unit_key(args)
         gs = load_gainset(args, key)
-        span = payloads.adc(gs)             # the bound the link puts on a pushed set-point too
-        if not span.lo <= args.setpoint <= span.hi:
-            raise ValueError(f"--setpoint: expected a value in the gain set's ADC span [{span.lo:.6g}, "
-                             f"{span.hi:.6g}], found {args.setpoint!r}")
-        unit = Unit(gs, args.node, fault_limit=args.fault_limit, setpoint=args.setpoint)
+        unit = Unit(gs, args.node, fault_limit=args.fault_limit, setpoint=check_setpoint(gs, args.setpoint))
         with contextlib.ExitStack() as stack:
             stack.enter_context(stop_on_signals(stop))     # first: a SIGTERM from here on ends cleanly
             bus = stack.enter_context(open_bus(args.interface, args.channel))

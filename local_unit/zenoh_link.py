@@ -8,6 +8,10 @@ after the store was written), publishes telemetry from ``unit.records`` at most 
 ``telemetry_period_s`` and sends the queued rejections. The loop returns reason codes;
 the prose of a refusal is made here (:func:`contract.messages.describe`). Keys:
 ``contract.keys``; payloads: ``contract.messages`` and :mod:`local_unit.payloads`.
+
+Secure by default: with a key only sets signed with it are staged; without one every
+pushed set is refused (``signature``, :data:`NO_KEY` says what to do) unless the link was
+opened with ``allow_unsigned`` (``local-unit --allow-unsigned``). See ``docs/security.md``.
 """
 from __future__ import annotations
 

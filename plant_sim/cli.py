@@ -73,8 +73,8 @@ def parse_disturbance(specs) -> list:
         except ValueError:
             l, d = -1, math.nan
         if not 0 <= l <= INT32_MAX or not math.isfinite(d):
-            raise ContractError(f"--disturbance: expected SAMPLE:VALUE with SAMPLE 0..{INT32_MAX} and a finite VALUE "
-                                f"(e.g. 20:0.5), found {spec!r}")
+            raise ContractError(f"--disturbance: expected SAMPLE:VALUE (e.g. 20:0.5), found {spec!r} "
+                                f"(SAMPLE 0..{INT32_MAX}, VALUE a finite number)")
         out.append((l, d))
     return out
 

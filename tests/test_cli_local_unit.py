@@ -106,10 +106,10 @@ def test_bad_node_is_refused(gs_file, capsys):
     assert "node id: expected an integer 1..127, found 200" in _one_error_line(capsys)
 
 
-@pytest.mark.parametrize("flags, text", [(["--fault-limit", "0"], "fault_limit: expected an integer >= 1, found 0"),
-                                         (["--adc-timeout", "0"], "--adc-timeout: expected seconds in (0, 3600], found 0"),
-                                         (["--max-samples", "0"], "--max-samples: expected an integer 1..2147483647, "
-                                                                  "found 0")])
+@pytest.mark.parametrize("flags, text", [
+    (["--fault-limit", "0"], "fault_limit: expected an integer >= 1, found 0"),
+    (["--adc-timeout", "0"], "--adc-timeout: expected seconds in (0, 3600], found 0"),
+    (["--max-samples", "0"], "--max-samples: expected an integer 1..2147483647, found 0")])
 def test_bad_numbers_are_one_line_errors(gs_file, capsys, flags, text):
     assert cli.main(["--gainset", gs_file, "-i", "virtual", *flags]) == 2
     assert text in _one_error_line(capsys)
@@ -229,24 +229,26 @@ def _unit_on_zenoh(argv, steps):
         t.start()
         while not (m := pbus.recv(5.0)) or m.arbitration_id != 0x701:
             assert t.is_alive()
-        yield port, PlantNode(pbus, {1: PlantIO(LinearPlant(A, B, C), ADC, DAC)}), out
+        pn = PlantNode(pbus, {1: PlantIO(LinearPlant(A, B, C), ADC, DAC)})
+        yield port, pn, out
+        done = pn.stats["samples"]
+        pn.lockstep(steps - done, first=done)          # the unit exits after its last sample
         t.join(20)
 
 
-def _push_during(port, pn, doc, steps, first=0):
-    """Push ``doc`` from a supervisor session, then run samples first.. first+steps-1 once it is
-    refused or staged; the ack."""
+def _push_during(port, pn, doc):
+    """Push ``doc`` from a supervisor session and run one sample once it is refused or staged; the ack."""
     with open_session(port=port) as sup, sl.send_gainset(sup, 1, doc) as pend:
         deadline = time.monotonic() + 10.0
         while (ack := pend.poll()) is None and sl.query_state(sup, 1).get(1, {}).get("pending", 0) < 1:
             assert time.monotonic() < deadline, "the push was neither refused nor staged"
-        pn.lockstep(steps, first=first)
+        pn.lockstep(1, first=pn.stats["samples"])
         return ack or pend.wait(10.0)
 
 
 def test_a_unit_without_a_key_refuses_an_unsigned_push_and_says_what_to_do(gs_file, capsys):
     with _unit_on_zenoh(["--gainset", gs_file], 5) as (port, pn, out):
-        ack = _push_during(port, pn, make_doc(2), 5)
+        ack = _push_during(port, pn, make_doc(2))
     assert ack["ok"] is False and ack["reason"] == "signature"
     assert "has no key" in ack["message"] and "--allow-unsigned" in ack["message"]
     assert out["rc"] == 0 and json.loads(capsys.readouterr().out.splitlines()[-1])["local_unit"]["version"] == 1
@@ -254,7 +256,7 @@ def test_a_unit_without_a_key_refuses_an_unsigned_push_and_says_what_to_do(gs_fi
 
 def test_allow_unsigned_takes_an_unsigned_push_as_before(gs_file, capsys):
     with _unit_on_zenoh(["--gainset", gs_file, "--allow-unsigned"], 5) as (port, pn, out):
-        ack = _push_during(port, pn, make_doc(2), 5)
+        ack = _push_during(port, pn, make_doc(2))
     assert ack["ok"] is True and ack["version"] == 2
     assert json.loads(capsys.readouterr().out.splitlines()[-1])["local_unit"]["version"] == 2
 
@@ -262,8 +264,8 @@ def test_allow_unsigned_takes_an_unsigned_push_as_before(gs_file, capsys):
 def test_a_unit_uses_the_default_key_when_it_is_there(gs_file, capsys):
     key = bytes.fromhex(keyfile.generate().read_text())
     with _unit_on_zenoh(["--gainset", gs_file], 8) as (port, pn, out):
-        refused = _push_during(port, pn, make_doc(2), 4)
-        applied = _push_during(port, pn, make_doc(3, key=key), 4, first=4)
+        refused = _push_during(port, pn, make_doc(2))
+        applied = _push_during(port, pn, make_doc(3, key=key))
     assert refused["ok"] is False and refused["reason"] == "signature" and "signature" in refused["message"]
     assert applied["ok"] is True and applied["version"] == 3
 

@@ -83,7 +83,8 @@ def test_reading_a_fifo_is_refused_at_once_instead_of_waiting_for_a_writer(tmp_p
     assert got["error"].endswith("fifo: expected a regular file, found a FIFO")
 
 
-@pytest.mark.parametrize("content, text", [(b"a" * 4097, "at most 4096 bytes"), (b"00" * 15, "at least 16 bytes, found 15")])
+@pytest.mark.parametrize("content, text", [(b"a" * 4097, "at most 4096 bytes"),
+                                           (b"00" * 15, "at least 16 bytes, found 15")])
 def test_a_key_file_of_the_wrong_size_is_refused(tmp_path, content, text):
     path = tmp_path / "key"
     path.write_bytes(content)
