@@ -4,7 +4,9 @@ The model comes from a gain-set document: ``design.plant_model`` (the true plant
 back to ``design.model``), keys A, B, C, dt; the converters from ``io.adc`` / ``io.dac``.
 One plant per node: ``--gainset`` repeated (each its own node), or one gain set replicated
 over ``--nodes 1,2,3,4``. Prints one JSON summary line on stdout at the end:
-``{"plant_sim": {"mode", "nodes", "stats", "y_final"}}``. Errors: ``error: ...`` on stderr, exit 2.
+``{"plant_sim": {"mode", "nodes", "stats", "y_final"}}``. Errors: ``error: ...`` (one line) on stderr,
+exit 2; flag values that could hang or break the node are refused before it starts (:func:`check_args`).
+A plant that diverges out of the float range ends the run with exit 1.
 """
 from __future__ import annotations
 

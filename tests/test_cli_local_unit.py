@@ -185,6 +185,8 @@ UNIT_NONSENSE = [
     *[["--store", "{%s}" % f] for f in ("dir", "fifo", "dev_null", "no_dir", "under_file")],
     *[["--log", "{%s}" % f] for f in ("dir", "fifo", "no_dir", "good")],
     ["--allow-unsigned", "--key-file", "{short_key}"],
+    *[["--zenoh-port", v] for v in ("0", "70000", "x")],                    # these run with the link on
+    *[["--zenoh-config", "{%s}" % f] for f in ("dir", "fifo", "missing", "empty", "list")],
     pytest.param(["--gainset", "{unreadable}"], marks=pytest.mark.skipif(AS_ROOT, reason="root reads every file")),
 ]
 
@@ -193,7 +195,8 @@ UNIT_NONSENSE = [
 def test_nonsense_flags_get_one_error_line_and_a_non_zero_exit_in_bounded_time(flags, sweep_files, capsys):
     flags = [f.format(**sweep_files) for f in flags]
     base = [] if "--gainset" in flags else ["--gainset", sweep_files["good"]]
-    check_refused(cli.main, [*base, "-i", "virtual", "-c", f"sweep-{uuid.uuid4().hex}", "--no-zenoh",
+    link = [] if {"--zenoh-port", "--zenoh-config"} & set(flags) else ["--no-zenoh"]
+    check_refused(cli.main, [*base, "-i", "virtual", "-c", f"sweep-{uuid.uuid4().hex}", *link,
                              "--max-samples", "1", *flags], capsys)
 
 
