@@ -12,6 +12,10 @@ the prose of a refusal is made here (:func:`contract.messages.describe`). Keys:
 What a push must pass before it is staged (bounds, the clock bound on versions, replay
 against the floor and the staged sets, the ``apply_at`` horizon, room in the stage box) is
 :mod:`local_unit.admission`; a set superseded by a newer one due sooner is refused at once.
+
+Secure by default: with a key only sets signed with it are staged; without one every
+pushed set is refused (``signature``, :data:`NO_KEY` says what to do) unless the link was
+opened with ``allow_unsigned`` (``local-unit --allow-unsigned``). See ``docs/security.md``.
 """
 from __future__ import annotations
 
@@ -32,6 +36,10 @@ from .store import Store
 from .unit import STAGE_CAPACITY, Staged, StageKind
 
 
+NO_KEY = ("gain set: this unit has no key and refuses every pushed set; give it the supervisor's key "
+          "(supervisor keygen, then --key-file or the default key file) or start it with --allow-unsigned")
+
+
 class ZenohLink:
     """Serve one :class:`~local_unit.unit.Unit` on an open Zenoh session (a context manager).
 
@@ -41,7 +49,10 @@ class ZenohLink:
     session : zenoh.Session
         Opened by the caller (see :func:`fieldbus.zenoh_session.open_session`), not closed here.
     key : bytes or None
-        HMAC key: when set, only signed gain sets are accepted.
+        HMAC key: when set, only gain sets signed with it are accepted.
+    allow_unsigned : bool
+        Without a key, every pushed gain set is refused (``signature``) unless this is True;
+        then any well-formed set is accepted (``local-unit --allow-unsigned``). Ignored with a key.
     store : Store or None
         Where an applied gain set is persisted before its ack goes out.
     telemetry_period_s : float
@@ -53,10 +64,11 @@ class ZenohLink:
     """
 
     def __init__(self, unit, session, key: bytes | None = None, store: Store | None = None,
-                 telemetry_period_s: float = 0.1, log=None, wall_clock_s=time.time):
+                 telemetry_period_s: float = 0.1, log=None, allow_unsigned: bool = False, wall_clock_s=time.time):
         if not telemetry_period_s > 0:
             raise ValueError(f"telemetry_period_s: expected seconds > 0, found {telemetry_period_s!r}")
         self.unit, self.session, self.key, self.store = unit, session, key, store
+        self.allow_unsigned = bool(allow_unsigned) and key is None
         self.node = unit.node
         self.period = float(telemetry_period_s)
         self.log = log or sys.stderr
@@ -98,6 +110,8 @@ class ZenohLink:
             with self._lock:
                 self._check_new(request, "gainset")
                 try:
+                    if self.key is None and not self.allow_unsigned:
+                        raise GainSetError(NO_KEY, reason=Reason.SIGNATURE)
                     gs = gainset.parse(env.get("gainset"), node=self.node, key=self.key)
                 except GainSetError as exc:
                     raise MessageError(str(exc), exc.reason) from None
@@ -281,13 +295,15 @@ class ZenohLink:
 
 @contextlib.contextmanager
 def open_link(unit, *, config_path=None, port=None, key: bytes | None = None, store_path=None,
-              telemetry_period_s: float = 0.1):
+              telemetry_period_s: float = 0.1, allow_unsigned: bool = False):
     """Open a Zenoh session and a :class:`ZenohLink` for ``unit``; close both on exit (yields the link).
 
     ``config_path``, ``port``: as :func:`fieldbus.zenoh_session.open_session`; ``key``: accept only
-    gain sets signed with it; ``store_path``: persist each applied set there (:class:`~local_unit.store.Store`).
+    gain sets signed with it; ``allow_unsigned``: without a key, accept unsigned sets (else none);
+    ``store_path``: persist each applied set there (:class:`~local_unit.store.Store`).
     """
     store = Store(store_path) if store_path else None
     with open_session(config_path, port) as session:
-        with ZenohLink(unit, session, key=key, store=store, telemetry_period_s=telemetry_period_s) as link:
+        with ZenohLink(unit, session, key=key, store=store, telemetry_period_s=telemetry_period_s,
+                       allow_unsigned=allow_unsigned) as link:
             yield link

@@ -7,7 +7,7 @@ import sys
 
 from fieldbus.cliargs import error
 
-SUBCOMMANDS = ("design", "plot", "bench", "demo", "push", "setpoint", "status", "watch", "router", "identify")
+SUBCOMMANDS = ("design", "plot", "bench", "demo", "push", "setpoint", "status", "watch", "router", "identify", "keygen")
 
 
 def build_parser() -> argparse.ArgumentParser:
