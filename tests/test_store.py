@@ -170,7 +170,7 @@ def test_the_link_refuses_versions_up_to_the_floor_of_a_damaged_store(tmp_path):
     Store(path).save(make_doc(9))
     path.write_text("{")
     unit = Unit(make_gs(2), setpoint=1.0)
-    with open_session(port=port) as us, ZenohLink(unit, us, store=Store(path)), open_session(port=port) as sup:
+    with open_session(port=port) as us, ZenohLink(unit, us, store=Store(path), allow_unsigned=True), open_session(port=port) as sup:
         ack = sl.push(sup, 1, make_doc(5), timeout_s=5.0)
     assert (ack["ok"], ack["reason"]) == (False, "replay")
     assert "replay floor 9" in ack["message"] and unit.gs.version == 2

@@ -7,7 +7,6 @@ on stderr), when no unit answered, or when level 1's verification refuses the se
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 from contract import gainset
