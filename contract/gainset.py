@@ -30,25 +30,21 @@ from __future__ import annotations
 import hashlib
 import hmac
 import json
-import math
 import os
-import re
 from dataclasses import dataclass
 
-from . import bounds
 from .errors import GainSetError
+from .gainset_fields import SHIFT_MAX, check_accumulators, check_headroom, read_coeffs, read_int, read_io  # noqa: F401
+from .jsondoc import bounded_text
 from .reasons import Reason
 
 SCHEMA = "modal-pid/gainset/1"
 N_MAX = 8                 # largest plant order the chip's arrays hold
-SHIFT_MAX = 30            # a Q-format beyond this cannot hold a useful int32
-INT32_MIN, INT32_MAX = -(1 << 31), (1 << 31) - 1
 VERSION_MAX = (1 << 63) - 1
 MAX_DOC_BYTES = 64 * 1024        # largest document, bytes of UTF-8 JSON
 MAX_DEPTH = 16                   # deepest nesting of arrays and objects (the document itself is 1)
 VERSION_AHEAD_MS = 86_400_000    # a unit refuses a version this far ahead of its UTC clock in ms
 
-_TOKEN = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"|[\[\]{}]', re.S)     # a whole string, or a bracket
 
 
 @dataclass(frozen=True)
@@ -121,38 +117,6 @@ def dumps(doc: dict) -> str:
     return json.dumps(doc, indent=2, sort_keys=True, allow_nan=False) + "\n"
 
 
-def bounded_text(raw, max_bytes: int = MAX_DOC_BYTES, max_depth: int = MAX_DEPTH) -> str:
-    """``raw`` (UTF-8 bytes or str) as text, once it is within the size and nesting bounds.
-
-    A scan, not a parse: brackets inside strings (escapes included) do not count, so
-    :func:`json.loads` of the result can never recurse deeper than ``max_depth``.
-
-    Raises
-    ------
-    ValueError
-        One line without a prefix: "expected at most N bytes, found M", "expected JSON
-        nested at most D deep, found more (at character i)" or "expected UTF-8, ...".
-    """
-    size = len(raw) if not isinstance(raw, str) else len(raw.encode("utf-8", "surrogatepass"))
-    if size > max_bytes:
-        raise ValueError(f"expected at most {max_bytes} bytes, found {size}")
-    try:
-        text = raw if isinstance(raw, str) else bytes(raw).decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"expected UTF-8 JSON, found {exc.reason} at byte {exc.start}") from None
-    depth = 0
-    for m in _TOKEN.finditer(text):
-        c = m.group()
-        if c in "[{":
-            depth += 1
-            if depth > max_depth:
-                raise ValueError(f"expected JSON nested at most {max_depth} deep, found more (at character "
-                                 f"{m.start()})")
-        elif c in "]}":
-            depth -= 1
-    return text
-
-
 def _within(raw, max_bytes: int = MAX_DOC_BYTES, max_depth: int = MAX_DEPTH) -> str:
     """:func:`bounded_text`, its refusal a :class:`GainSetError` (``Reason.MALFORMED``)."""
     try:
@@ -177,62 +141,6 @@ def loads(raw, max_bytes: int = MAX_DOC_BYTES, max_depth: int = MAX_DEPTH):
                            reason=Reason.MALFORMED) from None
 
 
-def _int(doc, key, lo, hi, where=None):
-    v = doc.get(key) if isinstance(doc, dict) else None
-    name = f"{where}.{key}" if where else key
-    if isinstance(v, bool) or not isinstance(v, int):
-        raise GainSetError(f"gain set: expected integer '{name}', found {type(v).__name__} {v!r}"[:200],
-                           reason=Reason.MALFORMED)
-    if not lo <= v <= hi:
-        raise GainSetError(f"gain set: '{name}' must be in [{lo}, {hi}], found {v}", reason=Reason.OVERFLOW)
-    return v
-
-
-def _coeffs(doc, key, length, rows=None):
-    """Read a {"q": [...], "shift": s} block; ``rows`` means a rows x length matrix, flattened."""
-    blk = doc.get(key)
-    if not isinstance(blk, dict):
-        raise GainSetError(f"gain set: expected object '{key}' with 'q' and 'shift', found {type(blk).__name__}",
-                           reason=Reason.MALFORMED)
-    shift = _int(blk, "shift", 0, SHIFT_MAX, key)
-    q = blk.get("q")
-    flat = q
-    if rows is not None:
-        if not isinstance(q, list) or len(q) != rows or not all(isinstance(r, list) for r in q):
-            raise GainSetError(f"gain set: '{key}.q' must be {rows} rows, found {_shape(q)}", reason=Reason.DIMENSIONS)
-        flat = [v for r in q for v in r]
-        if any(len(r) != length for r in q):
-            raise GainSetError(f"gain set: '{key}.q' must be {rows}x{length}, found {_shape(q)}", reason=Reason.DIMENSIONS)
-        length = rows * length
-    if not isinstance(flat, list) or len(flat) != length:
-        raise GainSetError(f"gain set: '{key}.q' must have {length} entries, found {_shape(q)}", reason=Reason.DIMENSIONS)
-    for v in flat:
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise GainSetError(f"gain set: '{key}.q' must hold integers, found {v!r}"[:200], reason=Reason.MALFORMED)
-        if not INT32_MIN <= v <= INT32_MAX:
-            raise GainSetError(f"gain set: '{key}.q' entry {v} does not fit int32", reason=Reason.OVERFLOW)
-    return tuple(flat), shift
-
-
-def _shape(q):
-    if isinstance(q, list):
-        return f"{len(q)}x{len(q[0])}" if q and isinstance(q[0], list) else f"{len(q)} entries"
-    return type(q).__name__
-
-
-def _check_accumulators(**gain_set) -> None:
-    """Refuse a set for which an intermediate of the loop can leave int64 (or an int32 negation), naming it.
-
-    The bounds, for any int32 state and any converter count in range, are derived term by
-    term in :mod:`contract.bounds`, mirroring ``local_unit.loop``.
-    """
-    term = bounds.first_overflow(**gain_set)
-    if term is not None:
-        kind = "int64" if term.limit == bounds.INT64_MAX else "int32"
-        raise GainSetError(f"gain set: {term.name} can reach 2^{math.log2(term.bound):.1f}, beyond {kind}",
-                           reason=Reason.OVERFLOW)
-
-
 def parse(raw, *, node: int | None = None, key: bytes | None = None,
           active_version: int | None = None) -> GainSet:
     """Parse and check a gain set; raise :class:`GainSetError` (with ``.reason``) on the first fault.
@@ -242,12 +150,44 @@ def parse(raw, *, node: int | None = None, key: bytes | None = None,
     canonical form), malformed, schema, checksum, signature (only when ``key`` is given), node, dimensions,
     overflow (int32 values, int64 accumulators, Q-formats), replay (``version <= active_version``).
     """
+    doc = _document(raw)
+    _check_authentic(doc, key)
+    doc_node = read_int(doc, "node", 1, 127)
+    if node is not None and doc_node != node:
+        raise GainSetError(f"gain set: for node {doc_node}, this unit is node {node}", reason=Reason.NODE)
+    version = read_int(doc, "version", 1, VERSION_MAX)
+    n = doc.get("n")
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= N_MAX:
+        raise GainSetError(f"gain set: expected 'n' in 1..{N_MAX}, found {n!r}"[:200], reason=Reason.DIMENSIONS)
+    A, sA = read_coeffs(doc, "A", n, rows=n)
+    B, sB = read_coeffs(doc, "B", n)
+    C, sC = read_coeffs(doc, "C", n)
+    F, sF = read_coeffs(doc, "F", n)
+    K, sK = read_coeffs(doc, "K", n + 1)
+    q = doc.get("q_format")
+    if not isinstance(q, dict):
+        raise GainSetError("gain set: expected object 'q_format' with 'x' and 'u'", reason=Reason.MALFORMED)
+    sX, sU = read_int(q, "x", 0, 24, "q_format"), read_int(q, "u", 0, 24, "q_format")
+    io = read_io(doc)
+    check_headroom(sX, sU, sK, io["adc_bits"], io["dac_bits"])
+    check_accumulators(n=n, A=A, sA=sA, B=B, sB=sB, C=C, sC=sC, F=F, sF=sF, K=K, sK=sK, sX=sX, sU=sU,
+                        adc_bits=io["adc_bits"], adc_zero=io["adc_zero"], dac_bits=io["dac_bits"],
+                        dac_zero=io["dac_zero"])
+    if active_version is not None and version <= active_version:
+        raise GainSetError(f"gain set: version {version} is not newer than the active version {active_version}",
+                           reason=Reason.REPLAY)
+    return GainSet(node=doc_node, version=version, n=n, A=A, sA=sA, B=B, sB=sB, C=C, sC=sC, F=F, sF=sF,
+                   K=K, sK=sK, sX=sX, sU=sU, **io, checksum=doc["checksum"], doc=doc)
+
+
+def _document(raw) -> dict:
+    """The document of ``raw`` (bytes/str, or a decoded dict held to the same bounds by its canonical form)."""
     if isinstance(raw, (bytes, bytearray, memoryview, str)):
         doc = loads(raw)
     else:
         doc = raw
         try:
-            _within(canonical(doc))     # a decoded document is held to the same bounds
+            _within(canonical(doc))
         except RecursionError:
             raise GainSetError(f"gain set: expected JSON nested at most {MAX_DEPTH} deep, found more",
                                reason=Reason.MALFORMED) from None
@@ -258,7 +198,13 @@ def parse(raw, *, node: int | None = None, key: bytes | None = None,
     if not isinstance(doc, dict):
         raise GainSetError(f"gain set: expected a JSON object, found {type(doc).__name__}", reason=Reason.MALFORMED)
     if doc.get("schema") != SCHEMA:
-        raise GainSetError(f"gain set: expected schema '{SCHEMA}', found {doc.get('schema')!r}"[:200], reason=Reason.SCHEMA)
+        raise GainSetError(f"gain set: expected schema '{SCHEMA}', found {doc.get('schema')!r}"[:200],
+                           reason=Reason.SCHEMA)
+    return doc
+
+
+def _check_authentic(doc: dict, key: bytes | None) -> None:
+    """The checksum always; the HMAC signature when the unit has a ``key``."""
     try:
         expected = compute_checksum(doc)
     except (TypeError, ValueError) as exc:
@@ -273,59 +219,6 @@ def parse(raw, *, node: int | None = None, key: bytes | None = None,
             raise GainSetError("gain set: expected an 'hmac-sha256:' signature, found none", reason=Reason.SIGNATURE)
         if not hmac.compare_digest(sig.encode(), compute_signature(doc, key).encode()):
             raise GainSetError("gain set: signature does not match the unit's key", reason=Reason.SIGNATURE)
-    doc_node = _int(doc, "node", 1, 127)
-    if node is not None and doc_node != node:
-        raise GainSetError(f"gain set: for node {doc_node}, this unit is node {node}", reason=Reason.NODE)
-    version = _int(doc, "version", 1, VERSION_MAX)
-    n = doc.get("n")
-    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= N_MAX:
-        raise GainSetError(f"gain set: expected 'n' in 1..{N_MAX}, found {n!r}"[:200], reason=Reason.DIMENSIONS)
-    A, sA = _coeffs(doc, "A", n, rows=n)
-    B, sB = _coeffs(doc, "B", n)
-    C, sC = _coeffs(doc, "C", n)
-    F, sF = _coeffs(doc, "F", n)
-    K, sK = _coeffs(doc, "K", n + 1)
-    q = doc.get("q_format")
-    if not isinstance(q, dict):
-        raise GainSetError("gain set: expected object 'q_format' with 'x' and 'u'", reason=Reason.MALFORMED)
-    sX = _int(q, "x", 0, 24, "q_format")
-    sU = _int(q, "u", 0, 24, "q_format")
-    io = doc.get("io")
-    if not isinstance(io, dict) or not isinstance(io.get("adc"), dict) or not isinstance(io.get("dac"), dict):
-        raise GainSetError("gain set: expected object 'io' with 'adc' and 'dac'", reason=Reason.MALFORMED)
-    adc_bits = _int(io["adc"], "bits", 2, 16, "io.adc")
-    dac_bits = _int(io["dac"], "bits", 2, 16, "io.dac")
-    adc_zero = _int(io["adc"], "zero", 0, (1 << adc_bits) - 1, "io.adc")
-    dac_max = (1 << dac_bits) - 1
-    dac_zero = _int(io["dac"], "zero", 0, dac_max, "io.dac")
-    u_min = _int(io, "u_min_counts", 0, dac_max, "io")
-    u_max = _int(io, "u_max_counts", u_min, dac_max, "io")
-    u_safe = _int(io, "u_safe_counts", u_min, u_max, "io")
-    lsbs = []
-    for side in ("adc", "dac"):
-        v = io[side].get("lsb")
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
-            raise GainSetError(f"gain set: expected 'io.{side}.lsb' > 0, found {v!r}"[:200], reason=Reason.MALFORMED)
-        lsbs.append(float(v))
-    # the loop's own int32 quantities must have headroom in their Q-formats
-    if ((1 << adc_bits) << sX) > INT32_MAX >> 1:
-        raise GainSetError(f"gain set: q_format.x = {sX} leaves no int32 headroom for {adc_bits}-bit ADC counts",
-                           reason=Reason.OVERFLOW)
-    if ((1 << dac_bits) << sU) > INT32_MAX >> 1:
-        raise GainSetError(f"gain set: q_format.u = {sU} leaves no int32 headroom for {dac_bits}-bit DAC counts",
-                           reason=Reason.OVERFLOW)
-    _check_accumulators(n=n, A=A, sA=sA, B=B, sB=sB, C=C, sC=sC, F=F, sF=sF, K=K, sK=sK, sX=sX, sU=sU,
-                        adc_bits=adc_bits, adc_zero=adc_zero, dac_bits=dac_bits, dac_zero=dac_zero)
-    if sK + sX < sU:
-        raise GainSetError(f"gain set: K.shift + q_format.x = {sK + sX} must be >= q_format.u = {sU}",
-                           reason=Reason.OVERFLOW)
-    if active_version is not None and version <= active_version:
-        raise GainSetError(f"gain set: version {version} is not newer than the active version {active_version}",
-                           reason=Reason.REPLAY)
-    return GainSet(node=doc_node, version=version, n=n, A=A, sA=sA, B=B, sB=sB, C=C, sC=sC, F=F, sF=sF,
-                   K=K, sK=sK, sX=sX, sU=sU, adc_bits=adc_bits, adc_zero=adc_zero, dac_bits=dac_bits,
-                   dac_zero=dac_zero, u_min=u_min, u_max=u_max, u_safe=u_safe, y_lsb=lsbs[0], u_lsb=lsbs[1],
-                   checksum=doc["checksum"], doc=doc)
 
 
 def read_file(path) -> bytes:

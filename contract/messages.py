@@ -64,7 +64,8 @@ from dataclasses import dataclass
 
 from .errors import ContractError
 from .frames import SAMPLE_WINDOW
-from .gainset import MAX_DEPTH, MAX_DOC_BYTES, bounded_text
+from .gainset import MAX_DEPTH, MAX_DOC_BYTES
+from .jsondoc import bounded_text
 from .reasons import Reason
 
 MAX_PUSH_BYTES = MAX_DOC_BYTES + 1024       # a push envelope: one gain set and 1 KiB of envelope
@@ -147,7 +148,7 @@ def decode_push(raw: bytes, kind: str) -> tuple[str, dict]:
     """``(request, envelope)`` of a push payload of ``kind``; raise :class:`MessageError` if it is not one.
 
     The payload's size and nesting are bounded first (:data:`MAX_PUSH_BYTES`,
-    :data:`MAX_PUSH_DEPTH`: :func:`contract.gainset.bounded_text`), before it is parsed.
+    :data:`MAX_PUSH_DEPTH`: :func:`contract.jsondoc.bounded_text`), before it is parsed.
     The request id is recovered even from a truncated or refused payload
     (``MessageError.request``), so its sender gets the ack. The gain-set document itself is not checked here
     (:func:`contract.gainset.parse` is).
