@@ -2,7 +2,7 @@
 
 Schema ``modal-pid/gainset/1`` (JSON, UTF-8). Every coefficient is an int32
 ``q`` with a binary point ``shift`` (value = q / 2**shift) chosen by the
-supervisor; the README's "The gain-set document" has the full table. Integrity:
+supervisor; ``docs/protocol.md`` has the full table of keys. Integrity:
 
     checksum  = "sha256:"      + hex(SHA-256(canonical(doc - {checksum, signature})))
     signature = "hmac-sha256:" + hex(HMAC-SHA256(key, canonical(doc - {signature})))
@@ -34,7 +34,7 @@ import os
 from dataclasses import dataclass
 
 from .errors import GainSetError
-from .gainset_fields import SHIFT_MAX, check_accumulators, check_headroom, read_coeffs, read_int, read_io  # noqa: F401
+from .gainset_fields import check_accumulators, check_headroom, read_coeffs, read_int, read_io
 from .jsondoc import bounded_text
 from .reasons import Reason
 

@@ -83,11 +83,6 @@ def default_config(port: int = DEFAULT_PORT, listen: bool = True) -> dict:
     }
 
 
-def default_config_json5(port: int = DEFAULT_PORT, listen: bool = True) -> str:
-    """:func:`default_config` as JSON5 text (plain JSON is valid JSON5), e.g. to start a user file from."""
-    return config_json5(default_config(port, listen))
-
-
 def config_json5(config: dict) -> str:
     """A config dict of this module as JSON5 text (plain JSON is valid JSON5)."""
     return json.dumps(config, indent=2) + "\n"

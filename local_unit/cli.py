@@ -35,7 +35,7 @@ from fieldbus.signals import stop_on_signals
 
 from . import footprint, payloads
 from .node import run
-from .store import startup_gainset
+from .store import reset_replay_floor, startup_gainset
 from .unit import Unit
 from .zenoh_link import open_link
 
@@ -85,6 +85,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="log received and sent frames with can.Logger (.asc, .blf, .log, .csv)")
     p.add_argument("--max-samples", type=int, default=None, metavar="N", help="exit after N samples")
     p.add_argument("--footprint", action="store_true", help="print the chip's RAM footprint table and exit")
+    p.add_argument("--reset-replay-floor", metavar="STORE", default=None,
+                   help="with the unit stopped: move STORE's set to STORE.reset, drop its replay floor, and exit "
+                        "(the escape hatch against a version no later push can beat)")
     add_link_args(p)
     return p
 
@@ -147,6 +150,12 @@ def main(argv=None) -> int:
     if args.footprint:
         print(footprint.report())
         return 0
+    if args.reset_replay_floor is not None:
+        try:
+            reset_replay_floor(args.reset_replay_floor)
+        except OSError as exc:
+            return error(f"--reset-replay-floor {args.reset_replay_floor}: {exc.strerror or exc}")
+        return 0
     stop, node = threading.Event(), None
     try:
         check_args(args)
@@ -162,8 +171,6 @@ def main(argv=None) -> int:
                        max_samples=args.max_samples, listeners=listeners)
     except (ContractError, BusConfigError, OSError, ValueError) as exc:
         return error(exc)
-    except RecursionError:      # a JSON document nested too deeply for the parser
-        return error("local-unit: expected a gain-set JSON document, found one nested too deeply to parse")
     print(json.dumps(summary(unit, node)), flush=True)
     return 0
 

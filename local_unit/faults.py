@@ -1,6 +1,6 @@
 """The unit's fault counters: a closed set of kinds and one int32 counter each, never wrapping.
 
-The names (lower case) are the JSON keys of telemetry, state and bench output::
+The names (lower case) are the JSON keys of telemetry, state and ``supervisor bench`` output::
 
     timeout crc repeated wrong_sequence length field unknown_id late sensor lost
     bus_error send_error rejected_gainset remote

@@ -11,7 +11,7 @@ import dataclasses
 from enum import IntEnum
 from typing import NamedTuple
 
-from contract.messages import Reason
+from contract.reasons import Reason
 
 
 class StageKind(IntEnum):

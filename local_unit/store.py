@@ -21,13 +21,12 @@ deployed by hand still wins. A stored file that does not pass the gain-set check
 with the floor that stays, and ignored: the unit then starts from its configured file.
 
 The operator's escape hatch, on the unit's host with the unit stopped:
-``python -m local_unit.store --reset-replay-floor STORE`` moves the stored set aside
+``local-unit --reset-replay-floor STORE`` moves the stored set aside
 (``STORE.reset``) and removes the floor, so the unit starts from ``--gainset`` again and
 its floor is that file's version (:func:`reset_replay_floor`).
 """
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import os
@@ -244,7 +243,7 @@ def _warn_far_floor(store: Store, floor: int, now_s, log) -> None:
     if floor > limit:
         print(f"local-unit: replay floor {floor} of {store.path} is beyond any version a push may carry "
               f"(at most {limit}, a day past this host's clock in ms): every push will be refused; stop the "
-              f"unit and run 'python -m local_unit.store --reset-replay-floor {store.path}'", file=log)
+              f"unit and run 'local-unit --reset-replay-floor {store.path}'", file=log)
 
 
 def reset_replay_floor(path, log=None) -> str:
@@ -271,23 +270,3 @@ def reset_replay_floor(path, log=None) -> str:
             f"{st.path + RESET_SUFFIX}; the unit starts from its --gainset file")
     print(line, file=log or sys.stdout)
     return line
-
-
-def main(argv=None) -> int:
-    """``python -m local_unit.store --reset-replay-floor STORE`` (on the unit's host, the unit stopped)."""
-    p = argparse.ArgumentParser(prog="python -m local_unit.store",
-                                description="Reset the replay floor of a stopped unit's store (the escape "
-                                            "hatch against a version no later push can beat).")
-    p.add_argument("--reset-replay-floor", metavar="STORE", required=True,
-                   help="the unit's --store file: its set is moved to STORE.reset and its floor removed")
-    args = p.parse_args(argv)
-    try:
-        reset_replay_floor(args.reset_replay_floor)
-    except OSError as exc:
-        print(f"error: {exc.strerror or exc}", file=sys.stderr)
-        return 2
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -33,7 +33,7 @@ from contract import frames as fr
 from contract.e2e import COUNTER_SPAN, E2EReceiver, E2EStatus
 from contract.errors import FrameError
 from contract.gainset import GainSet
-from contract.messages import Reason
+from contract.reasons import Reason
 from contract.scaling import setpoint_q, setpoint_value
 
 from . import loop

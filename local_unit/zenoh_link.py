@@ -33,7 +33,7 @@ from fieldbus.zenoh_session import open_session
 
 from . import admission, payloads
 from .store import Store
-from .unit import STAGE_CAPACITY, Staged, StageKind
+from .unit import Staged, StageKind
 
 
 NO_KEY = ("gain set: this unit has no key and refuses every pushed set; give it the supervisor's key "
@@ -74,7 +74,7 @@ class ZenohLink:
         self.log = log or sys.stderr
         self.wall_clock_s = wall_clock_s
         self.floor = max(unit.gs.version, store.floor() if store is not None else 0)   # highest version applied
-        self.room = min(getattr(unit.inbox, "capacity", STAGE_CAPACITY), unit.acks.capacity)
+        self.room = min(unit.inbox.capacity, unit.acks.capacity)
         self.pending: dict[str, tuple] = {}        # request -> (kind, GainSet or y0, apply_at)
         self.counts = collections.Counter()        # accepted / rejected / acked / telemetry
         self._lock = threading.Lock()
@@ -218,7 +218,7 @@ class ZenohLink:
 
     def _drain_acks(self) -> None:
         """Turn the loop's ack records into acks: ok only now, after it applied the item (and the store)."""
-        dropped = getattr(self.unit.acks, "dropped", 0)
+        dropped = self.unit.acks.dropped
         if dropped != self._dropped:           # their requests stay pending; their senders time out
             print(f"local-unit: node {self.node}: the unit's ack queue dropped {dropped - self._dropped} acks",
                   file=self.log, flush=True)

@@ -158,8 +158,6 @@ def main(argv=None) -> int:
                 node.lockstep(args.steps, dac_timeout_s=args.dac_timeout, stop=stop)
     except (ContractError, BusConfigError, OSError, ValueError) as exc:
         return error(exc)
-    except RecursionError:      # a JSON document nested too deeply for the parser
-        return error("plant-sim: expected a gain-set JSON document, found one nested too deeply to parse")
     except OverflowError:       # a diverging plant: its output left the float range
         return error("plant-sim: the simulated plant diverged (its output left the float range)", 1)
     y_final = {n: io.plant.output() for n, io in plants.items()}

@@ -216,12 +216,12 @@ def shape(v, depth: int = 0) -> str:
 
 
 def gainset_section() -> str:
-    from contract import frames, gainset as g
+    from contract import frames, gainset as g, gainset_fields
     doc = example_document()
     if set(doc) != set(GAINSET_KEYS):
         raise SystemExit("error: protocol_reference: expected the gain-set keys of GAINSET_KEYS, found "
                          f"new {sorted(set(doc) - set(GAINSET_KEYS))}, gone {sorted(set(GAINSET_KEYS) - set(doc))}")
-    consts = dict(SCHEMA=g.SCHEMA, N_MAX=g.N_MAX, SHIFT_MAX=g.SHIFT_MAX, NODE_MIN=frames.NODE_MIN,
+    consts = dict(SCHEMA=g.SCHEMA, N_MAX=g.N_MAX, SHIFT_MAX=gainset_fields.SHIFT_MAX, NODE_MIN=frames.NODE_MIN,
                   NODE_MAX=frames.NODE_MAX)
     rows = [(f"`{k}`", f"`{shape(doc[k])}`", text.format(**consts)) for k, text in GAINSET_KEYS.items()]
     return "\n\n".join([

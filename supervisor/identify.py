@@ -4,7 +4,7 @@ The model structure is :func:`supervisor.models.sopdt_model` itself (the exact Z
 K e^(-tau s) / ((T1 s + 1)(T2 s + 1)), fractional dead time included), so for the
 piecewise-constant u of a trace the simulated output is exact. Offsets: before the record the
 plant is in steady state y_ss0 under an input u0, both fitted, so the data may start anywhere
-(at rest under u(0), or with the first input applied at sample 0 as ``bench`` records it).
+(at rest under u(0), or with the first input applied at sample 0 as ``supervisor bench`` records it).
 Method, parameterisation, uncertainties, structure choice and error cases: ``docs/identify.md``.
 """
 from __future__ import annotations

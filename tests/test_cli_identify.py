@@ -1,7 +1,10 @@
 """``supervisor identify`` as a user runs it (in process), on traces in the bench's CSV format."""
 import csv
 import json
-import tomllib
+try:                                   # Python >= 3.11
+    import tomllib
+except ImportError:                    # Python 3.10
+    import tomli as tomllib
 
 import numpy as np
 import pytest

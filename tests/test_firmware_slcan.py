@@ -1,6 +1,5 @@
 """The M0 unit on a bus: QEMU's nRF51 UART as an SLCAN adapter, opened by python-can's "slcan" interface."""
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -15,21 +14,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "firmware" / "to
 import fwharness as fw  # noqa: E402
 
 
-def _serial_or_skip():
-    """python-can's slcan interface needs pyserial (a dependency in pyproject.toml); CI must have it."""
-    try:
-        import serial  # noqa: F401
-    except ImportError:
-        if os.environ.get("CI"):
-            raise
-        pytest.skip("pyserial is not installed: python-can's slcan interface cannot open socket:// URLs")
-
-
 @pytest.fixture
 def unit_on_tcp(tmp_path):
     """unit.elf with the paper's disk design built in, in QEMU, its UART a TCP server; (port, gain set)."""
     fw.need(fw.M0_TOOLS)
-    _serial_or_skip()
     from loophelpers import paper_doc, paper_gainset
     gs = paper_gainset("r02")
     doc_path = tmp_path / "gainset.json"

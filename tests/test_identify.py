@@ -3,7 +3,10 @@ from __future__ import annotations
 
 import json
 import math
-import tomllib
+try:                                   # Python >= 3.11
+    import tomllib
+except ImportError:                    # Python 3.10
+    import tomli as tomllib
 
 import numpy as np
 import pytest

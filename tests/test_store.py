@@ -11,6 +11,7 @@ from contract import gainset
 from contract.errors import GainSetError
 from fieldbus.zenoh_session import open_session
 from local_unit import store as store_mod
+from local_unit.cli import main as local_unit_main
 from local_unit.store import Store, startup_gainset, write_atomic
 from local_unit.unit import Unit
 from local_unit.zenoh_link import ZenohLink
@@ -208,10 +209,10 @@ def test_save_fsyncs_both_files_and_the_directory(tmp_path, monkeypatch):
 def test_reset_replay_floor_moves_the_stored_set_aside_and_drops_the_floor(tmp_path, capsys):
     conf, path = _file(tmp_path, "g.json", make_doc(2)), tmp_path / "store.json"
     Store(path).save(make_doc(10 ** 15))                              # a version no clock will reach
-    assert store_mod.main(["--reset-replay-floor", str(path)]) == 0
+    assert local_unit_main(["--reset-replay-floor", str(path)]) == 0
     out = capsys.readouterr().out
     assert "version 1000000000000000" in out and out.count("\n") == 1
     assert Store(path).floor() == 0 and (tmp_path / "store.json.reset").exists()
     assert startup_gainset(conf, str(path)).version == 2
-    assert store_mod.main(["--reset-replay-floor", str(tmp_path / "none.json")]) == 2
+    assert local_unit_main(["--reset-replay-floor", str(tmp_path / "none.json")]) == 2
     assert capsys.readouterr().err.startswith("error: ")

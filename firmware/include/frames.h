@@ -28,7 +28,7 @@
 
 enum { FRAME_SYNC = 0, FRAME_EMCY = 1, FRAME_ADC = 2, FRAME_DAC = 3, FRAME_HEARTBEAT = 4 };
 
-/* error kinds of contract.frames.FrameError.kind; encode reports a bad field as FIELD */
+/* error kinds of contract.errors.FrameError.kind; encode reports a bad field as FIELD */
 #define FRAME_OK 0
 #define FRAME_ERR_ID (-1)
 #define FRAME_ERR_LENGTH (-2)
