@@ -69,3 +69,25 @@ def paper_disk():
     from supervisor.pipeline import build
     from supervisor.spec import DesignSpec
     return build(DesignSpec(r=0.2, alpha=0.8, version=2))
+
+
+@pytest.fixture
+def env():
+    """A unit (active version 5, HMAC key set) with its link, and a supervisor session; one free port.
+
+    For the Zenoh link's tests (test_zenoh_link*.py); the key is ``linkhelpers.KEY``.
+    """
+    import contextlib
+
+    from fieldbus.zenoh_session import open_session
+    from linkhelpers import KEY
+    from local_unit.unit import Unit
+    from local_unit.zenoh_link import ZenohLink
+    from zenoh_helpers import make_gs, plant_io
+    port = free_port()
+    with contextlib.ExitStack() as stack:
+        unit = Unit(make_gs(5, key=KEY), setpoint=1.0)
+        us = stack.enter_context(open_session(port=port))
+        lk = stack.enter_context(ZenohLink(unit, us, key=KEY, telemetry_period_s=0.05))
+        sup = stack.enter_context(open_session(port=port))
+        yield type("Env", (), {"unit": unit, "link": lk, "sup": sup, "io": plant_io(), "port": port})
