@@ -1,4 +1,4 @@
-"""The unit's faults (local_unit.unit): every fault kind frame by frame, hold, the safe output after N, bumpless recovery."""
+"""The unit's faults (local_unit.unit): each fault kind, hold, the safe output after N, recovery."""
 import numpy as np
 import pytest
 

@@ -1,4 +1,4 @@
-"""The unit's sample numbering (local_unit.unit): late and replayed frames, the 16-bit wrap, resync; each sample closes once."""
+"""The unit's sample numbering (local_unit.unit): late and replayed frames, the 16-bit wrap, resync."""
 import numpy as np
 import pytest
 

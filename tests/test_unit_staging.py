@@ -1,4 +1,4 @@
-"""The unit's staging (local_unit.unit): staged set-points and gain sets applied at a sample boundary, refusals, acks."""
+"""The unit's staging (local_unit.unit): set-points and gain sets applied at a boundary, acks."""
 import dataclasses
 
 import pytest

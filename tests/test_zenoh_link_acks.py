@@ -1,4 +1,4 @@
-"""The Zenoh link's acks (local_unit.zenoh_link): the unit's coded ack records, filled by hand, become ack messages and log lines."""
+"""The Zenoh link's acks (local_unit.zenoh_link): the unit's coded ack records become acks and log lines."""
 import io
 
 import pytest

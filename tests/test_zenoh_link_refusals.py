@@ -1,4 +1,4 @@
-"""The Zenoh link's refusals at the edge (local_unit.zenoh_link, local_unit.admission): every rejected push is acked with its reason.
+"""The Zenoh link's refusals at the edge (local_unit.zenoh_link, local_unit.admission): acked with a reason.
 
 Each refused push leaves the active version, is counted, and leaves nothing pending; the
 admission rules between staged sets, the clock and the staging horizon; a bounded pending.
@@ -80,7 +80,10 @@ def test_rejected_gainset_leaves_the_active_version_and_acks_its_reason(env, cas
 
 
 def _stage_v8_far(env):
-    """Push version 8 due at sample 1000 (request "far") and wait until it is staged; returns the Acks, listening from before."""
+    """Push version 8 due at sample 1000 (request "far") and wait until it is staged.
+
+    Returns the :class:`Acks` listener, opened before the push.
+    """
     acks = Acks(env.sup)
     raw_push(env.sup, envelope(make_doc(8, key=KEY), "far", apply_at=1000))
     wait_until(lambda: env.link.pending, 5, "v8 to be staged")

@@ -1,4 +1,4 @@
-"""The link's Zenoh sessions and key file (fieldbus.zenoh_session, fieldbus.keyfile): loopback-only config, one-line errors."""
+"""The link's Zenoh sessions and key file (fieldbus.zenoh_session, fieldbus.keyfile): loopback only, one-line errors."""
 
 import pytest
 
