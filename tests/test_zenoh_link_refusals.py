@@ -79,21 +79,20 @@ def test_rejected_gainset_leaves_the_active_version_and_acks_its_reason(env, cas
     assert not env.link.pending
 
 
-def _stage_v8_far(env):
-    """Push version 8 due at sample 1000 (request "far") and wait until it is staged.
+def _push_over_a_staged_v8(env, version, request, apply_at, refused):
+    """Stage version 8 due at sample 1000 (request "far"), then push ``version`` due at ``apply_at`` as ``request``.
 
-    Returns the :class:`Acks` listener, opened before the push.
+    Returns the :class:`Acks` listener (opened before the first push) and the ack of the request ``refused``.
     """
     acks = Acks(env.sup)
     raw_push(env.sup, envelope(make_doc(8, key=KEY), "far", apply_at=1000))
     wait_until(lambda: env.link.pending, 5, "v8 to be staged")
-    return acks
+    raw_push(env.sup, envelope(make_doc(version, key=KEY), request, apply_at=apply_at))
+    return acks, acks.get(refused)
 
 
 def test_a_staged_set_blocks_only_the_lower_versions_due_after_it_and_says_it_is_staged(env):
-    acks = _stage_v8_far(env)
-    raw_push(env.sup, envelope(make_doc(7, key=KEY), "later", apply_at=1001))
-    ack = acks.get("later")
+    acks, ack = _push_over_a_staged_v8(env, 7, "later", apply_at=1001, refused="later")
     assert (ack["ok"], ack["reason"]) == (False, "replay")
     assert ack["message"] == "gain set: version 7 is not newer than the staged version 8 (due at sample 1000)"
     raw_push(env.sup, envelope(make_doc(7, key=KEY), "sooner"))    # due first: v8 still follows it
@@ -103,9 +102,7 @@ def test_a_staged_set_blocks_only_the_lower_versions_due_after_it_and_says_it_is
 
 
 def test_a_newer_set_due_sooner_supersedes_a_staged_one_which_is_refused_at_once(env):
-    acks = _stage_v8_far(env)
-    raw_push(env.sup, envelope(make_doc(9, key=KEY), "newer", apply_at=10))
-    ack = acks.get("far")
+    _, ack = _push_over_a_staged_v8(env, 9, "newer", apply_at=10, refused="far")
     assert (ack["ok"], ack["reason"]) == (False, "replay")
     assert ack["message"] == "gain set: staged version 8 (due at sample 1000) superseded by version 9 (due at sample 10)"
     assert list(env.link.pending) == ["newer"] and len(env.unit.inbox) == 1
