@@ -1,14 +1,19 @@
 """The CAN edge shared by every PC-side process: open a bus, log it, fan frames out to listeners.
 
 Bus opening goes through python-can's own configuration (:func:`open_bus`); the
-multicast UDP interface is refused because it leaves the loopback host. A refused or
-unopenable bus raises :class:`BusConfigError` with a one-line message and a hint.
+multicast UDP interface is refused because it leaves the loopback host, and ``vbus`` is
+the project's own in-process bus (:mod:`fieldbus.vbus`: frames dispatched by id, like
+kernel filters). A refused or unopenable bus raises :class:`BusConfigError` with a one-line
+message and a hint. :func:`id_filters` makes the acceptance filters a node asks for.
 """
 from __future__ import annotations
 
 import can
 
+from . import vbus
+
 REFUSED_INTERFACES = ("udp_multicast",)
+STD_MASK = 0x7FF
 
 
 class BusConfigError(ValueError):
@@ -18,6 +23,8 @@ class BusConfigError(ValueError):
 def resolve_bus_config(interface=None, channel=None, **kw) -> dict:
     """python-can's configuration (flags first, then ``CAN_*`` env vars and config file), checked."""
     given = {k: v for k, v in dict(kw, interface=interface, channel=channel).items() if v is not None}
+    if given.get("interface") == vbus.INTERFACE:
+        return given
     try:
         config = can.util.load_config(config=given)
     except can.CanInterfaceNotImplementedError as exc:
@@ -37,7 +44,7 @@ def open_bus(interface=None, channel=None, **kw) -> can.BusABC:
     interface, channel : str or None
         As python-can's ``-i``/``-c``; None falls back to python-can's env vars / config file.
     **kw
-        Further ``can.Bus`` arguments (e.g. ``receive_own_messages``).
+        Further ``can.Bus`` arguments (e.g. ``receive_own_messages``, ``can_filters``).
 
     Raises
     ------
@@ -46,11 +53,22 @@ def open_bus(interface=None, channel=None, **kw) -> can.BusABC:
     """
     config = resolve_bus_config(interface, channel, **kw)
     try:
+        if config.get("interface") == vbus.INTERFACE:
+            return vbus.VBus(**{k: v for k, v in config.items() if k != "interface"})
         return can.Bus(**config)
     except (can.CanInterfaceNotImplementedError, can.CanInitializationError, OSError, ValueError) as exc:
         raise BusConfigError(f"bus: cannot open interface {config.get('interface')!r} channel "
                              f"{config.get('channel')!r} ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"
                              + _hint(config, exc)) from None
+
+
+def id_filters(*ids) -> list:
+    """python-can ``can_filters`` accepting exactly these standard (11-bit) identifiers.
+
+    On SocketCAN these become kernel filters (the process never wakes for other frames); on
+    ``vbus`` they are its routing; on python-can's ``virtual`` bus they are applied after the copy.
+    """
+    return [{"can_id": i, "can_mask": STD_MASK, "extended": False} for i in ids]
 
 
 VCAN_UP = "sudo modprobe vcan && sudo ip link add dev vcan0 type vcan && sudo ip link set up vcan0"

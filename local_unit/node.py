@@ -6,7 +6,9 @@ and never sleeps. Bad frames never stop the node; every fault is counted by
 ``unit.count`` (``bus_error`` for error frames, ``send_error`` for frames the bus
 would not take: those are dropped, not retried, so a stale output is never sent late).
 
-Opening the bus and logging it are the PC side's business (:mod:`fieldbus.can_bus`).
+Opening the bus and logging it are the PC side's business (:mod:`fieldbus.can_bus`); :func:`run`
+sets the unit's acceptance filters on it (:func:`unit_filters`: SYNC and its own ADC id; kernel
+filters on SocketCAN), so the node never wakes for another loop's frames.
 """
 from __future__ import annotations
 
@@ -16,12 +18,17 @@ import time
 import can
 
 from contract import frames as fr
-from fieldbus.can_bus import tell
+from fieldbus.can_bus import id_filters, tell
 
 from .faults import Fault
 
 POLL_S = 0.05             # longest single bus.recv wait, so ``stop`` is seen promptly
 NODE_DAC_LO, NODE_DAC_HI = fr.DAC_BASE + fr.NODE_MIN, fr.DAC_BASE + fr.NODE_MAX
+
+
+def unit_filters(node: int) -> list:
+    """python-can ``can_filters`` of the unit of ``node``: SYNC and its own ADC frame, nothing else."""
+    return id_filters(fr.SYNC_ID, fr.ADC_BASE + fr.check_node(node))
 
 
 class Node:
@@ -133,11 +140,15 @@ class Node:
 
 
 def run(bus, unit, *, clock=time.monotonic, stop: threading.Event, adc_timeout_s: float = 0.5,
-        heartbeat_s: float = 1.0, max_samples: int | None = None, listeners=()) -> Node:
+        heartbeat_s: float = 1.0, max_samples: int | None = None, listeners=(), filters: bool = True) -> Node:
     """Serve ``unit`` on ``bus`` until ``stop`` is set or ``max_samples`` samples have closed.
 
-    Returns the :class:`Node` (its ``samples``/``sent`` counters; faults are in ``unit.faults``).
+    With ``filters`` (the default) the bus first gets :func:`unit_filters` (a bus without
+    ``set_filters``, e.g. a test double, is left as it is). Returns the :class:`Node` (its
+    ``samples``/``sent`` counters; faults are in ``unit.faults``).
     """
+    if filters and hasattr(bus, "set_filters"):
+        bus.set_filters(unit_filters(unit.node))
     node = Node(bus, unit, clock=clock, adc_timeout_s=adc_timeout_s, heartbeat_s=heartbeat_s,
                 listeners=listeners)
     while not stop.is_set() and (max_samples is None or node.samples < max_samples):

@@ -21,7 +21,7 @@ import can
 from contract import frames as fr
 from contract.e2e import E2EReceiver
 from contract.errors import FrameError
-from fieldbus.can_bus import tell
+from fieldbus.can_bus import id_filters, tell
 
 POLL_S = 0.05
 STAT_KINDS = ("samples", "missing", "late", "bad_frame", "send_error", "bus_error")
@@ -39,9 +39,11 @@ class PlantNode:
         Monotonic seconds (real-time mode and timeouts).
     listeners : sequence of can.Listener
         Given every received and sent message (e.g. a ``can.Logger``).
+    filters : bool
+        Set :meth:`acceptance_filters` on ``bus`` (its DAC ids and SYNC; kernel filters on SocketCAN).
     """
 
-    def __init__(self, bus, plants: dict, *, clock=time.monotonic, listeners=()):
+    def __init__(self, bus, plants: dict, *, clock=time.monotonic, listeners=(), filters: bool = True):
         if not plants:
             raise ValueError("plant node: expected at least one plant, found none")
         self.bus, self.clock = bus, clock
@@ -55,6 +57,12 @@ class PlantNode:
         self.sample = None                             # the open sample
         self._adc = {}
         self._got = {}
+        if filters and hasattr(bus, "set_filters"):      # a test double may have none
+            bus.set_filters(self.acceptance_filters())
+
+    def acceptance_filters(self) -> list:
+        """python-can ``can_filters``: the DAC frame of every plant, and SYNC (for :meth:`follow`)."""
+        return id_filters(fr.SYNC_ID, *(fr.DAC_BASE + n for n in self.plants))
 
     # -- bus -------------------------------------------------------------------------------
     def _send(self, arbitration_id: int, data: bytes) -> None:
