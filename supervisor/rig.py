@@ -1,13 +1,16 @@
 """The test rig: a plant I/O node, the unit(s) and a recorder on one CAN bus, checked against the model.
 
-:func:`run` takes a design (:class:`supervisor.pipeline.Result`) and a :class:`RigConfig`.
-On SocketCAN ``plant-sim`` and ``local-unit`` run as separate OS processes
-(``sys.executable -m ...``, :func:`run_processes`) while this process records every
-ADC/DAC frame; python-can's ``virtual`` bus is in-process only, so on it (or when asked)
-the three run as threads of one process (:func:`run_inprocess`). The DAC counts on the
-bus are compared with :func:`supervisor.intsim.simulate_integer` (:func:`compare`):
-``exact`` and ``max_du_counts``. Gain sets and set-points can be staged over Zenoh for
-exact samples (:class:`supervisor.live.LiveSchedule`). ``supervisor bench`` and
+:func:`run` takes a design (:class:`supervisor.pipeline.Result`) and a :class:`RigConfig`,
+and runs ``loops`` loops of it (nodes ``node .. node + loops - 1``, one plant I/O node serving
+them all). On SocketCAN ``plant-sim`` and each ``local-unit`` run as separate OS processes
+(``sys.executable -m ...``, :func:`run_processes`) while this process records every frame;
+in-process buses (python-can's ``virtual``, the project's ``vbus``; or when asked) run them as
+threads of one process (:func:`run_inprocess`). Every loop's DAC counts and versions on the bus
+are compared with its own :func:`supervisor.intsim.simulate_integer` under the schedule that
+actually ran (:mod:`supervisor.rig_check`): the changes the rig staged over Zenoh for exact
+samples (:class:`supervisor.live.LiveSchedule`) and any another supervisor made meanwhile, as
+the units acked them (:class:`supervisor.live.ChangeLog`). Timing comes from the bus
+timestamps, the bus load from :mod:`supervisor.busload`. ``supervisor bench`` and
 ``supervisor demo`` are its command lines.
 """
 from __future__ import annotations
@@ -23,24 +26,29 @@ from dataclasses import dataclass
 import numpy as np
 
 from contract import gainset as gsmod
+from fieldbus.zenoh_session import open_session
 from plant_sim.plant import LinearPlant, PlantIO
 
-from .intsim import simulate_integer
-from .live import LiveSchedule
+from . import busload
+from .live import ChangeLog, LiveSchedule
+from .rig_check import compare, loop_samples_per_s, simulate, timing
 from .rig_nodes import Recorder, RigRun, run_inprocess, run_processes
 from .simulate import metrics
 
-__all__ = ["NO_VCAN", "VIRTUAL_IN_PROCESS", "Recorder", "RigConfig", "RigRun", "bus_note", "check_pushes",
-           "choose_bus", "compare", "run", "run_inprocess", "run_processes", "step_metrics", "write_trace"]
+__all__ = ["IN_PROCESS_BUSES", "NO_VCAN", "VIRTUAL_IN_PROCESS", "Recorder", "RigConfig", "RigRun", "bus_load",
+           "bus_note", "check_pushes", "choose_bus", "compare", "nodes_of", "retarget", "run", "run_inprocess",
+           "run_processes", "step_metrics", "write_trace"]
 
-NO_VCAN = "no SocketCAN vcan0: running plant, unit and recorder in one process over python-can's virtual bus"
-VIRTUAL_IN_PROCESS = "python-can's virtual bus is in-process only: running plant, unit and recorder in one process"
+IN_PROCESS_BUSES = ("vbus", "virtual")
+NO_VCAN = ("no SocketCAN vcan0: running plant, unit(s) and recorder in one process over the project's in-process "
+           "bus (vbus: frames routed by id)")
+VIRTUAL_IN_PROCESS = "python-can's virtual bus is in-process only: running plant, unit(s) and recorder in one process"
 
 
 def choose_bus(interface, channel) -> tuple[str, str]:
-    """(interface, channel): as given; else socketcan vcan0 if it exists; else a fresh virtual channel."""
+    """(interface, channel): as given; else socketcan vcan0 if it exists; else a fresh vbus channel."""
     if interface is None:
-        interface = "socketcan" if channel or os.path.exists("/sys/class/net/vcan0") else "virtual"
+        interface = "socketcan" if channel or os.path.exists("/sys/class/net/vcan0") else "vbus"
     if channel is None:
         channel = "vcan0" if interface == "socketcan" else f"rig-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     return interface, channel
@@ -48,10 +56,20 @@ def choose_bus(interface, channel) -> tuple[str, str]:
 
 def bus_note(cfg: "RigConfig", chosen: bool) -> str:
     """How the rig will run on ``cfg.bus``; ``chosen``: the interface was picked by :func:`choose_bus`."""
-    if cfg.bus[0] == "virtual":
-        return NO_VCAN if chosen else VIRTUAL_IN_PROCESS
-    return "plant, unit and recorder in one process" if cfg.in_process else \
+    if cfg.bus[0] in IN_PROCESS_BUSES:
+        return NO_VCAN if chosen else (VIRTUAL_IN_PROCESS if cfg.bus[0] == "virtual" else
+                                       "the project's vbus is in-process only: one process")
+    return "plant, unit(s) and recorder in one process" if cfg.in_process else \
         "plant-sim and local-unit as separate processes"
+
+
+def _seconds(name: str, v, zero_is_none: bool = False):
+    """``v`` as seconds > 0 (None stays None; 0 too if ``zero_is_none``), else ValueError naming ``name``."""
+    if v is None or (zero_is_none and v == 0):
+        return None
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+        raise ValueError(f"rig: {name}: expected seconds > 0, found {v!r}")
+    return float(v)
 
 
 @dataclass(frozen=True)
@@ -83,6 +101,14 @@ class RigConfig:
         (sample, gain-set document): staged over Zenoh so that sample is the first computed with it.
     setpoints : tuple of (int, float)
         (sample, y0): the set-point from that sample on, over Zenoh.
+    loops : int
+        Loops on the bus (1..127): nodes ``node .. node + loops - 1`` of the design's node.
+    response_deadline_s : float or None
+        A DAC later than this after its SYNC is a deadline miss (besides one after the next SYNC).
+    bitrate : int
+        Bus bit rate for the load figure (:mod:`supervisor.busload`).
+    rt_priority : int or None
+        SCHED_FIFO priority (1..99) for the loop threads or processes, where the OS allows it.
     """
 
     steps: int
@@ -96,10 +122,21 @@ class RigConfig:
     zenoh: tuple | None = None
     pushes: tuple = ()
     setpoints: tuple = ()
+    loops: int = 1
+    response_deadline_s: float | None = None
+    bitrate: int = busload.DEFAULT_BITRATE
+    rt_priority: int | None = None
 
     def __post_init__(self):
         if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
             raise ValueError(f"rig: steps: expected an integer >= 1, found {self.steps!r}")
+        if isinstance(self.loops, bool) or not isinstance(self.loops, int) or not 1 <= self.loops <= 127:
+            raise ValueError(f"rig: loops: expected an integer 1..127, found {self.loops!r}")
+        if self.rt_priority is not None and not (isinstance(self.rt_priority, int) and 1 <= self.rt_priority <= 99):
+            raise ValueError(f"rig: real-time priority: expected an integer 1..99, found {self.rt_priority!r}")
+        object.__setattr__(self, "period_s", _seconds("period", self.period_s, zero_is_none=True))
+        object.__setattr__(self, "timeout_s", _seconds("timeout", self.timeout_s))
+        object.__setattr__(self, "response_deadline_s", _seconds("deadline", self.response_deadline_s))
         if (self.pushes or self.setpoints) and self.zenoh is None:
             raise ValueError("rig: live changes (pushes, set-points) need the Zenoh link (drop --no-zenoh)")
         object.__setattr__(self, "bus", tuple(self.bus))
@@ -108,7 +145,7 @@ class RigConfig:
 
     @property
     def in_process(self) -> bool:
-        return self.inprocess or self.bus[0] == "virtual"
+        return self.inprocess or self.bus[0] in IN_PROCESS_BUSES
 
     @property
     def deadline_s(self) -> float:
@@ -128,25 +165,6 @@ def step_metrics(y0, y, u, dt_s: float) -> dict:
                     for k, v in metrics(res, dt_s=dt_s).items()})
 
 
-def compare(rec: Recorder, node: int, gs, plant, adc, dac, steps: int, setpoint, switches=()) -> dict:
-    """The node's trace in engineering units and its agreement with simulate_integer.
-
-    ``setpoint`` a number or a schedule [(sample, y0)]; ``switches`` [(sample, GainSet)].
-    """
-    sim = simulate_integer(gs, plant.A, plant.B, plant.C, adc, dac, steps, setpoint=setpoint, switches=switches)
-    got = [rec.dac[node].get(l & 0xFFFF) for l in range(steps)]
-    ys = [rec.adc[node].get(l & 0xFFFF) for l in range(steps)]
-    diffs = [abs(g[0] - int(s)) for g, s in zip(got, sim["dac"]) if g is not None]
-    complete = all(g is not None for g in got) and all(v is not None for v in ys)
-    faulty = np.cumsum([bool(g and g[1]) for g in got]).tolist()
-    return {"y0": [float(v) for v in sim["y0"]], "version": [int(v) for v in sim["version"]],
-            "y": [adc.to_value(v) if v is not None else None for v in ys],
-            "u": [dac.to_value(g[0]) if g is not None else None for g in got],
-            "faulty_samples": faulty, "samples_recorded": sum(g is not None for g in got),
-            "exact": bool(complete and diffs and max(diffs) == 0),
-            "max_du_counts": max(diffs) if diffs else None}
-
-
 def check_pushes(gs, pushes) -> list:
     """Parse the pushed documents against the running set: [(sample, GainSet)] or a GainSetError."""
     out, version = [], gs.version
@@ -157,17 +175,83 @@ def check_pushes(gs, pushes) -> list:
     return out
 
 
-def _run_loop(stack, res, cfg: RigConfig, before, progress) -> RigRun:
-    """One loop (the design ``res``) on the bus, in process or as processes."""
-    gs, node = res.gainset, res.gainset.node
+def nodes_of(res, cfg: RigConfig) -> list:
+    """The rig's nodes: the design's node and the ``cfg.loops - 1`` after it."""
+    first = res.gainset.node
+    if first + cfg.loops - 1 > 127:
+        raise ValueError(f"rig: loops: {cfg.loops} loops from node {first}: expected node ids up to 127, "
+                         f"found {first + cfg.loops - 1}")
+    return list(range(first, first + cfg.loops))
+
+
+def retarget(doc: dict, node: int) -> dict:
+    """``doc`` for ``node``: itself if it is already for it, else a copy with that node, sealed again."""
+    return doc if doc.get("node") == node else gsmod.seal(dict(doc, node=node))
+
+
+def bus_load(res, cfg: RigConfig) -> busload.BusLoad:
+    """The worst-case load of ``cfg.loops`` loops at the run's period (lockstep: the model's dt)."""
+    return busload.bus_load(cfg.loops, cfg.period_s or float(res.model.dt_s), cfg.bitrate)
+
+
+def _run_loops(stack, docs: dict, res, cfg: RigConfig, before, progress) -> RigRun:
+    """Every loop of ``docs`` (node -> gain-set document) on the bus, in process or as processes."""
     if cfg.in_process:
-        plant = PlantIO(LinearPlant(res.plant.A, res.plant.B, res.plant.C), res.adc, res.dac)
-        return run_inprocess({node: gs}, {node: plant}, cfg, before_plant=before, progress=progress)
+        plants = {n: PlantIO(LinearPlant(res.plant.A, res.plant.B, res.plant.C), res.adc, res.dac) for n in docs}
+        return run_inprocess({n: gsmod.parse(d) for n, d in docs.items()}, plants, cfg, before_plant=before,
+                             progress=progress)
     tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix="rig-", dir=cfg.workdir))
-    path = os.path.join(tmp, f"gainset-{node}.json")
-    with open(path, "w") as fh:
-        fh.write(gsmod.dumps(res.doc))
-    return run_processes({node: path}, cfg, before_plant=before, progress=progress)
+    paths = {}
+    for n, doc in docs.items():
+        paths[n] = os.path.join(tmp, f"gainset-{n}.json")
+        with open(paths[n], "w") as fh:
+            fh.write(gsmod.dumps(doc))
+    return run_processes(paths, cfg, before_plant=before, progress=progress)
+
+
+def _observed(log, node: int, cfg: RigConfig) -> tuple[list, list, str | None]:
+    """(set-point schedule, [(sample, GainSet)], what could not be known) as ``node`` acked them."""
+    schedule = [(0, float(cfg.setpoint))]
+    if log is None:
+        return schedule, [], None
+    sets, setpoints = log.applied(node)
+    switches, problem = [], None
+    for l, version, doc in sets:
+        if doc is None:
+            problem = problem or (f"node {node}: gain set v{version} applied at sample {l} by another supervisor "
+                                  "could not be fetched from the unit's state query")
+        else:
+            switches.append((l, gsmod.parse(doc)))
+    return schedule + [(int(l), float(y0)) for l, y0 in setpoints], switches, problem
+
+
+def _sim_key(gs, schedule, switches) -> tuple:
+    def body(g):
+        return gsmod.canonical({k: v for k, v in g.doc.items() if k not in ("node", "checksum", "signature")})
+    return body(gs), tuple(schedule), tuple((l, body(g)) for l, g in switches)
+
+
+def _check_loops(rec, sets: dict, res, cfg: RigConfig, log) -> dict:
+    """Each node's :func:`compare` under the schedule it acked (loops alike are simulated once)."""
+    out, sims = {}, {}
+    dt = float(res.model.dt_s)
+    for n, gs in sets.items():
+        schedule, switches, problem = _observed(log, n, cfg)
+        key = _sim_key(gs, schedule, switches)
+        if key not in sims:
+            sims[key] = simulate(gs, res.plant, res.adc, res.dac, cfg.steps, schedule, switches)
+        c = compare(rec, n, gs, res.plant, res.adc, res.dac, cfg.steps, schedule, switches, sims[key])
+        if problem:
+            c.update(exact=False, first_difference=problem)
+        full = None not in c["y"] and None not in c["u"]
+        c["metrics"] = step_metrics(c["y0"], c["y"], c["u"], dt) if full else {}
+        out[n] = c
+    return out
+
+
+def _stage_all(lives):
+    for live in lives:
+        live.stage()
 
 
 def run(res, cfg: RigConfig, *, progress=None) -> dict:
@@ -175,25 +259,52 @@ def run(res, cfg: RigConfig, *, progress=None) -> dict:
 
     ``progress(done, total)`` is called as DAC frames come in (e.g. a progress bar).
     """
-    gs, node = res.gainset, res.gainset.node
-    switches = check_pushes(gs, cfg.pushes)
-    live = LiveSchedule(node, cfg.pushes, cfg.setpoints, cfg.zenoh) if (cfg.pushes or cfg.setpoints) else None
+    nodes = nodes_of(res, cfg)
+    docs = {n: retarget(res.doc, n) for n in nodes}
+    sets = {n: gsmod.parse(d) for n, d in docs.items()}
+    pushes = {n: [(l, retarget(d, n)) for l, d in cfg.pushes] for n in nodes}
+    for n in nodes:
+        check_pushes(sets[n], pushes[n])          # a set the unit would refuse: refused before the run
+    load = bus_load(res, cfg)
     with contextlib.ExitStack() as stack:
-        before = stack.enter_context(live).stage if live is not None else None
-        got = _run_loop(stack, res, cfg, before, progress)
-        changes = live.results() if live is not None else []
-    out = {"bus": {"interface": cfg.bus[0], "channel": cfg.bus[1]}, "processes": 1 if cfg.in_process else 3,
-           "node": node, "steps": cfg.steps, "mode": "realtime" if cfg.period_s else "lockstep",
-           "period_s": cfg.period_s, "changes": changes}
-    schedule = [(0, cfg.setpoint)] + [(int(l), float(y)) for l, y in cfg.setpoints]
-    out.update(compare(got.recorder, node, gs, res.plant, res.adc, res.dac, cfg.steps, schedule, switches))
-    out["exact"] = out["exact"] and all(c["ok"] and c["applied_at"] == c["sample"] for c in changes)
-    full = None not in out["y"] and None not in out["u"]
-    out["metrics"] = step_metrics(out["y0"], out["y"], out["u"], float(res.model.dt_s)) if full else {}
-    out["faults"] = got.faults.get(node, {})
-    out["plant"] = got.plant_stats
-    return out
+        session = stack.enter_context(open_session(*cfg.zenoh)) if cfg.zenoh is not None else None
+        log = stack.enter_context(ChangeLog(session, nodes)) if session is not None else None
+        lives = [stack.enter_context(LiveSchedule(n, pushes[n], cfg.setpoints, session, log)) for n in nodes
+                 if cfg.pushes or cfg.setpoints]
+        got = _run_loops(stack, docs, res, cfg, (lambda: _stage_all(lives)) if lives else None, progress)
+        own = [c for live in lives for c in live.results()]
+        if log is not None:
+            log.close()
+    loops = _check_loops(got.recorder.finish(), sets, res, cfg, log)
+    return _report(res, cfg, nodes, got, loops, own, log, load)
 
+
+def _report(res, cfg, nodes, got: RigRun, loops: dict, own: list, log, load) -> dict:
+    first = loops[nodes[0]]
+    external = [c for n in nodes for c in log.external(n)] if log is not None else []
+    out = {"bus": {"interface": cfg.bus[0], "channel": cfg.bus[1]},
+           "processes": 1 if cfg.in_process else len(nodes) + 2, "node": nodes[0], "steps": cfg.steps,
+           "mode": "realtime" if cfg.period_s else "lockstep", "period_s": cfg.period_s,
+           "changes": own + sorted(external, key=lambda c: (c["sample"] or 0, c["node"]))}
+    out.update({k: v for k, v in first.items() if k != "metrics"})
+    refused = [c for c in own if not (c["ok"] and c["applied_at"] == c["sample"])]
+    diffs = [c["max_du_counts"] for c in loops.values() if c["max_du_counts"] is not None]
+    out["exact"] = all(c["exact"] for c in loops.values()) and not refused
+    out["max_du_counts"] = max(diffs) if len(diffs) == len(loops) else None
+    out["first_difference"] = next((c["first_difference"] for c in loops.values() if c["first_difference"]), None) \
+        or (f"node {refused[0]['node']}: {refused[0]['kind']} for sample {refused[0]['sample']} "
+            f"applied at {refused[0]['applied_at']} ({refused[0]['reason']})" if refused else None)
+    out["metrics"] = first["metrics"]
+    out["faults"] = got.faults.get(nodes[0], {})
+    out["plant"] = got.plant_stats
+    out["loops"] = [{"node": n, "exact": c["exact"], "max_du_counts": c["max_du_counts"], "metrics": c["metrics"],
+                     "faults": got.faults.get(n, {}), "samples_recorded": c["samples_recorded"],
+                     "first_difference": c["first_difference"]} for n, c in loops.items()]
+    rec = got.recorder
+    out["aggregate"] = {"loops": len(nodes), "loop_samples_per_s": loop_samples_per_s(rec, nodes, cfg.steps)}
+    out["timing"] = dict(timing(rec, nodes, cfg.steps, cfg.period_s, cfg.response_deadline_s), **got.hot_path)
+    out["bus_load"] = load.as_dict()
+    return out
 
 def write_trace(path, report: dict) -> None:
     """The report's trace as CSV: sample, y0, y, u, faults (cumulative faulty samples)."""

@@ -8,7 +8,9 @@ processes (``sys.executable -m ...``) and stops them cleanly, whatever happens. 
 from __future__ import annotations
 
 import contextlib
+import gc
 import json
+import os
 import subprocess
 import sys
 import threading
@@ -25,45 +27,59 @@ from plant_sim.node import PlantNode
 
 START_TIMEOUT_S = 120.0     # a child's start-up (python ~20x slower inside the test VM)
 STOP_TIMEOUT_S = 10.0
+RECORDER_BUS_KW = {"vbus": {"rx_queue_size": 1 << 22}}   # the recorder must hold a whole run if it falls behind
 
 
 class Recorder:
-    """Every valid ADC/DAC frame of ``nodes`` on the bus, by sample (first frame of a sample wins)."""
+    """Every frame on the bus, kept raw while the loops run and decoded by :meth:`finish`.
+
+    During the run :meth:`poll` only appends the received message and counts DAC frames and
+    heartbeats by id (no decoding, little allocation: the loops share this process's CPU).
+    :meth:`finish` decodes the valid frames of ``nodes`` by absolute sample number (16-bit
+    numbers extended forward, :func:`contract.frames.extend_sample`; the first frame of a
+    sample wins): ``adc[n][l]`` count, ``dac[n][l]`` (count, held or safe), ``dac_version[n][l]``
+    (the low 16 bits of the version the unit ran), ``dac_t[n][l]`` and ``sync_t[l]`` (bus
+    timestamps, ``msg.timestamp``, s).
+    """
 
     def __init__(self, bus, nodes, steps: int, listeners=(), progress=None):
         self.bus, self.steps, self.listeners, self.progress = bus, steps, list(listeners), progress
-        self.adc = {n: {} for n in nodes}
-        self.dac = {n: {} for n in nodes}
+        self.nodes = list(nodes)
+        self.frames: list = []
+        self.counts = dict.fromkeys(self.nodes, 0)      # DAC frames seen per node (live)
         self.heartbeats = set()
+        self.adc = {n: {} for n in self.nodes}
+        self.dac = {n: {} for n in self.nodes}
+        self.dac_version = {n: {} for n in self.nodes}
+        self.dac_t = {n: {} for n in self.nodes}
+        self.sync_t = {}
+        self._first = self.nodes[0] if self.nodes else None
 
     @classmethod
     def open(cls, stack, bus_cfg, nodes, steps: int, log=None, progress=None) -> "Recorder":
         """A recorder on its own bus (and a ``can.Logger`` for ``log``), closed by ``stack``."""
-        return cls(stack.enter_context(open_bus(*bus_cfg)), nodes, steps, log_listeners(stack, log), progress)
+        bus = stack.enter_context(open_bus(*bus_cfg, **RECORDER_BUS_KW.get(bus_cfg[0], {})))
+        return cls(bus, nodes, steps, log_listeners(stack, log), progress)
 
-    def poll(self, timeout: float) -> None:
+    def poll(self, timeout: float) -> bool:
+        """Take at most one frame (waiting up to ``timeout``); False when none came."""
         msg = self.bus.recv(timeout)
         if msg is None:
-            return
+            return False
         for listener in self.listeners:
             listener.on_message_received(msg)
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
-            return
-        try:
-            frame = fr.decode(msg.arbitration_id, bytes(msg.data))
-        except FrameError:
-            return
-        if isinstance(frame, fr.Heartbeat):
-            self.heartbeats.add(frame.node)
-        elif isinstance(frame, fr.Adc) and frame.node in self.adc:
-            self.adc[frame.node].setdefault(frame.sample, frame.value)
-        elif isinstance(frame, fr.Dac) and frame.node in self.dac:
-            self.dac[frame.node].setdefault(frame.sample, (frame.value, bool(frame.held or frame.safe)))
-            if self.progress is not None:
-                self.progress(min(len(d) for d in self.dac.values()), self.steps)
+        self.frames.append(msg)
+        n = msg.arbitration_id - fr.DAC_BASE
+        if n in self.counts:
+            self.counts[n] += 1
+            if n == self._first and self.progress is not None:
+                self.progress(min(self.counts.values()), self.steps)
+        elif fr.HEARTBEAT_BASE < msg.arbitration_id <= fr.HEARTBEAT_BASE + fr.NODE_MAX:
+            self.heartbeats.add(msg.arbitration_id - fr.HEARTBEAT_BASE)
+        return True
 
     def done(self) -> bool:
-        return all(len([s for s in d if s < self.steps]) >= self.steps for d in self.dac.values())
+        return all(c >= self.steps for c in self.counts.values())
 
     def until(self, cond, deadline: float) -> bool:
         while not cond():
@@ -72,22 +88,82 @@ class Recorder:
             self.poll(0.05)
         return True
 
+    def drain(self, quiet_s: float = 0.2) -> None:
+        """Take what is still queued: until no frame has come for ``quiet_s``."""
+        while self.poll(quiet_s):
+            pass
+
+    def finish(self) -> "Recorder":
+        """Decode the frames kept (see the class text); returns self."""
+        last: dict = {}
+        for msg in self.frames:
+            if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+                continue
+            try:
+                frame = fr.decode(msg.arbitration_id, bytes(msg.data))
+            except FrameError:
+                continue
+            if isinstance(frame, fr.Sync):
+                self.sync_t.setdefault(_extend(last, "sync", frame.sample), msg.timestamp)
+            elif isinstance(frame, fr.Adc) and frame.node in self.adc:
+                self.adc[frame.node].setdefault(_extend(last, ("adc", frame.node), frame.sample), frame.value)
+            elif isinstance(frame, fr.Dac) and frame.node in self.dac:
+                l = _extend(last, ("dac", frame.node), frame.sample)
+                if l not in self.dac[frame.node]:
+                    self.dac[frame.node][l] = (frame.value, bool(frame.held or frame.safe))
+                    self.dac_version[frame.node][l] = frame.version
+                    self.dac_t[frame.node][l] = msg.timestamp
+        self.frames = []
+        return self
+
+
+def _extend(last: dict, key, s16: int) -> int:
+    """The absolute sample of a 16-bit number, forward from the last one of ``key`` (a repeat maps back)."""
+    prev = last.get(key, -1)
+    l = fr.extend_sample(prev, s16)
+    if prev >= 0 and l - prev > fr.SAMPLE_WINDOW:
+        return l - 0x10000
+    last[key] = l
+    return l
+
 
 @dataclass
 class RigRun:
-    """What one run left: the recorder, each unit's fault counters, the plant node's counters."""
+    """What one run left: the recorder, each unit's fault counters, the plant node's counters, how it ran."""
 
     recorder: Recorder
     faults: dict = field(default_factory=dict)
     plant_stats: dict = field(default_factory=dict)
+    hot_path: dict = field(default_factory=dict)
+
+
+def realtime_policy(priority, pid: int = 0) -> str:
+    """Give thread ``pid`` (0: the calling one; a child's pid: its main thread, which runs its loop)
+    SCHED_FIFO ``priority`` if asked and allowed; returns what it runs under."""
+    if not priority:
+        return "SCHED_OTHER"
+    try:
+        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(int(priority)))
+    except (AttributeError, OSError, ValueError) as exc:
+        return f"SCHED_OTHER (SCHED_FIFO {priority} refused: {getattr(exc, 'strerror', None) or exc})"
+    return f"SCHED_FIFO {int(priority)}"
+
+
+def _thread(target, policy: list, priority, *args, **kw) -> threading.Thread:
+    def body():
+        policy.append(realtime_policy(priority))
+        target(*args, **kw)
+    return threading.Thread(target=body, daemon=True)
 
 
 def run_inprocess(gainsets: dict, plants: dict, cfg: RigConfig, *, before_plant=None, progress=None) -> RigRun:
     """Threads: one unit per node of ``gainsets``, one plant node serving ``plants``, and the recorder.
 
-    ``before_plant()`` runs once the units are up and before the first SYNC (live changes are staged there).
+    ``before_plant()`` runs once the units are up and before the first SYNC (live changes are
+    staged there); then the heap is frozen (``gc.freeze``) so the collector leaves the start-up
+    objects alone while the loops run.
     """
-    stop = threading.Event()
+    stop, policy = threading.Event(), []
     with contextlib.ExitStack() as stack:
         rec = Recorder.open(stack, cfg.bus, list(gainsets), cfg.steps, cfg.log, progress)
         units = {n: Unit(gs, n, setpoint=cfg.setpoint) for n, gs in gainsets.items()}
@@ -96,24 +172,29 @@ def run_inprocess(gainsets: dict, plants: dict, cfg: RigConfig, *, before_plant=
                 stack.enter_context(open_link(u, config_path=cfg.zenoh[0], port=cfg.zenoh[1]))
         unit_buses = {n: stack.enter_context(open_bus(*cfg.bus)) for n in units}
         pnode = PlantNode(stack.enter_context(open_bus(*cfg.bus)), plants)
-        threads = [threading.Thread(target=run_unit, args=(unit_buses[n], u), daemon=True,
-                                    kwargs=dict(stop=stop, max_samples=cfg.steps)) for n, u in units.items()]
+        threads = [_thread(run_unit, policy, cfg.rt_priority, unit_buses[n], u, stop=stop, max_samples=cfg.steps)
+                   for n, u in units.items()]
         drive = (lambda: pnode.realtime(cfg.steps, cfg.period_s, stop=stop)) if cfg.period_s else \
             (lambda: pnode.lockstep(cfg.steps, stop=stop))
-        threads.append(threading.Thread(target=drive, daemon=True))
+        threads.append(_thread(drive, policy, cfg.rt_priority))
         try:
             for t in threads[:-1]:
                 t.start()
             if before_plant is not None:
                 before_plant()
+            gc.collect()
+            gc.freeze()
             threads[-1].start()
-            rec.until(rec.done, time.monotonic() + cfg.deadline_s)
+            rec.until(lambda: rec.done() or not threads[-1].is_alive(), time.monotonic() + cfg.deadline_s)
             threads[-1].join(cfg.deadline_s)
+            rec.drain()
         finally:
             stop.set()
             for t in threads:
                 t.join(STOP_TIMEOUT_S)
-    return RigRun(rec, {n: dict(u.faults) for n, u in units.items()}, pnode.stats)
+            gc.unfreeze()
+    hot = {"threads": len(threads), "gc_frozen": True, "policy": sorted(set(policy))}
+    return RigRun(rec, {n: dict(u.faults) for n, u in units.items()}, pnode.stats, hot)
 
 
 def _stop(proc, grace_s: float = 0.0) -> tuple[str, str]:
@@ -159,7 +240,7 @@ def _commands(paths: dict, cfg: RigConfig) -> tuple[dict, list]:
 def run_processes(paths: dict, cfg: RigConfig, *, before_plant=None, progress=None) -> RigRun:
     """A local-unit process per node of ``paths`` (node -> gain-set file) and one plant-sim; this process records."""
     unit_cmds, plant_cmd = _commands(paths, cfg)
-    procs, grace_s = {}, 0.0
+    procs, grace_s, policy = {}, 0.0, []
     with contextlib.ExitStack() as stack:
         rec = Recorder.open(stack, cfg.bus, list(paths), cfg.steps, cfg.log, progress)
         try:
@@ -173,8 +254,10 @@ def run_processes(paths: dict, cfg: RigConfig, *, before_plant=None, progress=No
             if before_plant is not None:
                 before_plant()
             procs["plant"] = subprocess.Popen(plant_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            policy = sorted({realtime_policy(cfg.rt_priority, p.pid) for p in procs.values()})
             rec.until(lambda: rec.done() or procs["plant"].poll() is not None, time.monotonic() + cfg.deadline_s)
             rec.until(rec.done, time.monotonic() + 1.0)   # frames still queued after the plant ended
+            rec.drain()
             grace_s = STOP_TIMEOUT_S                       # all end by themselves after --steps samples
         finally:
             outs = {name: _stop(p, grace_s) for name, p in procs.items()}
@@ -183,4 +266,6 @@ def run_processes(paths: dict, cfg: RigConfig, *, before_plant=None, progress=No
             who = "plant-sim" if name == "plant" else f"local-unit node {name}"
             print(f"rig: {who} exited {procs[name].returncode}: {err.strip()[-300:]}", file=sys.stderr)
     faults = {n: _last_json(outs.get(n, ("", ""))[0], "local_unit").get("faults", {}) for n in paths}
-    return RigRun(rec, faults, _last_json(outs.get("plant", ("", ""))[0], "plant_sim").get("stats", {}))
+    hot = {"processes": len(procs), "gc_frozen": False, "policy": policy}
+    return RigRun(rec, faults, _last_json(outs.get("plant", ("", ""))[0], "plant_sim").get("stats", {}), hot)
+

@@ -1,7 +1,9 @@
-"""``supervisor bench`` (supervisor.cli.bench, running supervisor.rig) natively: the virtual bus, one process."""
+"""``supervisor bench`` (supervisor.cli.bench, running supervisor.rig) natively: in-process buses, one process."""
 import csv
 import json
 import os
+import threading
+import time
 
 import pytest
 
@@ -9,6 +11,9 @@ from supervisor import rig
 from supervisor.cli import main as supervisor_main
 
 NO_VCAN = not os.path.exists("/sys/class/net/vcan0")
+# the keys of the report before --loops, timing and the bus load came: kept, with the same meaning
+KEYS_BEFORE = {"bus", "processes", "node", "steps", "mode", "period_s", "changes", "y0", "version", "y", "u",
+               "faulty_samples", "samples_recorded", "exact", "max_du_counts", "metrics", "faults", "plant"}
 
 
 def _bench_json(capsys, *flags):
@@ -17,18 +22,78 @@ def _bench_json(capsys, *flags):
     return rc, json.loads(out.out), out.err
 
 
+@pytest.mark.parametrize("bus", [[] if NO_VCAN else ["-i", "vbus"], ["-i", "virtual"]], ids=["default", "virtual"])
 @pytest.mark.parametrize("disk", [["--r", "1", "--alpha", "0"], ["--r", "0.2", "--alpha", "0.8"]],
                          ids=["r1-alpha0", "r0.2-alpha0.8"])
-def test_bench_on_the_virtual_bus_is_exact_for_the_papers_designs(capsys, disk):
-    rc, report, err = _bench_json(capsys, *disk, "--steps", "40", *([] if NO_VCAN else ["-i", "virtual"]))
+def test_bench_on_an_in_process_bus_is_exact_for_the_papers_designs(capsys, disk, bus):
+    rc, report, err = _bench_json(capsys, *disk, "--steps", "40", *bus)
     assert rc == 0
-    assert report["exact"] is True and report["max_du_counts"] == 0
-    assert report["processes"] == 1 and report["bus"]["interface"] == "virtual"
+    assert report["exact"] is True and report["max_du_counts"] == 0 and report["first_difference"] is None
+    assert report["processes"] == 1 and report["bus"]["interface"] == (bus[1] if bus else "vbus")
     assert len(report["y"]) == len(report["u"]) == 40 and report["samples_recorded"] == 40
     assert sum(report["faults"].values()) == 0
     assert {"rise_time_s", "settling_time_s", "overshoot_pct"} <= set(report["metrics"])
-    if NO_VCAN:
+    if not bus:
         assert rig.NO_VCAN in err
+
+
+def test_loops_1_is_todays_bench_with_the_same_keys_and_results(capsys):
+    from supervisor.intsim import simulate_integer
+    from supervisor.pipeline import build
+    from supervisor.spec import DesignSpec
+    flags = ["--r", "0.2", "--alpha", "0.8", "--steps", "30", "-i", "vbus"]
+    _, plain, _ = _bench_json(capsys, *flags)
+    rc, one, _ = _bench_json(capsys, *flags, "--loops", "1")
+    assert rc == 0 and KEYS_BEFORE <= set(one) and KEYS_BEFORE <= set(plain)
+    for k in KEYS_BEFORE - {"bus"}:
+        assert one[k] == plain[k], k
+    res = build(DesignSpec(r=0.2, alpha=0.8, version=1))
+    sim = simulate_integer(res.gainset, res.plant.A, res.plant.B, res.plant.C, res.adc, res.dac, 30)
+    assert one["u"] == [res.dac.to_value(int(c)) for c in sim["dac"]] and one["version"] == [1] * 30
+    assert [lp["node"] for lp in one["loops"]] == [1] and one["aggregate"]["loops"] == 1
+
+
+def test_loops_n_runs_nodes_1_to_n_on_one_plant_node_each_exact(capsys):
+    rc, report, _ = _bench_json(capsys, "--steps", "25", "-i", "vbus", "--loops", "5", "--no-zenoh")
+    assert rc == 0 and report["exact"] is True
+    assert [(lp["node"], lp["exact"], lp["max_du_counts"]) for lp in report["loops"]] == [(n, True, 0) for n in range(1, 6)]
+    assert all(set(lp) >= {"node", "exact", "max_du_counts", "metrics", "faults"} for lp in report["loops"])
+    assert report["plant"]["samples"] == 25 and report["plant"]["missing"] == 0
+    assert report["aggregate"]["loop_samples_per_s"] > 0 and report["timing"]["loop_samples"] == 125
+
+
+def test_the_bus_load_is_in_the_report_at_the_models_period_in_lockstep_and_the_run_period_in_real_time(capsys):
+    # the paper's model samples at 1 s: SYNC 75 + ADC 135 + DAC 135 + a heartbeat 65 bits per second
+    rc, report, _ = _bench_json(capsys, "--steps", "5", "-i", "vbus", "--no-zenoh", "--bitrate", "250000")
+    assert rc == 0 and report["bus_load"]["bitrate"] == 250000 and report["bus_load"]["period_s"] == 1.0
+    assert report["bus_load"]["bits_per_sample"] == pytest.approx(410.0)
+    assert report["bus_load"]["load_pct"] == pytest.approx(100 * 410 / 250000)
+    rc, report, _ = _bench_json(capsys, "--steps", "5", "-i", "vbus", "--no-zenoh", "--period", "0.01")
+    assert report["bus_load"]["period_s"] == 0.01 and report["bus_load"]["bits_per_sample"] == pytest.approx(345.65)
+
+
+def test_bench_refuses_a_bus_above_100_percent_before_running(capsys):
+    # 16 loops at 1 ms on 125 kbit/s: 75 + 16 x (270 + 0.065) = 4396 bits in 125 bit times, 3516.8 %
+    t0 = time.monotonic()
+    assert supervisor_main(["bench", "--loops", "16", "--period", "0.001", "--bitrate", "125000"]) == 2
+    errors = [line for line in capsys.readouterr().err.splitlines() if "error" in line]
+    assert len(errors) == 1 and errors[0].startswith("error: bus load 3516.8 %") and "expected at most 100 %" in errors[0]
+    assert time.monotonic() - t0 < 30
+
+
+def test_bench_warns_above_70_percent(capsys):
+    # 16 loops at 10 ms on 500 kbit/s: 88.1 % (tests/test_busload.py)
+    rc, report, err = _bench_json(capsys, "--loops", "16", "--period", "0.01", "--steps", "3", "-i", "vbus",
+                                  "--no-zenoh")
+    assert "warning: bus load 88.1 %" in err and report["bus_load"]["load_pct"] == pytest.approx(88.108)
+
+
+def test_real_time_timing_counts_every_dac_later_than_the_deadline(capsys):
+    rc, report, _ = _bench_json(capsys, "--steps", "10", "--period", "0.02", "-i", "vbus", "--no-zenoh", "--loops",
+                                "2", "--deadline", "1e-9")
+    t = report["timing"]
+    assert t["deadline_misses"] == 20 and t["deadline_s"] == 1e-9 and t["loop_samples"] == 20
+    assert t["sync_period_s"]["p50"] == pytest.approx(0.02, rel=0.5) and t["response_s"]["max"] > 1e-9
 
 
 def test_bench_writes_the_trace_csv(capsys, tmp_path):
@@ -50,6 +115,7 @@ def test_bench_prints_a_text_summary_without_json(capsys):
     assert supervisor_main(["bench", "--steps", "10", "--version", "1", "-i", "virtual"]) == 0
     out = capsys.readouterr().out
     assert "exact vs simulate_integer: True" in out and "1 process(es) on virtual" in out
+    assert "timing: SYNC period p50 " in out and "bus load 0.1 % of 500000 bit/s (1 loop(s)" in out
 
 
 def test_bench_rejects_zero_steps(capsys):

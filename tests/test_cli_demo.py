@@ -11,7 +11,7 @@ def test_demo_runs_both_phases_pushes_at_the_sample_and_writes_its_outputs(capsy
                "--no-progress"])
     stdout, stderr = capsys.readouterr()
     assert rc == 0, stderr
-    assert "virtual" in stderr and "no SocketCAN vcan0" in stderr      # it says which bus it chose
+    assert "vbus" in stderr and "no SocketCAN vcan0" in stderr         # it says which bus it chose
     report = json.loads((out / "report.json").read_text())
     assert report["exact"] is True and report["max_du_counts"] == 0
     assert [(c["kind"], c["applied_at"]) for c in report["changes"]] == [("gainset", 25), ("setpoint", 35)]

@@ -19,7 +19,8 @@ import numpy as np
 
 from fieldbus.cliargs import add_zenoh_args
 
-from .. import rig
+from .. import busload, rig
+from .bench import change_line
 from .common import USER_ERRORS, add_design_args, add_rig_bus_args, error, spec_from_args, subcommand_main, \
     zenoh_from_args
 
@@ -128,6 +129,11 @@ def run(args) -> int:
                             zenoh=zenoh_from_args(args), pushes=[(args.push_at, disk.doc)],
                             setpoints=[(args.second_step_at, y2)])
         print(f"demo: bus {cfg.bus[0]} {cfg.bus[1]} ({rig.bus_note(cfg, args.interface is None)})", file=sys.stderr)
+        load = rig.bus_load(free, cfg)
+        warning = busload.check(load)
+        print(f"demo: {load.describe()}", file=sys.stderr)
+        if warning:
+            print(warning, file=sys.stderr)
         report = rig.run(free, cfg, progress=Progress(not args.no_progress))
     except USER_ERRORS + (RuntimeError, ValueError) as exc:
         return error(exc)
@@ -143,7 +149,8 @@ def run(args) -> int:
     table = markdown_table(rows)
     summary = {"bus": report["bus"], "processes": report["processes"], "mode": report["mode"],
                "exact": report["exact"], "max_du_counts": report["max_du_counts"], "changes": report["changes"],
-               "phases": rows, "faults": report["faults"],
+               "first_difference": report["first_difference"], "phases": rows, "faults": report["faults"],
+               "timing": report["timing"], "bus_load": report["bus_load"],
                "K": {"r=1 alpha=0": free.design.K.tolist(), "r=0.2 alpha=0.8": disk.design.K.tolist()}}
     with open(os.path.join(args.out, "metrics.md"), "w") as fh:
         fh.write(table + "\n")
@@ -151,9 +158,7 @@ def run(args) -> int:
         json.dump(_jsonable(summary), fh, indent=2)
     print(table)
     for c in report["changes"]:
-        what = f"gain set v{c['version']}" if c["kind"] == "gainset" else f"set-point {c['y0']:g}"
-        print(f"{what} for sample {c['sample']}: " + (f"applied at sample {c['applied_at']}" if c["ok"]
-                                                      else f"REJECTED ({c['reason']})"))
+        print(change_line(c))
     print(f"bus trace vs integer simulation: exact = {report['exact']} (max |du| {report['max_du_counts']} counts); "
           f"{report['processes']} process(es), {report['mode']}")
     print(f"wrote {args.out}/trace.csv, bus.asc, metrics.md, report.json, demo.png")
