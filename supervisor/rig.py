@@ -33,6 +33,7 @@ from . import busload
 from .live import ChangeLog, LiveSchedule
 from .rig_check import compare, loop_samples_per_s, simulate, timing
 from .rig_nodes import Recorder, RigRun, run_inprocess, run_processes
+from .rollout import retarget
 from .simulate import metrics
 
 __all__ = ["IN_PROCESS_BUSES", "NO_VCAN", "VIRTUAL_IN_PROCESS", "Recorder", "RigConfig", "RigRun", "bus_load",
@@ -182,11 +183,6 @@ def nodes_of(res, cfg: RigConfig) -> list:
         raise ValueError(f"rig: loops: {cfg.loops} loops from node {first}: expected node ids up to 127, "
                          f"found {first + cfg.loops - 1}")
     return list(range(first, first + cfg.loops))
-
-
-def retarget(doc: dict, node: int) -> dict:
-    """``doc`` for ``node``: itself if it is already for it, else a copy with that node, sealed again."""
-    return doc if doc.get("node") == node else gsmod.seal(dict(doc, node=node))
 
 
 def bus_load(res, cfg: RigConfig) -> busload.BusLoad:

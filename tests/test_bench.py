@@ -169,3 +169,38 @@ def test_push_at_needs_the_zenoh_link(capsys, tmp_path):
     capsys.readouterr()
     rc = supervisor_main(["bench", "--steps", "5", "-i", "virtual", "--no-zenoh", "--push-at", "2", disk])
     assert rc == 2 and "need the Zenoh link" in capsys.readouterr().err
+
+
+def test_a_push_and_a_set_point_from_another_shell_are_listed_and_the_trace_is_still_exact(capsys, tmp_path):
+    # another supervisor changes node 1 mid-run: the bench reads the versions off the DAC frames
+    # (70000 does not fit the frame's 16 bits: widened by the ack), lists both changes with
+    # their samples, simulates with them and exits 0
+    from contract import gainset
+    from fieldbus.zenoh_session import open_session
+    from supervisor import link
+    doc = gainset.load(_disk_file(tmp_path, version=70000)).doc
+    capsys.readouterr()
+    done, seen = {}, {}
+
+    def other_shell():
+        with open_session() as s:
+            while (link.query_state(s, 1, timeout_s=0.5).get(1) or {}).get("sample", -1) < 15:
+                if "rc" in done:
+                    return
+                time.sleep(0.01)
+            seen["push"] = link.push(s, 1, doc, timeout_s=10)
+            seen["setpoint"] = link.set_setpoint(s, 1, 1.25, timeout_s=10)
+
+    t = threading.Thread(target=other_shell, daemon=True)
+    t.start()
+    done["rc"] = supervisor_main(["bench", "--json", "--version", "1", "--steps", "120", "--period", "0.02",
+                                  "-i", "vbus"])
+    t.join(20)
+    report = json.loads(capsys.readouterr().out)
+    assert seen["push"]["ok"] and seen["setpoint"]["ok"], seen
+    at, y0_at = seen["push"]["sample"], seen["setpoint"]["sample"]
+    ext = [(c["kind"], c["applied_at"], c["external"]) for c in report["changes"]]
+    assert ext == [("gainset", at, True), ("setpoint", y0_at, True)]
+    assert report["version"][at - 1] == 1 and report["version"][at] == 70000 and report["version"][-1] == 70000
+    assert report["y0"][y0_at - 1] == 1.0 and report["y0"][y0_at] == 1.25
+    assert report["exact"] is True and done["rc"] == 0, report["first_difference"]
