@@ -30,6 +30,29 @@ class LinkError(OSError):
     """No unit answered (one-line message saying what to check)."""
 
 
+def open_view(config_path=None, port=None):
+    """A session for looking at the units (``status``, ``watch``).
+
+    With the default arrangement this is a **client** of whatever holds the well-known port:
+    that peer routes for its clients, so the view sees every unit the holder sees, including
+    one that froze (its liveliness token stays until its lease runs out, while its telemetry
+    and state query go silent: ``stale``). A new *peer* session would learn a frozen unit only
+    from the unit itself, which no longer answers. Nobody on the port, or a holder that does
+    not answer (a stopped process): the usual peer session, which says so.
+    """
+    from fieldbus.zenoh_session import (ZenohLinkError, client_config, default_port, open_config,
+                                        open_session)
+    if config_path is None:
+        config = client_config([f"tcp/127.0.0.1:{default_port() if port is None else port}"])
+        config["connect"]["exit_on_failure"] = True
+        config["transport"]["unicast"] = {"open_timeout": 1000}
+        try:
+            return open_config(config)
+        except ZenohLinkError:
+            pass
+    return open_session(config_path, port, strict=True)
+
+
 def _loads(sample):
     try:
         return json.loads(bytes(sample.payload.to_bytes()))

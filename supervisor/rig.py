@@ -185,6 +185,15 @@ def nodes_of(res, cfg: RigConfig) -> list:
     return list(range(first, first + cfg.loops))
 
 
+def check_setpoints(res, cfg: RigConfig) -> None:
+    """Every set-point of the run inside the ADC span (what a unit accepts), else ValueError naming it."""
+    lo, hi = res.adc.lo, res.adc.hi
+    for l, y0 in [(0, cfg.setpoint), *cfg.setpoints]:
+        if not (isinstance(y0, (int, float)) and math.isfinite(y0) and lo <= y0 <= hi):
+            raise ValueError(f"rig: set-point for sample {l}: expected a value in the ADC span [{lo:g}, {hi:g}], "
+                             f"found {y0!r}")
+
+
 def bus_load(res, cfg: RigConfig) -> busload.BusLoad:
     """The worst-case load of ``cfg.loops`` loops at the run's period (lockstep: the model's dt)."""
     return busload.bus_load(cfg.loops, cfg.period_s or float(res.model.dt_s), cfg.bitrate)
@@ -256,6 +265,7 @@ def run(res, cfg: RigConfig, *, progress=None) -> dict:
     ``progress(done, total)`` is called as DAC frames come in (e.g. a progress bar).
     """
     nodes = nodes_of(res, cfg)
+    check_setpoints(res, cfg)
     docs = {n: retarget(res.doc, n) for n in nodes}
     sets = {n: gsmod.parse(d) for n, d in docs.items()}
     pushes = {n: [(l, retarget(d, n)) for l, d in cfg.pushes] for n in nodes}

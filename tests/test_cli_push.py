@@ -162,8 +162,9 @@ def test_status_reflects_a_unit_that_freezes_then_dies(tmp_path, capsys):
             wait_until(lambda: cache.age_s(1) > 0.6, 3, "the telemetry to age")
             row = collect(s, 0.2, 1, 0.5, watcher, cache)[0]
             assert (row["alive"], row["status"]) == (True, "stale") and row["telemetry_age_s"] > 0.5
-            assert main(argv) == 1          # a new session cannot reach the frozen unit at all
-            assert json.loads(capsys.readouterr().out)["units"][0]["status"] in ("stale", "gone")
+            assert main(argv) == 1          # a fresh status sees it through the port holder: alive, silent
+            fresh = json.loads(capsys.readouterr().out)["units"][0]
+            assert (fresh["alive"], fresh["status"], fresh["answered_query"]) == (True, "stale", False)
             p.kill()                        # dead: its socket closes, the token goes at once
             p.wait(10)
             wait_until(lambda: 1 not in watcher.alive, 2, "the token to go")
@@ -183,15 +184,19 @@ def test_status_reflects_a_unit_that_freezes_then_dies(tmp_path, capsys):
         stop(holder)
 
 
-def test_watch_without_a_tty_prints_plain_lines_with_ascii_sparklines(capsys):
+def test_watch_without_a_tty_prints_the_table_again_with_ascii_sparklines(capsys):
     port = free_port()
     with running_unit(port), open_session(port=port) as s:
         out = io.StringIO()
         seen = watch(s, node=1, duration=0.8, period=0.2, width=10, out=out, tty=False)
-    lines = out.getvalue().splitlines()
-    assert seen == 1 and len(lines) >= 2
-    assert all(line.startswith("t=") and "node 1 sample" in line and "\x1b" not in line for line in lines)
-    assert all(set(line.split("y[")[1].split("]")[0]) <= set(ASCII + " ") for line in lines)
+    text = out.getvalue()
+    blocks = [b.splitlines() for b in text.split("t=")[1:]]
+    assert seen == 1 and len(blocks) >= 2 and "\x1b" not in text
+    for block in blocks:
+        head, row = block[1], block[2]
+        assert head.split()[:4] == ["node", "sample", "version", "mode"] and row.split()[0] == "1"
+        assert row.split()[2] == "1" and row.split()[3] == "normal"          # version 1, normal mode
+        assert set(row.split("[")[1].split("]")[0]) <= set(ASCII + " ")
 
 
 def test_watch_on_a_tty_redraws_in_place_with_block_sparklines():
@@ -200,8 +205,8 @@ def test_watch_on_a_tty_redraws_in_place_with_block_sparklines():
         out = io.StringIO()
         assert watch(s, node=1, duration=0.5, period=0.2, width=10, out=out, tty=True) == 1
     frames = out.getvalue().split("\x1b[H\x1b[2J")[1:]
-    assert len(frames) >= 2 and "node 1 sample" in frames[-1]
-    assert set(frames[-1].split("u[")[1].split("]")[0]) <= set(BLOCKS + " ")
+    assert len(frames) >= 2 and frames[-1].splitlines()[1].split()[0] == "1"
+    assert set(frames[-1].split("[")[2].split("]")[0]) <= set(BLOCKS + " ")
 
 
 def test_watch_with_no_telemetry_exits_1_with_one_line(capsys):

@@ -146,3 +146,14 @@ def test_status_shows_sixteen_units_as_one_table(capsys):
     assert [r["node"] for r in rows] == list(range(1, 17)) and all(r["status"] == "ok" for r in rows)
     assert [int(line.split()[0]) for line in table[1:]] == list(range(1, 17))
     assert [r["version"] for r in rows] == list(range(1, 17))
+
+
+def test_watch_shows_sixteen_units_as_one_table():
+    from supervisor.cli.watch import watch
+    port = free_port()
+    with units(port, {n: 1 for n in range(1, 17)}), open_session(port=port) as s:
+        out = io.StringIO()
+        seen = watch(s, duration=0.8, period=0.3, width=8, out=out, tty=False)
+    last = out.getvalue().split("t=")[-1].splitlines()[1:]
+    assert seen == 16 and last[0].split()[:2] == ["node", "sample"] and len(last) == 17
+    assert [int(row.split()[0]) for row in last[1:]] == list(range(1, 17))

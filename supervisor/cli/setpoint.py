@@ -12,7 +12,7 @@ from fieldbus.zenoh_session import ZenohLinkError
 
 from .. import link
 from .common import add_zenoh_group, error, open_zenoh, subcommand_main
-from .push import report
+from .push import MAX_WAIT_S, report
 
 
 def add_subparser(sub) -> argparse.ArgumentParser:
@@ -35,6 +35,8 @@ def run(args) -> int:
         return error(f"VALUE: expected a finite number, found {args.value}")
     if args.apply_at is not None and args.apply_at < 0:
         return error(f"--apply-at: expected a sample number >= 0, found {args.apply_at}")
+    if not 0 < args.timeout <= MAX_WAIT_S:
+        return error(f"--timeout: expected seconds in (0, {MAX_WAIT_S:g}], found {args.timeout}")
     try:
         with open_zenoh(args) as session:
             ack = link.set_setpoint(session, args.node, args.value, apply_at=args.apply_at, timeout_s=args.timeout)

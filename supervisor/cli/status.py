@@ -2,8 +2,11 @@
 
 Liveliness tokens say whether a unit's Zenoh session is up, but Zenoh drops a frozen
 peer only when its lease runs out, so status also ages the telemetry itself and marks
-a unit ``stale`` when its newest sample is older than ``--stale`` seconds. Exit
-status: 0 when at least one unit is listed and all are ``ok``; 1 otherwise.
+a unit ``stale`` when its newest sample is older than ``--stale`` seconds (or none came).
+It looks through whatever holds the well-known port (:func:`supervisor.link.open_view`), so
+even a fresh ``status`` sees a frozen unit as ``stale`` until its lease runs out. Any number
+of units make one table, one row per node. Exit status: 0 when at least one unit is listed
+and all are ``ok``; 1 otherwise; 2 for a bad flag.
 """
 from __future__ import annotations
 
@@ -15,9 +18,21 @@ import time
 from fieldbus.zenoh_session import ZenohLinkError
 
 from .. import link
-from .common import add_zenoh_group, error, open_zenoh, subcommand_main
+from .common import add_zenoh_group, error, subcommand_main
 
 MODES = {0: "normal", 1: "hold", 2: "safe"}
+MAX_S = 3600.0            # --wait, --stale (and watch's times): at most an hour
+
+
+def check_seconds(flag: str, v, lo_ok: bool = False) -> str | None:
+    """None if ``v`` is finite seconds in (0, MAX_S] ([0, MAX_S] with ``lo_ok``), else the error line."""
+    if (lo_ok and v == 0) or 0 < v <= MAX_S:
+        return None
+    return f"{flag}: expected seconds in {'[' if lo_ok else '('}0, {MAX_S:g}], found {v}"
+
+
+def check_node(v) -> str | None:
+    return None if v is None or 1 <= v <= 127 else f"--node: expected 1..127, found {v}"
 
 
 def add_subparser(sub) -> argparse.ArgumentParser:
@@ -90,10 +105,12 @@ def table(rows: list[dict], wait_s: float) -> str:
 
 
 def run(args) -> int:
-    if not args.wait >= 0:
-        return error(f"--wait: expected seconds >= 0, found {args.wait}")
+    bad = check_seconds("--wait", args.wait, lo_ok=True) or check_seconds("--stale", args.stale) or \
+        check_node(args.node)
+    if bad:
+        return error(bad)
     try:
-        with open_zenoh(args) as session:
+        with link.open_view(args.zenoh_config, args.zenoh_port) as session:
             rows = collect(session, args.wait, args.node, args.stale)
     except (ZenohLinkError, link.LinkError) as exc:
         return error(exc, 1)

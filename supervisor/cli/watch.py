@@ -1,9 +1,12 @@
 """``supervisor watch``: live telemetry of the units, with a small text plot of y and u.
 
-On a terminal the view is redrawn in place; without one (a pipe, a test) it prints
-plain lines, one per unit and refresh, with ASCII sparklines. A unit whose newest
-telemetry is older than ``--stale`` seconds is marked ``STALE``. Exit status: 0 when
-telemetry was seen, 1 when none came within ``--duration``.
+The units are one table, a row per node (any number of them): sample, version, mode, y,
+u, y0, telemetry age and sparklines of y and u. On a terminal the table is redrawn in
+place; without one (a pipe, a test) it is printed again, after a ``t=...`` line, whenever a
+row changed, with ASCII sparklines. A unit whose newest telemetry is older than ``--stale``
+seconds, or that is alive with none at all, is marked ``STALE`` (a frozen unit stays alive
+until its lease runs out: :func:`supervisor.link.open_view`). Exit status: 0 when telemetry
+was seen, 1 when none came within ``--duration``, 2 for a bad flag.
 """
 from __future__ import annotations
 
@@ -14,8 +17,10 @@ import time
 from fieldbus.zenoh_session import ZenohLinkError
 
 from .. import link
-from .common import add_zenoh_group, error, open_zenoh, subcommand_main
-from .status import MODES
+from .common import add_zenoh_group, error, subcommand_main
+from .status import MODES, check_node, check_seconds
+
+MAX_WIDTH = 400
 
 BLOCKS = "▁▂▃▄▅▆▇█"
 ASCII = "_.-:=+*#%@"
@@ -57,59 +62,67 @@ def _fmt(v) -> str:
     return f"{v:+.4g}" if isinstance(v, (int, float)) else "-"
 
 
-def render(cache: link.TelemetryCache, nodes, width: int, stale_s: float, charset: str) -> list[str]:
-    """One line per node: values, age, and the y and u sparklines."""
-    lines = []
+def table(cache: link.TelemetryCache, nodes, width: int, stale_s: float, charset: str, alive=()) -> list[str]:
+    """The view: a header and one row per node (values, age and the y and u sparklines)."""
+    w = max(width, 1)
+    lines = [f"{'node':>4}  {'sample':>8}  {'version':>14}  {'mode':6}  {'y':>9}  {'u':>9}  {'y0':>9}  "
+             f"{'age':>12}  {'y':{w + 2}}  u"]
     for n in nodes:
         tel, age = cache.latest.get(n), cache.age_s(n)
         if tel is None:
-            lines.append(f"node {n}: no telemetry yet")
+            flag = "STALE none" if n in alive else "no telemetry"
+            lines.append(f"{n:>4}  {'-':>8}  {'-':>14}  {'-':6}  {'-':>9}  {'-':>9}  {'-':>9}  {flag:>12}")
             continue
         pts = cache.series(n)
-        flag = f"STALE {age:.1f} s" if age is not None and age > stale_s else f"age {age:.2f} s"
-        lines.append(f"node {n} sample {tel.get('sample')} v{tel.get('version')} "
-                     f"{MODES.get(tel.get('mode'), tel.get('mode'))} y={_fmt(tel.get('y'))} "
-                     f"u={_fmt(tel.get('u'))} y0={_fmt(tel.get('y0'))} {flag} "
-                     f"y[{sparkline([p[1] for p in pts], width, charset)}] "
-                     f"u[{sparkline([p[2] for p in pts], width, charset)}]")
+        flag = f"STALE {age:.1f} s" if age is not None and age > stale_s else f"{age:.2f} s"
+        lines.append(f"{n:>4}  {tel.get('sample')!s:>8}  {tel.get('version')!s:>14}  "
+                     f"{MODES.get(tel.get('mode'), tel.get('mode'))!s:6}  {_fmt(tel.get('y')):>9}  "
+                     f"{_fmt(tel.get('u')):>9}  {_fmt(tel.get('y0')):>9}  {flag:>12}  "
+                     f"[{sparkline([p[1] for p in pts], width, charset):{w}}]  "
+                     f"[{sparkline([p[2] for p in pts], width, charset)}]")
     return lines
 
 
 def watch(session, node=None, duration=None, period=0.5, width=40, stale_s=1.0, out=None, tty=None,
           ascii_only=False) -> int:
-    """Run the view; returns how many telemetry messages were seen."""
+    """Run the view; returns how many units' telemetry was seen."""
     out = out or sys.stdout
     tty = out.isatty() if tty is None else tty
     charset = BLOCKS if tty and not ascii_only else ASCII
     cache = link.TelemetryCache(session, "*" if node is None else node, history=max(width, 2))
-    seen = 0
+    watcher = link.AliveWatcher(session)
+    seen, last = 0, None
     try:
         start = time.monotonic()
-        last = {}
         while duration is None or time.monotonic() - start < duration:
             time.sleep(min(period, max(0.0, duration - (time.monotonic() - start))) if duration else period)
-            nodes = [node] if node is not None else cache.nodes()
-            lines = render(cache, nodes, width, stale_s, charset)
+            alive = set(watcher.alive)
+            nodes = [node] if node is not None else sorted(set(cache.nodes()) | alive)
+            lines = table(cache, nodes, width, stale_s, charset, alive)
             seen = sum(len(cache.series(n)) > 0 for n in nodes)
             if tty:
-                out.write("\x1b[H\x1b[2J" + ("\n".join(lines) or "waiting for telemetry...") + "\n")
+                out.write("\x1b[H\x1b[2J" + ("\n".join(lines) if nodes else "waiting for telemetry...") + "\n")
             else:
-                for n, line in zip(nodes, lines):
-                    stamp = (cache.latest.get(n) or {}).get("sample")
-                    if stamp != last.get(n) or "STALE" in line:
-                        out.write(f"t={time.monotonic() - start:.2f}s {line}\n")
-                        last[n] = stamp
+                state = [((cache.latest.get(n) or {}).get("sample"), "STALE" in line) for n, line in zip(nodes, lines[1:])]
+                if nodes and (state != last or any(st for _, st in state)):
+                    out.write(f"t={time.monotonic() - start:.2f}s\n" + "\n".join(lines) + "\n")
+                    last = state
             out.flush()
     finally:
+        watcher.close()
         cache.close()
     return seen
 
 
 def run(args) -> int:
-    if not args.period > 0 or args.width < 2:
-        return error(f"--period/--width: expected > 0 and >= 2, found {args.period}, {args.width}")
+    bad = check_seconds("--period", args.period) or check_seconds("--stale", args.stale) or check_node(args.node) \
+        or (None if args.duration is None else check_seconds("--duration", args.duration))
+    if not bad and not 2 <= args.width <= MAX_WIDTH:
+        bad = f"--width: expected 2..{MAX_WIDTH} points, found {args.width}"
+    if bad:
+        return error(bad)
     try:
-        with open_zenoh(args) as session:
+        with link.open_view(args.zenoh_config, args.zenoh_port) as session:
             seen = watch(session, args.node, args.duration, args.period, args.width, args.stale,
                          ascii_only=args.ascii)
     except (ZenohLinkError, link.LinkError) as exc:
