@@ -4,9 +4,11 @@
 
 Rows: a full design vs a bare scipy DARE (``bench_design``), the local unit's integer step vs
 the float reference step (``bench_step``), ADC-in to DAC-out latency vs a bare python-can echo
-on the same bus and lockstep samples per second for 1, 4 and 16 loops on one bus
-(``bench_can_latency``), push-to-ack vs a bare Zenoh round trip, median and p99
-(``bench_push``, on a free loopback port). Every figure is a ratio to a baseline measured in
+on the same bus and lockstep loop-samples per second for 4 and 16 loops on one bus vs 1 loop,
+on the project's vbus and on python-can's virtual bus (``bench_can_latency``), the shortest
+real-time period with no deadline miss for 1, 4 and 16 loops (``bench_realtime``: minutes, as it
+runs real time), push-to-ack vs a bare Zenoh round trip, median and p99, and a push to 16 units
+at once vs a push to one (``bench_push``, on a free loopback port). Every figure is a ratio to a baseline measured in
 the same run, so the table does not depend on how fast the machine is; the machine is named
 anyway. ``--quick`` takes fewer repeats (a smoke test: the ratios are noisier). The time each
 benchmark took goes to stderr.
@@ -18,7 +20,7 @@ import json
 import sys
 import time
 
-from bench import bench_can_latency, bench_design, bench_push, bench_step
+from bench import bench_can_latency, bench_design, bench_push, bench_realtime, bench_step
 from bench.common import machine, markdown_table, print_table
 
 # (module, keyword arguments for its rows()): full run, --quick run
@@ -26,7 +28,8 @@ PLAN = [
     (bench_design, {"repeat": 30}, {"repeat": 5}),
     (bench_step, {"samples": 40000}, {"samples": 4000}),
     (bench_can_latency, {"rounds": 2000, "steps": 300, "cycles": 5}, {"rounds": 200, "steps": 40, "cycles": 1}),
-    (bench_push, {"pushes": 1000}, {"pushes": 100}),   # Zenoh last: its sessions leave threads behind
+    (bench_realtime, {"samples": 10_000, "max_tries": 6}, {"samples": 100, "max_tries": 6, "lockstep_samples": 200}),
+    (bench_push, {"pushes": 1000}, {"pushes": 100, "fanout_rounds": 4}),   # Zenoh last: its sessions leave threads
 ]
 
 
@@ -42,7 +45,7 @@ def run_all(quick: bool = False, log=sys.stderr) -> list[dict]:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m bench", description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="fewer repeats (a smoke test, well under 30 s)")
+    p.add_argument("--quick", action="store_true", help="fewer repeats (a smoke test, about a minute)")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--json", action="store_true", help="print the rows as a JSON list")
     out.add_argument("--markdown", action="store_true", help="print a Markdown table (for the README)")

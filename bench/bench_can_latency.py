@@ -1,4 +1,4 @@
-"""How much latency the local unit adds on CAN, and how many lockstep samples per second one bus carries.
+"""How much latency the local unit adds on CAN, and how many lockstep loop-samples per second one bus carries.
 
     python -m bench.bench_can_latency [--rounds N] [--steps N] [--cycles N] [-i IFACE -c CHANNEL]
 
@@ -7,14 +7,17 @@ Latency: the median round trip ADC frame out -> DAC frame back through a
 bare python-can echo (thread, own bus: receive, send the same data back) over the same bus
 in the same run (the two alternate in blocks), so the number does not depend on how fast
 this machine is. Throughput: ``plant_sim.node.PlantNode.lockstep`` against 1, 4 and 16 units
-on one bus, in cycles interleaved with 1-loop runs and echo blocks (:func:`measure`). Bus: socketcan
-vcan0 if it exists, else python-can's virtual bus (all threads of this process).
+on one bus (every node with its acceptance filters), in cycles interleaved with 1-loop runs and
+echo blocks (:func:`measure`). Bus: socketcan vcan0 if it exists, else the project's in-process
+``vbus`` (all threads of this process); python-can's ``virtual`` bus is measured beside it,
+because it copies every frame to every bus object before filtering, so there more loops carry
+fewer loop-samples per second in all.
 
 :func:`rows` gives the same figures as rows of :func:`bench.common.row` for ``python -m bench``:
 the latency against the bare echo, the 1-loop sample rate against the bare echo's round-trip
-rate, and the 4- and 16-loop sample rates against the 1-loop rate (all measured in one run; each
-row's ``ratio`` is the median of the ratios of adjacent blocks, so it may differ a little from
-``value / baseline``, which are medians of the blocks themselves).
+rate, and the 4- and 16-loop loop-sample rates against the 1-loop rate on the same bus (all
+measured in one run; each row's ``ratio`` is the median of the ratios of adjacent blocks, so it
+may differ a little from ``value / baseline``, which are medians of the blocks themselves).
 """
 from __future__ import annotations
 
@@ -145,7 +148,7 @@ def throughput(cfg, loops: int, steps: int) -> dict:
         for b in buses:
             b.shutdown()
     unit_faults = {k: sum(u.faults[k] for u in units) for k in units[0].faults}
-    return {"rate": steps / elapsed, "missing": stats["missing"],
+    return {"rate": steps / elapsed, "loop_rate": steps * loops / elapsed, "missing": stats["missing"],
             "faults": {k: v for k, v in unit_faults.items() if v}}
 
 
@@ -153,8 +156,8 @@ LOOPS = (1, 4, 16)
 
 
 def default_bus(interface=None, channel=None) -> tuple[str, str]:
-    """socketcan vcan0 when it exists, else a fresh python-can virtual channel."""
-    iface = interface or ("socketcan" if os.path.exists("/sys/class/net/vcan0") else "virtual")
+    """socketcan vcan0 when it exists, else a fresh channel of the project's vbus."""
+    iface = interface or ("socketcan" if os.path.exists("/sys/class/net/vcan0") else "vbus")
     return iface, channel or ("vcan0" if iface == "socketcan" else f"latency-{uuid.uuid4().hex[:8]}")
 
 
@@ -163,8 +166,8 @@ def _merge(runs: list[dict]) -> dict:
     for r in runs:
         for k, v in r["faults"].items():
             faults[k] = faults.get(k, 0) + v
-    return {"rate": statistics.median(r["rate"] for r in runs), "missing": sum(r["missing"] for r in runs),
-            "faults": faults}
+    return {"rate": statistics.median(r["rate"] for r in runs), "loop_rate": statistics.median(r["loop_rate"] for r in runs),
+            "missing": sum(r["missing"] for r in runs), "faults": faults}
 
 
 def measure(cfg, rounds: int = 2000, steps: int = 300, cycles: int = 3, loops=LOOPS) -> dict:
@@ -195,15 +198,30 @@ def measure(cfg, rounds: int = 2000, steps: int = 300, cycles: int = 3, loops=LO
     ratios = {1: statistics.median(r["rate"] * e for r, e in zip(ones, echoes))}
     for n in loops:
         if n != 1:
-            ratios[n] = statistics.median(r["rate"] / ((a["rate"] + b["rate"]) / 2)
+            ratios[n] = statistics.median(r["loop_rate"] / ((a["rate"] + b["rate"]) / 2)
                                           for r, a, b in zip(runs[n], ones, ones[1:]))
     return {"bus": cfg, "latency": lat, "echo_block_s": echoes, "throughput": {n: _merge(runs[n]) for n in loops},
             "throughput_ratio": ratios}
 
 
-def rows_from(m: dict) -> list[dict]:
-    """The rows of :func:`bench.common.row`; ``ratio`` is the median of the same-run ratios (see :func:`measure`)."""
+def scaling(cfg, steps: int, cycles: int, loops: int = 16) -> dict:
+    """Lockstep loop-samples/s of ``loops`` loops over the 1-loop rate on bus ``cfg``, interleaved
+    (1, N, 1, N, ..., 1): the ratio is the median over the N-loop runs of N's over the mean of its neighbours."""
+    ones, many = [throughput(cfg, 1, steps)], []
+    for _ in range(max(1, cycles)):
+        many.append(throughput(cfg, loops, steps))
+        ones.append(throughput(cfg, 1, steps))
+    ratio = statistics.median(r["loop_rate"] / ((a["rate"] + b["rate"]) / 2) for r, a, b in zip(many, ones, ones[1:]))
+    return {"bus": cfg, "loops": loops, "one": _merge(ones), "many": _merge(many), "ratio": ratio}
+
+
+def rows_from(m: dict, virtual: dict | None = None) -> list[dict]:
+    """The rows of :func:`bench.common.row`; ``ratio`` is the median of the same-run ratios (see :func:`measure`).
+
+    ``virtual``: a :func:`scaling` on python-can's virtual bus, shown beside the project's bus.
+    """
     lat, thr, ratios = m["latency"], m["throughput"], m["throughput_ratio"]
+    bus = m["bus"][0]
     out = [dict(row("local unit ADC in -> DAC out round trip (median)", lat["unit_s"], lat["echo_s"],
                     "bare python-can echo round trip, same bus"), ratio=lat["ratio"])]
     one = thr[1]["rate"]
@@ -211,8 +229,12 @@ def rows_from(m: dict) -> list[dict]:
                         "bare echo round trips/s, same bus", unit="1/s"), ratio=ratios[1]))
     for n, r in thr.items():
         if n != 1:
-            out.append(dict(row(f"lockstep samples/s, {n} loops on one bus", r["rate"], one,
-                                "lockstep samples/s with 1 loop", unit="1/s"), ratio=ratios[n]))
+            out.append(dict(row(f"lockstep loop-samples/s, {n} loops on one bus ({bus})", r["loop_rate"], one,
+                                "lockstep samples/s with 1 loop, same bus", unit="1/s"), ratio=ratios[n]))
+    if virtual is not None:
+        out.append(dict(row(f"lockstep loop-samples/s, {virtual['loops']} loops on python-can's virtual bus",
+                            virtual["many"]["loop_rate"], virtual["one"]["rate"],
+                            "lockstep samples/s with 1 loop, same bus", unit="1/s"), ratio=virtual["ratio"]))
     for n, r in thr.items():
         if r["missing"] or r["faults"]:
             print(f"warning: lockstep with {n} loops: {r['missing']} DAC frames missing, unit faults "
@@ -221,8 +243,9 @@ def rows_from(m: dict) -> list[dict]:
 
 
 def rows(rounds: int = 2000, steps: int = 300, cycles: int = 3, interface=None, channel=None) -> list[dict]:
-    """The rows for ``python -m bench``."""
-    return rows_from(measure(default_bus(interface, channel), rounds, steps, cycles))
+    """The rows for ``python -m bench`` (the default bus, and python-can's virtual bus for comparison)."""
+    m = measure(default_bus(interface, channel), rounds, steps, cycles)
+    return rows_from(m, scaling(default_bus("virtual"), steps, cycles))
 
 
 def main(argv=None) -> int:
@@ -234,8 +257,9 @@ def main(argv=None) -> int:
     p.add_argument("-c", "--channel", default=None)
     args = p.parse_args(argv)
     m = measure(default_bus(args.interface, args.channel), args.rounds, args.steps, args.cycles)
+    virtual = scaling(default_bus("virtual"), args.steps, args.cycles)
     lat = m["latency"]
-    print(f"bus: {m['bus'][0]} {m['bus'][1]}")
+    print(f"bus: {m['bus'][0]} {m['bus'][1]} (and python-can's virtual bus for the loop scaling)")
     print(f"{'round trip (median of blocks)':<34} {'us':>9} {'x echo':>7}")
     print(f"{'bare python-can echo':<34} {lat['echo_s'] * 1e6:>9.1f} {1.0:>7.2f}")
     print(f"{'local unit, ADC in -> DAC out':<34} {lat['unit_s'] * 1e6:>9.1f} {lat['ratio']:>7.2f}")
@@ -244,9 +268,11 @@ def main(argv=None) -> int:
     print(f"unit/echo per block: {' '.join(f'{r:.2f}' for r in lat['ratios'])}")
     print(f"\n{'loops on one bus':<18} {'samples/s':>10} {'loop-samples/s':>15} {'DAC missing':>12}  unit faults")
     for loops, r in m["throughput"].items():
-        print(f"{loops:<18} {r['rate']:>10.0f} {r['rate'] * loops:>15.0f} {r['missing']:>12}  {r['faults'] or '-'}")
+        print(f"{loops:<18} {r['rate']:>10.0f} {r['loop_rate']:>15.0f} {r['missing']:>12}  {r['faults'] or '-'}")
+    for name, r in (("1 (virtual)", virtual["one"]), (f"{virtual['loops']} (virtual)", virtual["many"])):
+        print(f"{name:<18} {r['rate']:>10.0f} {r['loop_rate']:>15.0f} {r['missing']:>12}  {r['faults'] or '-'}")
     print()
-    print_table(rows_from(m))
+    print_table(rows_from(m, virtual))
     return 0
 
 

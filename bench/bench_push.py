@@ -14,11 +14,16 @@ boundary (half a period on average: pushes are de-phased from the sample clock b
 random pause), so the ratio depends on ``--period``. Zenoh listens on a free loopback port
 (never the default 7447) unless ``--port`` is given.
 
+Fan-out (:func:`fanout`): 16 units in threads, one push to all of them at once
+(:func:`supervisor.rollout.push_many`, until every ack) against one push to a single unit,
+alternating in the same run.
+
 :func:`rows` gives the medians and p99s as rows of :func:`bench.common.row` for ``python -m bench``.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import queue
 import random
 import socket
@@ -56,7 +61,7 @@ def drive(unit: Unit, period_s: float, stop: threading.Event) -> None:
     io, l, nxt = PlantIO(LinearPlant(A, B, C), ADC, DAC), 0, time.monotonic()
     while not stop.is_set():
         unit.on_sync(l)
-        out = unit.on_frame(*fr.encode(fr.Adc(node=1, value=io.sample(l), sample=l & 0xFFFF, counter=l & 0xF)))
+        out = unit.on_frame(*fr.encode(fr.Adc(node=unit.node, value=io.sample(l), sample=l & 0xFFFF, counter=l & 0xF)))
         io.apply(l, fr.decode(*out[-1]).value)
         l += 1
         nxt += period_s
@@ -108,10 +113,7 @@ def stats(times: list[float]) -> tuple[float, float]:
 
 
 def run(pushes: int = 200, period_s: float = 0.001, port: int | None = None) -> list[tuple]:
-    if port is None:
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
+    port = _free_port() if port is None else port
     base = paper_doc(1)
     docs = [gainset.seal(dict(base, version=v)) for v in range(2, pushes + 2)]
     unit, stop = Unit(gainset.parse(base), setpoint=1.0), threading.Event()
@@ -145,8 +147,67 @@ def run(pushes: int = 200, period_s: float = 0.001, port: int | None = None) -> 
     return rows
 
 
-def rows(pushes: int = 1000, period_s: float = 0.001, port: int | None = None) -> list[dict]:
-    """Median and p99 of the applied ack and of the whole push() call, each over the bare round trip's."""
+def fanout(units: int = 16, rounds: int = 20, period_s: float = 0.001, port: int | None = None) -> dict:
+    """Median time of one push to ``units`` units at once (:func:`supervisor.rollout.push_many`) and of
+    one push to a single unit (:func:`supervisor.link.push`), alternating, in the same run.
+
+    The units are threads of this process, their links on one Zenoh session, each stepped every
+    ``period_s`` by a fake driver; the supervisor pushes from a second session. Each push is acked
+    once the loop applied it at its next sample boundary.
+    """
+    from supervisor import rollout
+    port = _free_port() if port is None else port
+    nodes = list(range(1, units + 1))
+    docs = {n: dict(paper_doc(1), node=n) for n in nodes}
+    made = {n: Unit(gainset.parse(gainset.seal(docs[n])), setpoint=1.0) for n in nodes}
+    stop, single, many = threading.Event(), [], []
+    with open_session(port=port) as us, contextlib.ExitStack() as stack, open_session(port=port) as sup:
+        for u in made.values():
+            stack.enter_context(ZenohLink(u, us))
+        threads = [threading.Thread(target=drive, args=(u, period_s, stop), daemon=True) for u in made.values()]
+        for t in threads:
+            t.start()
+        try:
+            version = 2
+            for k in range(rounds + 2):               # the first two of each are warm-up
+                t0 = time.perf_counter()
+                ack = link.push(sup, 1, gainset.seal(dict(docs[1], version=version)), timeout_s=10.0)
+                single.append(time.perf_counter() - t0)
+                version += 1
+                batch = {n: gainset.seal(dict(docs[n], version=version)) for n in nodes}
+                t0 = time.perf_counter()
+                acks = rollout.push_many(sup, batch, timeout_s=10.0)
+                many.append(time.perf_counter() - t0)
+                version += 1
+                bad = [n for n, a in acks.items() if not a.get("ok")] + ([] if ack.get("ok") else [1])
+                if bad:
+                    raise RuntimeError(f"fan-out push refused by node(s) {bad}")
+        finally:
+            stop.set()
+            for t in threads:
+                t.join(5)
+    single, many = single[2:], many[2:]
+    return {"units": units, "single_s": statistics.median(single), "many_s": statistics.median(many),
+            "ratio": statistics.median(m / s for m, s in zip(many, single))}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def fanout_rows(units: int = 16, rounds: int = 20) -> list[dict]:
+    """The fan-out row for ``python -m bench``: a push to ``units`` units over a push to one (same run)."""
+    f = fanout(units, rounds)
+    return [dict(row(f"gain set pushed to {units} units at once, until every ack (median)", f["many_s"],
+                     f["single_s"], "gain set pushed to 1 unit, same run (median)"), ratio=f["ratio"])]
+
+
+def rows(pushes: int = 1000, period_s: float = 0.001, port: int | None = None, fanout_units: int = 16,
+         fanout_rounds: int = 20) -> list[dict]:
+    """Median and p99 of the applied ack and of the whole push() call, each over the bare round trip's;
+    then the fan-out row (:func:`fanout_rows`)."""
     (_, b_med, b_p99), *measured = run(pushes, period_s, port)
     names = {"gain set put -> applied ack (ack latency)": "gain set push -> applied ack",
              "supervisor.link.push() call, declare to ack": "supervisor.link.push() call"}
@@ -154,7 +215,7 @@ def rows(pushes: int = 1000, period_s: float = 0.001, port: int | None = None) -
     for name, med, p99, _, _ in measured:
         out.append(row(f"{names[name]}, median", med, b_med, "bare Zenoh round trip, median"))
         out.append(row(f"{names[name]}, p99", p99, b_p99, "bare Zenoh round trip, p99"))
-    return out
+    return out + fanout_rows(fanout_units, fanout_rounds)
 
 
 def print_rows(rows, pushes: int, period_s: float, file=None) -> None:
@@ -170,8 +231,12 @@ def main(argv=None) -> int:
     p.add_argument("--pushes", type=int, default=200)
     p.add_argument("--period", type=float, default=0.001, metavar="S", help="sample period of the fake driver")
     p.add_argument("--port", type=int, default=None, help="loopback port (default: a free one)")
+    p.add_argument("--fanout", type=int, default=16, metavar="N", help="units of the fan-out test (default 16)")
     args = p.parse_args(argv)
     print_rows(run(args.pushes, args.period, args.port), args.pushes, args.period)
+    f = fanout(args.fanout, 20, args.period)
+    print(f"push to {f['units']} units at once {f['many_s'] * 1e3:.2f} ms, to one {f['single_s'] * 1e3:.2f} ms: "
+          f"x {f['ratio']:.2f} (median of same-run ratios)")
     return 0
 
 

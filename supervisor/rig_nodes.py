@@ -165,6 +165,9 @@ def run_inprocess(gainsets: dict, plants: dict, cfg: RigConfig, *, before_plant=
     """
     stop, policy = threading.Event(), []
     with contextlib.ExitStack() as stack:
+        if cfg.rt_priority:                       # the recorder (this thread) too, back to its policy after
+            stack.callback(os.sched_setscheduler, 0, os.sched_getscheduler(0), os.sched_getparam(0))
+            policy.append(realtime_policy(cfg.rt_priority))
         rec = Recorder.open(stack, cfg.bus, list(gainsets), cfg.steps, cfg.log, progress)
         units = {n: Unit(gs, n, setpoint=cfg.setpoint) for n, gs in gainsets.items()}
         if cfg.zenoh is not None:

@@ -16,17 +16,22 @@ EXPECTED = [
     "local-unit integer step (per sample)",
     "local unit ADC in -> DAC out round trip (median)",
     "lockstep samples/s, 1 loop on one bus",
-    "lockstep samples/s, 4 loops on one bus",
-    "lockstep samples/s, 16 loops on one bus",
+    "lockstep loop-samples/s, 4 loops on one bus (vbus)",
+    "lockstep loop-samples/s, 16 loops on one bus (vbus)",
+    "lockstep loop-samples/s, 16 loops on python-can's virtual bus",
+    "shortest miss-free real-time period, 1 loop on one bus",
+    "shortest miss-free real-time period, 4 loops on one bus",
+    "shortest miss-free real-time period, 16 loops on one bus",
     "gain set push -> applied ack, median",
     "gain set push -> applied ack, p99",
     "supervisor.link.push() call, median",
     "supervisor.link.push() call, p99",
+    "gain set pushed to 16 units at once, until every ack (median)",
 ]
 KEYS = {"name", "value", "baseline", "baseline_name", "unit", "ratio"}
 
 
-def _bench(*flags, timeout=120):
+def _bench(*flags, timeout=300):
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     return subprocess.run([sys.executable, "-m", "bench", *flags], cwd=ROOT, env=env, capture_output=True,
                           text=True, timeout=timeout)
