@@ -86,7 +86,7 @@ class RigConfig:
     setpoint : float
         The set-point from sample 0.
     inprocess : bool
-        Threads of this process even on SocketCAN (``virtual`` always runs in process).
+        Threads of this process even on SocketCAN (``vbus`` and ``virtual`` always run in process).
     period_s : float or None
         Real time, one SYNC every ``period_s``; None (or 0): lockstep.
     log : str or None

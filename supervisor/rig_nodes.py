@@ -1,7 +1,7 @@
 """The rig's nodes on one CAN bus: the recorder, and the unit(s) and plant node as threads or processes.
 
-:func:`run_inprocess` runs every node as a thread of this process (python-can's ``virtual``
-bus works only so); :func:`run_processes` starts ``local-unit`` and ``plant-sim`` as OS
+:func:`run_inprocess` runs every node as a thread of this process (the in-process buses,
+the project's ``vbus`` and python-can's ``virtual``, work only so); :func:`run_processes` starts ``local-unit`` and ``plant-sim`` as OS
 processes (``sys.executable -m ...``) and stops them cleanly, whatever happens. Both take a
 :class:`supervisor.rig.RigConfig` and return a :class:`RigRun`; :mod:`supervisor.rig` checks it.
 """

@@ -1,8 +1,8 @@
 """``supervisor demo``: the paper's experiment end to end, on CAN, with a live push over Zenoh.
 
 Designs the paper's two cases (r = 1, alpha = 0 and r = 0.2, alpha = 0.8), runs plant-sim and
-local-unit on the best bus available (SocketCAN vcan0 when it is up, else python-can's
-in-process virtual bus), steps the set-point to 1, pushes the disk design over Zenoh, steps
+local-unit on the best bus available (SocketCAN vcan0 when it is up, else the project's
+in-process vbus), steps the set-point to 1, pushes the disk design over Zenoh, steps
 the set-point again, and ends with a metrics table per phase, the trace, the bus log and a
 figure. The bus trace is checked against the supervisor's integer simulation (``exact``).
 """
