@@ -163,7 +163,7 @@ def fanout(units: int = 16, rounds: int = 20, period_s: float = 0.001, port: int
     stop, single, many = threading.Event(), [], []
     with open_session(port=port) as us, contextlib.ExitStack() as stack, open_session(port=port) as sup:
         for u in made.values():
-            stack.enter_context(ZenohLink(u, us))
+            stack.enter_context(ZenohLink(u, us, allow_unsigned=True))
         threads = [threading.Thread(target=drive, args=(u, period_s, stop), daemon=True) for u in made.values()]
         for t in threads:
             t.start()

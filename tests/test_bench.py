@@ -176,6 +176,7 @@ def test_a_push_and_a_set_point_from_another_shell_are_listed_and_the_trace_is_s
     # (70000 does not fit the frame's 16 bits: widened by the ack), lists both changes with
     # their samples, simulates with them and exits 0
     from contract import gainset
+    from fieldbus import keyfile
     from fieldbus.zenoh_session import open_session
     from supervisor import link
     doc = gainset.load(_disk_file(tmp_path, version=70000)).doc
@@ -188,7 +189,8 @@ def test_a_push_and_a_set_point_from_another_shell_are_listed_and_the_trace_is_s
                 if "rc" in done:
                     return
                 time.sleep(0.01)
-            seen["push"] = link.push(s, 1, doc, timeout_s=10)
+            signed = gainset.seal(doc, keyfile.load_default())     # the key the bench made for its run
+            seen["push"] = link.push(s, 1, signed, timeout_s=10)
             seen["setpoint"] = link.set_setpoint(s, 1, 1.25, timeout_s=10)
 
     t = threading.Thread(target=other_shell, daemon=True)

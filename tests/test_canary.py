@@ -51,7 +51,7 @@ def units(port, versions: dict, faulty=()):
         out = {}
         for n, v in versions.items():
             u = Unit(make_gs(v, node=n), setpoint=1.0)
-            stack.enter_context(ZenohLink(u, s, telemetry_period_s=0.05, log=io.StringIO()))
+            stack.enter_context(ZenohLink(u, s, telemetry_period_s=0.05, log=io.StringIO(), allow_unsigned=True))
             out[n] = (u, stack.enter_context(Stepper(u, BAD if n in faulty else None)))
         yield out
 

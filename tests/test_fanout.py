@@ -24,7 +24,7 @@ def units(port, versions: dict, key=None):
         out = {}
         for n, v in versions.items():
             u = Unit(make_gs(v, node=n, key=key), setpoint=1.0)
-            stack.enter_context(ZenohLink(u, s, key=key, telemetry_period_s=0.05, log=io.StringIO()))
+            stack.enter_context(ZenohLink(u, s, key=key, telemetry_period_s=0.05, log=io.StringIO(), allow_unsigned=key is None))
             stack.enter_context(Driver(u, 0.005))
             out[n] = u
         yield out
