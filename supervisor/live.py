@@ -107,7 +107,7 @@ class LiveSchedule:
     """
 
     def __init__(self, node: int, pushes=(), setpoints=(), session=None, log: ChangeLog | None = None,
-                 timeout_s: float = 60.0):
+                 timeout_s: float = 120.0):     # as long as a child's start-up (the test VM is ~20x slower)
         self.node, self.session, self.log, self.timeout_s = node, session, log, timeout_s
         self.items = sorted([(int(l), "gainset", doc) for l, doc in pushes] +
                             [(int(l), "setpoint", float(y0)) for l, y0 in setpoints], key=lambda t: t[0])
