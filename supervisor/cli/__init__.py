@@ -7,7 +7,7 @@ import sys
 
 from fieldbus.cliargs import error
 
-SUBCOMMANDS = ("design", "plot", "bench", "demo", "push", "setpoint", "status", "watch", "router")
+SUBCOMMANDS = ("design", "plot", "bench", "demo", "push", "setpoint", "status", "watch", "router", "replay")
 
 
 def build_parser() -> argparse.ArgumentParser:

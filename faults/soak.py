@@ -1,0 +1,183 @@
+"""Row 10, soak: four loops on one bus in real time (10 minutes in the full run), a benchmark figure.
+
+Four units (nodes 1-4, the paper's design) and one plant I/O node serving their four plants
+run as threads on python-can's virtual bus, SYNC every 50 ms. A monitor on the bus checks that
+each sample brings one normal DAC frame per node, fits the SYNC times to a line (the period's
+drift) and takes the DAC latency. Memory is the process RSS after the warm-up and at the end
+(the harness keeps its own records bounded, so what grows is the nodes'): tracemalloc would
+slow every thread several times and make the loops late (the unit's memory under tracemalloc
+is a test, ``tests/test_unit.py``). A sample the plant missed is explained when its SYNC itself
+went out more than half a period late (the simulated I/O node's thread was not run in time: a
+loaded host); any other is not. Green when no unit counted a fault, every DAC that came was
+normal, no miss is unexplained, the period drifted less than 0.1 %, and the RSS grew by less
+than 1 MiB after the warm-up.
+"""
+from __future__ import annotations
+
+import statistics
+import threading
+import time
+import uuid
+
+import can
+
+from contract import frames as fr
+from local_unit.node import run as run_unit
+from local_unit.unit import Unit
+from plant_sim.node import PlantNode
+
+from .harness import design, plant_io
+from .record import Result, Tally
+
+NODES = (1, 2, 3, 4)
+PERIOD_S = 0.05
+GROWTH_LIMIT_KIB = 1024
+DRIFT_LIMIT = 1e-3
+START_TIMEOUT_S = 30.0
+
+
+class SoakPlant(PlantNode):
+    """The plant I/O node, noting the samples in which a DAC frame was missing (at most 1000)."""
+
+    missed: list
+
+    def close(self) -> None:
+        if any(n not in self._got for n in self.plants) and len(self.missed) < 1000:
+            self.missed.append(self.sample)
+        super().close()
+
+
+def rss_kib() -> int:
+    try:
+        with open("/proc/self/status") as fh:
+            return next(int(line.split()[1]) for line in fh if line.startswith("VmRSS:"))
+    except (OSError, StopIteration, ValueError):
+        return -1
+
+
+class Monitor:
+    """Reads the bus: per node the DAC frames (normal or not), SYNC times fitted to a line, latencies."""
+
+    def __init__(self, bus, nodes):
+        self.bus, self.nodes = bus, set(nodes)
+        self.dacs = dict.fromkeys(nodes, 0)
+        self.booted = set()
+        self.abnormal = 0
+        self.n = 0
+        self.sx = self.sy = self.sxx = self.sxy = 0.0
+        self.t0 = None
+        self.sync_at = None
+        self.late_syncs = {}                # sample -> seconds behind the schedule, for SYNCs > half a period late
+        self.latency = []                   # a bounded reservoir (the last 2000)
+        self.max_latency = 0.0
+        self.trim = None                    # called now and then: keeps the harness's records bounded
+
+    def _sync(self, t: float) -> None:
+        if self.t0 is None:
+            self.t0 = t
+        k, y = float(self.n), t - self.t0
+        if y - k * PERIOD_S > PERIOD_S / 2 and len(self.late_syncs) < 1000:
+            self.late_syncs[self.n] = y - k * PERIOD_S
+        self.n += 1
+        self.sx, self.sy, self.sxx, self.sxy = self.sx + k, self.sy + y, self.sxx + k * k, self.sxy + k * y
+        self.sync_at = t
+
+    def period(self) -> float:
+        n = self.n
+        den = n * self.sxx - self.sx ** 2
+        return (n * self.sxy - self.sx * self.sy) / den if n > 2 and den else float("nan")
+
+    def loop(self, stop: threading.Event) -> None:
+        while not stop.is_set():
+            msg = self.bus.recv(0.05)
+            if msg is None or msg.is_error_frame:
+                continue
+            if msg.arbitration_id == fr.SYNC_ID:
+                self._sync(msg.timestamp)
+                continue
+            if self.trim is not None and self.n % 100 == 0:
+                self.trim()
+            kind, node = fr.kind_of(msg.arbitration_id) if msg.arbitration_id < 0x800 else (None, 0)
+            if kind == "heartbeat":
+                self.booted.add(node)
+            elif kind == "dac" and node in self.nodes:
+                d = fr.decode(msg.arbitration_id, bytes(msg.data))
+                self.dacs[node] += 1
+                self.abnormal += d.held or d.safe
+                if self.sync_at is not None:
+                    lat = msg.timestamp - self.sync_at
+                    self.max_latency = max(self.max_latency, lat)
+                    self.latency.append(lat)
+                    if len(self.latency) > 4000:
+                        del self.latency[:2000]
+
+
+def run(quick: bool = False, seconds: float | None = None) -> Result:
+    t0 = time.perf_counter()
+    seconds = seconds or (20.0 if quick else 600.0)
+    steps = int(seconds / PERIOD_S)
+    channel, tally, stop = f"faults-soak-{uuid.uuid4().hex[:8]}", Tally(), threading.Event()
+    sets = {n: design(node=n) for n in NODES}
+    buses = [can.Bus(interface="virtual", channel=channel) for _ in range(len(NODES) + 2)]
+    marks = []
+    try:
+        units = {n: Unit(res.gainset, setpoint=1.0) for n, res in sets.items()}
+        mon = Monitor(buses[-1], NODES)
+        pnode = SoakPlant(buses[-2], {n: plant_io(res) for n, res in sets.items()})
+        pnode.missed = []
+        mon.trim = lambda: [t.clear() for t in pnode.trace.values()]
+        threads = [threading.Thread(target=run_unit, args=(buses[i], units[n]), kwargs={"stop": stop}, daemon=True)
+                   for i, n in enumerate(NODES)]
+        threads.append(threading.Thread(target=mon.loop, args=(stop,), daemon=True))
+        for t in threads:
+            t.start()
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while mon.booted < set(NODES) and time.monotonic() < deadline:
+            time.sleep(0.01)                    # every unit is up (its boot-up heartbeat) before the first SYNC
+        warm = threading.Timer(min(30.0, seconds / 5), lambda: marks.append(rss_kib()))
+        warm.start()
+        pnode.realtime(steps, PERIOD_S)
+        time.sleep(0.2)
+        warm.join()
+        mon.trim()
+        end = rss_kib()
+        stop.set()
+        for t in threads:
+            t.join(5.0)
+    finally:
+        stop.set()
+        for b in buses:
+            b.shutdown()
+    start = marks[0] if marks else end
+    growth = end - start
+    drift = (mon.period() - PERIOD_S) / PERIOD_S
+    missing = sum(steps - c for c in mon.dacs.values())
+    faults = {n: u.fault_counts() for n, u in units.items() if u.fault_counts()}
+    unexplained = [l for l in pnode.missed if l not in mon.late_syncs]
+    plant_bad = {k: v for k, v in pnode.stats.items() if k not in ("samples", "missing", "late") and v}
+    if missing:
+        tally.fail("DAC frames that never came", missing)
+    if unexplained:
+        tally.fail(f"samples the plant missed with its SYNC on time (first {unexplained[:5]})", len(unexplained))
+    if mon.abnormal:
+        tally.fail("DAC frames held or safe", mon.abnormal)
+    if faults:
+        tally.fail(f"unit faults {faults}")
+    if plant_bad:
+        tally.fail(f"plant node counted {plant_bad}")
+    if not abs(drift) < DRIFT_LIMIT:
+        tally.fail(f"the sample period drifted by {drift * 1e6:.0f} ppm")
+    if growth >= GROWTH_LIMIT_KIB:
+        tally.fail(f"the RSS grew by {growth} KiB after the warm-up")
+    lat = sorted(mon.latency) or [float("nan")]
+    behind = max(mon.late_syncs.values(), default=0.0)
+    notes = [f"{len(NODES)} loops x {steps} samples at {PERIOD_S * 1e3:.0f} ms ({seconds:.0f} s real time)",
+             f"process RSS {start} KiB after the warm-up, {end} KiB at the end ({growth:+d} KiB)",
+             f"period {mon.period() * 1e3:.4f} ms fitted over {mon.n} SYNCs (drift {drift * 1e6:+.0f} ppm); "
+             f"DAC latency after SYNC median {statistics.median(lat) * 1e3:.2f} ms, max {mon.max_latency * 1e3:.2f} ms",
+             f"samples the plant missed: {len(pnode.missed)}, {len(pnode.missed) - len(unexplained)} explained by a SYNC "
+             f"more than half a period late ({len(mon.late_syncs)} such SYNCs, the latest {behind * 1e3:.0f} ms behind)"]
+    return Result(10, "soak: 4 loops in real time", steps * len(NODES), tally.failures,
+                  f"{len(pnode.missed)} samples missed by the plant (host load: its SYNC late)" if pnode.missed and
+                  not unexplained else f"{len(unexplained)} samples missed" if unexplained else "nothing", notes=notes + tally.lines(),
+                  seconds=time.perf_counter() - t0)
