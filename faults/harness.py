@@ -8,6 +8,9 @@ fake clock (:class:`BusTarget`), and judge both alike (:mod:`faults.judge`).
 from __future__ import annotations
 
 import functools
+import os
+import random
+import socket
 import uuid
 
 import can
@@ -16,6 +19,30 @@ from local_unit.node import Node
 from local_unit.unit import Unit
 
 from .judge import fault_delta
+
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def child_env() -> dict:
+    """The environment of a child process: this tree first on its path (``-m faults.child``, ``-m local_unit.cli``)."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([ROOT] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    return env
+
+
+def free_port(rng=random) -> int:
+    """A loopback port nothing holds, below the kernel's ephemeral range (as ``tests/ports.py`` picks them)."""
+    for _ in range(200):
+        port = rng.randint(20000, 32000)
+        with socket.socket() as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+        if port != 7447:
+            return port
+    raise RuntimeError("faults: expected a free loopback port in 20000..32000, found none in 200 tries")
 
 
 @functools.lru_cache(maxsize=None)
