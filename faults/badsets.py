@@ -22,7 +22,7 @@ from contract import keys
 from fieldbus.zenoh_session import open_session
 
 from .harness import free_port
-from .live import KEY, LiveLoop, signed
+from .live import LiveLoop, signed
 from .record import Result, Tally
 
 ANY = "any refusal"
@@ -147,6 +147,7 @@ def run(quick: bool = False) -> Result:
                 pusher.wait([f"kind-{i}"], 10.0)
                 _judge(tally, name, pusher.acks.get(f"kind-{i}"), want)
             loop.wait_samples(2)
+            flood_from = loop.unit.last_sample
             flooded, secs, samples = _flood(loop, pusher, texts, 1.0 if quick else 5.0, 1000.0, tally)
         finally:
             pusher.close()
@@ -160,8 +161,10 @@ def run(quick: bool = False) -> Result:
         if counted != pushes:
             tally.fail(f"{pushes} bad pushes, {counted} counted as rejected_gainset")
         unexplained = [l for l in loop.plant.missed if l not in loop.monitor.late_syncs]
-        if unexplained:
-            tally.fail(f"the loop missed {len(unexplained)} samples with its SYNC on time")
+        for phase, missed in (("one kind at a time", [l for l in unexplained if l < flood_from]),
+                              ("in the flood", [l for l in unexplained if l >= flood_from])):
+            if missed:
+                tally.fail(f"the loop missed {len(missed)} samples with its SYNC on time, {phase}")
     notes = [f"{len(texts)} kinds one at a time, then {flooded} pushes in {secs:.1f} s "
              f"({flooded / secs:.0f}/s); the loop closed {samples} samples meanwhile "
              f"({samples * loop.period / secs * 100:.0f} % of its rate)"] + tally.lines()

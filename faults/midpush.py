@@ -21,10 +21,10 @@ import sys
 import tempfile
 import time
 
-from contract import gainset as gsmod
+from local_unit.store import Store
 
 from .harness import child_env, free_port
-from .live import LiveLoop, signed
+from .live import KEY, LiveLoop, signed
 from .record import Result, Tally
 
 
@@ -67,7 +67,7 @@ def _consistent(loop: LiveLoop, old: dict, new: dict, tally: Tally, label: str) 
     deadline = time.monotonic() + 5
     while time.monotonic() < deadline:          # the ok-ack and the store write follow the switch
         try:
-            stored = gsmod.parse(loop.store_bytes()).version
+            stored = Store(loop.store_path).load(key=KEY).version
         except Exception:
             stored = None
         if stored == gs.version:

@@ -27,7 +27,17 @@ WINDOW = 0x8000                 # a sample number this far ahead of the last clo
 ADC_RESERVED = 0xC0             # status bits the ADC frame keeps reserved
 NORMAL, HOLD, SAFE = 0, 1, 2
 EMCY_SAFE, EMCY_RECOVERED = 0xFF10, 0x0000
-REMOTE_KIND = "field"           # a remote frame of an id the unit reads: not a frame of the contract
+
+
+def _remote_kind() -> str:
+    """The counter a remote frame on an id the unit reads goes under: ``remote`` if the unit's JSON
+    counters name one (the names are the contract, ``local_unit.faults.FAULT_KINDS``), else ``field``
+    (a frame outside the contract)."""
+    from local_unit.faults import FAULT_KINDS
+    return "remote" if "remote" in FAULT_KINDS else "field"
+
+
+REMOTE_KIND = _remote_kind()
 
 
 def crc8_j1850(data: bytes) -> int:

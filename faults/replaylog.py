@@ -21,7 +21,6 @@ from local_unit.unit import Unit
 from supervisor import replay as rp
 from supervisor import rig
 
-from . import oracle as o
 from .fuzz import FAULT_LIMIT, SETPOINT, Fuzz
 from .harness import ROOT, BusTarget, design
 from .record import Result, Tally

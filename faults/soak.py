@@ -14,6 +14,7 @@ than 1 MiB after the warm-up.
 """
 from __future__ import annotations
 
+import os
 import statistics
 import threading
 import time
@@ -112,11 +113,9 @@ class Monitor:
                         del self.latency[:2000]
 
 
-def run(quick: bool = False, seconds: float | None = None) -> Result:
-    t0 = time.perf_counter()
-    seconds = seconds or (20.0 if quick else 600.0)
-    steps = int(seconds / PERIOD_S)
-    channel, tally, stop = f"faults-soak-{uuid.uuid4().hex[:8]}", Tally(), threading.Event()
+def _soak(seconds: float, steps: int) -> tuple:
+    """Run the four loops for ``steps`` samples; (units, monitor, plant, RSS after the warm-up, RSS at the end)."""
+    channel, stop = f"faults-soak-{uuid.uuid4().hex[:8]}", threading.Event()
     sets = {n: design(node=n) for n in NODES}
     buses = [can.Bus(interface="virtual", channel=channel) for _ in range(len(NODES) + 2)]
     marks = []
@@ -148,19 +147,25 @@ def run(quick: bool = False, seconds: float | None = None) -> Result:
         stop.set()
         for b in buses:
             b.shutdown()
-    start = marks[0] if marks else end
+    return units, mon, pnode, marks[0] if marks else end, end
+
+
+def run(quick: bool = False, seconds: float | None = None) -> Result:
+    t0, tally = time.perf_counter(), Tally()
+    seconds = seconds or (20.0 if quick else 600.0)
+    steps = int(seconds / PERIOD_S)
+    load = os.getloadavg()[0]
+    units, mon, pnode, start, end = _soak(seconds, steps)
     growth = end - start
     drift = (mon.period() - PERIOD_S) / PERIOD_S
     missing = sum(steps - c for c in mon.dacs.values())
     faults = {n: u.fault_counts() for n, u in units.items() if u.fault_counts()}
     unexplained = [l for l in pnode.missed if l not in mon.late_syncs]
     plant_bad = {k: v for k, v in pnode.stats.items() if k not in ("samples", "missing", "late") and v}
-    if missing:
-        tally.fail("DAC frames that never came", missing)
-    if unexplained:
-        tally.fail(f"samples the plant missed with its SYNC on time (first {unexplained[:5]})", len(unexplained))
-    if mon.abnormal:
-        tally.fail("DAC frames held or safe", mon.abnormal)
+    for bad, what in ((missing, "DAC frames that never came"), (mon.abnormal, "DAC frames held or safe"),
+                      (len(unexplained), f"samples the plant missed with its SYNC on time (first {unexplained[:5]})")):
+        if bad:
+            tally.fail(what, bad)
     if faults:
         tally.fail(f"unit faults {faults}")
     if plant_bad:
@@ -171,13 +176,15 @@ def run(quick: bool = False, seconds: float | None = None) -> Result:
         tally.fail(f"the RSS grew by {growth} KiB after the warm-up")
     lat = sorted(mon.latency) or [float("nan")]
     behind = max(mon.late_syncs.values(), default=0.0)
-    notes = [f"{len(NODES)} loops x {steps} samples at {PERIOD_S * 1e3:.0f} ms ({seconds:.0f} s real time)",
+    notes = [f"{len(NODES)} loops x {steps} samples at {PERIOD_S * 1e3:.0f} ms ({seconds:.0f} s real time; host load "
+             f"average {load:.1f} at the start, {os.getloadavg()[0]:.1f} at the end)",
              f"process RSS {start} KiB after the warm-up, {end} KiB at the end ({growth:+d} KiB)",
              f"period {mon.period() * 1e3:.4f} ms fitted over {mon.n} SYNCs (drift {drift * 1e6:+.0f} ppm); "
              f"DAC latency after SYNC median {statistics.median(lat) * 1e3:.2f} ms, max {mon.max_latency * 1e3:.2f} ms",
-             f"samples the plant missed: {len(pnode.missed)}, {len(pnode.missed) - len(unexplained)} explained by a SYNC "
-             f"more than half a period late ({len(mon.late_syncs)} such SYNCs, the latest {behind * 1e3:.0f} ms behind)"]
-    return Result(10, "soak: 4 loops in real time", steps * len(NODES), tally.failures,
-                  f"{len(pnode.missed)} samples missed by the plant (host load: its SYNC late)" if pnode.missed and
-                  not unexplained else f"{len(unexplained)} samples missed" if unexplained else "nothing", notes=notes + tally.lines(),
-                  seconds=time.perf_counter() - t0)
+             f"samples the plant missed: {len(pnode.missed)}, {len(pnode.missed) - len(unexplained)} explained by a "
+             f"SYNC more than half a period late ({len(mon.late_syncs)} such SYNCs, the latest {behind * 1e3:.0f} ms "
+             f"behind)"]
+    lost = (f"{len(unexplained)} samples missed" if unexplained else
+            f"{len(pnode.missed)} samples missed by the plant (host load: its SYNC late)" if pnode.missed else "nothing")
+    return Result(10, "soak: 4 loops in real time", steps * len(NODES), tally.failures, lost,
+                  notes=notes + tally.lines(), seconds=time.perf_counter() - t0)

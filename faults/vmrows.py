@@ -161,12 +161,14 @@ def row3(quick: bool, tmp: str) -> Result:
 
 def row4(quick: bool, tmp: str) -> Result:
     tally, gs, cycles = Tally(), gsmod.load(GAINSET), 1 if quick else 3
-    key_file, store = os.path.join(tmp, "key"), os.path.join(tmp, "store.json")
+    key_file, store, conf = (os.path.join(tmp, f) for f in ("key", "store.json", "gainset-v1.json"))
     with open(key_file, "w") as fh:
         fh.write(KEY.hex())
     os.chmod(key_file, 0o600)
+    with open(conf, "w") as fh:
+        fh.write(gsmod.dumps(gsmod.seal(gs.doc, KEY)))       # the configured file, signed as well
     Store(store).save(gsmod.seal(dict(gs.doc, version=2), KEY))
-    argv = ["--gainset", GAINSET, "--store", store, "--key-file", key_file, "--no-zenoh", "--setpoint", "1",
+    argv = ["--gainset", conf, "--store", store, "--key-file", key_file, "--no-zenoh", "--setpoint", "1",
             "--adc-timeout", str(PERIOD_S / 2), "-i", "socketcan", "-c", CHANNEL]
     limit, restarts, bumps = int(0.02 * ((1 << gs.dac_bits) - 1)), [], []
     with open_bus("socketcan", CHANNEL) as pb, open_bus("socketcan", CHANNEL) as rb, BusTrace(rb, gs.node) as tr:
