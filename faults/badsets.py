@@ -8,7 +8,7 @@ converters, an ``apply_at`` already passed, version 2**63-1 unsigned, JSON neste
 valid signed set of 10 MB. Then it floods bad sets at 1,000 per second. Every push must be
 answered by one ``ok: false`` ack with its reason and counted (``rejected_gainset``); none may
 be applied; the store must not change; the loop must keep its rate (every sample the plant
-missed must be explained by its own late SYNC, as in row 10).
+missed must be explained by the host, as in row 10).
 """
 from __future__ import annotations
 
@@ -160,11 +160,11 @@ def run(quick: bool = False) -> Result:
             tally.fail("the store changed")
         if counted != pushes:
             tally.fail(f"{pushes} bad pushes, {counted} counted as rejected_gainset")
-        unexplained = [l for l in loop.plant.missed if l not in loop.monitor.late_syncs]
+        _, unexplained = loop.canary.explain(loop.plant.missed, loop.monitor.late_syncs, loop.period)
         for phase, missed in (("one kind at a time", [l for l in unexplained if l < flood_from]),
                               ("in the flood", [l for l in unexplained if l >= flood_from])):
             if missed:
-                tally.fail(f"the loop missed {len(missed)} samples with its SYNC on time, {phase}")
+                tally.fail(f"the loop missed {len(missed)} samples the host does not explain, {phase}")
     notes = [f"{len(texts)} kinds one at a time, then {flooded} pushes in {secs:.1f} s "
              f"({flooded / secs:.0f}/s); the loop closed {samples} samples meanwhile "
              f"({samples * loop.period / secs * 100:.0f} % of its rate)"] + tally.lines()

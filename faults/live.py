@@ -22,7 +22,7 @@ from local_unit.unit import Unit
 from local_unit.zenoh_link import ZenohLink
 
 from .harness import design, plant_io
-from .soak import Monitor, SoakPlant
+from .soak import Canary, Monitor, SoakPlant
 
 KEY = bytes(range(1, 33))
 STEPS_MAX = 10 ** 7
@@ -51,8 +51,10 @@ class LiveLoop:
         self.plant.missed = []
         self.monitor.trim = lambda: [t.clear() for t in self.plant.trace.values()]
         self.session = self.link = None
+        self.canary = Canary()
 
     def __enter__(self):
+        self.canary.__enter__()
         self.relink(self.port)
         self.threads = [threading.Thread(target=run_unit, args=(self.buses[0], self.unit), kwargs={"stop": self.stop},
                                          daemon=True),
@@ -97,6 +99,7 @@ class LiveLoop:
             return fh.read()
 
     def __exit__(self, *exc):
+        self.canary.__exit__()
         self.stop.set()
         for t in getattr(self, "threads", []):
             t.join(5.0)

@@ -6,9 +6,12 @@ each sample brings one normal DAC frame per node, fits the SYNC times to a line 
 drift) and takes the DAC latency. Memory is the process RSS after the warm-up and at the end
 (the harness keeps its own records bounded, so what grows is the nodes'): tracemalloc would
 slow every thread several times and make the loops late (the unit's memory under tracemalloc
-is a test, ``tests/test_unit.py``). A sample the plant missed is explained when its SYNC itself
-went out more than half a period late (the simulated I/O node's thread was not run in time: a
-loaded host); any other is not. Green when no unit counted a fault, every DAC that came was
+is a test, ``tests/test_unit.py``). A sample the plant missed is explained by the host when its
+SYNC itself went out more than half a period late (the simulated I/O node's thread was not run
+in time), or when :class:`Canary` saw the whole process stopped in that period (a thread that
+wakes every 5 ms: more than 20 ms of wall time with less than a third of it on the process's
+CPU clock means the host did not run the process; a slow unit would burn CPU time instead);
+any other miss is not explained. Green when no unit counted a fault, every DAC that came was
 normal, no miss is unexplained, the period drifted less than 0.1 %, and the RSS grew by less
 than 1 MiB after the warm-up.
 """
@@ -38,14 +41,47 @@ START_TIMEOUT_S = 30.0
 
 
 class SoakPlant(PlantNode):
-    """The plant I/O node, noting the samples in which a DAC frame was missing (at most 1000)."""
+    """The plant I/O node, noting (sample, wall time at its close) when a DAC frame was missing (at most 1000)."""
 
     missed: list
 
     def close(self) -> None:
         if any(n not in self._got for n in self.plants) and len(self.missed) < 1000:
-            self.missed.append(self.sample)
+            self.missed.append((self.sample, time.time()))
         super().close()
+
+
+class Canary:
+    """A thread waking every 5 ms; ``stalls`` [(wall time, seconds)] when the host did not run the process."""
+
+    def __init__(self):
+        self.stalls: list = []
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._loop, daemon=True)
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop.set()
+        self.thread.join(2.0)
+
+    def _loop(self) -> None:
+        wall, cpu = time.time(), time.process_time()
+        while not self.stop.wait(0.005):
+            w, c = time.time(), time.process_time()
+            if w - wall > 0.02 and c - cpu < (w - wall) / 3 and len(self.stalls) < 1000:
+                self.stalls.append((wall, w - wall))
+            wall, cpu = w, c
+
+    def explain(self, missed, late_syncs: dict, period_s: float) -> tuple[list, list]:
+        """(explained, unexplained) samples of ``missed`` [(sample, close time)]."""
+        yes, no = [], []
+        for l, t in missed:
+            host = any(s < t and s + d > t - period_s for s, d in self.stalls)
+            (yes if l in late_syncs or host else no).append(l)
+        return yes, no
 
 
 def rss_kib() -> int:
@@ -118,7 +154,7 @@ def _soak(seconds: float, steps: int) -> tuple:
     channel, stop = f"faults-soak-{uuid.uuid4().hex[:8]}", threading.Event()
     sets = {n: design(node=n) for n in NODES}
     buses = [can.Bus(interface="virtual", channel=channel) for _ in range(len(NODES) + 2)]
-    marks = []
+    marks, canary = [], Canary().__enter__()
     try:
         units = {n: Unit(res.gainset, setpoint=1.0) for n, res in sets.items()}
         mon = Monitor(buses[-1], NODES)
@@ -145,9 +181,10 @@ def _soak(seconds: float, steps: int) -> tuple:
             t.join(5.0)
     finally:
         stop.set()
+        canary.__exit__()
         for b in buses:
             b.shutdown()
-    return units, mon, pnode, marks[0] if marks else end, end
+    return units, mon, pnode, canary, marks[0] if marks else end, end
 
 
 def run(quick: bool = False, seconds: float | None = None) -> Result:
@@ -155,12 +192,12 @@ def run(quick: bool = False, seconds: float | None = None) -> Result:
     seconds = seconds or (20.0 if quick else 600.0)
     steps = int(seconds / PERIOD_S)
     load = os.getloadavg()[0]
-    units, mon, pnode, start, end = _soak(seconds, steps)
+    units, mon, pnode, canary, start, end = _soak(seconds, steps)
     growth = end - start
     drift = (mon.period() - PERIOD_S) / PERIOD_S
     missing = sum(steps - c for c in mon.dacs.values())
     faults = {n: u.fault_counts() for n, u in units.items() if u.fault_counts()}
-    unexplained = [l for l in pnode.missed if l not in mon.late_syncs]
+    explained, unexplained = canary.explain(pnode.missed, mon.late_syncs, PERIOD_S)
     plant_bad = {k: v for k, v in pnode.stats.items() if k not in ("samples", "missing", "late") and v}
     for bad, what in ((missing, "DAC frames that never came"), (mon.abnormal, "DAC frames held or safe"),
                       (len(unexplained), f"samples the plant missed with its SYNC on time (first {unexplained[:5]})")):
@@ -181,10 +218,11 @@ def run(quick: bool = False, seconds: float | None = None) -> Result:
              f"process RSS {start} KiB after the warm-up, {end} KiB at the end ({growth:+d} KiB)",
              f"period {mon.period() * 1e3:.4f} ms fitted over {mon.n} SYNCs (drift {drift * 1e6:+.0f} ppm); "
              f"DAC latency after SYNC median {statistics.median(lat) * 1e3:.2f} ms, max {mon.max_latency * 1e3:.2f} ms",
-             f"samples the plant missed: {len(pnode.missed)}, {len(pnode.missed) - len(unexplained)} explained by a "
-             f"SYNC more than half a period late ({len(mon.late_syncs)} such SYNCs, the latest {behind * 1e3:.0f} ms "
-             f"behind)"]
+             f"samples the plant missed: {len(pnode.missed)}, {len(explained)} explained by the host: a SYNC more than "
+             f"half a period late ({len(mon.late_syncs)} such SYNCs, the latest {behind * 1e3:.0f} ms behind) or the "
+             f"process not run ({len(canary.stalls)} stalls, the longest "
+             f"{max((d for _, d in canary.stalls), default=0) * 1e3:.0f} ms)"]
     lost = (f"{len(unexplained)} samples missed" if unexplained else
-            f"{len(pnode.missed)} samples missed by the plant (host load: its SYNC late)" if pnode.missed else "nothing")
+            f"{len(pnode.missed)} samples missed by the plant (host load)" if pnode.missed else "nothing")
     return Result(10, "soak: 4 loops in real time", steps * len(NODES), tally.failures, lost,
                   notes=notes + tally.lines(), seconds=time.perf_counter() - t0)
