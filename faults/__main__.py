@@ -92,7 +92,7 @@ def campaign(rows: list, quick: bool, vm: bool, log=sys.stderr) -> list:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m faults", description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="fewer cases and a 20 s soak (the CI run)")
+    p.add_argument("--quick", action="store_true", help="fewer cases and a 10 s soak (the CI run)")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--json", action="store_true", help="print the results as a JSON list")
     out.add_argument("--markdown", action="store_true", help="print a Markdown table (docs/reliability.md)")

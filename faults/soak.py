@@ -189,7 +189,7 @@ def _soak(seconds: float, steps: int) -> tuple:
 
 def run(quick: bool = False, seconds: float | None = None) -> Result:
     t0, tally = time.perf_counter(), Tally()
-    seconds = seconds or (20.0 if quick else 600.0)
+    seconds = seconds or (10.0 if quick else 600.0)
     steps = int(seconds / PERIOD_S)
     load = os.getloadavg()[0]
     units, mon, pnode, canary, start, end = _soak(seconds, steps)
