@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 import uuid
@@ -43,14 +44,27 @@ def _bus(interface=None, channel=None) -> tuple:
     return iface, channel or ("vcan0" if iface == "socketcan" else f"realtime-{uuid.uuid4().hex[:8]}")
 
 
+def steal_s() -> float | None:
+    """CPU time the hypervisor took from this (virtual) machine so far, all CPUs (Linux ``/proc/stat``)."""
+    try:
+        with open("/proc/stat") as fh:
+            fields = fh.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 def run_once(res, loops: int, samples: int, period_s, bus, rt_priority=None) -> dict:
-    """One rig run; ``period_s`` None: lockstep. Returns its timing and aggregate."""
+    """One rig run; ``period_s`` None: lockstep. Returns its timing, aggregate and the steal time meanwhile."""
     from supervisor import rig
     cfg = rig.RigConfig(steps=samples, bus=_bus(*bus), loops=loops, period_s=period_s, rt_priority=rt_priority,
                         timeout_s=max(120.0, 20.0 * samples * (period_s or 0.001)))
+    before = steal_s()
     report = rig.run(res, cfg)
+    after = steal_s()
     return {"misses": report["timing"]["deadline_misses"], "timing": report["timing"],
-            "loop_samples_per_s": report["aggregate"]["loop_samples_per_s"], "exact": report["exact"]}
+            "loop_samples_per_s": report["aggregate"]["loop_samples_per_s"], "exact": report["exact"],
+            "steal_s": None if before is None or after is None else after - before}
 
 
 def lockstep_sample_s(res, loops: int, samples: int, bus, rt_priority=None) -> float:
@@ -61,19 +75,23 @@ def lockstep_sample_s(res, loops: int, samples: int, bus, rt_priority=None) -> f
 
 def _try(res, loops, samples, p, bus, rt_priority, tries, log) -> int:
     got = run_once(res, loops, samples, p, bus, rt_priority)
-    tries.append({"period_s": p, "samples": samples, "misses": got["misses"], "policy": got["timing"]["policy"]})
+    sync = got["timing"]["sync_period_s"]
+    tries.append({"period_s": p, "samples": samples, "misses": got["misses"], "policy": got["timing"]["policy"],
+                  "sync_period_max_s": sync["max"], "steal_s": got["steal_s"]})
+    steal = "" if got["steal_s"] is None else f", {got['steal_s'] * 1e3:.0f} ms stolen by the host"
     print(f"bench_realtime: {loops} loop(s) at {p * 1e3:.3g} ms, {samples} samples: {got['misses']} misses "
-          f"(SYNC period p99 {got['timing']['sync_period_s']['p99'] * 1e3:.3g} ms, "
+          f"(SYNC period p99 {sync['p99'] * 1e3:.3g} ms, max {sync['max'] * 1e3:.3g} ms{steal}; "
           f"{', '.join(got['timing']['policy'])})", file=log, flush=True)
     return got["misses"]
 
 
 def shortest_period(res, loops: int, samples: int, start_s: float, bus, rt_priority=None, max_tries: int = 8,
-                    log=sys.stderr, bracket_samples: int = 1000) -> dict:
+                    log=sys.stderr, bracket_samples: int = 1000, confirm_budget_s: float = 900.0) -> dict:
     """Search the shortest miss-free period (see the module text); returns it, the last miss and the tries.
 
     The period is bracketed with runs of ``bracket_samples`` samples, then confirmed with ``samples``
-    samples, raised by 25 % after each confirmation run that missed.
+    samples, raised by 25 % after each confirmation run that missed, while the confirmation runs
+    stay within ``confirm_budget_s`` of real time in all.
     """
     ok, bad, p, tries = None, None, start_s, []
     short = min(samples, bracket_samples)
@@ -85,25 +103,28 @@ def shortest_period(res, loops: int, samples: int, start_s: float, bus, rt_prior
         if ok is not None and bad is not None and ok / bad <= CLOSE:
             break
         p = math.sqrt(ok * bad) if ok is not None and bad is not None else (p / 2 if bad is None else p * 2)
-    for _ in range(4 if ok is not None and samples > short else 0):
+    spent, confirmed = 0.0, samples <= short
+    while ok is not None and not confirmed and spent + samples * ok <= confirm_budget_s:
+        spent += samples * ok
         if _try(res, loops, samples, ok, bus, rt_priority, tries, log) == 0:
-            break
-        bad, ok = ok, ok * CLOSE
-    else:
-        ok = ok if samples <= short else None
+            confirmed = True
+        else:
+            bad, ok = ok, ok * CLOSE
+    ok = ok if confirmed else None
     return {"loops": loops, "samples": samples, "period_s": ok, "missed_at_s": bad, "tries": tries,
             "policy": sorted({q for t in tries for q in t["policy"]})}
 
 
 def measure(samples: int = 10_000, loops=LOOPS, bus=(None, None), rt_priority=RT_PRIORITY,
-            lockstep_samples: int = 2000, max_tries: int = 8) -> dict:
+            lockstep_samples: int = 2000, max_tries: int = 8, confirm_budget_s: float = 900.0) -> dict:
     """Shortest miss-free periods for each of ``loops`` and the 1-loop lockstep sample time, one run."""
     res = _design()
     base = lockstep_sample_s(res, 1, lockstep_samples, bus, rt_priority)
     out = {}
     for n in loops:
         start = 2.0 * lockstep_sample_s(res, n, max(200, lockstep_samples // n), bus, rt_priority)
-        out[n] = shortest_period(res, n, samples, start, bus, rt_priority, max_tries)
+        out[n] = shortest_period(res, n, samples, start, bus, rt_priority, max_tries,
+                                 confirm_budget_s=confirm_budget_s)
     return {"lockstep_sample_s": base, "shortest": out, "samples": samples, "bus": _bus(*bus)[0]}
 
 
@@ -126,9 +147,11 @@ def rows_from(m: dict) -> list[dict]:
     return out
 
 
-def rows(samples: int = 10_000, max_tries: int = 8, lockstep_samples: int = 2000) -> list[dict]:
+def rows(samples: int = 10_000, max_tries: int = 8, lockstep_samples: int = 2000,
+         confirm_budget_s: float = 900.0) -> list[dict]:
     """The rows for ``python -m bench``."""
-    return rows_from(measure(samples, max_tries=max_tries, lockstep_samples=lockstep_samples))
+    return rows_from(measure(samples, max_tries=max_tries, lockstep_samples=lockstep_samples,
+                             confirm_budget_s=confirm_budget_s))
 
 
 __all__ = ["measure", "rows", "rows_from", "run_once", "shortest_period"]
@@ -140,13 +163,15 @@ def main(argv=None) -> int:
     p.add_argument("--loops", default="1,4,16", help="loop counts (default 1,4,16)")
     p.add_argument("--rt-priority", type=int, default=RT_PRIORITY, metavar="P",
                    help=f"SCHED_FIFO priority where allowed, 0: none (default {RT_PRIORITY})")
-    p.add_argument("--max-tries", type=int, default=8, help="real-time runs per loop count at most (default 8)")
+    p.add_argument("--max-tries", type=int, default=8, help="bracketing runs per loop count at most (default 8)")
+    p.add_argument("--budget", type=float, default=900.0, metavar="S",
+                   help="real time for the confirmation runs per loop count at most (default 900)")
     p.add_argument("-i", "--interface", default=None)
     p.add_argument("-c", "--channel", default=None)
     args = p.parse_args(argv)
     t0 = time.perf_counter()
     m = measure(args.samples, [int(x) for x in args.loops.split(",")], (args.interface, args.channel),
-                args.rt_priority or None, max_tries=args.max_tries)
+                args.rt_priority or None, max_tries=args.max_tries, confirm_budget_s=args.budget)
     print(f"bus {m['bus']}, {args.samples} samples per try, lockstep sample time (1 loop) "
           f"{m['lockstep_sample_s'] * 1e6:.0f} us; took {time.perf_counter() - t0:.0f} s")
     print(f"{'loops':>5}  {'shortest miss-free':>18}  {'missed at':>10}  policy")

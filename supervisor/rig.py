@@ -23,21 +23,18 @@ import tempfile
 import uuid
 from dataclasses import dataclass
 
-import numpy as np
-
 from contract import gainset as gsmod
 from fieldbus.zenoh_session import open_session
 from plant_sim.plant import LinearPlant, PlantIO
 
 from . import busload
 from .live import ChangeLog, LiveSchedule
-from .rig_check import compare, loop_samples_per_s, simulate, timing
+from .rig_check import compare, loop_samples_per_s, simulate, step_metrics, timing
 from .rig_nodes import Recorder, RigRun, run_inprocess, run_processes
 from .rollout import retarget
-from .simulate import metrics
 
 __all__ = ["IN_PROCESS_BUSES", "NO_VCAN", "VIRTUAL_IN_PROCESS", "Recorder", "RigConfig", "RigRun", "bus_load",
-           "bus_note", "check_pushes", "choose_bus", "compare", "nodes_of", "retarget", "run", "run_inprocess",
+           "bus_note", "check_pushes", "check_setpoints", "choose_bus", "compare", "nodes_of", "retarget", "run", "run_inprocess",
            "run_processes", "step_metrics", "write_trace"]
 
 IN_PROCESS_BUSES = ("vbus", "virtual")
@@ -151,19 +148,6 @@ class RigConfig:
     @property
     def deadline_s(self) -> float:
         return self.timeout_s or max(60.0, 5.0 * self.steps * (self.period_s or 0.05))
-
-
-def _finite(d: dict) -> dict:
-    return {k: (v if not isinstance(v, float) or math.isfinite(v) else None) for k, v in d.items()}
-
-
-def step_metrics(y0, y, u, dt_s: float) -> dict:
-    """Step-response metrics of the bus trace (supervisor.simulate.metrics)."""
-    u = np.asarray(u, float)
-    res = {"y0": np.asarray(y0, float), "y": np.asarray(y, float), "du": np.diff(u, prepend=0.0),
-           "t_s": np.arange(len(u)) * dt_s}
-    return _finite({k: int(v) if isinstance(v, (int, np.integer)) else float(v)
-                    for k, v in metrics(res, dt_s=dt_s).items()})
 
 
 def check_pushes(gs, pushes) -> list:

@@ -8,16 +8,20 @@ set-points the unit acked, at the samples it applied them (:class:`supervisor.li
   with those switches, and the version each DAC frame carried (16 bits on the wire, widened
   to the full version by the acked schedule, :func:`widen`) against the simulation's;
   ``first_difference`` says where they part.
+- :func:`step_metrics`: the step-response metrics of a trace recorded from the bus;
 - :func:`timing`: ``sync_period_s``, ``response_s`` (SYNC(l) to that loop's DAC(l)) and
   ``deadline_misses`` (a DAC after SYNC(l+1), after ``deadline_s``, or never).
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from plant_sim.plant import schedule_at, step_schedule
 
 from .intsim import simulate_integer
+from .simulate import metrics
 
 
 def widen(v16: int, l: int, timeline) -> int | None:
@@ -77,6 +81,19 @@ def compare(rec, node: int, gs, plant, adc, dac, steps: int, setpoint, switches=
             "faulty_samples": faulty, "samples_recorded": sum(g is not None for g in got),
             "exact": bool(first is None and diffs), "max_du_counts": max(diffs) if diffs else None,
             "first_difference": first}
+
+
+def _finite(d: dict) -> dict:
+    return {k: (v if not isinstance(v, float) or math.isfinite(v) else None) for k, v in d.items()}
+
+
+def step_metrics(y0, y, u, dt_s: float) -> dict:
+    """Step-response metrics of the bus trace (supervisor.simulate.metrics)."""
+    u = np.asarray(u, float)
+    res = {"y0": np.asarray(y0, float), "y": np.asarray(y, float), "du": np.diff(u, prepend=0.0),
+           "t_s": np.arange(len(u)) * dt_s}
+    return _finite({k: int(v) if isinstance(v, (int, np.integer)) else float(v)
+                    for k, v in metrics(res, dt_s=dt_s).items()})
 
 
 def spread(values) -> dict | None:

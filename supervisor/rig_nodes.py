@@ -137,6 +137,25 @@ class RigRun:
     hot_path: dict = field(default_factory=dict)
 
 
+@contextlib.contextmanager
+def quiet_gc():
+    """Collect, freeze what survives start-up, and pause the cycle collector for the block.
+
+    Reference counting still frees the loops' garbage (frames, tuples: no cycles); the collector
+    runs again, as it was, after the block.
+    """
+    was = gc.isenabled()
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+        gc.unfreeze()
+
+
 def realtime_policy(priority, pid: int = 0) -> str:
     """Give thread ``pid`` (0: the calling one; a child's pid: its main thread, which runs its loop)
     SCHED_FIFO ``priority`` if asked and allowed; returns what it runs under."""
@@ -160,8 +179,9 @@ def run_inprocess(gainsets: dict, plants: dict, cfg: RigConfig, *, before_plant=
     """Threads: one unit per node of ``gainsets``, one plant node serving ``plants``, and the recorder.
 
     ``before_plant()`` runs once the units are up and before the first SYNC (live changes are
-    staged there); then the heap is frozen (``gc.freeze``) so the collector leaves the start-up
-    objects alone while the loops run.
+    staged there); then the heap is frozen (``gc.freeze``) and the cycle collector paused until
+    the loops end (:func:`quiet_gc`): the frames the recorder keeps would otherwise make each
+    full collection longer as the run goes on, a pause in every thread of this process.
     """
     stop, policy = threading.Event(), []
     with contextlib.ExitStack() as stack:
@@ -185,8 +205,7 @@ def run_inprocess(gainsets: dict, plants: dict, cfg: RigConfig, *, before_plant=
                 t.start()
             if before_plant is not None:
                 before_plant()
-            gc.collect()
-            gc.freeze()
+            stack.enter_context(quiet_gc())
             threads[-1].start()
             rec.until(lambda: rec.done() or not threads[-1].is_alive(), time.monotonic() + cfg.deadline_s)
             threads[-1].join(cfg.deadline_s)
@@ -195,7 +214,6 @@ def run_inprocess(gainsets: dict, plants: dict, cfg: RigConfig, *, before_plant=
             stop.set()
             for t in threads:
                 t.join(STOP_TIMEOUT_S)
-            gc.unfreeze()
     hot = {"threads": len(threads), "gc_frozen": True, "policy": sorted(set(policy))}
     return RigRun(rec, {n: dict(u.faults) for n, u in units.items()}, pnode.stats, hot)
 
@@ -258,6 +276,7 @@ def run_processes(paths: dict, cfg: RigConfig, *, before_plant=None, progress=No
                 before_plant()
             procs["plant"] = subprocess.Popen(plant_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             policy = sorted({realtime_policy(cfg.rt_priority, p.pid) for p in procs.values()})
+            stack.enter_context(quiet_gc())               # the recorder's own pauses
             rec.until(lambda: rec.done() or procs["plant"].poll() is not None, time.monotonic() + cfg.deadline_s)
             rec.until(rec.done, time.monotonic() + 1.0)   # frames still queued after the plant ended
             rec.drain()
@@ -269,6 +288,6 @@ def run_processes(paths: dict, cfg: RigConfig, *, before_plant=None, progress=No
             who = "plant-sim" if name == "plant" else f"local-unit node {name}"
             print(f"rig: {who} exited {procs[name].returncode}: {err.strip()[-300:]}", file=sys.stderr)
     faults = {n: _last_json(outs.get(n, ("", ""))[0], "local_unit").get("faults", {}) for n in paths}
-    hot = {"processes": len(procs), "gc_frozen": False, "policy": policy}
+    hot = {"processes": len(procs), "gc_frozen": True, "policy": policy}
     return RigRun(rec, faults, _last_json(outs.get("plant", ("", ""))[0], "plant_sim").get("stats", {}), hot)
 
