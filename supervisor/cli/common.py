@@ -82,8 +82,8 @@ def spec_from_args(args) -> DesignSpec:
 
 def add_rig_bus_args(g) -> None:
     """``-i/-c`` for the subcommands that run the rig (:func:`supervisor.rig.choose_bus` picks the defaults)."""
-    add_bus_args(g, interface_default="socketcan if vcan0 is up, else virtual",
-                 channel_default="vcan0 on socketcan, a fresh channel on virtual")
+    add_bus_args(g, interface_default="socketcan if vcan0 is up, else vbus (the project's in-process bus)",
+                 channel_default="vcan0 on socketcan, a fresh channel in process")
 
 
 def add_zenoh_group(p: argparse.ArgumentParser) -> None:
