@@ -112,11 +112,11 @@ def text_table(results, notes: bool = True) -> str:
     return "\n".join(lines)
 
 
-def markdown_table(results) -> str:
-    """The table as Markdown (notes joined into the last column), for docs/reliability.md."""
-    head = "| " + " | ".join(COLUMNS) + " | notes |"
-    lines = [head, "|" + "---|" * (len(COLUMNS) + 1)]
+def markdown_table(results, notes: bool = True) -> str:
+    """The table as Markdown (with ``notes``, joined into a last column), for docs/reliability.md."""
+    head = "| " + " | ".join(COLUMNS) + (" | notes |" if notes else " |")
+    lines = [head, "|" + "---|" * (len(COLUMNS) + notes)]
     for r in results:
-        note = "<br>".join(n.replace("|", "\\|") for n in r.notes)
-        lines.append("| " + " | ".join(c.replace("|", "\\|") for c in _cells(r)) + f" | {note} |")
+        note = " " + "<br>".join(n.replace("|", "\\|") for n in r.notes) + " |" if notes else ""
+        lines.append("| " + " | ".join(c.replace("|", "\\|") for c in _cells(r)) + " |" + note)
     return "\n".join(lines)
