@@ -54,11 +54,13 @@ class Stream:
         """(cob_id, data, flags) of one hostile frame, or None when none of that kind fits here."""
         r = self.rng
         if kind == "random_id":
-            cob = r.choice([c for c in (r.randrange(0x800) for _ in range(8)) if o.classify_id(c)[0] is None] or [0x7FF])
+            ids = [c for c in (r.randrange(0x800) for _ in range(8)) if o.classify_id(c)[0] is None]
+            cob = r.choice(ids or [0x7FF])
             return cob, r.randbytes(r.randrange(9)), {}
         if kind == "other_node":
             base, dlc = r.choice([(o.ADC_BASE, 8), (o.DAC_BASE, 8), (o.EMCY_BASE, 8), (o.HB_BASE, 1)])
-            other = r.choice([n for n in (r.randrange(1, 128) for _ in range(4)) if n != self.node] or [self.node % 127 + 1])
+            others = [n for n in (r.randrange(1, 128) for _ in range(4)) if n != self.node]
+            other = r.choice(others or [self.node % 127 + 1])
             own = base != o.ADC_BASE and r.random() < 0.3
             return base + (self.node if own else other), r.randbytes(dlc), {}
         if kind == "length":

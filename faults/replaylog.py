@@ -45,10 +45,10 @@ class LoggingTarget(BusTarget):
         self.own = {fr.DAC_BASE + unit.node, fr.EMCY_BASE + unit.node, fr.HEARTBEAT_BASE + unit.node}
 
     def _keep(self, cob, data, **flags):
-        self.log.append(can.Message(timestamp=self.clock.t, arbitration_id=cob, data=b"" if flags.get("remote") else data,
-                                    is_extended_id=flags.get("extended", False), is_remote_frame=flags.get("remote", False),
-                                    is_error_frame=flags.get("error", False),
-                                    dlc=len(data) if flags.get("remote") else None))
+        remote = flags.get("remote", False)
+        self.log.append(can.Message(timestamp=self.clock.t, arbitration_id=cob, data=b"" if remote else data,
+                                    is_extended_id=flags.get("extended", False), is_remote_frame=remote,
+                                    is_error_frame=flags.get("error", False), dlc=len(data) if remote else None))
 
     def send(self, cob_id, data, **flags):
         if flags.get("extended") or flags.get("error") or cob_id not in self.own:

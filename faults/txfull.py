@@ -116,7 +116,8 @@ def run(quick: bool = False) -> Result:
     sends_a, worst_a = _drive(res, lambda b, c: RefusingBus(b, 0.3, random.Random(9)), samples, tally, "ENOBUFS")
     sends_b, worst_b = _drive(res, _full_queue, samples, tally, "full virtual queue")
     notes = [f"ENOBUFS on 30 % of the sends: {sends_a} sends; a full virtual receiver queue: {sends_b} sends",
-             f"longest node step with sends refused: {worst_a * 1e3:.2f} ms (ENOBUFS), {worst_b * 1e3:.2f} ms (full queue)"]
+             f"longest node step with sends refused: {worst_a * 1e3:.2f} ms (ENOBUFS), "
+             f"{worst_b * 1e3:.2f} ms (full queue)"]
     return Result(9, "transmit queue full (ENOBUFS, full virtual queue)", sends_a + sends_b, tally.failures,
                   "the refused frames only (dropped, never retried)", notes=notes + tally.lines(),
                   seconds=time.perf_counter() - t0)

@@ -1,4 +1,4 @@
-"""Field-log replay (supervisor.replay, ``supervisor replay``): the demo's bus log replays exactly; a change is found."""
+"""Field-log replay (supervisor.replay, ``supervisor replay``): the demo's log replays exactly; a change is found."""
 import json
 import pathlib
 
