@@ -11,5 +11,5 @@ python -m pytest -q
 
 echo "== SocketCAN tests (vcan0)" >&2
 mkdir -p .vcan-out
-VCAN_VM_TIMEOUT=${VCAN_VM_TIMEOUT:-900} scripts/vcan-vm.sh --native-if-possible --rwdir .vcan-out -- \
+VCAN_VM_TIMEOUT=${VCAN_VM_TIMEOUT:-1500} scripts/vcan-vm.sh --native-if-possible --rwdir .vcan-out -- \
     python -m pytest -q -m vcan -p no:cacheprovider -p no:benchmark -p no:hypothesispytest --basetemp=.vcan-out/tmp tests/test_vm_smoke.py tests/test_vcan_bench.py
