@@ -1,6 +1,8 @@
 """The CAN frame codec and its E2E protection (contract.frames, contract.e2e)."""
 import pytest
 
+from faults.oracle import crc8_j1850 as crc8_by_the_spec   # bit by bit, from the standard, not the codec
+
 from contract import frames as fr
 from contract.e2e import crc8_j1850, frame_crc
 from contract.errors import FrameError
@@ -23,18 +25,8 @@ def test_every_frame_round_trips_through_the_codec(frame):
     assert fr.decode(*fr.encode(frame)) == frame
 
 
-def _crc8_by_the_spec(data: bytes) -> int:
-    """CRC-8 SAE J1850 bit by bit, as the standard states it: poly 0x1D, init 0xFF, no reflection, xor-out 0xFF."""
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
-
-
 def test_crc8_j1850_has_the_check_value_of_the_standard():
-    assert _crc8_by_the_spec(b"123456789") == 0x4B       # the catalogued check value of CRC-8/SAE-J1850
+    assert crc8_by_the_spec(b"123456789") == 0x4B       # the catalogued check value of CRC-8/SAE-J1850
     assert crc8_j1850(b"123456789") == 0x4B
 
 
@@ -80,7 +72,7 @@ GOLDEN = [
 @pytest.mark.parametrize("frame, arbitration_id, data", GOLDEN, ids=lambda v: type(v).__name__)
 def test_each_frame_kind_encodes_to_its_hand_written_bytes(frame, arbitration_id, data):
     if arbitration_id in (0x281, 0x282, 0x303):
-        assert data[0] == _crc8_by_the_spec(bytes([arbitration_id & 0xFF, 0xD0 | arbitration_id >> 8]) + data[1:])
+        assert data[0] == crc8_by_the_spec(bytes([arbitration_id & 0xFF, 0xD0 | arbitration_id >> 8]) + data[1:])
     assert fr.encode(frame) == (arbitration_id, data)
     assert fr.decode(arbitration_id, data) == frame
 
