@@ -65,9 +65,10 @@ class Converter:
         """Engineering value -> count, rounded half away from zero and clamped to the range."""
         if math.isnan(value):
             return self.zero
-        if math.isinf(value):
-            return self.max_count if value > 0 else 0
-        return min(max(self.zero + round_half_away(value / self.lsb), 0), self.max_count)
+        q = value / self.lsb            # inf for a huge finite value: clamp it like an infinite one
+        if math.isinf(q):
+            return self.max_count if q > 0 else 0
+        return min(max(self.zero + round_half_away(q), 0), self.max_count)
 
     def to_value(self, counts: int) -> float:
         """Count -> engineering value."""
@@ -87,7 +88,10 @@ def setpoint_q(y0: float, y_lsb: float, x_shift: int = SETPOINT_SHIFT) -> int:
     """
     if not math.isfinite(y0):
         raise ContractError(f"set-point: expected a finite number, found {y0!r}")
-    return round_half_away(y0 / y_lsb * (1 << x_shift))
+    q = y0 / y_lsb * (1 << x_shift)
+    if not math.isfinite(q):
+        raise ContractError(f"set-point: expected a value within the ADC range, found {y0!r}")
+    return round_half_away(q)
 
 
 def setpoint_value(y0_q: int, y_lsb: float, x_shift: int = SETPOINT_SHIFT) -> float:

@@ -35,3 +35,17 @@ def test_setpoint_q_is_in_adc_counts_times_two_to_the_shift():
 def test_setpoint_value_is_the_inverse_of_setpoint_q():
     assert setpoint_value(64, 0.25, 4) == 1.0                    # 64 / 2**4 counts * 0.25 per count
     assert setpoint_value(setpoint_q(-0.75, 0.25), 0.25) == -0.75
+
+
+def test_to_counts_clamps_a_finite_value_whose_count_overflows_a_float():
+    c = Converter.from_range(12, -10.0, 10.0)
+    tiny = Converter(bits=12, lsb=1e-300, zero=7)
+    assert c.to_counts(1.7e308) == c.max_count
+    assert c.to_counts(-1.7e308) == 0
+    assert tiny.to_counts(1e10) == tiny.max_count
+    assert tiny.to_counts(-1e10) == 0
+
+
+def test_setpoint_q_refuses_a_finite_value_too_large_to_convert():
+    with pytest.raises(ContractError, match="set-point: expected a value within the ADC range, found 1e\\+300"):
+        setpoint_q(1e300, 1e-9)
