@@ -8,7 +8,8 @@
 #   make clean
 #
 # Options: N_MAX=4 (largest plant order, default 4; outputs go to build/n<N_MAX>/ unless 4),
-# BUILD=dir, GAINSET=doc.json and SETPOINT_Q=int (a gain set compiled into unit.elf),
+# BUILD=dir, GAINSET=doc.json and SETPOINT_Q=int (a gain set and its set-point, Q16 ADC counts
+# from adc_zero as contract.scaling.setpoint_q makes it, compiled into unit.elf),
 # SIZE_FLAGS=--json (size as one JSON object).
 
 N_MAX ?= 4

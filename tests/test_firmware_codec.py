@@ -220,8 +220,9 @@ def test_interim_app_answers_adc_frames_with_the_dac_frames_of_local_unit(lib):
     gs = paper_gainset("r02")
     cgs = lib.gainset(gs)
     app = lib.App()
-    y0_q = align(setpoint_q(1.0, gs.y_lsb, SETPOINT_SHIFT), SETPOINT_SHIFT, gs.sX)
-    lib.app_init(ct.byref(app), gs.node, ct.byref(cgs), y0_q)
+    y0_q16 = setpoint_q(1.0, gs.y_lsb, SETPOINT_SHIFT)
+    y0_q = align(y0_q16, SETPOINT_SHIFT, gs.sX)
+    assert lib.app_init(ct.byref(app), gs.node, ct.byref(cgs), y0_q16, 3) == 0
     s = loop.LoopQ31()
     loop.init(s, gs)
     loop.set_setpoint(s, y0_q)
@@ -230,9 +231,9 @@ def test_interim_app_answers_adc_frames_with_the_dac_frames_of_local_unit(lib):
     for l in range(100):
         adc = min(max(gs.adc_zero + int(300 * (1 - 0.97 ** l)) + rng.randint(-2, 2), 0), 4095)
         cob, data = fr.encode(fr.Adc(node=gs.node, value=adc, sample=l, counter=l))
-        out = lib.CanFrame()
-        assert lib.app_on_frame(ct.byref(app), ct.byref(lib.CanFrame(cob, 8, (ct.c_uint8 * 8)(*data))),
-                                ct.byref(out)) == 1
+        outs = (lib.CanFrame * 3)()
+        assert lib.app_on_frame(ct.byref(app), ct.byref(lib.CanFrame(cob, 8, (ct.c_uint8 * 8)(*data))), outs) == 1
+        out = outs[0]
         dac = loop.step(s, adc)
         want = fr.encode(fr.Dac(node=gs.node, value=dac, sample=l, counter=counter, version=gs.version,
                                 saturated=s.u_q in (s.u_min_q, s.u_max_q)))
@@ -241,4 +242,4 @@ def test_interim_app_answers_adc_frames_with_the_dac_frames_of_local_unit(lib):
     cob, data = fr.encode(fr.Adc(node=gs.node, value=1, sample=100, counter=99))      # a replayed counter
     data = bytes(data)
     assert lib.app_on_frame(ct.byref(app), ct.byref(lib.CanFrame(cob, 8, (ct.c_uint8 * 8)(*data))),
-                            ct.byref(lib.CanFrame())) == 0
+                            (lib.CanFrame * 3)()) == 0

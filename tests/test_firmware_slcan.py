@@ -22,8 +22,9 @@ def unit_on_tcp(tmp_path):
     gs = paper_gainset("r02")
     doc_path = tmp_path / "gainset.json"
     doc_path.write_text(json.dumps(paper_doc("r02")))
-    y0_q = align(setpoint_q(1.0, gs.y_lsb, SETPOINT_SHIFT), SETPOINT_SHIFT, gs.sX)
-    fw.make("m0", build=tmp_path / "build", GAINSET=doc_path, SETPOINT_Q=y0_q)
+    y0_q16 = setpoint_q(1.0, gs.y_lsb, SETPOINT_SHIFT)
+    y0_q = align(y0_q16, SETPOINT_SHIFT, gs.sX)
+    fw.make("m0", build=tmp_path / "build", GAINSET=doc_path, SETPOINT_Q=y0_q16)
     proc, port = fw.start_qemu_tcp(tmp_path / "build" / "m0" / "unit.elf")
     try:
         yield port, gs, y0_q

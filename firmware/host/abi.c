@@ -8,11 +8,23 @@
 #include "slcan.h"
 
 int fw_n_max(void);
+int fw_option(int which);
 size_t fw_sizeof(int which);
 
 int fw_n_max(void)
 {
     return N_MAX;
+}
+
+int fw_option(int which)
+{
+    switch (which) {
+    case 0: return APP_STAGE_MAX;
+    case 1: return APP_ACK_MAX;
+    case 2: return APP_OUT_MAX;
+    case 3: return APP_FAULTS;
+    default: return -1;
+    }
 }
 
 size_t fw_sizeof(int which)
@@ -25,6 +37,8 @@ size_t fw_sizeof(int which)
     case 4: return sizeof(e2e_rx_t);
     case 5: return sizeof(slcan_t);
     case 6: return sizeof(app_t);
+    case 7: return sizeof(app_item_t);
+    case 8: return sizeof(app_ack_t);
     default: return 0;
     }
 }

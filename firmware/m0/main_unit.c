@@ -8,29 +8,33 @@
 #ifndef UNIT_NODE
 #define UNIT_NODE 1
 #endif
+#ifndef UNIT_FAULT_LIMIT
+#define UNIT_FAULT_LIMIT 3
+#endif
 
 extern const gainset_t *const gainset_default;     /* NULL unless built with GAINSET=doc.json */
-extern const int32_t setpoint_default;
+extern const int64_t setpoint_default;           /* Q16 ADC counts from adc_zero */
 
 static app_t app;
 
 int main(void)
 {
-    can_frame_t in, out;
-    int opened;
+    can_frame_t in, out[APP_OUT_MAX];
+    int opened, i, n;
 
-    app_init(&app, UNIT_NODE, gainset_default, setpoint_default);
+    (void)app_init(&app, UNIT_NODE, gainset_default, setpoint_default, UNIT_FAULT_LIMIT);
     can_link_init();
     for (;;) {
         if (can_link_recv(&in, &opened)) {
-            if (app_on_frame(&app, &in, &out)) {
-                can_link_send(&out);
+            n = app_on_frame(&app, &in, out);
+            for (i = 0; i < n; i++) {
+                can_link_send(&out[i]);
             }
         } else if (opened) {
-            app_heartbeat(&app, 1, &out);
-            can_link_send(&out);
-            app_heartbeat(&app, 0, &out);
-            can_link_send(&out);
+            app_heartbeat(&app, 1, &out[0]);
+            can_link_send(&out[0]);
+            app_heartbeat(&app, 0, &out[0]);
+            can_link_send(&out[0]);
         }
     }
 }

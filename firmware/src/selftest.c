@@ -7,6 +7,7 @@
 
 #include "app.h"
 #include "io.h"
+#include "fixed.h"
 #include "loop.h"
 
 static loop_q31_t S;
@@ -187,12 +188,12 @@ static void run_bench(int64_t count, int64_t adc)
 static void run_frames(int64_t count, int64_t adc)
 {
     static can_frame_t in[16];
-    can_frame_t out;
+    can_frame_t out[APP_OUT_MAX];
     frame_t f = {0};
     int64_t i;
     int sent = 0;
 
-    app_init(&app, slots[0].node, &slots[0], S.y0_q);
+    (void)app_init(&app, slots[0].node, &slots[0], fx_align(S.y0_q, slots[0].sX, 16), 3);
     f.kind = FRAME_ADC;
     f.node = slots[0].node;
     for (i = 0; i < 16; i++) {
@@ -201,10 +202,10 @@ static void run_frames(int64_t count, int64_t adc)
         f.counter = (uint8_t)i;
         (void)frames_encode_pdo(&f, &in[i]);
     }
-    sent = app_on_frame(&app, &in[15], &out);      /* the first frame also loads the staged set */
+    sent = app_on_frame(&app, &in[15], out);      /* the first frame also loads the staged set */
     bench_begin();
     for (i = 0; i < count; i++) {
-        sent += app_on_frame(&app, &in[i & 15], &out);
+        sent += app_on_frame(&app, &in[i & 15], out);
     }
     bench_end();
     put_int(sent);

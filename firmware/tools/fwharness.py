@@ -49,7 +49,11 @@ def make(*targets: str, n_max: int = 4, build=None, timeout: float = 300, **vari
 
 # -- ctypes mirror of the headers ---------------------------------------------------------------
 
-def _structs(n: int) -> dict:
+APP_FAULTS = 14          # app.h: APP_FAULTS (local_unit/faults.py: Fault)
+APP_OUT_MAX = 3         # app.h: frames one call writes at most
+
+
+def _structs(n: int, stage_max: int, ack_max: int) -> dict:
     i32, u8, u16, u32, u64 = ct.c_int32, ct.c_uint8, ct.c_uint16, ct.c_uint32, ct.c_uint64
 
     class Gainset(ct.Structure):
@@ -75,15 +79,28 @@ def _structs(n: int) -> dict:
     class Slcan(ct.Structure):
         _fields_ = [("line", ct.c_char * 30), ("len", u8), ("overflow", u8), ("open", u8), ("bitrate", u8)]
 
+    class ItemValue(ct.Union):
+        _fields_ = [("gs", ct.POINTER(Gainset)), ("y0_q16", ct.c_int64)]
+
+    class Item(ct.Structure):
+        _fields_ = [("v", ItemValue), ("apply_at", u32), ("kind", u8), ("has_apply_at", u8)]
+
+    class Ack(ct.Structure):
+        _fields_ = [("value", ct.c_int64), ("sample", u32), ("kind", u8), ("ok", u8), ("reason", u8)]
+
     class App(ct.Structure):
-        _fields_ = [("loop", Loop), ("buf", Gainset * 2), ("staged", ct.POINTER(Gainset)), ("adc_rx", E2eRx),
-                    ("y0_q", i32), ("adc_max", u16), ("node", u8), ("loaded", u8), ("dac_counter", u8)]
+        _fields_ = [("loop", Loop), ("buf", Gainset * 2), ("stage", Item * stage_max), ("ack", Ack * ack_max),
+                    ("y0_q16", ct.c_int64), ("faults", i32 * APP_FAULTS), ("rejected_seen", i32),
+                    ("ack_dropped", i32), ("adc_rx", E2eRx), ("open_sample", u32), ("last_sample", u32),
+                    ("adc_sample", u32), ("resync_s16", u16)] + \
+                   [(k, u8) for k in ("node", "fault_limit", "consecutive", "mode", "is_open", "started", "adc_seen",
+                                      "fresh", "resync_run", "dac_counter", "n_stage", "ack_head", "n_ack")]
 
     return {"Gainset": Gainset, "Loop": Loop, "Frame": Frame, "CanFrame": CanFrame, "E2eRx": E2eRx,
-            "Slcan": Slcan, "App": App}
+            "Slcan": Slcan, "App": App, "Item": Item, "Ack": Ack}
 
 
-_SIZE_ORDER = ("Gainset", "Loop", "Frame", "CanFrame", "E2eRx", "Slcan", "App")
+_SIZE_ORDER = ("Gainset", "Loop", "Frame", "CanFrame", "E2eRx", "Slcan", "App", "Item", "Ack")
 _SIGNATURES = {
     "fx_sat32": (ct.c_int32, [ct.c_int64]),
     "fx_add64": (ct.c_int64, [ct.c_int64, ct.c_int64]),
@@ -113,12 +130,17 @@ _SIGNATURES = {
     "slcan_init": (None, ["Slcan*"]),
     "slcan_feed": (ct.c_int, ["Slcan*", ct.c_uint8, "CanFrame*", ct.c_char_p]),
     "slcan_format": (ct.c_size_t, ["CanFrame*", ct.c_char_p]),
-    "app_init": (None, ["App*", ct.c_uint8, "Gainset*", ct.c_int32]),
+    "app_init": (ct.c_int, ["App*", ct.c_uint8, "Gainset*", ct.c_int64, ct.c_uint8]),
     "app_staging": ("Gainset*", ["App*"]),
-    "app_stage": (None, ["App*", "Gainset*"]),
+    "app_stage": (ct.c_int, ["App*", "Gainset*", ct.c_uint32, ct.c_int]),
+    "app_stage_setpoint": (ct.c_int, ["App*", ct.c_int64, ct.c_uint32, ct.c_int]),
     "app_on_frame": (ct.c_int, ["App*", "CanFrame*", "CanFrame*"]),
+    "app_expire": (ct.c_int, ["App*", "CanFrame*"]),
+    "app_take_ack": (ct.c_int, ["App*", "Ack*"]),
+    "app_count": (None, ["App*", ct.c_int]),
     "app_heartbeat": (None, ["App*", ct.c_int, "CanFrame*"]),
     "fw_n_max": (ct.c_int, []),
+    "fw_option": (ct.c_int, [ct.c_int]),
     "fw_sizeof": (ct.c_size_t, [ct.c_int]),
 }
 
@@ -131,7 +153,9 @@ class Lib:
         self.dll = ct.CDLL(str(self.path))
         self.dll.fw_n_max.restype = ct.c_int
         self.n_max = self.dll.fw_n_max()
-        self.__dict__.update(_structs(self.n_max))
+        self.dll.fw_option.restype, self.dll.fw_option.argtypes = ct.c_int, [ct.c_int]
+        self.stage_max, self.ack_max = self.dll.fw_option(0), self.dll.fw_option(1)
+        self.__dict__.update(_structs(self.n_max, self.stage_max, self.ack_max))
         self.dll.fw_sizeof.restype, self.dll.fw_sizeof.argtypes = ct.c_size_t, [ct.c_int]
         for i, name in enumerate(_SIZE_ORDER):
             want, have = self.dll.fw_sizeof(i), ct.sizeof(getattr(self, name))

@@ -18,7 +18,7 @@ def _ints(values) -> str:
 
 
 def c_source(doc: dict | None, setpoint_q: int) -> str:
-    head = ['#include "gainset.h"', "", f"const int32_t setpoint_default = {int(setpoint_q)};"]
+    head = ['#include "gainset.h"', "", f"const int64_t setpoint_default = {int(setpoint_q)}LL;"]
     if doc is None:
         return "\n".join(head + ["const gainset_t *const gainset_default = 0;", ""])
     io = doc["io"]
@@ -41,7 +41,7 @@ def c_source(doc: dict | None, setpoint_q: int) -> str:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="gainset_c.py", description=__doc__.splitlines()[0])
     p.add_argument("doc", nargs="?", help="gain-set document (JSON); none: no gain set")
-    p.add_argument("--setpoint-q", type=int, default=0, help="set-point, ADC counts from zero in Q sX")
+    p.add_argument("--setpoint-q", type=int, default=0, help="set-point, ADC counts from zero in Q16 (contract.scaling.setpoint_q)")
     p.add_argument("--out", help="file to (re)write when its content changes (default: stdout)")
     args = p.parse_args(argv)
     doc = None
