@@ -103,3 +103,40 @@ def test_a_dead_time_longer_than_the_unit_holds_is_not_designable():
     with pytest.raises(TuningError, match="cannot design for the identified sopdt: .*at most 6 samples") as info:
         design_from_fit(fit(delay=5.0), WIDE, settling_s=20.0, overshoot_pct=5.0)
     assert info.value.reason == "design"
+
+
+def random_plant_and_spec(rng):
+    """A random FOPDT/SOPDT (gain 0.8..2.5 of either sign, dead time 0..3 samples, T1 2..8 samples) and a
+    spec: S of 1 to 2.5 residence times (at most 40 samples, inside the pipeline's 60-sample step), P of 2..20 %."""
+    dt = float(rng.choice([0.1, 0.5, 1.0]))
+    T1 = rng.uniform(2.0, 8.0) * dt
+    T2 = rng.uniform(0.15, 0.6) * T1 if rng.random() < 0.5 else 0.0
+    gain, delay = float(rng.choice([-1.0, 1.0]) * rng.uniform(0.8, 2.5)), rng.uniform(0.0, 3.0) * dt
+    settling = min(rng.uniform(1.0, 2.5) * (delay + T1 + T2), 40.0 * dt)
+    return fit(gain, delay, T1, T2, dt), settling, float(rng.choice([2.0, 5.0, 10.0, 20.0]))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(4))
+def test_designs_by_the_rule_meet_the_spec_in_their_own_simulation_on_random_plants(seed):
+    """overshoot <= P + 1 %, settling <= 1.2 S: the design's own step metrics (``supervisor design``'s)."""
+    rng = np.random.default_rng(1000 + seed)
+    for _ in range(20):
+        ident, settling, pct = random_plant_and_spec(rng)
+        m = design_from_fit(ident, WIDE, settling_s=settling, overshoot_pct=pct, n_sigma=0.0).predicted
+        where = f"plant {vars(ident)}, S = {settling:.3g} s, P = {pct:g} %: {m}"
+        assert m["overshoot_pct"] <= pct + 1.0, where
+        assert m["settling_time_s"] <= 1.2 * settling, where
+
+
+@pytest.mark.slow
+def test_the_plain_second_order_constant_4_misses_the_settling_spec_on_some_of_the_same_plants(monkeypatch):
+    """Why SETTLE_C is 5.5, not 4 (= ln 50, one pole): with 4 some random designs settle later than 1.2 S."""
+    import supervisor.tuning as tuning
+    monkeypatch.setattr(tuning, "SETTLE_C", 4.0)
+    rng, late = np.random.default_rng(1000), 0
+    for _ in range(40):
+        ident, settling, pct = random_plant_and_spec(rng)
+        m = design_from_fit(ident, WIDE, settling_s=settling, overshoot_pct=pct, n_sigma=0.0).predicted
+        late += m["settling_time_s"] > 1.2 * settling
+    assert late >= 1
