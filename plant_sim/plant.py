@@ -75,12 +75,14 @@ class LinearPlant:
         self.x = np.zeros(n) if x0 is None else np.array(x0, dtype=float).reshape(n)
 
     def output(self) -> float:
-        """y(l) = C x(l)."""
-        return float(self.C @ self.x)
+        """y(l) = C x(l) (``inf`` or ``nan`` once a diverging plant has left the float range)."""
+        with np.errstate(all="ignore"):
+            return float(self.C @ self.x)
 
     def step(self, u: float, disturbance: float = 0.0) -> None:
         """Advance one sample with ``u`` held over it: x <- A x + B (u + d)."""
-        self.x = self.A @ self.x + self.B * (float(u) + float(disturbance))
+        with np.errstate(all="ignore"):     # a diverging state is reported by output(), not as a warning
+            self.x = self.A @ self.x + self.B * (float(u) + float(disturbance))
 
 
 class PlantIO:
@@ -106,6 +108,8 @@ class PlantIO:
 
     def sample(self, l: int) -> int:
         y = self.plant.output()
+        if not math.isfinite(y):
+            raise OverflowError(f"plant output: expected a finite value, found {y!r} (the plant diverged)")
         if self.noise_std > 0.0:
             y += float(self.rng.normal(0.0, self.noise_std))
         return self.adc.to_counts(y)
