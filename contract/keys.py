@@ -7,6 +7,7 @@ key expression                     direction           payload (:mod:`contract.m
 =================================  ==================  ==========================================
 modal-pid/v1/node/N/gainset        supervisor -> unit  gainset push
 modal-pid/v1/node/N/setpoint       supervisor -> unit  setpoint push
+modal-pid/v1/node/N/mode           supervisor -> unit  mode push (manual output / automatic)
 modal-pid/v1/node/N/ack            unit -> supervisor  ack (one per push)
 modal-pid/v1/node/N/telemetry      unit -> supervisor  telemetry
 modal-pid/v1/node/N/state          queryable (unit)    state
@@ -28,6 +29,10 @@ def gainset(node: int) -> str:
 
 def setpoint(node: int) -> str:
     return f"{PREFIX}/node/{node}/setpoint"
+
+
+def mode(node: int) -> str:
+    return f"{PREFIX}/node/{node}/mode"
 
 
 def ack(node: int) -> str:

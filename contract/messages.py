@@ -11,13 +11,17 @@ message         payload
 ==============  ================================================================================
 gainset push    {"request": id, "apply_at": sample|null, "gainset": <gain-set document>}
 setpoint push   {"request": id, "apply_at": sample|null, "y0": float}
-ack             {"request": id|null, "kind": "gainset"|"setpoint", "ok": bool,
+mode push       {"request": id, "apply_at": sample|null, "node": int, "mode": "manual"|"auto",
+                ["u": float, "lease_s": float], "issued_ms": int, ["signature": str]}
+ack             {"request": id|null, "kind": "gainset"|"setpoint"|"mode", "ok": bool,
                 "version": int|null, "reason": str|null, "message": str|null,
-                "sample": int|null, ["stored": bool|null], ["y0": float]}
-telemetry       {"node", "sample", "y0", "y", "u", "adc", "dac", "mode", "version",
+                "sample": int|null, ["stored": bool|null], ["y0": float],
+                ["control": str, "u": float]}
+telemetry       {"node", "sample", "y0", "y", "u", "adc", "dac", "mode", "control", "version",
                 "faults": {kind: count}, "time_unix_s"}
-state           {"node", "version", "gainset": <document>, "mode", "sample", "y0", "faults",
-                "pending", "sample_time_unix_s", "time_unix_s"}
+state           {"node", "version", "gainset": <document>, "mode", "control", "sample", "y0",
+                "faults", "pending", "lease_samples", "lease_expired", "sample_time_unix_s",
+                "time_unix_s"}
 ==============  ================================================================================
 
 Request ids are 1-64 characters of ``[A-Za-z0-9_.:-]`` (the supervisor sends a uuid4 hex,
@@ -46,16 +50,34 @@ carries ``y0``, the value in force. ``ok: false`` is sent at once with ``reason`
 of :class:`Reason` on the wire, and ``message``, one line of text. A payload too broken
 to name its request is acked with the request id recovered from its text, or ``null``.
 
+Mode push (manual mode, issue 11): ``"manual"`` makes the unit drive the output ``u``
+(engineering units, converted with the gain set's DAC scaling and clamped to its output
+limits) while its observer keeps running on y and u; ``"auto"`` returns to the loop, whose
+velocity form continues from the output in force (bumpless both ways). ``lease_s`` (in
+(0, ``MAX_LEASE_S``]) starts when the request is applied; every manual request renews it; when
+it runs out the unit keeps its output and its control state becomes ``"hold"`` until an
+explicit auto or manual. ``node`` is the unit's node; ``issued_ms`` the sender's UTC clock in
+ms, above every mode push the unit accepted before (its replay floor, else ``replay``), at
+most ``VERSION_AHEAD_MS`` past the unit's clock (else ``ahead``) and at most
+``MODE_MAX_AGE_MS`` behind it (else ``late``). ``signature`` is
+``"hmac-sha256:" + hex(HMAC-SHA256(key, canonical(push - {request, signature})))`` with the
+key of the gain sets (:func:`sign_mode`): it covers node, mode, u, lease, issue time and
+``apply_at``. A unit with a key takes only pushes signed with it, one without a key none
+unless it allows unsigned pushes (``signature``). A mode's ok-ack carries ``control``, the
+state applied, and ``u``, the output in force (after clamping).
+
 Telemetry: the newest sample at most every ``telemetry_period_s`` (default 0.1 s); ``y``
 and ``u`` in engineering units (``y`` null in a held sample), ``faults`` only the
 non-zero counters, ``time_unix_s`` the unit's clock when sent. ``mode``: 0 normal,
-1 hold, 2 safe. State: ``sample_time_unix_s`` is when the unit's link last saw a new
+1 hold, 2 safe (the fault state); ``control`` one of :data:`CONTROLS` (``"auto"``, ``"manual"``,
+``"hold"``: a manual lease ran out, or the safe output ended a manual request). State: ``sample_time_unix_s`` is when the unit's link last saw a new
 sample (null before the first), so a reader can age a unit whose loop has stopped.
 
 Standard library only, so the local unit may import it.
 """
 from __future__ import annotations
 
+import hmac
 import json
 import math
 import re
@@ -64,7 +86,7 @@ from dataclasses import dataclass
 
 from .errors import ContractError
 from .frames import SAMPLE_WINDOW
-from .gainset import MAX_DEPTH, MAX_DOC_BYTES
+from .gainset import MAX_DEPTH, MAX_DOC_BYTES, compute_signature
 from .jsondoc import bounded_text
 from .reasons import Reason
 
@@ -73,7 +95,11 @@ MAX_PUSH_DEPTH = MAX_DEPTH + 1              # the envelope is one level around t
 APPLY_AT_HORIZON = SAMPLE_WINDOW            # apply_at at most this many samples past the last closed one
 REQUEST_RE = re.compile(r"^[A-Za-z0-9_.:-]{1,64}$")
 _SALVAGE_RE = re.compile(rb'"request"\s*:\s*"([A-Za-z0-9_.:-]{1,64})"')
-KINDS = ("gainset", "setpoint")
+KINDS = ("gainset", "setpoint", "mode")
+MODES = ("manual", "auto")                  # what a mode push asks for
+CONTROLS = ("auto", "manual", "hold")       # the unit's control state by its code (0, 1, 2)
+MAX_LEASE_S = 3600.0                        # a manual lease is at most an hour
+MODE_MAX_AGE_MS = 600_000                   # a mode push issued more than 10 min before the unit's clock is late
 
 
 _DESCRIPTIONS = {
@@ -126,9 +152,60 @@ def _check_envelope(kind: str, env: dict) -> str:
                            request=req)
     if kind == "setpoint":
         y0 = env.get("y0")
-        if isinstance(y0, bool) or not isinstance(y0, (int, float)) or not math.isfinite(y0):
+        if not _finite(y0):
             raise MessageError(f"setpoint: expected a finite number 'y0', found {y0!r}"[:200], request=req)
+    elif kind == "mode":
+        _check_mode(env, req)
     return req
+
+
+def _finite(v) -> bool:
+    return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+
+
+def _check_mode(env: dict, req: str) -> None:
+    """The fields of a mode push (:class:`MessageError`, malformed, naming the first bad one)."""
+    def bad(what, key):
+        return MessageError(f"mode: expected {what} {key!r}, found {env.get(key)!r}"[:200], request=req)
+    if env.get("mode") not in MODES:
+        raise bad("'manual' or 'auto' as", "mode")
+    for key in ("node", "issued_ms"):
+        v = env.get(key)
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise bad("an integer >= 0", key)
+    if not isinstance(env.get("signature", ""), str):
+        raise bad("a string", "signature")
+    if env["mode"] == "auto":
+        if "u" in env or "lease_s" in env:
+            raise MessageError("mode: expected no 'u' or 'lease_s' with 'auto', found "
+                               f"{ {k: env[k] for k in ('u', 'lease_s') if k in env} }"[:200], request=req)
+        return
+    if not _finite(env.get("u")):
+        raise bad("a finite number", "u")
+    lease = env.get("lease_s")
+    if not _finite(lease) or not 0 < lease <= MAX_LEASE_S:
+        raise bad(f"seconds in (0, {MAX_LEASE_S:g}] as", "lease_s")
+
+
+def mode_body(node: int, mode: str, issued_ms: int, u: float | None = None, lease_s: float | None = None) -> dict:
+    """The body of a mode push (:func:`encode_push` adds request and apply_at; :func:`sign_mode` signs it)."""
+    body = {"node": node, "mode": mode, "issued_ms": issued_ms}
+    if mode == "manual":
+        body.update(u=u, lease_s=lease_s)
+    return body
+
+
+def sign_mode(body: dict, apply_at: int | None, key: bytes) -> dict:
+    """``body`` with its ``signature``: HMAC-SHA256 with ``key`` over the push without request id."""
+    core = {k: v for k, v in body.items() if k != "signature"}
+    return dict(core, signature=compute_signature(dict(core, apply_at=apply_at), key))
+
+
+def mode_signed(env: dict, key: bytes) -> bool:
+    """True if the mode push ``env`` (as decoded) carries the signature of ``key``."""
+    found = env.get("signature")
+    expected = compute_signature({k: v for k, v in env.items() if k != "request"}, key)
+    return isinstance(found, str) and hmac.compare_digest(found.encode(), expected.encode())
 
 
 def encode_push(request: str, apply_at: int | None, body: dict) -> str:
@@ -140,12 +217,12 @@ def encode_push(request: str, apply_at: int | None, body: dict) -> str:
         What :func:`decode_push` would refuse: a bad request id, ``apply_at`` or ``y0``.
     """
     env = dict({"request": request, "apply_at": apply_at}, **body)
-    _check_envelope("setpoint" if "y0" in body else "gainset", env)
+    _check_envelope("mode" if "mode" in body else "setpoint" if "y0" in body else "gainset", env)
     return json.dumps(env, allow_nan=False)
 
 
 def decode_push(raw: bytes, kind: str) -> tuple[str, dict]:
-    """``(request, envelope)`` of a push payload of ``kind``; raise :class:`MessageError` if it is not one.
+    """``(request, envelope)`` of a push payload of ``kind`` (one of :data:`KINDS`); raise :class:`MessageError` if it is not one.
 
     The payload's size and nesting are bounded first (:data:`MAX_PUSH_BYTES`,
     :data:`MAX_PUSH_DEPTH`: :func:`contract.jsondoc.bounded_text`), before it is parsed.
@@ -181,8 +258,8 @@ def _opt(d: dict, key: str, types: tuple):
 class Ack:
     """The unit's answer to one push (``ok`` True only once the loop applied it at ``sample``).
 
-    ``stored`` travels only in a gain set's ok-ack, ``y0`` only in a set-point's
-    (:meth:`to_dict`); :meth:`from_json` reads them the same way, so the two are symmetric.
+    ``stored`` travels only in a gain set's ok-ack, ``y0`` only in a set-point's, ``control``
+    and ``u`` only in a mode's (:meth:`to_dict`); :meth:`from_json` reads them the same way, so the two are symmetric.
     """
     request: str | None
     kind: str
@@ -193,6 +270,8 @@ class Ack:
     sample: int | None = None
     stored: bool | None = None      # gain sets: the store was written (None: no store)
     y0: float | None = None         # set-points: the value in force
+    control: str | None = None      # modes: the control state applied (one of CONTROLS)
+    u: float | None = None          # modes: the output in force, engineering units
 
     def to_dict(self) -> dict:
         """The ack as its JSON object (``reason`` as its wire name)."""
@@ -202,6 +281,8 @@ class Ack:
             d["stored"] = self.stored
         elif self.ok and self.kind == "setpoint":
             d["y0"] = self.y0
+        elif self.ok and self.kind == "mode":
+            d["control"], d["u"] = self.control, self.u
         return d
 
     def to_json(self) -> str:
@@ -217,10 +298,13 @@ class Ack:
             if kind not in KINDS or not isinstance(ok, bool):
                 return None
             y0 = _opt(d, "y0", (int, float)) if ok and kind == "setpoint" else None
+            u = _opt(d, "u", (int, float)) if ok and kind == "mode" else None
             return cls(request=_opt(d, "request", (str,)), kind=kind, ok=ok, version=_opt(d, "version", (int,)),
                        reason=Reason.from_wire(_opt(d, "reason", (str,))), message=_opt(d, "message", (str,)),
                        sample=_opt(d, "sample", (int,)),
                        stored=_opt(d, "stored", (bool,)) if ok and kind == "gainset" else None,
-                       y0=None if y0 is None else float(y0))
+                       y0=None if y0 is None else float(y0),
+                       control=_opt(d, "control", (str,)) if ok and kind == "mode" else None,
+                       u=None if u is None else float(u))
         except (ValueError, UnicodeDecodeError, KeyError, TypeError):
             return None

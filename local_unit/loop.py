@@ -15,7 +15,7 @@ Storing the saturated u is the anti-windup: the integral never runs past the lim
 The instance struct (``LoopQ31``) holds coefficients and state as a C struct would;
 ``init`` / ``reset`` / ``step`` are the verbs (``arm_pid_init_q31`` shape): the caller owns
 the struct and ``init(s, gs)`` fills it; ``hold``, ``coast``, ``switch`` and ``resume``
-serve the unit's fault, gain-set and restart paths. No intermediate of any of them can
+serve the unit's fault, gain-set and restart paths, ``track`` and ``limit`` its manual mode. No intermediate of any of them can
 leave int64 for a gain set that :func:`contract.gainset.parse` accepts: the bounds are
 derived operation by operation in :mod:`contract.bounds`.
 """
@@ -197,6 +197,26 @@ def step(s: LoopQ31, adc: int) -> int:
         s.xhat[i] = x_new
     s.u_q = clamp(s.u_q + rshift_round(du, s.sK + sX - s.sU), s.u_min_q, s.u_max_q)  # Q sU
     s.dac_prev = rshift_round(s.u_q, s.sU)
+    return s.dac_prev + s.dac_zero
+
+
+def limit(s: LoopQ31, dac: int) -> int:
+    """``dac`` (absolute counts) clamped to the output limits, as :func:`hold` would apply it."""
+    return clamp(dac - s.dac_zero, s.u_min_q >> s.sU, s.u_max_q >> s.sU) + s.dac_zero
+
+
+def track(s: LoopQ31, adc: int, dac: int) -> int:
+    """One manual sample: the observer (3.4) on y(l) and u(l-1), then u(l) = ``dac``, clamped.
+
+    The estimate moves exactly as in :func:`step`, and the output becomes the velocity form's
+    state u(l) (:func:`hold`), so the first :func:`step` after it moves u from ``dac`` only by
+    its own increment du(l) of (2.12): the return to automatic is bumpless. Returns the DAC
+    count applied (absolute).
+    """
+    innov = _innovation(s, _measured(s, adc))
+    for i in range(s.n):
+        s.xhat[i] = _corrected(s, i, innov)
+    hold(s, dac)
     return s.dac_prev + s.dac_zero
 
 

@@ -6,6 +6,7 @@ never in the loop.
 """
 from __future__ import annotations
 
+from contract.messages import CONTROLS
 from contract.scaling import Converter
 
 
@@ -37,12 +38,12 @@ def telemetry(node: int, rec, gs, now_unix_s: float) -> dict:
     """
     y = None if rec.adc is None else adc(gs).to_value(rec.adc)
     return {"node": node, "sample": rec.sample, "y0": rec.y0, "y": y, "u": dac(gs).to_value(rec.dac),
-            "adc": rec.adc, "dac": rec.dac, "mode": rec.mode, "version": rec.version,
+            "adc": rec.adc, "dac": rec.dac, "mode": rec.mode, "control": CONTROLS[rec.control], "version": rec.version,
             "faults": _nonzero(rec.faults), "time_unix_s": now_unix_s}
 
 
 def state(unit, pending: int, sample_time_unix_s: float | None, now_unix_s: float) -> dict:
-    """The state-queryable answer: active gain set, mode, last sample, faults, staged items.
+    """The state-queryable answer: active gain set, mode, control, last sample, faults, staged items, lease.
 
     Parameters
     ----------
@@ -54,6 +55,8 @@ def state(unit, pending: int, sample_time_unix_s: float | None, now_unix_s: floa
     now_unix_s : float
     """
     gs = unit.gs
+    m = unit.manual
     return {"node": unit.node, "version": gs.version, "gainset": gs.doc, "mode": unit.mode,
-            "sample": unit.last_sample, "y0": unit.y0, "faults": _nonzero(unit.faults), "pending": pending,
-            "sample_time_unix_s": sample_time_unix_s, "time_unix_s": now_unix_s}
+            "control": CONTROLS[m.control], "sample": unit.last_sample, "y0": unit.y0,
+            "faults": _nonzero(unit.faults), "pending": pending, "lease_samples": m.lease,
+            "lease_expired": m.expired, "sample_time_unix_s": sample_time_unix_s, "time_unix_s": now_unix_s}

@@ -18,25 +18,42 @@ class StageKind(IntEnum):
     """What a staged item carries."""
     GAINSET = 1
     SETPOINT = 2
+    MODE = 3                       # manual output or automatic (issue 11)
+
+
+class Control(IntEnum):
+    """Who sets the output: the loop, a manual request, or nobody any more (its code indexes
+    :data:`contract.messages.CONTROLS`).
+
+    ``HOLD``: the lease of a manual request ran out (or the safe output ended it); the output
+    stays where it is, the observer runs, until an explicit auto or manual request.
+    """
+    AUTO = 0
+    MANUAL = 1
+    HOLD = 2
 
 
 @dataclasses.dataclass
 class Staged:
-    """A gain set or set-point waiting for its sample boundary (``apply_at`` None: the next one).
+    """A gain set, set-point or mode waiting for its sample boundary (``apply_at`` None: the next one).
 
-    ``kind`` is a :class:`StageKind`. ``value`` is the :class:`GainSet`
-    or the set-point in engineering units; :meth:`Unit.stage` fills ``q16``, the set-point's
-    integer form (ADC counts from zero, Q16), so the loop never converts.
+    ``kind`` is a :class:`StageKind`. ``value`` is the :class:`GainSet`, the set-point in
+    engineering units, or a mode's manual output in engineering units (None: automatic);
+    :meth:`Unit.stage` fills ``q16``, the set-point's integer form (ADC counts from zero,
+    Q16), and ``dac``, the manual output's DAC count, so the loop never converts. ``lease``:
+    the samples a manual output is leased for (the link computes it from seconds).
     """
     kind: StageKind
     value: object
     apply_at: int | None = None
     token: object = None           # echoed in the ack (the request id)
     q16: int = 0
+    dac: int = 0
+    lease: int = 0
 
     def __post_init__(self):
         if not isinstance(self.kind, StageKind):
-            raise ValueError(f"staged kind: expected StageKind.GAINSET or StageKind.SETPOINT, found {self.kind!r}")
+            raise ValueError(f"staged kind: expected StageKind.GAINSET, SETPOINT or MODE, found {self.kind!r}")
 
 
 class AckRecord(NamedTuple):
@@ -51,7 +68,8 @@ class AckRecord(NamedTuple):
         ``IO`` refused at the boundary; ``REJECTED`` when the staging queue was full.
     value
         Applied gain set: its version. Applied set-point: its integer form, ADC counts from
-        zero in Q16 (``contract.scaling.setpoint_q``). Refused: the offending value (the
+        zero in Q16 (``contract.scaling.setpoint_q``). Applied mode: the DAC count in force
+        (a manual output after clamping; the loop's last output for auto). Refused: the offending value (the
         set's node id or version), 0 if none.
     sample
         The sample boundary it was applied or refused at (``last_sample`` for a full queue).
@@ -84,6 +102,7 @@ class Record(NamedTuple):
     y0: float                      # the set-point in force, engineering units
     adc: int | None                # None: no valid measurement (held or safe)
     dac: int
-    mode: int
+    mode: int                      # the fault state: MODE_NORMAL / HOLD / SAFE
     version: int
     faults: dict                   # every counter by name when the sample closed
+    control: int = 0               # :class:`Control` in force during the sample

@@ -16,8 +16,10 @@ outage (:class:`contract.e2e.E2EReceiver` with ``span`` = samples since the last
 With no sample history (started, or restarted from its store) the unit takes u(l-1)
 from the first valid ADC frame's applied DAC (:func:`loop.hold`), not the zero count.
 
-Gain sets and set-points staged from another thread (Zenoh) wait in ``inbox`` and are
-applied only at a sample boundary, before the sample that first uses them. Each one
+Gain sets, set-points and modes staged from another thread (Zenoh) wait in ``inbox`` and are
+applied only at a sample boundary, before the sample that first uses them. A manual mode
+(:mod:`local_unit.manual`) drives a given output with the observer running, until auto, and
+holds it once its lease runs out; ADC loss in manual holds and goes safe as in auto. Each one
 applied or refused leaves an :class:`AckRecord` (codes, never prose) in ``acks``; a
 refused gain set is also an EMCY 0xFF20 at the next boundary.
 
@@ -34,21 +36,23 @@ from contract.e2e import COUNTER_SPAN, E2EReceiver, E2EStatus
 from contract.errors import FrameError
 from contract.gainset import GainSet
 from contract.reasons import Reason
-from contract.scaling import setpoint_q, setpoint_value
+from contract.scaling import Converter, setpoint_q, setpoint_value
 
 from . import loop
 from .faults import FAULT_KINDS, Fault, FaultCounts, bump, new_counters
 from .fixed import INT32_MAX
+from .manual import Manual
 from .rings import AckQueue, RecordRing, StageBox
-from .staged import AckRecord, Record, Staged, StageKind, refusal
+from .staged import AckRecord, Control, Record, Staged, StageKind, refusal
 
-__all__ = ["Unit", "Staged", "StageKind", "AckRecord", "Record", "Fault", "FAULT_KINDS"]
+__all__ = ["Unit", "Staged", "StageKind", "Control", "AckRecord", "Record", "Fault", "FAULT_KINDS"]
 
 STAGE_CAPACITY = 8        # staged items waiting for their boundary (a full box refuses the next)
 ACK_CAPACITY = 8          # ack records the link has not popped yet
 RECORD_CAPACITY = 4096    # closed samples kept for telemetry and traces
 FAULT_LIMIT_MAX = 255     # consecutive faulty samples are counted in a byte
 RESYNC_SYNCS = 3          # past SYNCs in sequence after which a restarted producer is followed
+_MODE_BITS = 2            # a record's mode byte: the fault mode, the Control code above it
 
 _FRAME_FAULT = {"id": Fault.UNKNOWN_ID, "length": Fault.LENGTH, "crc": Fault.CRC, "field": Fault.FIELD}
 _E2E_FAULT = {E2EStatus.WRONG_CRC: Fault.CRC, E2EStatus.REPEATED: Fault.REPEATED,
@@ -60,6 +64,7 @@ class Unit:
 
     Public state read by the edges: ``node``, ``gs`` (the active :class:`GainSet`), ``mode``,
     ``last_sample``, ``open_sample``, ``y0`` (set-point in force, engineering units), ``y0_q16``,
+    ``manual`` (:class:`~local_unit.manual.Manual`: ``control``, the manual count, lease, lapses),
     ``faults`` (counters by name), ``acks`` (:class:`~local_unit.rings.AckQueue` of
     :class:`AckRecord`), ``records`` (:class:`~local_unit.rings.RecordRing` of :class:`Record`),
     ``inbox`` (:class:`~local_unit.rings.StageBox` of the staged items not yet applied).
@@ -85,6 +90,7 @@ class Unit:
         self._reject_lock = threading.Lock()
         self.consecutive = 0
         self.mode = fr.MODE_NORMAL
+        self.manual = Manual()
         self.open_sample = None        # sample number awaiting its ADC frame
         self.last_sample = -1          # last sample closed
         self._adc_sample = None        # sample of the last accepted ADC frame (the E2E span counts from it)
@@ -113,21 +119,30 @@ class Unit:
         """The newest sample's record, or None before the first sample closed."""
         return self.records.latest()
 
+    @property
+    def control(self) -> Control:
+        """Who sets the output now (:class:`Control`)."""
+        return self.manual.control
+
     def _record(self, sample, setpoint, adc, dac, mode, version, faults) -> Record:
         y0 = self.y0 if setpoint == self.y0_q16 else setpoint_value(setpoint, self.gs.y_lsb)
-        return Record(sample, y0, None if adc < 0 else adc, dac, mode, version, dict(zip(FAULT_KINDS, faults)))
+        return Record(sample, y0, None if adc < 0 else adc, dac, mode & ((1 << _MODE_BITS) - 1), version,
+                      dict(zip(FAULT_KINDS, faults)), mode >> _MODE_BITS)
 
     # -- staging (any thread) -------------------------------------------------------------
     def stage(self, item: Staged) -> None:
-        """Queue a gain set or set-point for its sample boundary.
+        """Queue a gain set, set-point or mode for its sample boundary.
 
-        A set-point becomes its integer form here (:func:`contract.scaling.setpoint_q`), never
-        in the loop. With ``STAGE_CAPACITY`` items already waiting the item is refused at once:
+        A set-point becomes its integer form here (:func:`contract.scaling.setpoint_q`), a
+        manual output its DAC count (the gain set's DAC converter), never in the loop. With ``STAGE_CAPACITY`` items already waiting the item is refused at once:
         an :class:`AckRecord` with ``Reason.REJECTED`` (a gain set is also counted).
         """
         if item.kind is StageKind.SETPOINT:
             y0 = float(item.value)
             item = dataclasses.replace(item, value=y0, q16=setpoint_q(y0, self.gs.y_lsb))
+        elif item.kind is StageKind.MODE and item.value is not None:
+            gs = self.gs
+            item = dataclasses.replace(item, dac=Converter(gs.dac_bits, gs.u_lsb, gs.dac_zero).to_counts(item.value))
         if not self.inbox.put(item):
             if item.kind is StageKind.GAINSET:
                 self.count_rejected()
@@ -140,6 +155,8 @@ class Unit:
         while item is not None:
             if item.kind is StageKind.GAINSET:
                 self._apply_gainset(item, l)
+            elif item.kind is StageKind.MODE:
+                self.acks.push(AckRecord(item.token, True, Reason.NONE, self.manual.apply(self.s, item), l))
             else:
                 self._apply_setpoint(item, l)
             item = self.inbox.take_due(l)
@@ -265,7 +282,7 @@ class Unit:
             out.append(self._emcy(fr.EMCY_NO_ERROR, mode=fr.MODE_NORMAL))
         self.mode = fr.MODE_NORMAL
         self.consecutive = 0
-        dac = loop.step(self.s, adc)
+        dac = loop.step(self.s, adc) if self.manual.auto else self.manual.output(self.s, adc)
         out.append(self._dac(dac, l))
         self._close(l, adc, dac)
         return out
@@ -286,6 +303,7 @@ class Unit:
         if self.consecutive >= self.fault_limit:
             if self.mode != fr.MODE_SAFE:
                 loop.hold(self.s, self.s.u_safe)
+                self.manual.on_safe(self.s.dac_prev + self.s.dac_zero)
                 out.append(self._emcy(fr.EMCY_SAFE_OUTPUT, mode=fr.MODE_SAFE))
             self.mode = fr.MODE_SAFE
         else:
@@ -299,7 +317,9 @@ class Unit:
     def _close(self, l: int, adc: int | None, dac: int) -> None:
         self.open_sample = None
         self.last_sample = l
-        self.records.write(l, self.y0_q16, -1 if adc is None else adc, dac, self.mode, self.gs.version, self._faults)
+        mode = self.mode | (self.manual.control << _MODE_BITS)
+        self.records.write(l, self.y0_q16, -1 if adc is None else adc, dac, mode, self.gs.version, self._faults)
+        self.manual.tick()
 
     def _dac(self, dac: int, l: int) -> tuple:
         s = self.s

@@ -16,6 +16,8 @@ against the floor and the staged sets, the ``apply_at`` horizon, room in the sta
 Secure by default: with a key only sets signed with it are staged; without one every
 pushed set is refused (``signature``, :data:`NO_KEY` says what to do) unless the link was
 opened with ``allow_unsigned`` (``local-unit --allow-unsigned``). See ``docs/security.md``.
+Mode pushes (manual / auto) are signed with the same key and checked by
+:mod:`local_unit.mode_push`; a lease that runs out is reported in one line.
 """
 from __future__ import annotations
 
@@ -31,7 +33,7 @@ from contract.errors import GainSetError
 from contract.messages import Ack, MessageError, Reason, decode_push, describe
 from fieldbus.zenoh_session import open_session
 
-from . import admission, payloads
+from . import admission, mode_push, payloads
 from .store import Store
 from .unit import Staged, StageKind
 
@@ -61,10 +63,14 @@ class ZenohLink:
         Where rejections are reported (one line each; default stderr).
     wall_clock_s : callable
         The unit's UTC clock, s (the version bound; the attribute of that name can be replaced).
+    sample_period_s : float or None
+        The unit's sample period, which turns a manual lease into samples (default: the period
+        its gain set was designed for).
     """
 
     def __init__(self, unit, session, key: bytes | None = None, store: Store | None = None,
-                 telemetry_period_s: float = 0.1, log=None, allow_unsigned: bool = False, wall_clock_s=time.time):
+                 telemetry_period_s: float = 0.1, log=None, allow_unsigned: bool = False, wall_clock_s=time.time,
+                 sample_period_s: float | None = None):
         if not telemetry_period_s > 0:
             raise ValueError(f"telemetry_period_s: expected seconds > 0, found {telemetry_period_s!r}")
         self.unit, self.session, self.key, self.store = unit, session, key, store
@@ -73,6 +79,9 @@ class ZenohLink:
         self.period = float(telemetry_period_s)
         self.log = log or sys.stderr
         self.wall_clock_s = wall_clock_s
+        self.sample_period_s = sample_period_s
+        self.mode_floor = 0                        # issued_ms of the newest mode push accepted
+        self._lapses = unit.manual.expired         # manual leases that ran out, as last reported
         self.floor = max(unit.gs.version, store.floor() if store is not None else 0)   # highest version applied
         self.room = min(unit.inbox.capacity, unit.acks.capacity)
         self.pending: dict[str, tuple] = {}        # request -> (kind, GainSet or y0, apply_at)
@@ -89,6 +98,7 @@ class ZenohLink:
             self._tel_pub = self._declare(session.declare_publisher(keys.telemetry(self.node)))
             self._declare(session.declare_subscriber(keys.gainset(self.node), self._on_gainset))
             self._declare(session.declare_subscriber(keys.setpoint(self.node), self._on_setpoint))
+            self._declare(session.declare_subscriber(keys.mode(self.node), self._on_mode))
             self._declare(session.declare_queryable(keys.state(self.node), self._on_query))
             self._declare(session.liveliness().declare_token(keys.alive(self.node)))
         except Exception:
@@ -152,6 +162,29 @@ class ZenohLink:
         except Exception as exc:
             self._unhandled(request, "setpoint", exc)
 
+    def _on_mode(self, sample) -> None:
+        request = None
+        try:
+            request, env = decode_push(bytes(sample.payload.to_bytes()), "mode")
+            at = env.get("apply_at")
+            with self._lock:
+                self._check_new(request, "mode")
+                mode_push.check(env, node=self.node, key=self.key, allow_unsigned=self.allow_unsigned,
+                                floor_ms=self.mode_floor, now_ms=int(self.wall_clock_s() * 1000))
+                manual = env["mode"] == "manual"
+                lease = mode_push.lease_samples(env["lease_s"], mode_push.period_s(self.unit.gs, self.sample_period_s)) \
+                    if manual else 0
+                admission.check_staging(at, self.unit.last_sample, len(self.pending), self.room, "mode")
+                u = float(env["u"]) if manual else None
+                self.pending[request] = ("mode", u, at)
+                self.mode_floor = env["issued_ms"]
+            self.unit.stage(Staged(StageKind.MODE, u, at, request, lease=lease))
+            self._wake.set()
+        except MessageError as exc:
+            self._reject(request or exc.request, "mode", exc.reason, str(exc))
+        except Exception as exc:
+            self._unhandled(request, "mode", exc)
+
     def _unhandled(self, request, kind: str, exc: Exception) -> None:
         """A bug's exception in a callback: refused (``rejected``) unless the item was staged already."""
         line = f"{kind}: not handled ({type(exc).__name__}: {exc})"[:200]
@@ -209,6 +242,7 @@ class ZenohLink:
                     self._ack_pub.put(self._out.popleft().to_json())
                     self.counts["acked"] += 1
                 self._publish_telemetry()
+                self._report_lapses()
             except Exception as exc:           # never die: report and go on
                 if self._stop.is_set():
                     break
@@ -234,9 +268,20 @@ class ZenohLink:
                 self._reject(token, kind, reason, self._loop_prose(reason, item, value), sample=l)
             elif kind == "setpoint":
                 self._out.append(Ack(token, kind, True, self.unit.gs.version, sample=l, y0=item))
+            elif kind == "mode":
+                self._out.append(Ack(token, kind, True, self.unit.gs.version, sample=l,
+                                     control="auto" if item is None else "manual", u=payloads.dac(self.unit.gs).to_value(value)))
             else:
                 self.floor = max(self.floor, value)
                 self._out.append(Ack(token, kind, True, value, sample=l, stored=self._save(item)))
+
+    def _report_lapses(self) -> None:
+        """One line per manual lease that ran out (the unit holds its output, ``control`` hold)."""
+        lapses = self.unit.manual.expired
+        if lapses != self._lapses:
+            print(f"local-unit: node {self.node}: manual lease ran out; holding the output until auto or manual "
+                  f"({lapses} lapses)", file=self.log, flush=True)
+            self._lapses = lapses
 
     def _loop_prose(self, reason: Reason, item, value) -> str:
         """The line for a refusal the loop returned as a code and its offending value."""

@@ -6,7 +6,8 @@ from local_unit.staged import AckRecord, Staged, StageKind
 
 def test_staged_kind_is_a_closed_set():
     assert Staged(StageKind.SETPOINT, 1.0).kind is StageKind.SETPOINT
-    with pytest.raises(ValueError, match="staged kind: expected StageKind.GAINSET or StageKind.SETPOINT, "
+    assert Staged(StageKind.MODE, None).kind is StageKind.MODE
+    with pytest.raises(ValueError, match="staged kind: expected StageKind.GAINSET, SETPOINT or MODE, "
                                          "found 'offset'"):
         Staged("offset", 1.0)
     with pytest.raises(ValueError, match="found 7"):

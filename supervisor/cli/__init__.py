@@ -7,7 +7,8 @@ import sys
 
 from fieldbus.cliargs import error
 
-SUBCOMMANDS = ("design", "plot", "bench", "demo", "push", "setpoint", "status", "watch", "router", "identify", "keygen", "replay")
+SUBCOMMANDS = ("design", "plot", "bench", "demo", "push", "setpoint", "manual", "auto", "status", "watch", "router",
+               "identify", "keygen", "replay")
 
 
 def build_parser() -> argparse.ArgumentParser:

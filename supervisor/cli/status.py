@@ -5,7 +5,9 @@ peer only when its lease runs out, so status also ages the telemetry itself and 
 a unit ``stale`` when its newest sample is older than ``--stale`` seconds (or none came).
 It looks through whatever holds the well-known port (:func:`supervisor.link.open_view`), so
 even a fresh ``status`` sees a frozen unit as ``stale`` until its lease runs out. Any number
-of units make one table, one row per node. Exit status: 0 when at least one unit is listed
+of units make one table, one row per node. The ``mode`` column is the fault state (``normal``,
+``hold``, ``safe``), or, in a normal state, ``manual`` for a unit in manual mode and ``m-hold``
+for one whose manual lease ran out (``control`` in ``--json``). Exit status: 0 when at least one unit is listed
 and all are ``ok``; 1 otherwise; 2 for a bad flag.
 """
 from __future__ import annotations
@@ -21,6 +23,13 @@ from .. import link
 from .common import add_zenoh_group, error, subcommand_main
 
 MODES = {0: "normal", 1: "hold", 2: "safe"}
+CONTROL_LABELS = {"manual": "manual", "hold": "m-hold"}     # the mode column of a normal unit not in auto
+
+
+def mode_label(src: dict):
+    """The mode column of a telemetry or state payload: the fault state, else a manual control state."""
+    mode = MODES.get(src.get("mode"), src.get("mode"))
+    return CONTROL_LABELS.get(src.get("control"), mode) if mode == "normal" else mode
 MAX_S = 3600.0            # --wait, --stale (and watch's times): at most an hour
 
 
@@ -85,7 +94,7 @@ def row(n: int, alive: bool, tel, tel_age, state, stale_s: float) -> dict:
     src = tel or state or {}
     status = "gone" if not alive else ("ok" if age is not None and age <= stale_s else "stale")
     return {"node": n, "alive": alive, "status": status, "version": src.get("version"),
-            "mode": MODES.get(src.get("mode"), src.get("mode")), "sample": src.get("sample"),
+            "mode": mode_label(src), "control": src.get("control"), "sample": src.get("sample"),
             "y0": src.get("y0"), "y": (tel or {}).get("y"), "u": (tel or {}).get("u"),
             "faults": {k: v for k, v in (src.get("faults") or {}).items() if v},
             "telemetry_age_s": None if age is None else round(age, 3), "answered_query": state is not None}

@@ -1,6 +1,7 @@
 """``supervisor watch``: live telemetry of the units, with a small text plot of y and u.
 
-The units are one table, a row per node (any number of them): sample, version, mode, y,
+The units are one table, a row per node (any number of them): sample, version, mode (as in
+``supervisor status``: ``manual`` or ``m-hold`` for a unit in manual mode), y,
 u, y0, telemetry age and sparklines of y and u. On a terminal the table is redrawn in
 place; without one (a pipe, a test) it is printed again, after a ``t=...`` line, whenever a
 row changed, with ASCII sparklines. A unit whose newest telemetry is older than ``--stale``
@@ -18,7 +19,7 @@ from fieldbus.zenoh_session import ZenohLinkError
 
 from .. import link
 from .common import add_zenoh_group, error, subcommand_main
-from .status import MODES, check_node, check_seconds
+from .status import check_node, check_seconds, mode_label
 
 MAX_WIDTH = 400
 
@@ -76,7 +77,7 @@ def table(cache: link.TelemetryCache, nodes, width: int, stale_s: float, charset
         pts = cache.series(n)
         flag = f"STALE {age:.1f} s" if age is not None and age > stale_s else f"{age:.2f} s"
         lines.append(f"{n:>4}  {tel.get('sample')!s:>8}  {tel.get('version')!s:>14}  "
-                     f"{MODES.get(tel.get('mode'), tel.get('mode'))!s:6}  {_fmt(tel.get('y')):>9}  "
+                     f"{mode_label(tel)!s:6}  {_fmt(tel.get('y')):>9}  "
                      f"{_fmt(tel.get('u')):>9}  {_fmt(tel.get('y0')):>9}  {flag:>12}  "
                      f"[{sparkline([p[1] for p in pts], width, charset):{w}}]  "
                      f"[{sparkline([p[2] for p in pts], width, charset)}]")
