@@ -1,0 +1,327 @@
+"""The tuning experiment (issue 11, part 2): an open-loop step or a relay through the unit's manual mode.
+
+:func:`run` drives one experiment with what it is handed: a ``link`` (the unit's mode pushes
+and state, :class:`supervisor.experiment_io.ZenohModeLink`) and a ``source`` of closed samples
+(:class:`supervisor.experiment_io.CanSource`: y and the u applied, per sample, from the CAN
+traffic). Time is the unit's sample count times its period ``dt`` (so a simulated plant may
+run faster than real time); only "no sample for ``sample_timeout_s``" is wall time, measured
+by the source.
+
+Sequence: manual at the output in force (the prior output ``u_prior``; bumpless), a baseline
+of ``baseline_samples`` at it, then
+
+- **step**: manual at ``u_prior + step_size`` until y has settled or ``max_time_s``;
+- **relay**: manual at ``u_prior +- relay_amplitude``, switched when y crosses the baseline
+  ``+- relay_hysteresis`` (down above it, up below it), for ``relay_cycles`` full cycles after
+  the first switch, or ``max_time_s``.
+
+Settled (:func:`settled`): over the window W of the last ``SETTLE_FRACTION`` of the samples since
+the step (at least ``MIN_WINDOW``, and no more than the samples before it), the least-squares drift
+of y across the window is within ``SETTLE_BAND`` of the response |dy| (mean of the window minus the
+baseline), or within 3 standard errors of a drift estimate on noise of the baseline's sigma
+(sigma sqrt(12 / W)), whichever is larger; and the response is significant (|dy| >= 10 sigma).
+
+Every ending puts the output back: manual at ``u_prior`` and, if the unit was in auto before,
+auto (its velocity form continues from ``u_prior``). Bad experiments raise
+:class:`ExperimentError` (``reason``): ``y-limits`` (y left ``y_limits``, checked every sample),
+``no-response`` (|dy| < 3 sigma at the end: a dead plant, or too small a step), ``noise``
+(3 sigma <= |dy| < 10 sigma: too noisy to identify), ``silent`` (no sample, or no ack, in time),
+``refused`` (the unit refused a mode push), ``unsteady`` (y drifts during the baseline).
+An unstable plant ends at ``y_limits`` or unsettled at ``max_time_s``; identification then
+refuses a response that does not settle.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+from .errors import SupervisorError
+
+METHODS = ("step", "relay")
+SETTLE_FRACTION = 0.2      #: the settling window: this share of the samples since the step
+SETTLE_BAND = 0.02         #: drift over the window at most this share of the response
+MIN_WINDOW = 10            #: samples in the settling window at least
+SIGNIFICANT = 10.0         #: a response of this many noise sigmas is identifiable
+DETECTABLE = 3.0           #: below this many sigmas there is no response
+
+
+class ExperimentError(SupervisorError, RuntimeError):
+    """The experiment failed or was aborted (the unit back at its prior output); ``reason`` says why."""
+
+    def __init__(self, message: str, reason: str = "aborted", trace=None):
+        super().__init__(message)
+        self.reason, self.trace = reason, trace
+
+
+class Sample(NamedTuple):
+    """One closed sample: its number, y (engineering units; None without a valid measurement), u applied."""
+    sample: int
+    y: float | None
+    u: float
+
+
+def _positive(name, v, integer=False):
+    ok = not isinstance(v, bool) and isinstance(v, (int,) if integer else (int, float)) and math.isfinite(v) and v > 0
+    if not ok:
+        raise ValueError(f"experiment: {name}: expected {'an integer' if integer else 'a number'} > 0, found {v!r}")
+
+
+@dataclass(frozen=True)
+class Settings:
+    """One experiment (engineering units; ``dt`` the unit's sample period, s)."""
+    dt: float
+    method: str = "step"
+    step_size: float = 0.0
+    relay_amplitude: float = 0.0
+    relay_hysteresis: float = 0.0
+    y_limits: tuple | None = None
+    max_time_s: float = 300.0
+    baseline_samples: int = 20
+    relay_cycles: int = 4
+    lease_s: float = 10.0
+    y_resolution: float = 0.0          # the ADC's lsb: the least noise sigma assumed
+    sample_timeout_s: float = 5.0
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"experiment: method: expected one of {', '.join(METHODS)}, found {self.method!r}")
+        for name in ("dt", "max_time_s", "lease_s", "sample_timeout_s"):
+            _positive(name, getattr(self, name))
+        for name in ("baseline_samples", "relay_cycles"):
+            _positive(name, getattr(self, name), integer=True)
+        if self.method == "step" and not (math.isfinite(self.step_size) and self.step_size != 0):
+            raise ValueError(f"experiment: step size: expected a finite number other than 0, found {self.step_size!r}")
+        if self.method == "relay":
+            _positive("relay amplitude", self.relay_amplitude)
+            if not (math.isfinite(self.relay_hysteresis) and self.relay_hysteresis >= 0):
+                raise ValueError(f"experiment: relay hysteresis: expected a number >= 0, found {self.relay_hysteresis!r}")
+        if self.y_limits is not None and not (len(self.y_limits) == 2 and self.y_limits[0] < self.y_limits[1]):
+            raise ValueError(f"experiment: y limits: expected LO < HI, found {self.y_limits!r}")
+
+    @property
+    def max_samples(self) -> int:
+        return max(1, int(math.ceil(self.max_time_s / self.dt)))
+
+
+@dataclass
+class Trace:
+    """What the experiment recorded: every sample from the baseline on, and how it ended."""
+    dt: float
+    samples: list = field(default_factory=list)     # [Sample]
+    u_prior: float = 0.0
+    y_base: float = 0.0
+    noise: float = 0.0
+    settled: bool = False
+    ended: str = ""
+    was_auto: bool = True
+
+    @property
+    def u(self) -> list:
+        return [s.u for s in self.samples]
+
+    @property
+    def y(self) -> list:
+        return [s.y for s in self.samples]
+
+    def rows(self, y0=None) -> list:
+        """CSV rows as ``bench --trace`` writes them (``sample, y0, y, u, faults``) plus ``t_s``."""
+        first = self.samples[0].sample if self.samples else 0
+        bad = 0
+        out = []
+        for s in self.samples:
+            bad += s.y is None
+            out.append([s.sample, "" if y0 is None else y0, "" if s.y is None else s.y, s.u, bad,
+                        round((s.sample - first) * self.dt, 9)])
+        return out
+
+
+HEADER = ["sample", "y0", "y", "u", "faults", "t_s"]
+
+
+def noise_sigma(y, resolution: float = 0.0) -> float:
+    """The noise of a steady stretch ``y``: the std about its line, at least ``resolution / sqrt(12)``."""
+    y = np.asarray(y, float)
+    if len(y) < 3:
+        return resolution / math.sqrt(12.0)
+    k = np.arange(len(y))
+    resid = y - np.polyval(np.polyfit(k, y, 1), k)
+    return max(float(np.std(resid, ddof=2)), resolution / math.sqrt(12.0))
+
+
+def drift(y) -> float:
+    """The least-squares line's rise across ``y`` (its slope per sample times the samples)."""
+    y = np.asarray(y, float)
+    return float(np.polyfit(np.arange(len(y)), y, 1)[0]) * len(y)
+
+
+def settled(y_after, y_base: float, sigma: float) -> bool:
+    """The settling criterion of the module text, on the samples since the step."""
+    n = len(y_after)
+    w = max(MIN_WINDOW, int(SETTLE_FRACTION * n))
+    if n < 2 * w:
+        return False
+    window = np.asarray(y_after[-w:], float)
+    dy = float(window.mean()) - y_base
+    if abs(dy) < SIGNIFICANT * sigma:
+        return False
+    return abs(drift(window)) <= max(SETTLE_BAND * abs(dy), 3.0 * sigma * math.sqrt(12.0 / w))
+
+
+def response_check(trace: Trace) -> None:
+    """After a step: :class:`ExperimentError` for no response or a response lost in the noise."""
+    after = [s.y for s in trace.samples[-max(MIN_WINDOW, len(trace.samples) // 5):]]
+    dy = float(np.mean(after)) - trace.y_base
+    sigma = trace.noise
+    if abs(dy) < DETECTABLE * sigma:
+        raise ExperimentError(f"experiment: expected y to respond to the step, found a change of {dy:.4g} "
+                              f"(noise sigma {sigma:.3g}) after {len(trace.samples) * trace.dt:g} s: a dead plant, "
+                              "or a step too small? (--step-size)", "no-response", trace)
+    if abs(dy) < SIGNIFICANT * sigma:
+        raise ExperimentError(f"experiment: expected a response of at least {SIGNIFICANT:g} noise sigmas, found "
+                              f"{abs(dy) / sigma:.1f} (change {dy:.4g}, sigma {sigma:.3g}): too noisy to identify; "
+                              "use a larger --step-size", "noise", trace)
+
+
+class Relay:
+    """The relay's output rule: down once y is above ``ref + h``, up once below ``ref - h``; counts switches."""
+
+    def __init__(self, u_prior: float, amplitude: float, hysteresis: float, ref: float):
+        self.lo, self.hi, self.ref, self.h = u_prior - amplitude, u_prior + amplitude, ref, hysteresis
+        self.u, self.switches = self.hi, 0
+
+    def next_u(self, y: float) -> float:
+        if self.u == self.hi and y > self.ref + self.h:
+            self.u, self.switches = self.lo, self.switches + 1
+        elif self.u == self.lo and y < self.ref - self.h:
+            self.u, self.switches = self.hi, self.switches + 1
+        return self.u
+
+
+class _Run:
+    """One experiment in progress: the pushes, the record, the checks made on every sample."""
+
+    def __init__(self, link, source, s: Settings):
+        self.link, self.source, self.s = link, source, s
+        self.trace = Trace(dt=s.dt)
+        self.u_now, self.pushed_at, self.last = None, 0, -1
+        self.renew_every = max(1, int(s.lease_s / s.dt) // 3)
+
+    def next(self) -> Sample:
+        smp = self.source.next(self.s.sample_timeout_s)
+        if smp is None:
+            raise ExperimentError(f"experiment: the unit stopped answering: no sample for {self.s.sample_timeout_s:g} s",
+                                  "silent", self.trace)
+        self.last = smp.sample
+        return smp
+
+    def push(self, mode: str, u=None) -> int:
+        """A mode push; returns the sample it applied at (ExperimentError if refused or unanswered)."""
+        try:
+            ack = self.link.manual(u, self.s.lease_s) if mode == "manual" else self.link.auto()
+        except OSError as exc:                  # supervisor.link.LinkError and Zenoh's own
+            raise ExperimentError(f"experiment: the unit stopped answering: {exc}", "silent", self.trace) from None
+        if not ack.get("ok"):
+            raise ExperimentError(f"experiment: the unit refused {mode}: {ack.get('reason')} ({ack.get('message')})",
+                                  "refused", self.trace)
+        self.u_now, self.pushed_at = u, ack.get("sample") if ack.get("sample") is not None else self.last + 1
+        return self.pushed_at
+
+    def until(self, sample: int) -> None:
+        """Skip the samples closed before ``sample`` (the push applies there)."""
+        while self.last < sample - 1:
+            self.next()
+
+    def take(self) -> Sample:
+        """The next sample, recorded and checked: a measurement, the y limits, the lease renewed."""
+        smp = self.next()
+        self.trace.samples.append(smp)
+        if smp.y is None:
+            raise ExperimentError(f"experiment: no valid measurement at sample {smp.sample} (the unit held its "
+                                  "output): sensor or bus fault", "sensor", self.trace)
+        lim = self.s.y_limits
+        if lim is not None and not lim[0] <= smp.y <= lim[1]:
+            raise ExperimentError(f"experiment: y = {smp.y:.6g} left the y limits [{lim[0]:g}, {lim[1]:g}] at "
+                                  f"sample {smp.sample}: aborted, output back at {self.trace.u_prior:.6g}",
+                                  "y-limits", self.trace)
+        if self.u_now is not None and smp.sample - self.pushed_at >= self.renew_every:
+            self.push("manual", self.u_now)         # renew the lease
+        return smp
+
+    def baseline(self) -> None:
+        self.until(self.push("manual", self.trace.u_prior))
+        ys = [self.take().y for _ in range(self.s.baseline_samples)]
+        t = self.trace
+        t.y_base, t.noise = float(np.mean(ys)), noise_sigma(ys, self.s.y_resolution)
+        bound = max(SIGNIFICANT * t.noise * math.sqrt(12.0 / len(ys)), 5.0 * self.s.y_resolution)
+        if abs(drift(ys)) > bound:
+            raise ExperimentError(f"experiment: expected a steady y before the step, found a drift of "
+                                  f"{drift(ys):.4g} over the {len(ys)}-sample baseline (at most {bound:.3g}); "
+                                  "wait until the plant is steady", "unsteady", self.trace)
+
+    def step(self) -> None:
+        self.until(self.push("manual", self.trace.u_prior + self.s.step_size))
+        start = len(self.trace.samples)
+        while len(self.trace.samples) - start < self.s.max_samples:
+            self.take()
+            if settled(self.trace.y[start:], self.trace.y_base, self.trace.noise):
+                self.trace.settled = True
+                return
+
+    def relay(self) -> None:
+        t, s = self.trace, self.s
+        relay = Relay(t.u_prior, s.relay_amplitude, s.relay_hysteresis, t.y_base)
+        self.until(self.push("manual", relay.u))
+        start = len(t.samples)
+        while len(t.samples) - start < s.max_samples:
+            u = relay.next_u(self.take().y)
+            if relay.switches > 2 * s.relay_cycles:
+                t.settled = True
+                return
+            if u != self.u_now:
+                self.push("manual", u)
+
+    def restore(self, was_auto: bool) -> str | None:
+        """Manual at the prior output, then auto if the unit was in auto; None, or what failed."""
+        try:
+            self.push("manual", self.trace.u_prior)
+            self.u_now = None
+            if was_auto:
+                self.push("auto")
+        except ExperimentError as exc:
+            return str(exc)
+        return None
+
+
+def run(link, source, s: Settings, *, back_to_auto: bool = True) -> Trace:
+    """Run the experiment ``s`` through ``link`` on the samples of ``source``; the unit ends at its prior output.
+
+    ``link``: ``manual(u, lease_s)`` and ``auto()`` return the unit's ack (a dict, ``ok``),
+    ``state()`` its state (``control``); ``source.next(timeout_s)`` the next :class:`Sample`
+    or None. Raises :class:`ExperimentError` (see the module text), always after the restore.
+    ``back_to_auto=False``: a successful experiment leaves the unit in manual at the prior output
+    (``supervisor tune`` returns it to auto once the new gain set is in; ``trace.was_auto``).
+    """
+    r = _Run(link, source, s)
+    try:
+        was_auto = (link.state() or {}).get("control", "auto") == "auto"
+    except OSError as exc:
+        raise ExperimentError(f"experiment: the unit stopped answering: {exc}", "silent") from None
+    r.trace.u_prior, r.trace.was_auto = r.next().u, was_auto
+    try:
+        r.baseline()
+        r.step() if s.method == "step" else r.relay()
+        r.trace.ended = "settled" if r.trace.settled else "max-time"
+        response_check(r.trace)
+    except ExperimentError as exc:
+        failed = r.restore(was_auto)
+        if failed and exc.reason != "silent":
+            raise ExperimentError(f"{exc}; and the output could not be put back ({failed})", exc.reason,
+                                  r.trace) from None
+        raise
+    failed = r.restore(was_auto and back_to_auto)
+    if failed:
+        raise ExperimentError(f"experiment: done, but the output could not be put back ({failed})", "silent", r.trace)
+    return r.trace

@@ -1,0 +1,164 @@
+"""The tuning experiment (supervisor.experiment): step and relay through manual mode, and every abort path.
+
+A fake unit stands in for the link and the sample source: a first-order plant stepped one
+sample per ``next()``, whose mode pushes apply at the next sample as the real unit's do.
+Every abort must leave it at its prior output, back in auto.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from supervisor import experiment as ex
+from supervisor.experiment import ExperimentError, Relay, Sample, Settings, run, settled
+
+
+class FakeUnit:
+    """Link and source in one: y(l+1) = a y(l) + (1 - a) K u(l) + noise; a push applies from the next sample."""
+
+    def __init__(self, gain=2.0, tau_samples=10.0, u0=0.5, noise=0.0, seed=0, silent_after=None, refuse=False):
+        self.a, self.gain, self.noise = math.exp(-1.0 / tau_samples), gain, noise
+        self.u, self.x, self.l = u0, gain * u0, 0
+        self.control = "auto"
+        self.rng = np.random.default_rng(seed)
+        self.silent_after, self.refuse = silent_after, refuse
+        self.log = []                                  # (sample, mode, u) of every push applied
+
+    # link
+    def _push(self, mode, u):
+        if self.refuse:
+            return {"ok": False, "reason": "signature", "message": "mode: no key"}
+        if self.silent_after is not None and self.l >= self.silent_after:
+            raise OSError("no ack within the timeout")
+        self.control = mode                 # the ack comes once applied: from sample l on
+        if mode == "manual":
+            self.u = u
+        self.log.append((self.l, mode, u))
+        return {"ok": True, "sample": self.l, "control": mode}
+
+    def manual(self, u, lease_s):
+        return self._push("manual", u)
+
+    def auto(self):
+        return self._push("auto", None)
+
+    def state(self):
+        return {"control": self.control}
+
+    # source
+    def next(self, timeout_s):
+        if self.silent_after is not None and self.l >= self.silent_after:
+            return None
+        y = self.x + (self.rng.normal(0.0, self.noise) if self.noise else 0.0)
+        smp = Sample(self.l, y, self.u)
+        self.x = self.a * self.x + (1 - self.a) * self.gain * self.u
+        self.l += 1
+        return smp
+
+
+def settings(**kw):
+    return Settings(**{"dt": 0.1, "step_size": 0.25, "max_time_s": 60.0, "y_resolution": 1e-3, **kw})
+
+
+def test_a_step_experiment_records_a_flat_baseline_then_the_step_until_y_settles():
+    unit = FakeUnit()
+    trace = run(unit, unit, settings())
+    u, y = np.array(trace.u), np.array(trace.y)
+    assert trace.settled and trace.ended == "settled" and trace.u_prior == 0.5
+    assert np.all(u[:20] == 0.5) and np.all(u[20:] == 0.75)
+    # settled by the criterion means the first-order response has done most of its way
+    assert abs(y[-1] - 2.0 * 0.75) < 0.05 * 0.5
+    assert len(trace.samples) < 20 + 200
+    assert (unit.control, unit.u) == ("auto", 0.5)            # back at the prior output, in auto
+
+
+def test_the_trace_rows_carry_the_bench_columns_and_a_uniform_time():
+    unit = FakeUnit()
+    trace = run(unit, unit, settings())
+    rows = trace.rows(y0=1.0)
+    assert ex.HEADER == ["sample", "y0", "y", "u", "faults", "t_s"]
+    assert [r[5] for r in rows[:3]] == [0.0, 0.1, 0.2] and rows[0][1] == 1.0 and rows[-1][4] == 0
+
+
+def test_y_leaving_its_limits_aborts_and_puts_the_output_back():
+    unit = FakeUnit()
+    with pytest.raises(ExperimentError, match=r"left the y limits \[0, 1.2\]") as exc:
+        run(unit, unit, settings(y_limits=(0.0, 1.2)))
+    assert exc.value.reason == "y-limits"
+    assert max(s.y for s in exc.value.trace.samples) > 1.2
+    assert (unit.control, unit.u) == ("auto", 0.5)
+    assert [m for _, m, _ in unit.log][-2:] == ["manual", "auto"] and unit.log[-2][2] == 0.5
+
+
+def test_a_dead_plant_is_no_response_at_max_time_and_the_output_goes_back():
+    unit = FakeUnit(gain=0.0, noise=1e-3)
+    with pytest.raises(ExperimentError, match="expected y to respond to the step") as exc:
+        run(unit, unit, settings(max_time_s=10.0))
+    assert exc.value.reason == "no-response" and (unit.control, unit.u) == ("auto", 0.5)
+
+
+def test_a_response_lost_in_the_noise_is_refused_as_too_noisy():
+    unit = FakeUnit(gain=2.0, noise=0.01)
+    with pytest.raises(ExperimentError, match="too noisy to identify") as exc:
+        run(unit, unit, settings(step_size=0.03, max_time_s=20.0))
+    assert exc.value.reason == "noise" and unit.u == 0.5
+
+
+def test_a_unit_that_stops_answering_ends_the_experiment_with_silent():
+    unit = FakeUnit(silent_after=40)
+    with pytest.raises(ExperimentError, match="the unit stopped answering") as exc:
+        run(unit, unit, settings(sample_timeout_s=0.01))
+    assert exc.value.reason == "silent"
+
+
+def test_a_refused_mode_push_is_reported_with_the_units_reason():
+    unit = FakeUnit(refuse=True)
+    with pytest.raises(ExperimentError, match="the unit refused manual: signature") as exc:
+        run(unit, unit, settings())
+    assert exc.value.reason == "refused" and unit.u == 0.5
+
+
+def test_a_unit_in_manual_before_stays_in_manual_at_its_prior_output():
+    unit = FakeUnit()
+    unit.control = "manual"
+    run(unit, unit, settings())
+    assert (unit.control, unit.u) == ("manual", 0.5)
+
+
+def test_back_to_auto_false_leaves_the_unit_in_manual_at_the_prior_output():
+    unit = FakeUnit()
+    trace = run(unit, unit, settings(), back_to_auto=False)
+    assert (unit.control, unit.u, trace.was_auto) == ("manual", 0.5, True)
+
+
+def test_the_relay_switches_on_y_around_the_baseline_and_ends_after_its_cycles():
+    unit = FakeUnit(tau_samples=5.0)
+    trace = run(unit, unit, settings(method="relay", relay_amplitude=0.2, relay_hysteresis=0.02, relay_cycles=3))
+    us = sorted(set(trace.u[20:]))
+    assert us == [pytest.approx(0.3), pytest.approx(0.7)]
+    switches = int(np.count_nonzero(np.diff(trace.u[20:]) != 0))
+    assert switches == 2 * 3 and trace.settled and unit.u == 0.5      # the 7th crossing closes cycle 3
+
+
+def test_relay_rule_needs_the_hysteresis_crossed_before_it_switches():
+    r = Relay(0.0, 1.0, 0.1, ref=2.0)
+    assert [r.next_u(y) for y in (2.05, 2.11, 1.95, 1.89, 2.0)] == [1.0, -1.0, -1.0, 1.0, 1.0]
+    assert r.switches == 2
+
+
+def test_settled_needs_a_significant_response_and_a_flat_window():
+    k = np.arange(200)
+    rising = 1.0 - np.exp(-k / 20.0)
+    assert settled(rising, 0.0, 1e-3)                         # 10 time constants: flat
+    assert not settled(rising[:40], 0.0, 1e-3)                # 2 time constants: still rising
+    assert not settled(np.zeros(200), 0.0, 1e-3)              # nothing happened (dead time, dead plant)
+
+
+@pytest.mark.parametrize("kw, found", [({"method": "ramp"}, "method: expected one of step, relay"),
+                                       ({"step_size": 0.0}, "step size: expected a finite number other than 0"),
+                                       ({"method": "relay"}, "relay amplitude: expected a number > 0"),
+                                       ({"y_limits": (2.0, 1.0)}, "y limits: expected LO < HI"),
+                                       ({"dt": 0.0}, "dt: expected a number > 0")])
+def test_bad_settings_are_refused_with_one_line(kw, found):
+    with pytest.raises(ValueError, match=found.replace("(", r"\(")):
+        settings(**kw)
