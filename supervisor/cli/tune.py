@@ -1,0 +1,189 @@
+"""``supervisor tune``: tune a unit from its plant: experiment, identify, design with the disk, check, push.
+
+The pipeline is :func:`supervisor.tuner.tune` (the experiment: :mod:`supervisor.experiment`);
+the samples are recorded from the CAN bus (``-i/-c``), the unit is driven over Zenoh (mode
+pushes and the gain set signed with ``--key-file``, else the default key file). ``--sim
+--plant PATH.toml`` runs the same code against a plant I/O node and a unit started here
+(:mod:`supervisor.tune_sim`: threads over the in-process bus, a Zenoh peer on a free loopback
+port); only the plant reads the TOML file. Exit status: 0 tuned (or ``--dry-run`` designed);
+1 when the experiment, the identification, the design, its robust check or the push failed (the
+unit back at its prior output, nothing pushed); 2 for a bad flag.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import sys
+
+from contract.messages import MAX_LEASE_S
+from fieldbus.cliargs import add_bus_args
+from fieldbus.zenoh_session import ZenohLinkError
+
+from .. import link
+from ..experiment import METHODS, ExperimentError
+from ..identify import KINDS
+from .common import D, USER_ERRORS, add_zenoh_group, error, open_zenoh, subcommand_main
+from .status import check_node
+
+
+def add_subparser(sub) -> argparse.ArgumentParser:
+    p = sub.add_parser("tune", help="tune a unit from an experiment on its plant (identify, design, push)",
+                       description="Run a step (or relay) experiment through the unit's manual mode, identify a "
+                                   "FOPDT/SOPDT model, design the optimal PID with the disk from the spec, check "
+                                   "it at the corners of the identified uncertainty, push it and measure a "
+                                   "closed-loop set-point step.")
+    p.add_argument("--node", type=int, default=None, help="node id 1..127 (--sim: default 1)")
+    g = p.add_argument_group("experiment")
+    g.add_argument("--method", choices=METHODS, default="step",
+                   help="open-loop step (default), or a relay for plants that must stay near their operating point")
+    g.add_argument("--step-size", type=float, default=None, metavar="DU", help="step of u, engineering units")
+    g.add_argument("--relay-amplitude", type=float, default=None, metavar="A", help="relay: u_prior +- A")
+    g.add_argument("--relay-hysteresis", type=float, default=0.0, metavar="H",
+                   help="relay: switch when y crosses its baseline +- H (default 0)")
+    g.add_argument("--y-limits", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                   help="hard limits on y: leaving them aborts, the output goes back")
+    g.add_argument("--max-time", type=float, default=300.0, metavar="S",
+                   help="end the experiment after S seconds of plant time (default 300)")
+    g.add_argument("--lease", type=float, default=10.0, metavar="S", help="manual-mode lease, s (default 10)")
+    g.add_argument("--trace", metavar="TRACE.csv", default=None, help="write the experiment's samples here")
+    g = p.add_argument_group("design")
+    g.add_argument("--settling", type=float, default=None, metavar="S", help="2 %% settling time, s (with --overshoot)")
+    g.add_argument("--overshoot", type=float, default=None, metavar="PCT", help="overshoot, %% (with --settling)")
+    g.add_argument("--r", type=float, default=None, help="disk radius (with --alpha; instead of the spec)")
+    g.add_argument("--alpha", type=float, default=None, help="disk centre (with --r)")
+    g.add_argument("--n-sigma", type=float, default=2.0, metavar="N", help="robust check box, sigmas (default 2)")
+    g.add_argument("--structure", choices=KINDS + ("auto",), default="auto", help="model structure (default auto)")
+    g.add_argument("--q", type=float, default=D.q, help=f"weight q (default {D.q:g})")
+    g.add_argument("--h", type=float, default=D.h, help=f"weight h (default {D.h:g})")
+    g.add_argument("--dry-run", action="store_true", help="stop before the push")
+    g.add_argument("--cl-step", type=float, default=None, metavar="DY",
+                   help="closed-loop check: set-point step (default: the experiment's response)")
+    g.add_argument("--cl-time", type=float, default=None, metavar="S",
+                   help="closed-loop check: seconds recorded (default: 3 x the settling time)")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument("--timeout", type=float, default=5.0, metavar="S", help="seconds to wait for an ack (default 5)")
+    p.add_argument("--key-file", metavar="FILE", default=None,
+                   help="sign with the HMAC key in FILE (default: the default key file when it exists)")
+    g = p.add_argument_group("simulation")
+    g.add_argument("--sim", action="store_true", help="run against a plant node and a unit started here")
+    g.add_argument("--plant", metavar="PATH.toml", default=None, help="--sim: the plant model (only the plant reads it)")
+    g.add_argument("--sim-period", type=float, default=0.01, metavar="S",
+                   help="--sim: wall seconds per sample (default 0.01)")
+    g.add_argument("--noise", type=float, default=0.0, metavar="STD", help="--sim: measurement noise std")
+    g.add_argument("--seed", type=int, default=0, help="--sim: noise seed (default 0)")
+    g.add_argument("--y-range", type=float, nargs=2, default=D.y_range, metavar=("LO", "HI"),
+                   help="--sim: the unit's ADC span (default {:g} {:g})".format(*D.y_range))
+    g.add_argument("--u-range", type=float, nargs=2, default=D.u_range, metavar=("LO", "HI"),
+                   help="--sim: the unit's DAC span (default {:g} {:g})".format(*D.u_range))
+    add_bus_args(p.add_argument_group("CAN bus (where the samples are recorded)"))
+    add_zenoh_group(p)
+    p.set_defaults(func=run)
+    return p
+
+
+def check(args) -> str | None:
+    """The first bad flag's one-line error, or None."""
+    if args.node is None and not args.sim:
+        return "--node: expected a node id 1..127 (or --sim), found none"
+    if args.method == "step" and (args.step_size is None or not math.isfinite(args.step_size) or args.step_size == 0):
+        return f"--step-size: expected a finite number other than 0 for --method step, found {args.step_size}"
+    if args.method == "relay" and not (args.relay_amplitude or 0) > 0:
+        return f"--relay-amplitude: expected a number > 0 for --method relay, found {args.relay_amplitude}"
+    if not 0 < args.lease <= MAX_LEASE_S:
+        return f"--lease: expected seconds in (0, {MAX_LEASE_S:g}], found {args.lease}"
+    if args.sim and not args.plant:
+        return "--plant: expected a PATH.toml with --sim, found none"
+    if args.plant and not args.sim:
+        return "--plant: expected with --sim only (a real plant is tuned through its unit)"
+    if args.sim and args.interface not in (None, "vbus"):
+        return f"-i/--interface: --sim runs over the in-process bus (vbus) only for now, found {args.interface!r}"
+    return check_node(args.node)
+
+
+def spec_of(args):
+    from ..tuner import TuneSpec
+    return TuneSpec(method=args.method, step_size=args.step_size or 0.0, relay_amplitude=args.relay_amplitude or 0.0,
+                    relay_hysteresis=args.relay_hysteresis,
+                    y_limits=tuple(args.y_limits) if args.y_limits else None, max_time_s=args.max_time,
+                    settling_s=args.settling, overshoot_pct=args.overshoot, r=args.r, alpha=args.alpha,
+                    n_sigma=args.n_sigma, structure=args.structure, q=args.q, h=args.h, dry_run=args.dry_run,
+                    cl_step=args.cl_step, cl_time_s=args.cl_time, trace_path=args.trace, lease_s=args.lease,
+                    timeout_s=args.timeout)
+
+
+def _run_on(session, bus, node: int, key, spec) -> dict:
+    from ..experiment_io import CanSource, ZenohModeLink
+    from ..tuner import tune, unit_base
+    mlink = ZenohModeLink(session, node, key, spec.timeout_s)
+    state = mlink.state()
+    _, adc, dac, _ = unit_base(state, spec)
+    source = CanSource(bus, node, adc, dac, near=state.get("sample"))
+    return tune(mlink, source, spec, key=key)
+
+
+def tune_sim(args, spec) -> dict:
+    """``--sim``: the same tuning against the rig of :mod:`supervisor.tune_sim`."""
+    from ..spec import DesignSpec
+    from ..tune_sim import sim_rig
+    base = DesignSpec(y_range=tuple(args.y_range), u_range=tuple(args.u_range), node=args.node or 1)
+    with sim_rig(args.plant, base, period_s=args.sim_period, noise=args.noise, seed=args.seed) as rig:
+        return _run_on(rig.session, rig.bus, rig.node, rig.key, spec)
+
+
+def tune_unit(args, spec) -> dict:
+    from fieldbus.can_bus import open_bus
+    from fieldbus.keyfile import load_key
+    key = load_key(args.key_file)
+    with open_zenoh(args) as session, contextlib.closing(open_bus(args.interface, args.channel)) as bus:
+        return _run_on(session, bus, args.node, key, spec)
+
+
+def _human(rep: dict) -> str:
+    i = (rep.get("identified") or {}).get("model", {})
+    lines = [f"node {rep['node']}: {rep['experiment']['method']} experiment, {rep['experiment']['samples']} samples "
+             f"({rep['experiment']['ended']})",
+             f"identified {i.get('kind')}: gain {i.get('gain', math.nan):.4g}, delay {i.get('delay', math.nan):.4g} s, "
+             f"T1 {i.get('T1', math.nan):.4g} s, T2 {i.get('T2', math.nan):.4g} s "
+             f"(fit {rep['identified']['fit_pct']:.1f} %)",
+             f"design: r = {rep['design']['r']:.4g}, alpha = {rep['design']['alpha']:.4g}; robust: "
+             f"{'yes' if rep['robust']['ok'] else 'no'} (worst margin {rep['robust']['worst_margin']:.3g})"]
+    lines.append(f"pushed version {rep['version']}" if rep["pushed"] else "not pushed (--dry-run)")
+    for what in ("predicted", "measured"):
+        m = rep.get(what)
+        if m:
+            lines.append(f"{what:9}: overshoot {m.get('overshoot_pct')} %, settling {m.get('settling_time_s')} s, "
+                         f"rise {m.get('rise_time_s')} s")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    bad = check(args)
+    if bad:
+        return error(bad)
+    from ..tuner import TuneError
+    try:
+        spec = spec_of(args)
+        rep = tune_sim(args, spec) if args.sim else tune_unit(args, spec)
+    except (ExperimentError, TuneError, ZenohLinkError, link.LinkError) as exc:
+        return _failed(args, exc)
+    except (ValueError, *USER_ERRORS) as exc:        # flags, files or settings refused before anything ran
+        return error(exc)
+    print(json.dumps(rep) if args.json else _human(rep))
+    return 0
+
+
+def _failed(args, exc) -> int:
+    if args.json:
+        print(json.dumps({"error": str(exc), "reason": getattr(exc, "reason", None), "pushed": False,
+                          **(getattr(exc, "report", None) or {})}))
+    return error(exc, 1)
+
+
+def main(argv=None) -> int:
+    return subcommand_main("tune", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,99 @@
+"""``supervisor tune --sim``: a plant I/O node and a unit started here, for a user without hardware and the tests.
+
+:func:`sim_rig` runs, as threads of this process on one channel of the project's in-process
+bus (``vbus``, :mod:`fieldbus.vbus`): the plant I/O node (:class:`plant_sim.node.PlantNode`, in
+real time, one SYNC every ``period_s`` of wall time; the plant's own ``dt`` is its model time),
+and a local unit (:func:`local_unit.node.run`) with its Zenoh link on a free loopback port. The
+plant model is a TOML file that only the plant reads (:func:`supervisor.model_file.load_toml`);
+the tuner meets the plant only through the bus and the unit. The unit starts from a factory gain
+set designed for a placeholder SOPDT at the plant's sample period (the rig's SYNC period, which a
+real unit's set also records), at rest at set-point 0.
+
+Processes over vcan0 (``plant-sim --model`` and ``local-unit`` as OS processes) are not done here yet.
+"""
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import secrets
+import socket
+import threading
+import time
+import uuid
+
+from fieldbus.can_bus import open_bus
+from fieldbus.zenoh_session import open_session
+from local_unit.node import run as run_unit
+from local_unit.unit import Unit
+from local_unit.zenoh_link import open_link
+from plant_sim.node import PlantNode
+from plant_sim.plant import LinearPlant, PlantIO
+
+from .model_file import load_toml
+from .spec import DesignSpec, ModelSpec
+
+FOREVER = 10 ** 9         # samples the plant node is told to run (the rig stops it)
+RX_QUEUE = 1 << 20        # the recorder's bus holds this many frames unread (identification takes a while)
+
+
+def free_port() -> int:
+    """A loopback TCP port nothing is bound to now (the OS picks it; the rig binds it at once)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def factory_set(base: DesignSpec, dt: float):
+    """The unit's start set: a design for a placeholder SOPDT at the rig's period ``dt`` (version 1)."""
+    from .pipeline import build
+    spec = dataclasses.replace(base, model=ModelSpec(kind="sopdt", dt_s=dt), r=1.0, alpha=0.0, observer="deadbeat",
+                               version=1)
+    return build(spec).gainset
+
+
+def _wait_up(session, unit, node: int, timeout_s: float = 20.0) -> None:
+    """Until the unit closes samples and its state queryable answers (RuntimeError after ``timeout_s``)."""
+    from . import link
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if unit.last_sample >= 3 and link.query_state(session, node, timeout_s=0.5).get(node):
+            return
+        time.sleep(0.02)
+    raise link.LinkError(f"tune --sim: the simulated unit did not come up within {timeout_s:g} s")
+
+
+@dataclasses.dataclass
+class SimRig:
+    """What :func:`sim_rig` yields: the supervisor's session, a bus for the recorder, the key, the unit."""
+    session: object
+    bus: object
+    key: bytes
+    unit: Unit
+    node: int
+
+
+@contextlib.contextmanager
+def sim_rig(plant_path, base: DesignSpec, *, period_s: float = 0.01, noise: float = 0.0, seed: int = 0,
+            port: int | None = None):
+    """Start plant, unit and link (threads); yield a :class:`SimRig`; stop them all on exit."""
+    model = load_toml(plant_path)                    # the plant's model: read here, handed to the plant only
+    gs = factory_set(base, float(model.dt_s))
+    key, channel, port = secrets.token_bytes(32), f"tune-{uuid.uuid4().hex[:12]}", port or free_port()
+    stop = threading.Event()
+    with contextlib.ExitStack() as stack:
+        unit = Unit(gs, base.node, setpoint=0.0)
+        stack.enter_context(open_link(unit, port=port, key=key))
+        session = stack.enter_context(open_session(port=port))
+        rec_bus = stack.enter_context(open_bus("vbus", channel, rx_queue_size=RX_QUEUE))
+        unit_bus = stack.enter_context(open_bus("vbus", channel))
+        plant = PlantIO(LinearPlant(model.A, model.B, model.C), base.adc, base.dac, noise_std=noise, seed=seed)
+        pnode = PlantNode(stack.enter_context(open_bus("vbus", channel)), {base.node: plant})
+        threads = [threading.Thread(target=run_unit, args=(unit_bus, unit), kwargs={"stop": stop}, daemon=True),
+                   threading.Thread(target=pnode.realtime, args=(FOREVER, period_s), kwargs={"stop": stop},
+                                    daemon=True)]
+        stack.callback(lambda: [t.join(5.0) for t in threads])
+        stack.callback(stop.set)
+        for t in threads:
+            t.start()
+        _wait_up(session, unit, base.node)
+        yield SimRig(session, rec_bus, key, unit, base.node)

@@ -1,0 +1,204 @@
+"""``supervisor tune``'s pipeline (issue 11): experiment -> identify -> design with the disk -> robust check
+-> quantise and verify -> push -> closed-loop set-point step, measured against predicted.
+
+:func:`tune` takes a ``link`` and a ``source`` (:mod:`supervisor.experiment_io`, or fakes) and
+a :class:`TuneSpec`; the unit's own gain set says its converters, limits, node and sample period
+(:func:`unit_base`), so the new set shares its converters. The experiment
+(:func:`supervisor.experiment.run`) leaves the unit in manual at its prior output while the
+model is identified (:func:`supervisor.identify.identify`) and the design is made and checked at
+the corners of the identified box (:func:`supervisor.tuning.design_from_fit`); then the set is
+pushed and the unit returned to auto (bumpless: from the prior output, with the new gains). Any
+failure before the push returns the unit to auto with its old set and pushes nothing
+(``--dry-run`` stops there too). The closed-loop check steps the set-point by ``cl_step``
+(default: the experiment's response), records ``cl_time_s`` (default: three times the
+predicted settling time), reports the metrics of :func:`supervisor.simulate.phase_metrics`
+(the keys of ``supervisor design``'s), and puts the set-point back.
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from contract.scaling import Converter
+
+from . import experiment as ex
+from .errors import SupervisorError
+from .simulate import phase_metrics
+from .spec import DesignSpec
+
+
+class TuneError(SupervisorError, RuntimeError):
+    """A tuning step failed after the experiment (the unit back at its prior output); ``report`` so far."""
+
+    def __init__(self, message: str, report: dict | None = None):
+        super().__init__(message)
+        self.report = report or {}
+
+
+@dataclass(frozen=True)
+class TuneSpec:
+    """What ``supervisor tune`` was asked (engineering units, seconds)."""
+    method: str = "step"
+    step_size: float = 0.0
+    relay_amplitude: float = 0.0
+    relay_hysteresis: float = 0.0
+    y_limits: tuple | None = None
+    max_time_s: float = 300.0
+    settling_s: float | None = None
+    overshoot_pct: float | None = None
+    r: float | None = None
+    alpha: float | None = None
+    n_sigma: float = 2.0
+    structure: str = "auto"
+    q: float = 1.0
+    h: float = 1.0
+    dry_run: bool = False
+    cl_step: float | None = None
+    cl_time_s: float | None = None
+    trace_path: str | None = None
+    lease_s: float = 10.0
+    timeout_s: float = 5.0
+
+
+def unit_base(state: dict, spec: TuneSpec) -> tuple:
+    """(DesignSpec base, ADC, DAC, sample period) of the unit's running gain set (its state query)."""
+    doc = state.get("gainset") or {}
+    try:
+        io = doc["io"]
+        adc, dac = Converter(**io["adc"]), Converter(**io["dac"])
+        dt = float(doc["design"]["model"]["dt"])
+        limits = (dac.to_value(io["u_min_counts"]), dac.to_value(io["u_max_counts"]))
+        base = DesignSpec(q=spec.q, h=spec.h, adc_bits=adc.bits, y_range=(adc.lo, adc.hi), dac_bits=dac.bits,
+                          u_range=(dac.lo, dac.hi), u_limits=limits, u_safe=dac.to_value(io["u_safe_counts"]),
+                          node=int(state["node"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise TuneError(f"tune: the unit's gain set does not say its converters and period ({exc})") from None
+    return base, adc, dac, dt
+
+
+def settings(spec: TuneSpec, dt: float, adc: Converter) -> ex.Settings:
+    return ex.Settings(dt=dt, method=spec.method, step_size=spec.step_size, relay_amplitude=spec.relay_amplitude,
+                       relay_hysteresis=spec.relay_hysteresis, y_limits=spec.y_limits, max_time_s=spec.max_time_s,
+                       lease_s=spec.lease_s, y_resolution=adc.lsb, sample_timeout_s=spec.timeout_s)
+
+
+def write_trace(path, trace: ex.Trace, y0=None) -> None:
+    """The experiment as the CSV ``bench --trace`` writes (plus ``t_s``), which ``supervisor identify`` reads."""
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(ex.HEADER)
+        w.writerows(trace.rows(y0))
+
+
+def _json(v):
+    return None if isinstance(v, float) and not math.isfinite(v) else v
+
+
+def _back(link, trace, report, message):
+    """Return the unit to auto (its old set) after a failure past the experiment, and raise."""
+    if trace.was_auto:
+        try:
+            link.auto()
+        except OSError as exc:
+            message += f"; and the unit could not be returned to auto ({exc})"
+    raise TuneError(message, report)
+
+
+def tune(link, source, spec: TuneSpec, key: bytes | None = None) -> dict:
+    """Run the whole tuning of the module text; returns the JSON-able report.
+
+    Raises
+    ------
+    supervisor.experiment.ExperimentError
+        The experiment failed (the unit back at its prior output, nothing pushed).
+    TuneError
+        Identification, design, robustness or the push failed (nothing pushed, unless the push
+        itself was refused), or the closed-loop check could not run; ``report`` holds what was done.
+    """
+    from .identify import identify
+    from .tuning import design_from_fit
+    state = link.state()
+    base, adc, dac, dt = unit_base(state, spec)
+    trace = ex.run(link, source, settings(spec, dt, adc), back_to_auto=spec.dry_run)
+    if spec.trace_path:
+        write_trace(spec.trace_path, trace, state.get("y0"))
+    report = {"node": base.node, "experiment": {"method": spec.method, "samples": len(trace.samples),
+                                                "ended": trace.ended, "u_prior": trace.u_prior,
+                                                "noise_sigma": trace.noise},
+              "pushed": False, "version": None, "measured": None}
+    try:
+        ident = identify(dt, trace.u, trace.y, structure=spec.structure)
+        report["identified"] = ident.to_dict()
+        tuned = design_from_fit(ident, base, settling_s=spec.settling_s, overshoot_pct=spec.overshoot_pct, r=spec.r,
+                                alpha=spec.alpha, n_sigma=spec.n_sigma, key=key)
+    except SupervisorError as exc:
+        if getattr(exc, "robust", None) is not None:
+            report["robust"] = exc.robust.to_dict()
+        if spec.dry_run:                        # the experiment put the unit back already
+            raise TuneError(str(exc), report) from None
+        _back(link, trace, report, str(exc))
+    report.update(design=tuned.design, robust=tuned.robust.to_dict(), version=tuned.result.gainset.version,
+                  predicted={k: _json(v) for k, v in tuned.predicted.items()})
+    if spec.dry_run:
+        return report
+    try:
+        ack = link.push(tuned.result.doc)
+    except OSError as exc:
+        _back(link, trace, report, f"tune: the push was not answered: {exc}")
+    if not ack.get("ok"):
+        _back(link, trace, report, f"tune: node {base.node} refused the tuned set: {ack.get('reason')} "
+                                   f"({ack.get('message')})")
+    report["pushed"] = True
+    if not trace.was_auto:
+        report["note"] = "the unit was not in auto before: left in manual at its prior output, no closed-loop step"
+        return report
+    link.auto()
+    source.flush()
+    report["measured"] = closed_loop(link, source, spec, state, trace, tuned.predicted, dt, adc)
+    return report
+
+
+def _cl_plan(spec: TuneSpec, state, trace, predicted, dt, adc) -> tuple:
+    """(set-point before, set-point of the step, samples to record) of the closed-loop check."""
+    y0 = float(state.get("y0") or 0.0)
+    step = spec.cl_step
+    if step is None:
+        tail = [s.y for s in trace.samples[-max(ex.MIN_WINDOW, len(trace.samples) // 5):]]
+        step = abs(float(np.mean(tail)) - trace.y_base)
+    lo, hi = spec.y_limits or (adc.lo, adc.hi)
+    target = y0 + step if lo <= y0 + step <= hi else y0 - step
+    settle = predicted.get("settling_time_s")
+    horizon = spec.cl_time_s or 3.0 * max(spec.settling_s or 0.0, settle if settle and math.isfinite(settle) else 0.0)
+    return y0, target, max(30, int(math.ceil((horizon or 30 * dt) / dt)))
+
+
+def closed_loop(link, source, spec: TuneSpec, state, trace, predicted, dt, adc) -> dict:
+    """The closed-loop set-point step with the new set: its metrics, then the set-point back."""
+    y0, target, n = _cl_plan(spec, state, trace, predicted, dt, adc)
+    for _ in range(n):                         # let the new loop settle at y0 first
+        if source.next(spec.timeout_s) is None:
+            raise TuneError(f"tune: node {state.get('node')}: no sample for {spec.timeout_s:g} s after the push")
+    ack = link.setpoint(target)
+    if not ack.get("ok"):
+        raise TuneError(f"tune: the closed-loop step was refused: {ack.get('reason')} ({ack.get('message')})")
+    at = ack["sample"]
+    rows = []
+    while len(rows) < n + 1:
+        smp = source.next(spec.timeout_s)
+        if smp is None:
+            link.setpoint(y0)
+            raise TuneError(f"tune: no sample for {spec.timeout_s:g} s during the closed-loop step")
+        if smp.sample >= at - 1 and smp.y is not None:
+            rows.append(smp)
+    link.setpoint(y0)
+    ys = np.array([s.y for s in rows])
+    us = np.array([s.u for s in rows])
+    res = {"y": ys, "y0": np.array([y0] + [target] * (len(rows) - 1)), "du": np.diff(us, prepend=us[0]),
+           "t_s": np.arange(len(rows)) * dt}
+    m = phase_metrics(res, 1, None, q=spec.q, h=spec.h, dt_s=dt)
+    return {k: _json(int(v) if isinstance(v, (int, np.integer)) else float(v)) for k, v in m.items()} | \
+        {"step": [y0, target], "samples": len(rows) - 1}
