@@ -7,8 +7,10 @@ traffic). Time is the unit's sample count times its period ``dt`` (so a simulate
 run faster than real time); only "no sample for ``sample_timeout_s``" is wall time, measured
 by the source.
 
-Sequence: manual at the output in force (the prior output ``u_prior``; bumpless), a baseline
-of ``baseline_samples`` at it, then
+Sequence: manual at the output in force (the prior output ``u_prior``; bumpless), held until
+the last ``baseline_samples`` are steady (their line's drift within 10 noise standard errors and
+their std within ``STEADY_SPREAD`` noise sigmas plus one ADC count, the noise sigma taken from
+first differences, :func:`noise_sigma`; the record keeps those as its baseline), then
 
 - **step**: manual at ``u_prior + step_size`` until y has settled or ``max_time_s``;
 - **relay**: manual at ``u_prior +- relay_amplitude``, switched when y crosses the baseline
@@ -19,14 +21,17 @@ Settled (:func:`settled`): over the window W of the last ``SETTLE_FRACTION`` of 
 the step (at least ``MIN_WINDOW``, and no more than the samples before it), the least-squares drift
 of y across the window is within ``SETTLE_BAND`` of the response |dy| (mean of the window minus the
 baseline), or within 3 standard errors of a drift estimate on noise of the baseline's sigma
-(sigma sqrt(12 / W)), whichever is larger; and the response is significant (|dy| >= 10 sigma).
+(sigma sqrt(12 / W)), whichever is larger; the response is significant (|dy| >= 10 sigma); and
+the record since the step is at least ``SETTLE_T63`` times as long as y took to first reach 63 %
+of dy (for a first-order lag with dead time, 4 (tau + T) leaves under 2 % of the way to go, so the
+fit sees the final value rather than extrapolating to it).
 
 Every ending puts the output back: manual at ``u_prior`` and, if the unit was in auto before,
 auto (its velocity form continues from ``u_prior``). Bad experiments raise
 :class:`ExperimentError` (``reason``): ``y-limits`` (y left ``y_limits``, checked every sample),
 ``no-response`` (|dy| < 3 sigma at the end: a dead plant, or too small a step), ``noise``
 (3 sigma <= |dy| < 10 sigma: too noisy to identify), ``silent`` (no sample, or no ack, in time),
-``refused`` (the unit refused a mode push), ``unsteady`` (y drifts during the baseline).
+``refused`` (the unit refused a mode push), ``unsteady`` (y never comes to rest at the prior output).
 An unstable plant ends at ``y_limits`` or unsettled at ``max_time_s``; identification then
 refuses a response that does not settle.
 """
@@ -44,8 +49,10 @@ METHODS = ("step", "relay")
 SETTLE_FRACTION = 0.2      #: the settling window: this share of the samples since the step
 SETTLE_BAND = 0.02         #: drift over the window at most this share of the response
 MIN_WINDOW = 10            #: samples in the settling window at least
+SETTLE_T63 = 4.0           #: the record since the step is at least this many times its 63 % time
 SIGNIFICANT = 10.0         #: a response of this many noise sigmas is identifiable
 DETECTABLE = 3.0           #: below this many sigmas there is no response
+STEADY_SPREAD = 1.5        #: a steady baseline's std is at most this many noise sigmas (plus one ADC count)
 
 
 class ExperimentError(SupervisorError, RuntimeError):
@@ -142,13 +149,11 @@ HEADER = ["sample", "y0", "y", "u", "faults", "t_s"]
 
 
 def noise_sigma(y, resolution: float = 0.0) -> float:
-    """The noise of a steady stretch ``y``: the std about its line, at least ``resolution / sqrt(12)``."""
+    """The measurement noise in ``y``: std(first differences) / sqrt(2), which a slow trend hardly
+    moves (white noise of sigma has differences of sigma sqrt(2)); at least ``resolution / sqrt(12)``."""
     y = np.asarray(y, float)
-    if len(y) < 3:
-        return resolution / math.sqrt(12.0)
-    k = np.arange(len(y))
-    resid = y - np.polyval(np.polyfit(k, y, 1), k)
-    return max(float(np.std(resid, ddof=2)), resolution / math.sqrt(12.0))
+    floor = resolution / math.sqrt(12.0)
+    return floor if len(y) < 3 else max(float(np.std(np.diff(y), ddof=1)) / math.sqrt(2.0), floor)
 
 
 def drift(y) -> float:
@@ -163,9 +168,13 @@ def settled(y_after, y_base: float, sigma: float) -> bool:
     w = max(MIN_WINDOW, int(SETTLE_FRACTION * n))
     if n < 2 * w:
         return False
-    window = np.asarray(y_after[-w:], float)
+    y = np.asarray(y_after, float)
+    window = y[-w:]
     dy = float(window.mean()) - y_base
     if abs(dy) < SIGNIFICANT * sigma:
+        return False
+    reached = np.flatnonzero((y - y_base) / dy >= 0.63)
+    if n < SETTLE_T63 * (int(reached[0]) + 1):
         return False
     return abs(drift(window)) <= max(SETTLE_BAND * abs(dy), 3.0 * sigma * math.sqrt(12.0 / w))
 
@@ -251,15 +260,22 @@ class _Run:
         return smp
 
     def baseline(self) -> None:
+        """Hold the prior output until the last ``baseline_samples`` are steady; keep only those."""
         self.until(self.push("manual", self.trace.u_prior))
-        ys = [self.take().y for _ in range(self.s.baseline_samples)]
-        t = self.trace
-        t.y_base, t.noise = float(np.mean(ys)), noise_sigma(ys, self.s.y_resolution)
-        bound = max(SIGNIFICANT * t.noise * math.sqrt(12.0 / len(ys)), 5.0 * self.s.y_resolution)
-        if abs(drift(ys)) > bound:
-            raise ExperimentError(f"experiment: expected a steady y before the step, found a drift of "
-                                  f"{drift(ys):.4g} over the {len(ys)}-sample baseline (at most {bound:.3g}); "
-                                  "wait until the plant is steady", "unsteady", self.trace)
+        t, n = self.trace, self.s.baseline_samples
+        for k in range(n + self.s.max_samples):
+            self.take()
+            if k + 1 < n:
+                continue
+            ys = t.y[-n:]
+            t.y_base, t.noise = float(np.mean(ys)), noise_sigma(ys, self.s.y_resolution)
+            bound = max(SIGNIFICANT * t.noise * math.sqrt(12.0 / n), 5.0 * self.s.y_resolution)
+            if abs(drift(ys)) <= bound and float(np.std(ys)) <= STEADY_SPREAD * t.noise + self.s.y_resolution:
+                t.samples = t.samples[-n:]
+                return
+        raise ExperimentError(f"experiment: expected y to come to rest at the prior output, found a drift of "
+                              f"{drift(ys):.4g} over the last {n} samples (at most {bound:.3g}) after "
+                              f"{self.s.max_time_s:g} s", "unsteady", self.trace)
 
     def step(self) -> None:
         self.until(self.push("manual", self.trace.u_prior + self.s.step_size))

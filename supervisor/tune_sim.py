@@ -33,6 +33,7 @@ from .model_file import load_toml
 from .spec import DesignSpec, ModelSpec
 
 FOREVER = 10 ** 9         # samples the plant node is told to run (the rig stops it)
+FACTORY_Q = 1e-3          # the start set's weight on (y0 - y)^2: a slow integral action
 RX_QUEUE = 1 << 20        # the recorder's bus holds this many frames unread (identification takes a while)
 
 
@@ -44,10 +45,11 @@ def free_port() -> int:
 
 
 def factory_set(base: DesignSpec, dt: float):
-    """The unit's start set: a design for a placeholder SOPDT at the rig's period ``dt`` (version 1)."""
+    """The unit's start set: a slow design (q = ``FACTORY_Q``) for a placeholder SOPDT at the rig's period ``dt``
+    (version 1), gentle enough to hold most lag plants near the set-point before they are tuned."""
     from .pipeline import build
-    spec = dataclasses.replace(base, model=ModelSpec(kind="sopdt", dt_s=dt), r=1.0, alpha=0.0, observer="deadbeat",
-                               version=1)
+    spec = dataclasses.replace(base, model=ModelSpec(kind="sopdt", dt_s=dt), q=FACTORY_Q, h=1.0, r=1.0, alpha=0.0,
+                               observer="deadbeat", version=1)
     return build(spec).gainset
 
 

@@ -1,0 +1,120 @@
+"""``supervisor tune`` (supervisor.tuner, supervisor.tune_sim): end to end against a plant the tuner never sees.
+
+The plant is a TOML file only the simulated plant node reads; the tuner meets it over the
+in-process bus and the unit's Zenoh link. The spec is checked on the measured closed-loop step
+(the issue's "Done when": overshoot <= P + 1 %, settling <= 1.2 S), the identification against
+the TOML's own numbers. The abort paths leave the unit in auto with its start set (nothing pushed).
+"""
+import json
+
+import pytest
+
+from local_unit.staged import Control
+from supervisor.cli import main
+from supervisor.experiment import ExperimentError
+from supervisor.experiment_io import CanSource, ZenohModeLink
+from supervisor.spec import DesignSpec
+from supervisor.tune_sim import sim_rig
+from supervisor.tuner import TuneSpec, tune, unit_base
+
+SIM = ["--y-range", "-1", "4", "--u-range", "-1", "2", "--sim-period", "0.005"]
+BASE = DesignSpec(y_range=(-1.0, 4.0), u_range=(-1.0, 2.0))
+TRUTH = {"gain": 1.6, "delay": 0.25, "T1": 1.2, "T2": 0.4, "dt": 0.1}
+METRIC_KEYS = {"steady_state_error", "J", "rise_time_s", "settling_time_s", "overshoot_pct", "oscillations"}
+
+
+def plant(tmp_path, name="plant.toml", **over) -> str:
+    p = tmp_path / name
+    p.write_text('kind = "sopdt"\n' + "".join(f"{k} = {v!r}\n" for k, v in {**TRUTH, **over}.items()))
+    return str(p)
+
+
+def dead_plant(tmp_path) -> str:
+    """A plant whose output no input reaches (B = 0), in the state-space form."""
+    p = tmp_path / "dead.toml"
+    p.write_text("dt = 0.1\nA = [[0.9]]\nB = [0.0]\nC = [1.0]\n")
+    return str(p)
+
+
+def test_tune_sim_meets_the_spec_on_a_plant_it_is_never_told(tmp_path, capsys):
+    S, P = 4.0, 5.0
+    code = main(["tune", "--sim", "--plant", plant(tmp_path), "--step-size", "0.5", "--settling", str(S),
+                 "--overshoot", str(P), "--noise", "0.002", "--seed", "3", "--json", "--trace",
+                 str(tmp_path / "trace.csv"), *SIM])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    rep = json.loads(out)
+    model = rep["identified"]["model"]
+    assert abs(model["gain"] / TRUTH["gain"] - 1) <= 0.03
+    residence = TRUTH["delay"] + TRUTH["T1"] + TRUTH["T2"]
+    assert abs((model["delay"] + model["T1"] + model["T2"]) / residence - 1) <= 0.05
+    assert rep["pushed"] is True and isinstance(rep["version"], int) and rep["robust"]["ok"] is True
+    assert {"K", "r", "alpha", "poles"} <= set(rep["design"])
+    assert METRIC_KEYS <= set(rep["predicted"]) and METRIC_KEYS <= set(rep["measured"])
+    m = rep["measured"]
+    assert m["overshoot_pct"] <= P + 1.0 and m["settling_time_s"] <= 1.2 * S, m
+    header = (tmp_path / "trace.csv").read_text().splitlines()[0]
+    assert header == "sample,y0,y,u,faults,t_s"
+
+
+def _rig_tune(path, spec, **rig):
+    """Run :func:`tune` on a fresh rig; returns (the unit, the exception or the report)."""
+    with sim_rig(path, BASE, period_s=0.005, **rig) as r:
+        link = ZenohModeLink(r.session, r.node, r.key)
+        state = link.state()
+        _, adc, dac, _ = unit_base(state, spec)
+        try:
+            out = tune(link, CanSource(r.bus, r.node, adc, dac, near=state["sample"]), spec, key=r.key)
+        except Exception as exc:                   # noqa: BLE001 - the test inspects it
+            out = exc
+        return r.unit, out, dac
+
+
+@pytest.mark.parametrize("dead, spec_kw, reason", [
+    (False, {"y_limits": (-0.1, 0.5)}, "y-limits"),
+    (True, {"max_time_s": 8.0}, "no-response"),
+])
+def test_a_bad_experiment_leaves_the_unit_at_its_prior_output_in_auto_and_pushes_nothing(tmp_path, dead, spec_kw,
+                                                                                        reason):
+    spec = TuneSpec(step_size=0.5, settling_s=4.0, overshoot_pct=5.0, **spec_kw)
+    unit, exc, dac = _rig_tune(dead_plant(tmp_path) if dead else plant(tmp_path), spec)
+    assert isinstance(exc, ExperimentError) and exc.reason == reason, exc
+    assert unit.gs.version == 1                                   # the factory set: nothing pushed
+    prior = exc.trace.u_prior
+    assert unit.control is Control.AUTO and unit.manual.dac == dac.to_counts(prior)
+
+
+def test_an_unstable_plant_is_refused_before_anything_is_pushed(tmp_path):
+    p = tmp_path / "unstable.toml"
+    p.write_text("dt = 0.1\nA = [[1.03]]\nB = [0.05]\nC = [1.0]\n")
+    spec = TuneSpec(step_size=0.2, settling_s=4.0, overshoot_pct=5.0, y_limits=(-0.5, 3.5), max_time_s=20.0)
+    unit, exc, _ = _rig_tune(str(p), spec)
+    assert isinstance(exc, Exception) and not isinstance(exc, AssertionError)
+    assert "y limits" in str(exc) or "settle" in str(exc), exc
+    assert unit.gs.version == 1 and unit.control is Control.AUTO
+
+
+def test_dry_run_designs_and_reports_but_pushes_nothing(tmp_path):
+    spec = TuneSpec(step_size=0.5, settling_s=4.0, overshoot_pct=5.0, dry_run=True)
+    unit, rep, _ = _rig_tune(plant(tmp_path), spec)
+    assert isinstance(rep, dict), rep
+    assert rep["pushed"] is False and rep["measured"] is None and METRIC_KEYS <= set(rep["predicted"])
+    assert unit.gs.version == 1 and unit.control is Control.AUTO
+
+
+@pytest.mark.parametrize("argv, found", [
+    (["--step-size", "0.5"], "--node: expected a node id 1..127 (or --sim), found none"),
+    (["--node", "1"], "--step-size: expected a finite number other than 0 for --method step, found None"),
+    (["--node", "1", "--method", "relay"], "--relay-amplitude: expected a number > 0"),
+    (["--sim", "--step-size", "1"], "--plant: expected a PATH.toml with --sim, found none"),
+    (["--node", "1", "--step-size", "1", "--plant", "x.toml"], "--plant: expected with --sim only"),
+])
+def test_tune_refuses_bad_flags_with_one_line(argv, found, capsys):
+    assert main(["tune", *argv]) == 2
+    assert found in capsys.readouterr().err
+
+
+def test_tune_sim_with_a_plant_file_that_cannot_be_read_is_a_one_line_error(tmp_path, capsys):
+    assert main(["tune", "--sim", "--plant", str(tmp_path / "none.toml"), "--step-size", "1", *SIM]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "none.toml" in err and err.count("\n") == 1
