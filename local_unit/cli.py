@@ -10,8 +10,9 @@ through the same :class:`contextlib.ExitStack` as the bus and the log. This modu
 the only one that reads the parsed flags; the rest of the unit takes plain values.
 
 The link's key is ``--key-file``, else the default key file (:func:`fieldbus.keyfile.load_key`).
-With a key the unit accepts only gain sets signed with it; without one it refuses every
-pushed set, unless started with ``--allow-unsigned`` (``docs/security.md``). The start set
+With a key the unit accepts only gain sets (and manual / auto mode pushes) signed with it;
+without one it refuses every pushed set, unless started with ``--allow-unsigned``
+(``docs/security.md``). The start set
 (``--gainset``, from the unit's own disk) need not be signed; a ``--store`` set must be,
 when there is a key. Flag values that could hang or break the unit are refused first
 (:func:`check_args`).
@@ -45,11 +46,11 @@ def add_link_args(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("supervisor link (Zenoh, loopback only)")
     add_zenoh_args(g, no_zenoh=True)
     g.add_argument("--key-file", metavar="FILE", default=None,
-                   help="HMAC key (hex digits or raw bytes, >= 16 bytes): accept only gain sets signed with it "
-                        "(default: the default key file, see supervisor keygen)")
+                   help="HMAC key (hex digits or raw bytes, >= 16 bytes): accept only gain sets and mode pushes "
+                        "signed with it (default: the default key file, see supervisor keygen)")
     g.add_argument("--allow-unsigned", action="store_true",
-                   help="run without a key and accept unsigned gain sets from anyone on the Zenoh network "
-                        "(without a key and without this flag, every pushed set is refused)")
+                   help="run without a key and accept unsigned gain sets and mode pushes from anyone on the Zenoh "
+                        "network (without a key and without this flag, every pushed set is refused)")
     g.add_argument("--store", metavar="FILE", default=None,
                    help="persist the last applied gain set here and restart from it")
     g.add_argument("--telemetry-period", metavar="S", type=float, default=0.1,

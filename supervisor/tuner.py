@@ -17,7 +17,6 @@ predicted settling time), reports the metrics of :func:`supervisor.simulate.phas
 from __future__ import annotations
 
 import csv
-import dataclasses
 import math
 from dataclasses import dataclass
 
