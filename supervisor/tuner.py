@@ -155,7 +155,10 @@ def tune(link, source, spec: TuneSpec, key: bytes | None = None) -> dict:
     if not trace.was_auto:
         report["note"] = "the unit was not in auto before: left in manual at its prior output, no closed-loop step"
         return report
-    link.auto()
+    ack = link.auto()
+    if not ack.get("ok"):
+        raise TuneError(f"tune: pushed, but node {base.node} refused auto: {ack.get('reason')} ({ack.get('message')})",
+                        report)
     source.flush()
     report["measured"] = closed_loop(link, source, spec, state, trace, tuned.predicted, dt, adc)
     return report

@@ -150,6 +150,20 @@ def test_telemetry_and_state_name_the_control_state():
     assert (st["control"], st["lease_samples"], st["lease_expired"]) == ("hold", 0, 1)
 
 
+def test_status_and_watch_show_manual_and_m_hold_in_the_mode_column_and_faults_first():
+    from supervisor.cli.status import row
+    from supervisor.cli.watch import table
+    from supervisor.link import TelemetryCache
+    rows = {c: row(1, True, {"mode": m, "control": c, "sample": 5}, 0.1, None, 1.0)
+            for c, m in (("auto", 0), ("manual", 0), ("hold", 0))}
+    assert [rows[c]["mode"] for c in ("auto", "manual", "hold")] == ["normal", "manual", "m-hold"]
+    assert rows["manual"]["control"] == "manual"
+    assert row(1, True, {"mode": 2, "control": "manual"}, 0.1, None, 1.0)["mode"] == "safe"
+    cache = TelemetryCache(None)
+    cache.add({"node": 1, "sample": 3, "mode": 0, "control": "manual", "y": 0.1, "u": 0.2, "y0": 1.0})
+    assert " manual " in table(cache, [1], 10, 1.0, "_.-")[1]
+
+
 # -- over Zenoh -----------------------------------------------------------------------------
 
 def _pushed(env, body, apply_at=None, request="r1"):
@@ -260,3 +274,18 @@ def test_a_mode_push_is_a_reason_coded_refusal_not_a_crash_when_malformed(env):
                       b'"u": 0.5, "lease_s": -1}', keys.mode(1))
     ack = acks.get("bad")
     assert (ack["ok"], ack["reason"]) == (False, Reason.MALFORMED.wire) and "lease_s" in ack["message"]
+
+
+def test_a_mode_push_and_its_ack_round_trip_through_the_contract():
+    from contract.messages import Ack, MessageError, decode_push, mode_signed
+    body = sign_mode(mode_body(4, "manual", 1234, u=0.5, lease_s=2.0), 9, KEY)
+    request, env = decode_push(encode_push("m-1", 9, body).encode(), "mode")
+    assert request == "m-1" and mode_signed(env, KEY) and not mode_signed(env, OTHER_KEY)
+    assert not mode_signed(dict(env, u=0.6), KEY)                     # the signature covers u
+    ack = Ack("m-1", "mode", True, 3, sample=10, control="manual", u=0.5)
+    assert Ack.from_json(ack.to_json()) == ack and ack.to_dict()["control"] == "manual"
+    with pytest.raises(MessageError, match="mode: expected no 'u' or 'lease_s' with 'auto'"):
+        decode_push(encode_push("m-2", None, {"node": 4, "mode": "auto", "issued_ms": 1}).encode()[:-1]
+                    + b', "u": 1.0}', "mode")
+    with pytest.raises(MessageError, match="mode: expected 'manual' or 'auto' as 'mode', found 'cruise'"):
+        encode_push("m-3", None, {"node": 4, "mode": "cruise", "issued_ms": 1})
