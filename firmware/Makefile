@@ -25,7 +25,7 @@ SETPOINT_Q ?= 0
 WARN := -std=c99 -Wall -Wextra -Werror -pedantic -Wshadow -Wconversion -Wno-sign-conversion
 DEFS := -DN_MAX=$(N_MAX) -Iinclude
 CORE := src/fixed.c src/loop.c src/e2e.c src/frames.c
-APP := src/app.c
+APP := src/app.c src/unit_stage.c
 SELFTEST := src/selftest.c
 SLCAN := src/slcan.c
 

@@ -76,7 +76,6 @@ typedef struct {                /* the answer to one staged item (local_unit/sta
 
 typedef struct {
     loop_q31_t loop;            /* the running loop; loop.gs is the running set, NULL before the first */
-    gainset_t buf[2];           /* gain sets being received (app_staging) and kept while they run */
     app_item_t stage[APP_STAGE_MAX];    /* staged items in arrival order */
     app_ack_t ack[APP_ACK_MAX]; /* a ring of acks not taken yet */
     int64_t y0_q16;             /* set-point in force, ADC counts from adc_zero, Q16 */
@@ -101,6 +100,8 @@ typedef struct {
     uint8_t n_stage;            /* items in stage[] */
     uint8_t ack_head;           /* oldest ack in ack[] */
     uint8_t n_ack;              /* acks in ack[] */
+    gainset_t buf[2];           /* gain sets being received (app_staging) and kept while they run (last: */
+                                /* app_init leaves them as they are) */
 } app_t;
 
 /*

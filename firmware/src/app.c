@@ -1,150 +1,208 @@
 /*
- * app.c - the unit of app.h, INTERIM: the API is final, the behaviour still the stand-in
- * (no SYNC deadline, no fault counters, no safe output; acks are not produced yet).
+ * app.c - the sample state machine of app.h, frame for frame the twin of local_unit/unit.py.
+ *
+ * The staged items, their boundary and the acks are in unit_stage.c; the E2E counter
+ * window that follows an outage is unit_rx_*. Sample numbers are uint32: a 16-bit number
+ * s16 extends forward from a reference as contract.frames.extend_sample does, and
+ * "ahead" (sample_ahead) is a difference below SAMPLE_WINDOW, which wraps correctly.
  */
 #include "app.h"
 
 #include "fixed.h"
+#include "unit.h"
 
 #define NMT_BOOTUP 0x00u
 #define NMT_OPERATIONAL 0x05u
 #define NMT_PREOPERATIONAL 0x7Fu
+#define SAMPLE_WINDOW 0x8000u           /* contract.frames.SAMPLE_WINDOW */
+#define RESUME_ITERATIONS 32            /* local_unit.loop.RESUME_ITERATIONS: 4 * contract N_MAX (8) */
+#define ADC_APPLIED 0x40u               /* ADC status bit 6: bytes 6-7 carry the applied DAC count */
 
 int app_init(app_t *a, uint8_t node, const gainset_t *gs, int64_t y0_q16, uint8_t fault_limit)
 {
-    if (node < FRAME_NODE_MIN || node > FRAME_NODE_MAX || fault_limit < 1) {
-        return APP_ERR_ARG;
+    uint8_t *p = (uint8_t *)a;
+    unsigned i;
+
+    for (i = 0; i < sizeof(app_t) - sizeof(a->buf); i++) {      /* all but the buffers (gs may be one) */
+        p[i] = 0;
     }
+    a->last_sample = 0xFFFFFFFFu;       /* -1: no sample closed yet */
+    a->fresh = 1;
     a->node = node;
     a->fault_limit = fault_limit;
-    a->dac_counter = 0;
-    a->n_stage = 0;
-    a->n_ack = 0;
     a->y0_q16 = y0_q16;
-    a->loop.gs = 0;
     (void)e2e_rx_init(&a->adc_rx, frames_data_id(FRAME_ADC_BASE + node), APP_MAX_DELTA);
+    if (node < FRAME_NODE_MIN || node > FRAME_NODE_MAX || fault_limit < 1
+        || (gs && loop_init(&a->loop, gs, 1) != LOOP_OK)) {
+        a->loop.gs = 0;
+        return APP_ERR_ARG;
+    }
     if (gs) {
-        (void)app_stage(a, gs, 0, 0);
+        unit_load_setpoint(a);
     }
     return APP_OK;
 }
 
-gainset_t *app_staging(app_t *a)
+void app_count(app_t *a, int fault)
 {
-    return a->loop.gs == &a->buf[0] ? &a->buf[1] : &a->buf[0];
-}
-
-int app_stage(app_t *a, const gainset_t *gs, uint32_t apply_at, int has_apply_at)
-{
-    if (a->n_stage == APP_STAGE_MAX) {
-        return APP_R_REJECTED;
+    if (fault >= 0 && fault < APP_FAULTS && a->faults[fault] < FX_INT32_MAX) {
+        a->faults[fault]++;
     }
-    a->stage[a->n_stage].v.gs = gs;
-    a->stage[a->n_stage].kind = APP_STAGE_GAINSET;
-    a->stage[a->n_stage].apply_at = apply_at;
-    a->stage[a->n_stage].has_apply_at = (uint8_t)(has_apply_at != 0);
-    a->n_stage++;
-    return APP_R_NONE;
 }
 
-int app_stage_setpoint(app_t *a, int64_t y0_q16, uint32_t apply_at, int has_apply_at)
+/* contract.frames.extend_sample: the first number after ref whose low 16 bits are s16. */
+static uint32_t extend(uint32_t ref, uint16_t s16)
 {
-    (void)apply_at;
-    (void)has_apply_at;
-    a->y0_q16 = y0_q16;
-    if (a->loop.gs) {
-        loop_set_setpoint(&a->loop, fx_align(y0_q16, 16, a->loop.gs->sX));
+    return ref + 1u + ((s16 - ref - 1u) & 0xFFFFu);
+}
+
+/* The E2E window of contract.e2e.E2EReceiver.classify for span due frames: 0 accepted, else the fault. */
+static int rx_fault(const e2e_rx_t *rx, uint8_t ctr, uint32_t span)
+{
+    uint32_t delta = (uint32_t)(ctr - rx->last) & 0x0Fu;
+    uint32_t window = span > rx->max_delta ? span : rx->max_delta;
+
+    if (rx->last == E2E_NONE || window >= 16u || (delta && delta <= window)) {
+        return 0;
     }
-    return APP_R_NONE;
+    return delta ? APP_F_WRONG_SEQUENCE : APP_F_REPEATED;
 }
 
-/* The sample boundary: a staged set replaces the running one (bumplessly). */
-static void boundary(app_t *a)
+/* E2EReceiver.accept: take the counter, counting the frames lost (the counter agrees with span, or it cannot tell). */
+static void rx_accept(e2e_rx_t *rx, uint8_t ctr, uint32_t span)
 {
-    uint8_t i;
+    if (rx->last != E2E_NONE) {
+        uint32_t delta = (uint32_t)(ctr - rx->last) & 0x0Fu;
+        uint32_t lost = span >= 16u || delta == span ? span - 1u : delta - 1u;
 
-    for (i = 0; i < a->n_stage; i++) {
-        const gainset_t *gs = a->stage[i].v.gs;
-        int rc;
+        rx->lost = lost > (uint32_t)FX_INT32_MAX - rx->lost ? (uint32_t)FX_INT32_MAX : rx->lost + lost;
+    }
+    rx->last = ctr;
+}
 
-        if (gs->node != a->node) {
-            continue;
+/* Unit._producer_restarted: count a past SYNC; 1 once APP_RESYNC_SYNCS came in sequence. */
+static int producer_restarted(app_t *a, uint16_t s16)
+{
+    int in_sequence = a->resync_run > 0 && s16 == (uint16_t)(a->resync_s16 + 1u);
+
+    a->resync_run = in_sequence ? (uint8_t)(a->resync_run + 1u) : 1u;
+    a->resync_s16 = s16;
+    return a->resync_run >= APP_RESYNC_SYNCS;
+}
+
+/* Unit.on_sync: close a sample still open (its ADC never came) and open this one, forward only. */
+static int on_sync(app_t *a, uint16_t s16, can_frame_t *out)
+{
+    uint32_t ref = a->is_open ? a->open_sample : a->last_sample;
+    uint32_t l = extend(ref, s16);
+    int n = 0;
+
+    if (a->is_open && s16 == (uint16_t)a->open_sample) {
+        return 0;
+    }
+    if ((a->is_open || a->started) && l - ref >= SAMPLE_WINDOW) {      /* a past sample */
+        if (!producer_restarted(a, s16)) {
+            app_count(a, APP_F_LATE);
+            return 0;
         }
-        rc = a->loop.gs ? loop_switch(&a->loop, gs) : loop_init(&a->loop, gs, 1);
-        if (rc == LOOP_OK) {
-            loop_set_setpoint(&a->loop, fx_align(a->y0_q16, 16, gs->sX));
-        }
+        a->adc_rx.last = E2E_NONE;      /* a restarted I/O node's counter starts over too */
+        a->adc_seen = 0;
     }
-    a->n_stage = 0;
+    a->resync_run = 0;
+    if (a->is_open) {
+        n = unit_faulty(a, APP_F_TIMEOUT, out);
+    }
+    a->open_sample = l;
+    a->is_open = 1;
+    return n;
 }
 
-static void dac_frame(app_t *a, int32_t dac, uint16_t sample, uint8_t status, can_frame_t *out)
+/* Unit._take_over: no sample history yet, start from the DAC count the I/O node applies. */
+static void take_over(app_t *a, const frame_t *f, int good)
 {
-    frame_t f = {0};
+    loop_q31_t *S = &a->loop;
+    int i;
 
-    f.kind = FRAME_DAC;
-    f.node = a->node;
-    f.value = (uint16_t)dac;
-    f.sample = sample;
-    f.counter = a->dac_counter;
-    f.status = status;
-    if (a->loop.u_q == a->loop.u_min_q || a->loop.u_q == a->loop.u_max_q) {
-        f.status |= FRAME_DAC_SATURATED;
+    if (!(f->status & ADC_APPLIED) || f->version == S->gs->dac_zero) {
+        a->fresh = 0;
+    } else if (good) {              /* local_unit.loop.resume: the observer run on (adc, dac) with u held */
+        loop_hold(S, f->version);
+        for (i = 0; i < RESUME_ITERATIONS; i++) {
+            int32_t u_q = S->u_q, dac_prev = S->dac_prev;
+
+            (void)loop_step(S, f->value);
+            S->u_q = u_q;
+            S->dac_prev = dac_prev;
+        }
+        a->fresh = 0;
+    } else {
+        loop_hold(S, f->version);
     }
-    f.version = (uint16_t)(a->loop.gs->version & 0xFFFFu);
-    a->dac_counter = (uint8_t)((a->dac_counter + 1u) & 0x0Fu);
-    (void)frames_encode_pdo(&f, out);
+}
+
+/* Unit._on_adc: an ADC frame of this node with a good CRC: sample number, E2E counter, then step or hold. */
+static int on_adc(app_t *a, const frame_t *f, can_frame_t *out)
+{
+    e2e_rx_t *rx = &a->adc_rx;
+    uint32_t l = a->is_open ? a->open_sample : extend(a->last_sample, f->sample);
+    uint32_t span;
+    int fault, good;
+
+    if (a->is_open ? f->sample != (uint16_t)l : a->started && l - a->last_sample >= SAMPLE_WINDOW) {
+        app_count(a, rx->last != E2E_NONE && f->counter == rx->last ? APP_F_REPEATED : APP_F_LATE);
+        return 0;
+    }
+    span = a->adc_seen ? l - a->adc_sample : 1u;
+    fault = rx_fault(rx, f->counter, span);
+    if (fault) {
+        if (fault == APP_F_WRONG_SEQUENCE) {
+            rx->last = f->counter;      /* resync: the next in-sequence frame is OK */
+        }
+        app_count(a, fault);
+        return 0;
+    }
+    rx_accept(rx, f->counter, span);
+    a->faults[APP_F_LOST] = (int32_t)rx->lost;
+    a->adc_sample = a->open_sample = l;
+    a->adc_seen = a->is_open = 1;
+    a->resync_run = 0;
+    good = !(f->status & (FRAME_ADC_OVERRANGE | FRAME_ADC_SENSOR_FAULT))
+           && f->value <= (1u << a->loop.gs->adc_bits) - 1u;
+    if (a->fresh) {
+        take_over(a, f, good);
+    }
+    return good ? unit_step(a, f->value, out) : unit_faulty(a, APP_F_SENSOR, out);
 }
 
 int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
 {
+    static const uint8_t fault_of[4] = {APP_F_UNKNOWN_ID, APP_F_LENGTH, APP_F_CRC, APP_F_FIELD};
     frame_t f;
     uint8_t node;
-    int32_t dac;
-    uint32_t adc_max;
+    int kind = frames_kind_of(in->id, &node), rc;
 
-    if (frames_kind_of(in->id, &node) != FRAME_ADC || node != a->node) {
-        return 0;                                   /* not ours */
-    }
-    if (frames_decode_pdo(in->id, in->data, in->len, 0, &f) != FRAME_OK
-        || !E2E_ACCEPTED(e2e_rx_check(&a->adc_rx, in->data, in->len))) {
+    if (kind < 0) {
+        app_count(a, APP_F_UNKNOWN_ID);
         return 0;
     }
-    boundary(a);
+    if (kind != FRAME_SYNC && (kind != FRAME_ADC || node != a->node)) {
+        return 0;                       /* another node's or another kind of traffic: not ours */
+    }
+    rc = kind == FRAME_SYNC ? frames_decode_sync(in->id, in->data, in->len, &f)
+                            : frames_decode_pdo(in->id, in->data, in->len, 1, &f);   /* CRC before fields */
+    if (rc != FRAME_OK) {
+        app_count(a, fault_of[-1 - rc]);
+        return 0;
+    }
     if (!a->loop.gs) {
-        return 0;
+        return 0;                       /* pre-operational: no loop to run */
     }
-    adc_max = a->loop.gs->adc_bits >= 16 ? 0xFFFFu : (1u << a->loop.gs->adc_bits) - 1u;
-    if ((f.status & (FRAME_ADC_OVERRANGE | FRAME_ADC_SENSOR_FAULT)) || f.value > adc_max) {
-        loop_coast(&a->loop);
-        dac = a->loop.dac_prev + a->loop.gs->dac_zero;
-        dac_frame(a, dac, f.sample, FRAME_DAC_HELD, &out[0]);
-        return 1;
-    }
-    dac = loop_step(&a->loop, f.value);
-    dac_frame(a, dac, f.sample, 0, &out[0]);
-    return 1;
+    return kind == FRAME_SYNC ? on_sync(a, f.sample, out) : on_adc(a, &f, out);
 }
 
 int app_expire(app_t *a, can_frame_t out[APP_OUT_MAX])
 {
-    (void)a;
-    (void)out;
-    return 0;
-}
-
-int app_take_ack(app_t *a, app_ack_t *ack)
-{
-    (void)a;
-    (void)ack;
-    return 0;
-}
-
-void app_count(app_t *a, int fault)
-{
-    if (fault >= 0 && fault < APP_FAULTS && a->faults[fault] < INT32_MAX) {
-        a->faults[fault]++;
-    }
+    return a->loop.gs ? unit_faulty(a, APP_F_TIMEOUT, out) : 0;
 }
 
 void app_heartbeat(const app_t *a, int boot, can_frame_t *out)
@@ -153,6 +211,6 @@ void app_heartbeat(const app_t *a, int boot, can_frame_t *out)
 
     f.kind = FRAME_HEARTBEAT;
     f.node = a->node;
-    f.state = boot ? NMT_BOOTUP : a->loop.gs || a->n_stage ? NMT_OPERATIONAL : NMT_PREOPERATIONAL;
+    f.state = boot ? NMT_BOOTUP : a->loop.gs ? NMT_OPERATIONAL : NMT_PREOPERATIONAL;
     (void)frames_encode_heartbeat(&f, out);
 }

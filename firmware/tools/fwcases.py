@@ -9,10 +9,11 @@ from fwharness import gainset_line
 
 
 class Case:
-    """One gain set with what made it: the plant model (engineering units) and the converters."""
+    """One gain set with what made it: the plant model (engineering units), the converters, the
+    float design (``K``, observer gain ``f``) it was quantised from."""
 
-    def __init__(self, gs, model, adc, dac):
-        self.gs, self.model, self.adc, self.dac = gs, model, adc, dac
+    def __init__(self, gs, model, adc, dac, K=None, f=None):
+        self.gs, self.model, self.adc, self.dac, self.K, self.f = gs, model, adc, dac, K, f
 
 
 def _random_plant(rng):
@@ -63,17 +64,43 @@ def random_cases(count: int, seed: int = 1, designs_per_plant: int = 3, converte
                 continue
             for _ in range(converters_per_design):
                 adc, dac = _random_converters(rng)
-                lo, hi = sorted(rng.uniform(dac.lo, dac.hi, 2))
+                lo, hi, safe = _limits(rng, dac)
                 try:
-                    doc = quantise(model.A, model.B, model.C, d.K, f, adc=adc, dac=dac, u_min=float(lo),
-                                   u_max=float(hi), u_safe=float(np.clip(0.0, lo, hi)),
-                                   node=int(rng.integers(1, 128)), version=len(out) + 1)
-                    out.append(Case(gainset.parse(doc), model, adc, dac))
+                    doc = quantise(model.A, model.B, model.C, d.K, f, adc=adc, dac=dac, u_min=lo, u_max=hi,
+                                   u_safe=safe, node=int(rng.integers(1, 128)), version=len(out) + 1)
+                    out.append(Case(gainset.parse(doc), model, adc, dac, d.K, f))
                 except (SupervisorError, ContractError):
                     continue
                 if len(out) == count:
                     return out
     return out
+
+
+def _limits(rng, dac):
+    import numpy as np
+    lo, hi = sorted(rng.uniform(dac.lo, dac.hi, 2))
+    return float(lo), float(hi), float(np.clip(0.0, lo, hi))
+
+
+def switch_target(case, donor, rng, version: int, n_max: int = 8):
+    """A gain set ``case``'s unit may switch to: ``donor``'s design (another plant, another disk)
+    quantised by the pipeline for ``case``'s converters and node, with new output limits and
+    ``version``; ``case``'s own design with new limits when the donor's does not quantise (or
+    is above ``n_max``). ``rng`` is a numpy Generator."""
+    from contract import gainset
+    from contract.errors import ContractError
+    from supervisor.errors import SupervisorError
+    from supervisor.quantise import quantise
+
+    for src in ((donor, case) if donor.gs.n <= n_max else (case,)):
+        lo, hi, safe = _limits(rng, case.dac)
+        try:
+            doc = quantise(src.model.A, src.model.B, src.model.C, src.K, src.f, adc=case.adc, dac=case.dac,
+                           u_min=lo, u_max=hi, u_safe=safe, node=case.gs.node, version=version)
+            return gainset.parse(doc)
+        except (SupervisorError, ContractError):
+            continue
+    return None
 
 
 class Script:

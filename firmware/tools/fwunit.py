@@ -1,0 +1,280 @@
+"""The C unit (``firmware/include/app.h``) and ``local_unit.unit.Unit`` side by side, frame for frame.
+
+:class:`Twin` gives every call to both and compares, after each one: the frames sent (id and
+bytes), the fault counters, the mode, the sample numbers, the loop state and the acks. The
+Python unit is given the C build's capacities (stage box, ack queue), so a full box or a
+dropped ack happens on both at the same call. :func:`scenario` runs a random closed loop
+through a :class:`Twin` with faults of every kind. Used by ``tests/test_firmware_unit.py`` and
+``faults/firmware_rows.py``.
+"""
+from __future__ import annotations
+
+import ctypes as ct
+import dataclasses
+import struct
+
+from contract import frames as fr
+from contract.e2e import protect
+from contract.scaling import setpoint_q
+from local_unit.faults import FAULT_KINDS
+from local_unit.rings import StageBox
+from local_unit.unit import Staged, StageKind, Unit
+
+from fwharness import APP_OUT_MAX
+
+U32 = 0xFFFFFFFF
+
+
+class Mismatch(AssertionError):
+    """The C unit and the Python unit answered one call differently."""
+
+
+class Twin:
+    """One gain set ``gs`` on a Python :class:`Unit` and on a C ``app_t`` of ``lib`` (a fwharness.Lib)."""
+
+    def __init__(self, lib, gs, *, fault_limit: int = 3, setpoint: float = 0.0):
+        self.lib, self.keep, self.calls = lib, [], 0
+        self.unit = Unit(gs, fault_limit=fault_limit, setpoint=setpoint, acks=lib.ack_max)
+        self.unit.inbox = StageBox(lib.stage_max)
+        self.app = lib.App()
+        self.out = (lib.CanFrame * APP_OUT_MAX)()
+        rc = lib.app_init(ct.byref(self.app), gs.node, self._c(gs), setpoint_q(setpoint, gs.y_lsb), fault_limit)
+        if rc != 0:
+            raise Mismatch(f"app_init: expected 0, found {rc}")
+        self.last_dac = None          # the newest DAC frame's count (what the I/O node would apply)
+        self.check("init", [], 0)
+
+    def _c(self, gs):
+        c = self.lib.gainset(gs)
+        self.keep.append(c)           # the C unit points at it until it is replaced
+        return ct.byref(c)
+
+    # -- the calls, each on both sides -------------------------------------------------------
+    def frame(self, arbitration_id: int, data: bytes) -> list:
+        """A received frame (0..8 bytes); the frames both sent."""
+        data = bytes(data)
+        py = self.unit.on_frame(arbitration_id, data)
+        cf = self.lib.CanFrame(arbitration_id, len(data), (ct.c_uint8 * 8)(*data))
+        n = self.lib.app_on_frame(ct.byref(self.app), ct.byref(cf), self.out)
+        return self.check(("frame", hex(arbitration_id), data.hex()), py, n)
+
+    def expire(self) -> list:
+        return self.check("expire", self.unit.expire(), self.lib.app_expire(ct.byref(self.app), self.out))
+
+    def count(self, fault) -> None:
+        self.unit.count(fault)
+        self.lib.app_count(ct.byref(self.app), int(fault))
+        self.check(("count", fault.key), [], 0)
+
+    def stage_gainset(self, gs, apply_at=None) -> None:
+        self.unit.stage(Staged(StageKind.GAINSET, gs, apply_at, token=int(StageKind.GAINSET)))
+        self.lib.app_stage(ct.byref(self.app), self._c(gs), (apply_at or 0) & U32, apply_at is not None)
+        self.check(("stage gain set", gs.version, apply_at), [], 0)
+
+    def stage_setpoint(self, y0: float, apply_at=None) -> None:
+        q16 = setpoint_q(y0, self.unit.gs.y_lsb)
+        self.unit.stage(Staged(StageKind.SETPOINT, y0, apply_at, token=int(StageKind.SETPOINT)))
+        self.lib.app_stage_setpoint(ct.byref(self.app), q16, (apply_at or 0) & U32, apply_at is not None)
+        self.check(("stage set-point", q16, apply_at), [], 0)
+
+    def take_acks(self) -> list:
+        """Every ack not taken yet, from both (compared): (kind, ok, reason, value, sample) tuples."""
+        py, c, ack = [], [], self.lib.Ack()
+        while (rec := self.unit.acks.pop()) is not None:
+            py.append((rec.token, int(rec.ok), int(rec.reason), rec.value, rec.sample & U32))
+        while self.lib.app_take_ack(ct.byref(self.app), ct.byref(ack)):
+            c.append((ack.kind, ack.ok, ack.reason, ack.value, ack.sample))
+        if py != c:
+            raise Mismatch(f"call {self.calls} take acks: Python {py}, C {c}")
+        return py
+
+    # -- comparison ----------------------------------------------------------------------------
+    def state(self) -> tuple:
+        """What both must agree on after every call, from the Python side and from the C side."""
+        u, a = self.unit, self.app
+        s, S = u.s, a.loop
+        n = u.gs.n
+        py = ([u.faults[k] for k in FAULT_KINDS], u.mode, u.consecutive, u.open_sample is not None,
+              (u.open_sample or 0) & U32, u.last_sample >= 0, u.last_sample & U32, u.dac_counter, u.y0_q16,
+              u.gs.version, len(u.inbox), u.acks.dropped, s.u_q, s.dac_prev, s.y0_q, list(s.xhat)[:n])
+        c = (list(a.faults), a.mode, a.consecutive, bool(a.is_open), a.open_sample if a.is_open else 0,
+             bool(a.started), a.last_sample, a.dac_counter, a.y0_q16, S.gs.contents.version, a.n_stage,
+             a.ack_dropped, S.u_q, S.dac_prev, S.y0_q, list(S.xhat)[:n])
+        return py, c
+
+    def check(self, what, py_frames: list, n: int) -> list:
+        self.calls += 1
+        c_frames = [(f.id, bytes(f.data[:f.len])) for f in self.out[:n]]
+        py_frames = [(i, bytes(d)) for i, d in py_frames]
+        if c_frames != py_frames:
+            raise Mismatch(f"call {self.calls} {what}: frames: Python {_show(py_frames)}, C {_show(c_frames)}")
+        py, c = self.state()
+        if py != c:
+            diff = [(name, p, q) for name, p, q in zip(_STATE, py, c) if p != q]
+            raise Mismatch(f"call {self.calls} {what}: state differs (name, Python, C): {diff}")
+        for i, d in py_frames:
+            if fr.DAC_BASE < i <= fr.DAC_BASE + fr.NODE_MAX:
+                self.last_dac = struct.unpack_from("<H", d, 2)[0]
+        return py_frames
+
+
+_STATE = ("faults", "mode", "consecutive", "is_open", "open_sample", "started", "last_sample", "dac_counter",
+          "y0_q16", "version", "staged", "acks_dropped", "u_q", "dac_prev", "y0_q", "xhat")
+
+
+def _show(frames) -> str:
+    return "[" + ", ".join(f"{i:03X}#{d.hex()}" for i, d in frames) + "]"
+
+
+# -- a random closed loop with faults ----------------------------------------------------------
+
+def _adc_payload(node, value, s16, ctr, status=0, applied=None) -> bytes:
+    """An ADC payload with any status bits and bytes 6-7 (reserved ones included), CRC-valid."""
+    cob = fr.ADC_BASE + node
+    extra = applied if applied is not None else 0
+    data = bytearray(struct.pack("<BBHHH", 0, status & 0xF0, value & 0xFFFF, s16 & 0xFFFF, extra & 0xFFFF))
+    return bytes(protect(fr.data_id(cob), data, ctr))
+
+
+def _noise(rng, node) -> tuple:
+    """A frame the unit must ignore or count: other nodes, other kinds, unknown and extended ids."""
+    other = rng.choice([n for n in (1, 2, 126, 127, node % 127 + 1) if n != node])
+    arb = rng.choice([fr.ADC_BASE + other, fr.DAC_BASE + node, fr.EMCY_BASE + node, fr.HEARTBEAT_BASE + node,
+                      0x000, 0x07F, 0x100, 0x280, 0x380 + node, 0x7FF, 0x800, 0x1FFFFFFF, rng.getrandbits(11)])
+    return arb, bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 8)))
+
+
+class _IoNode:
+    """The plant's I/O node and the SYNC producer, as the unit sees them on the bus."""
+
+    def __init__(self, rng, case, twin):
+        self.rng, self.case, self.twin, self.node = rng, case, twin, case.gs.node
+        gs = case.gs
+        self.l = rng.randrange(0, 1 << 16) if rng.random() < 0.7 else rng.randrange(0, 8)
+        self.ctr = rng.randrange(16)
+        self.report = rng.random() < 0.7                 # bytes 6-7 carry the applied DAC count
+        self.applied = gs.dac_zero if rng.random() < 0.4 else rng.randint(gs.u_min, gs.u_max)
+        self.x = [0.0] * case.model.A.shape[0]
+        self.sent = []                                   # ADC payloads sent (for replays)
+
+    def measure(self) -> int:
+        m, adc = self.case.model, self.case.adc
+        y = float(m.C.reshape(-1) @ self.x)
+        return adc.to_counts(y + self.rng.gauss(0.0, adc.lsb))
+
+    def advance(self) -> None:
+        m, dac = self.case.model, self.case.dac
+        if self.twin.last_dac is not None:
+            self.applied = self.twin.last_dac
+        self.x = m.A @ self.x + m.B.reshape(-1) * dac.to_value(self.applied)
+        self.l += 1
+        self.ctr = (self.ctr + 1) & 0x0F
+
+    def adc(self, value=None, s16=None, ctr=None, status=0, applied=...) -> bytes:
+        applied = (self.applied if self.report else None) if applied is ... else applied
+        data = _adc_payload(self.node, self.measure() if value is None else value,
+                            self.l if s16 is None else s16, self.ctr if ctr is None else ctr,
+                            status | (0x40 if applied is not None else 0), applied)
+        self.sent.append(data)
+        return data
+
+
+def _send_adc(rng, io, twin, fault_limit) -> int:
+    """This sample's ADC frame, or a fault in its place; returns the outage length that starts (0: none)."""
+    node, arb = io.node, fr.ADC_BASE + io.node
+    roll = rng.random()
+    if roll < 0.05:
+        return rng.randint(1, fault_limit + 3)                          # an outage begins
+    if roll < 0.09:
+        twin.frame(arb, io.adc(status=rng.choice([0x10, 0x20, 0x30])))  # overrange / sensor fault
+    elif roll < 0.11 and io.case.adc.bits < 16:
+        twin.frame(arb, io.adc(value=rng.randint(io.case.adc.max_count + 1, 0xFFFF)))    # beyond the ADC
+    elif roll < 0.15:                                                   # a bit flip, then the good frame
+        bad = bytearray(io.adc())
+        bad[rng.randrange(8)] ^= 1 << rng.randrange(8)
+        twin.frame(arb, bytes(bad))
+        twin.frame(arb, io.adc())
+    elif roll < 0.17:
+        twin.frame(arb, io.adc()[:rng.randint(0, 7)])                   # wrong length
+    elif roll < 0.19:                                                   # reserved bits, CRC-valid
+        twin.frame(arb, _adc_payload(node, io.measure(), io.l, io.ctr, rng.choice([0x80, 0x00]),
+                                     rng.randint(1, 0xFFFF)))
+    elif roll < 0.22:                                                   # a counter jump
+        io.ctr = (io.ctr + rng.randint(2, 15)) & 0x0F
+        twin.frame(arb, io.adc())
+    elif roll < 0.25 and io.sent:                                       # a replay of an old frame
+        twin.frame(arb, rng.choice(io.sent[-20:]))
+        twin.frame(arb, io.adc())
+    elif roll < 0.28:                                                   # the frame twice
+        data = io.adc()
+        twin.frame(arb, data)
+        twin.frame(arb, data)
+    elif roll < 0.31:                                                   # a wrong sample number first
+        twin.frame(arb, io.adc(s16=(io.l + rng.choice([-300, -2, -1, 1, 2, 0x8000])) & 0xFFFF,
+                               ctr=(io.ctr + 1) & 0x0F))
+        twin.frame(arb, io.adc())
+    else:
+        twin.frame(arb, io.adc())
+    return 0
+
+
+def _stage(rng, twin, case, targets) -> None:
+    u = twin.unit
+    at = None if rng.random() < 0.4 else max(u.last_sample, 0) + rng.randint(-1, 6)
+    roll = rng.random()
+    if roll < 0.5:
+        y0 = rng.uniform(case.adc.lo, case.adc.hi)
+        twin.stage_setpoint(y0, at)
+        return
+    gs = rng.choice(targets)
+    version = u.gs.version + rng.randint(1, 5)
+    if roll < 0.6:
+        gs = dataclasses.replace(gs, version=max(1, u.gs.version - rng.randint(0, 2)))     # replay
+    elif roll < 0.67:
+        gs = dataclasses.replace(gs, node=gs.node % 127 + 1, version=version)             # another node
+    elif roll < 0.74:
+        gs = dataclasses.replace(gs, adc_zero=(gs.adc_zero + 1) % (1 << gs.adc_bits), version=version)  # io
+    else:
+        gs = dataclasses.replace(gs, version=version)
+    twin.stage_gainset(gs, at)
+
+
+def scenario(lib, case, targets, rng, samples: int = 50) -> Twin:
+    """``samples`` samples of a closed loop around ``case`` through a new :class:`Twin`: SYNC lost or
+    repeated, producer restarts, outages, sensor faults, bit flips, wrong lengths and ids, replays,
+    duplicates, wrong sample numbers, counter jumps, reserved bits, staged gain sets (``targets``,
+    and refused ones) and set-points; raises :class:`Mismatch` at the first difference."""
+    fault_limit = rng.randint(1, 6)
+    lo, hi = case.adc.lo, case.adc.hi
+    twin = Twin(lib, case.gs, fault_limit=fault_limit, setpoint=rng.uniform(lo, hi) * rng.random())
+    io = _IoNode(rng, case, twin)
+    outage = 0
+    for _ in range(samples):
+        sync = struct.pack("<H", io.l & 0xFFFF)
+        if rng.random() < 0.03:                                   # the producer restarts
+            io.l = rng.randrange(0, 50)
+            sync = struct.pack("<H", io.l)
+        roll = rng.random()
+        if roll < 0.02:                                           # a SYNC of the wrong length
+            twin.frame(fr.SYNC_ID, (sync * 4)[:rng.choice([0, 1, 3, 5, 8])])
+        elif roll < 0.05:
+            twin.frame(fr.SYNC_ID, bytes([sync[0] ^ (1 << rng.randrange(8)), sync[1]]))   # a flipped SYNC
+        elif roll > 0.06:                                         # else: SYNC lost
+            twin.frame(fr.SYNC_ID, sync)
+            if rng.random() < 0.03:
+                twin.frame(fr.SYNC_ID, sync)
+        if rng.random() < 0.12:
+            _stage(rng, twin, case, targets)
+        if rng.random() < 0.1:
+            twin.frame(*_noise(rng, io.node))
+        if outage:
+            outage -= 1
+        else:
+            outage = _send_adc(rng, io, twin, fault_limit)
+        if rng.random() < 0.9:
+            twin.expire()                                         # the deadline (a no-op once closed)
+        if rng.random() < 0.5:
+            twin.take_acks()
+        io.advance()
+    twin.take_acks()
+    return twin
