@@ -74,19 +74,7 @@ typedef struct {                /* the answer to one staged item (local_unit/sta
     uint8_t reason;             /* APP_R_* (contract Reason), 0 when applied */
 } app_ack_t;
 
-typedef struct {
-    loop_q31_t loop;            /* the running loop; loop.gs is the running set, NULL before the first */
-    app_item_t stage[APP_STAGE_MAX];    /* staged items in arrival order */
-    app_ack_t ack[APP_ACK_MAX]; /* a ring of acks not taken yet */
-    int64_t y0_q16;             /* set-point in force, ADC counts from adc_zero, Q16 */
-    int32_t faults[APP_FAULTS]; /* fault counters by kind, saturating at INT32_MAX */
-    int32_t rejected_seen;      /* faults[APP_F_REJECTED_GAINSET] already told in an EMCY */
-    int32_t ack_dropped;        /* acks lost to a full ring (saturates) */
-    e2e_rx_t adc_rx;            /* E2E state of this node's ADC frames */
-    uint32_t open_sample;       /* the sample awaiting its ADC frame (when is_open) */
-    uint32_t last_sample;       /* the last sample closed (when started) */
-    uint32_t adc_sample;        /* sample of the last accepted ADC frame (when adc_seen) */
-    uint16_t resync_s16;        /* the last past SYNC's number (a restarted producer) */
+typedef struct {                /* the small fields first: Thumb-1 loads reach them with short offsets */
     uint8_t node;               /* 1..127 */
     uint8_t fault_limit;        /* consecutive faulty samples before the safe output, 1..255 */
     uint8_t consecutive;        /* consecutive faulty samples, up to fault_limit */
@@ -100,6 +88,18 @@ typedef struct {
     uint8_t n_stage;            /* items in stage[] */
     uint8_t ack_head;           /* oldest ack in ack[] */
     uint8_t n_ack;              /* acks in ack[] */
+    uint16_t resync_s16;        /* the last past SYNC's number (a restarted producer) */
+    uint32_t open_sample;       /* the sample awaiting its ADC frame (when is_open) */
+    uint32_t last_sample;       /* the last sample closed (when started) */
+    uint32_t adc_sample;        /* sample of the last accepted ADC frame (when adc_seen) */
+    e2e_rx_t adc_rx;            /* E2E state of this node's ADC frames */
+    int32_t rejected_seen;      /* faults[APP_F_REJECTED_GAINSET] already told in an EMCY */
+    int32_t ack_dropped;        /* acks lost to a full ring (saturates) */
+    int32_t faults[APP_FAULTS]; /* fault counters by kind, saturating at INT32_MAX */
+    int64_t y0_q16;             /* set-point in force, ADC counts from adc_zero, Q16 */
+    loop_q31_t loop;            /* the running loop; loop.gs is the running set, NULL before the first */
+    app_item_t stage[APP_STAGE_MAX];    /* staged items in arrival order */
+    app_ack_t ack[APP_ACK_MAX]; /* a ring of acks not taken yet */
     gainset_t buf[2];           /* gain sets being received (app_staging) and kept while they run (last: */
                                 /* app_init leaves them as they are) */
 } app_t;

@@ -56,28 +56,29 @@ static uint32_t extend(uint32_t ref, uint16_t s16)
     return ref + 1u + ((s16 - ref - 1u) & 0xFFFFu);
 }
 
-/* The E2E window of contract.e2e.E2EReceiver.classify for span due frames: 0 accepted, else the fault. */
-static int rx_fault(const e2e_rx_t *rx, uint8_t ctr, uint32_t span)
+/*
+ * contract.e2e.E2EReceiver classify, then accept (or resync) at once, for span due frames (the CRC
+ * is checked): 0 when accepted, counting the frames lost; else the fault (REPEATED or WRONG_SEQUENCE).
+ */
+static int rx_take(e2e_rx_t *rx, uint8_t ctr, uint32_t span)
 {
     uint32_t delta = (uint32_t)(ctr - rx->last) & 0x0Fu;
     uint32_t window = span > rx->max_delta ? span : rx->max_delta;
+    uint32_t lost;
 
-    if (rx->last == E2E_NONE || window >= 16u || (delta && delta <= window)) {
-        return 0;
-    }
-    return delta ? APP_F_WRONG_SEQUENCE : APP_F_REPEATED;
-}
-
-/* E2EReceiver.accept: take the counter, counting the frames lost (the counter agrees with span, or it cannot tell). */
-static void rx_accept(e2e_rx_t *rx, uint8_t ctr, uint32_t span)
-{
     if (rx->last != E2E_NONE) {
-        uint32_t delta = (uint32_t)(ctr - rx->last) & 0x0Fu;
-        uint32_t lost = span >= 16u || delta == span ? span - 1u : delta - 1u;
-
+        if (window < 16u && (!delta || delta > window)) {
+            if (!delta) {
+                return APP_F_REPEATED;
+            }
+            rx->last = ctr;             /* resync: the next in-sequence frame is OK */
+            return APP_F_WRONG_SEQUENCE;
+        }
+        lost = span >= 16u || delta == span ? span - 1u : delta - 1u;   /* the counter agrees, or cannot tell */
         rx->lost = lost > (uint32_t)FX_INT32_MAX - rx->lost ? (uint32_t)FX_INT32_MAX : rx->lost + lost;
     }
     rx->last = ctr;
+    return 0;
 }
 
 /* Unit._producer_restarted: count a past SYNC; 1 once APP_RESYNC_SYNCS came in sequence. */
@@ -110,7 +111,7 @@ static int on_sync(app_t *a, uint16_t s16, can_frame_t *out)
     }
     a->resync_run = 0;
     if (a->is_open) {
-        n = unit_faulty(a, APP_F_TIMEOUT, out);
+        n = unit_close(a, APP_F_TIMEOUT, 0, out);
     }
     a->open_sample = l;
     a->is_open = 1;
@@ -118,7 +119,7 @@ static int on_sync(app_t *a, uint16_t s16, can_frame_t *out)
 }
 
 /* Unit._take_over: no sample history yet, start from the DAC count the I/O node applies. */
-static void take_over(app_t *a, const frame_t *f, int good)
+static __attribute__((noinline)) void take_over(app_t *a, const frame_t *f, int good)
 {
     loop_q31_t *S = &a->loop;
     int i;
@@ -145,23 +146,17 @@ static int on_adc(app_t *a, const frame_t *f, can_frame_t *out)
 {
     e2e_rx_t *rx = &a->adc_rx;
     uint32_t l = a->is_open ? a->open_sample : extend(a->last_sample, f->sample);
-    uint32_t span;
     int fault, good;
 
     if (a->is_open ? f->sample != (uint16_t)l : a->started && l - a->last_sample >= SAMPLE_WINDOW) {
         app_count(a, rx->last != E2E_NONE && f->counter == rx->last ? APP_F_REPEATED : APP_F_LATE);
         return 0;
     }
-    span = a->adc_seen ? l - a->adc_sample : 1u;
-    fault = rx_fault(rx, f->counter, span);
+    fault = rx_take(rx, f->counter, a->adc_seen ? l - a->adc_sample : 1u);
     if (fault) {
-        if (fault == APP_F_WRONG_SEQUENCE) {
-            rx->last = f->counter;      /* resync: the next in-sequence frame is OK */
-        }
         app_count(a, fault);
         return 0;
     }
-    rx_accept(rx, f->counter, span);
     a->faults[APP_F_LOST] = (int32_t)rx->lost;
     a->adc_sample = a->open_sample = l;
     a->adc_seen = a->is_open = 1;
@@ -171,7 +166,7 @@ static int on_adc(app_t *a, const frame_t *f, can_frame_t *out)
     if (a->fresh) {
         take_over(a, f, good);
     }
-    return good ? unit_step(a, f->value, out) : unit_faulty(a, APP_F_SENSOR, out);
+    return unit_close(a, good ? -1 : APP_F_SENSOR, f->value, out);
 }
 
 int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
@@ -202,12 +197,12 @@ int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
 
 int app_expire(app_t *a, can_frame_t out[APP_OUT_MAX])
 {
-    return a->loop.gs ? unit_faulty(a, APP_F_TIMEOUT, out) : 0;
+    return a->loop.gs && a->is_open ? unit_close(a, APP_F_TIMEOUT, 0, out) : 0;
 }
 
 void app_heartbeat(const app_t *a, int boot, can_frame_t *out)
 {
-    frame_t f = {0};
+    frame_t f;
 
     f.kind = FRAME_HEARTBEAT;
     f.node = a->node;

@@ -15,8 +15,11 @@ void unit_load_setpoint(app_t *a)
     loop_set_setpoint(&a->loop, fx_align(a->y0_q16, 16, a->loop.gs->sX));
 }
 
-/* AckQueue.push: a full ring drops the new ack and counts it. */
-static void push_ack(app_t *a, uint8_t kind, uint8_t reason, int64_t value, uint32_t sample)
+#define ACK(kind, reason) ((unsigned)(kind) << 8 | (reason))
+#define ACK_AT_LAST 0x10000u            /* the ack's sample is last_sample, not the open one */
+
+/* AckQueue.push of ACK(kind, reason) [| ACK_AT_LAST]: a full ring drops the new ack and counts it. */
+static void push_ack(app_t *a, unsigned how, int64_t value)
 {
     app_ack_t *k;
     unsigned i = a->ack_head + a->n_ack;
@@ -27,10 +30,10 @@ static void push_ack(app_t *a, uint8_t kind, uint8_t reason, int64_t value, uint
     }
     k = &a->ack[i >= APP_ACK_MAX ? i - APP_ACK_MAX : i];
     k->value = value;
-    k->sample = sample;
-    k->kind = kind;
-    k->ok = reason == APP_R_NONE;
-    k->reason = reason;
+    k->sample = how & ACK_AT_LAST ? a->last_sample : a->open_sample;
+    k->kind = (uint8_t)(how >> 8);
+    k->reason = (uint8_t)how;
+    k->ok = k->reason == APP_R_NONE;
     a->n_ack++;
 }
 
@@ -45,8 +48,9 @@ int app_take_ack(app_t *a, app_ack_t *ack)
     return 1;
 }
 
-/* Unit._apply_gainset with staged.refusal (and the order this build holds): switch bumplessly, or refuse. */
-static void apply_gainset(app_t *a, const gainset_t *gs, uint32_t l)
+/* Unit._apply_gainset with staged.refusal (and the order this build holds): switch bumplessly, or
+ * refuse (counted); the reason. */
+static int apply_gainset(app_t *a, const gainset_t *gs, unsigned at)
 {
     const gainset_t *run = a->loop.gs;
     int64_t value = 0;
@@ -67,52 +71,59 @@ static void apply_gainset(app_t *a, const gainset_t *gs, uint32_t l)
     }
     if (reason != APP_R_NONE) {
         app_count(a, APP_F_REJECTED_GAINSET);
-        push_ack(a, APP_STAGE_GAINSET, reason, value, l);
-        return;
+        push_ack(a, ACK(APP_STAGE_GAINSET, reason) | at, value);
+        return reason;
     }
     (void)(run ? loop_switch(&a->loop, gs) : loop_init(&a->loop, gs, 1));
     unit_load_setpoint(a);
-    push_ack(a, APP_STAGE_GAINSET, APP_R_NONE, (int64_t)gs->version, l);
+    push_ack(a, ACK(APP_STAGE_GAINSET, APP_R_NONE) | at, (int64_t)gs->version);
+    return APP_R_NONE;
 }
 
-/* StageBox.put; a full box refuses at once (an ack, and a gain set is counted), as Unit.stage does. */
-static int put(app_t *a, const app_item_t *item)
+/* StageBox.put: the new item's slot; NULL when the box is full: refused at once (an ack, and a gain
+ * set is counted), as Unit.stage does. */
+static app_item_t *put(app_t *a, uint8_t kind, uint32_t apply_at, int has_apply_at)
 {
+    app_item_t *item = &a->stage[a->n_stage];
+
     if (a->n_stage == APP_STAGE_MAX) {
-        if (item->kind == APP_STAGE_GAINSET) {
+        if (kind == APP_STAGE_GAINSET) {
             app_count(a, APP_F_REJECTED_GAINSET);
         }
-        push_ack(a, item->kind, APP_R_REJECTED, 0, a->last_sample);
-        return APP_R_REJECTED;
+        push_ack(a, ACK(kind, APP_R_REJECTED) | ACK_AT_LAST, 0);
+        return 0;
     }
-    a->stage[a->n_stage++] = *item;
-    return APP_R_NONE;
+    a->n_stage++;
+    item->apply_at = apply_at;
+    item->kind = kind;
+    item->has_apply_at = has_apply_at != 0;
+    return item;
 }
 
 int app_stage(app_t *a, const gainset_t *gs, uint32_t apply_at, int has_apply_at)
 {
-    app_item_t item;
+    app_item_t *item;
 
     if (!a->loop.gs) {                  /* pre-operational: no sample boundary to wait for */
-        apply_gainset(a, gs, a->last_sample);
-        return a->loop.gs ? APP_R_NONE : a->ack[a->ack_head].reason;
+        return apply_gainset(a, gs, ACK_AT_LAST);
     }
-    item.v.gs = gs;
-    item.apply_at = apply_at;
-    item.kind = APP_STAGE_GAINSET;
-    item.has_apply_at = has_apply_at != 0;
-    return put(a, &item);
+    item = put(a, APP_STAGE_GAINSET, apply_at, has_apply_at);
+    if (!item) {
+        return APP_R_REJECTED;
+    }
+    item->v.gs = gs;
+    return APP_R_NONE;
 }
 
 int app_stage_setpoint(app_t *a, int64_t y0_q16, uint32_t apply_at, int has_apply_at)
 {
-    app_item_t item;
+    app_item_t *item = put(a, APP_STAGE_SETPOINT, apply_at, has_apply_at);
 
-    item.v.y0_q16 = y0_q16;
-    item.apply_at = apply_at;
-    item.kind = APP_STAGE_SETPOINT;
-    item.has_apply_at = has_apply_at != 0;
-    return put(a, &item);
+    if (!item) {
+        return APP_R_REJECTED;
+    }
+    item->v.y0_q16 = y0_q16;
+    return APP_R_NONE;
 }
 
 gainset_t *app_staging(app_t *a)
@@ -132,28 +143,23 @@ gainset_t *app_staging(app_t *a)
     return 0;
 }
 
-/* StageBox.take_due: the oldest item due at l, removed into *item; 0 if none is. */
-static int take_due(app_t *a, uint32_t l, app_item_t *item)
+/* StageBox.take_due: the index of the oldest item due at l, or -1 if none is. */
+static int due(const app_t *a, uint32_t l)
 {
-    int i, j;
+    int i;
 
     for (i = 0; i < a->n_stage; i++) {
         if (!a->stage[i].has_apply_at || l - a->stage[i].apply_at < SERIAL_HALF) {
-            *item = a->stage[i];
-            for (j = i + 1; j < a->n_stage; j++) {
-                a->stage[j - 1] = a->stage[j];
-            }
-            a->n_stage--;
-            return 1;
+            return i;
         }
     }
-    return 0;
+    return -1;
 }
 
 /* Unit._emcy: an EMCY frame with the fault total (sent saturated) and sample l. */
 static int emcy(app_t *a, uint16_t code, uint8_t mode, uint32_t l, can_frame_t *out)
 {
-    frame_t f = {0};
+    frame_t f;
     uint32_t sum = 0;
     int i;
 
@@ -175,16 +181,22 @@ static int emcy(app_t *a, uint16_t code, uint8_t mode, uint32_t l, can_frame_t *
 /* Unit._boundary: apply what is due at l; an EMCY 0xFF20 if a gain set was refused since the last one. */
 static int boundary(app_t *a, uint32_t l, can_frame_t *out)
 {
-    app_item_t item;
+    int i, j;
 
-    while (take_due(a, l, &item)) {
-        if (item.kind == APP_STAGE_GAINSET) {
-            apply_gainset(a, item.v.gs, l);
+    while ((i = due(a, l)) >= 0) {
+        const app_item_t *item = &a->stage[i];
+
+        if (item->kind == APP_STAGE_GAINSET) {
+            apply_gainset(a, item->v.gs, 0);
         } else {
-            a->y0_q16 = item.v.y0_q16;
+            a->y0_q16 = item->v.y0_q16;
             unit_load_setpoint(a);
-            push_ack(a, APP_STAGE_SETPOINT, APP_R_NONE, item.v.y0_q16, l);
+            push_ack(a, ACK(APP_STAGE_SETPOINT, APP_R_NONE), a->y0_q16);
         }
+        for (j = i + 1; j < a->n_stage; j++) {
+            a->stage[j - 1] = a->stage[j];
+        }
+        a->n_stage--;
     }
     if (a->faults[APP_F_REJECTED_GAINSET] == a->rejected_seen) {
         return 0;
@@ -193,16 +205,16 @@ static int boundary(app_t *a, uint32_t l, can_frame_t *out)
     return emcy(a, APP_EMCY_GAINSET_REJECTED, a->mode, l, out);
 }
 
-/* Unit._dac and _close: the sample's one DAC frame, then the sample is closed. */
-static int close_sample(app_t *a, int32_t dac, can_frame_t *out)
+/* Unit._dac: the sample's one DAC frame (a frame of its own, off the boundary's stack path). */
+static __attribute__((noinline)) void dac_frame(app_t *a, int32_t dac, uint32_t l, can_frame_t *out)
 {
     const loop_q31_t *S = &a->loop;
-    frame_t f = {0};
+    frame_t f;
 
     f.kind = FRAME_DAC;
     f.node = a->node;
     f.value = (uint16_t)dac;
-    f.sample = (uint16_t)a->open_sample;
+    f.sample = (uint16_t)l;
     f.counter = a->dac_counter;
     f.status = (uint8_t)((a->mode == APP_MODE_SAFE ? FRAME_DAC_SAFE : 0u)
                          | (a->mode == APP_MODE_HOLD ? FRAME_DAC_HELD : 0u)
@@ -210,50 +222,39 @@ static int close_sample(app_t *a, int32_t dac, can_frame_t *out)
     f.version = (uint16_t)S->gs->version;
     a->dac_counter = (uint8_t)((a->dac_counter + 1u) & 0x0Fu);
     (void)frames_encode_pdo(&f, out);
-    a->last_sample = a->open_sample;
-    a->started = 1;
-    a->is_open = 0;
-    return 1;
 }
 
-int unit_step(app_t *a, int32_t adc, can_frame_t *out)
+/* Unit._step and _faulty, then _dac and _close: the sample's one DAC frame, and the sample closed. */
+int unit_close(app_t *a, int fault, int32_t adc, can_frame_t *out)
 {
+    loop_q31_t *S = &a->loop;
     uint32_t l = a->open_sample;
     int n = boundary(a, l, out);
     int32_t dac;
 
-    if (a->mode == APP_MODE_SAFE) {
-        n += emcy(a, APP_EMCY_NO_ERROR, APP_MODE_NORMAL, l, &out[n]);
-    }
-    a->mode = APP_MODE_NORMAL;
-    a->consecutive = 0;
-    dac = loop_step(&a->loop, adc);
-    return n + close_sample(a, dac, &out[n]);
-}
-
-int unit_faulty(app_t *a, int fault, can_frame_t *out)
-{
-    loop_q31_t *S = &a->loop;
-    uint32_t l = a->open_sample;
-    int n;
-
-    if (!a->is_open) {
-        return 0;
-    }
-    n = boundary(a, l, out);
-    app_count(a, fault);
-    if (a->consecutive < a->fault_limit) {
-        a->consecutive++;
-    }
-    if (a->consecutive >= a->fault_limit) {
-        if (a->mode != APP_MODE_SAFE) {
+    if (fault < 0) {
+        if (a->mode == APP_MODE_SAFE) {
+            n += emcy(a, APP_EMCY_NO_ERROR, APP_MODE_NORMAL, l, &out[n]);
+        }
+        a->mode = APP_MODE_NORMAL;
+        a->consecutive = 0;
+        dac = loop_step(S, adc);
+    } else {
+        app_count(a, fault);
+        a->consecutive = (uint8_t)(a->consecutive + (a->consecutive < a->fault_limit));
+        if (a->consecutive < a->fault_limit) {
+            a->mode = APP_MODE_HOLD;
+        } else if (a->mode != APP_MODE_SAFE) {
             loop_hold(S, S->gs->u_safe);
             n += emcy(a, APP_EMCY_SAFE_OUTPUT, APP_MODE_SAFE, l, &out[n]);
+            a->mode = APP_MODE_SAFE;
         }
-        a->mode = APP_MODE_SAFE;
-    } else {
-        a->mode = APP_MODE_HOLD;
+        loop_coast(S);
+        dac = S->dac_prev + S->gs->dac_zero;
     }
-    loop_coast(S);
-    return n + close_sample(a, S->dac_prev + S->gs->dac_zero, &out[n]);
+    dac_frame(a, dac, l, &out[n]);
+    a->last_sample = l;
+    a->started = 1;
+    a->is_open = 0;
+    return n + 1;
 }

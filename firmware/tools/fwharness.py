@@ -89,13 +89,12 @@ def _structs(n: int, stage_max: int, ack_max: int) -> dict:
         _fields_ = [("value", ct.c_int64), ("sample", u32), ("kind", u8), ("ok", u8), ("reason", u8)]
 
     class App(ct.Structure):
-        _fields_ = [("loop", Loop), ("stage", Item * stage_max), ("ack", Ack * ack_max),
-                    ("y0_q16", ct.c_int64), ("faults", i32 * APP_FAULTS), ("rejected_seen", i32),
-                    ("ack_dropped", i32), ("adc_rx", E2eRx), ("open_sample", u32), ("last_sample", u32),
-                    ("adc_sample", u32), ("resync_s16", u16)] + \
-                   [(k, u8) for k in ("node", "fault_limit", "consecutive", "mode", "is_open", "started", "adc_seen",
+        _fields_ = [(k, u8) for k in ("node", "fault_limit", "consecutive", "mode", "is_open", "started", "adc_seen",
                                       "fresh", "resync_run", "dac_counter", "n_stage", "ack_head", "n_ack")] + \
-                   [("buf", Gainset * 2)]
+                   [("resync_s16", u16), ("open_sample", u32), ("last_sample", u32), ("adc_sample", u32),
+                    ("adc_rx", E2eRx), ("rejected_seen", i32), ("ack_dropped", i32), ("faults", i32 * APP_FAULTS),
+                    ("y0_q16", ct.c_int64), ("loop", Loop), ("stage", Item * stage_max), ("ack", Ack * ack_max),
+                    ("buf", Gainset * 2)]
 
     return {"Gainset": Gainset, "Loop": Loop, "Frame": Frame, "CanFrame": CanFrame, "E2eRx": E2eRx,
             "Slcan": Slcan, "App": App, "Item": Item, "Ack": Ack}
