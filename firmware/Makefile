@@ -2,7 +2,8 @@
 #
 #   make [all]      host + m0
 #   make host       build/libunit.so (ctypes harness) and build/host/selftest
-#   make host-asan  build/asan/selftest with -fsanitize=address,undefined (aborts on any finding)
+#   make host-asan  build/asan/selftest and build/asan/libunit.so with -fsanitize=address,undefined
+#                   (abort on any finding; the library needs libasan preloaded, see tools/fwharness.py)
 #   make m0         Cortex-M0 images for QEMU's microbit (nRF51): selftest.elf, unit.elf, core.elf
 #   make size       flash and RAM of the M0 unit (stack measured), the SLCAN link listed apart
 #   make clean
@@ -42,7 +43,7 @@ M0_PLATFORM := m0/startup.c m0/libc_min.c
 all: host m0
 
 host: $(BUILD)/libunit.so $(BUILD)/host/selftest
-host-asan: $(BUILD)/asan/selftest
+host-asan: $(BUILD)/asan/selftest $(BUILD)/asan/libunit.so
 m0: $(BUILD)/m0/selftest.elf $(BUILD)/m0/unit.elf $(BUILD)/m0/core.elf
 
 $(BUILD)/libunit.so: $(CORE) $(APP) $(SLCAN) host/abi.c $(wildcard include/*.h) | $(BUILD)/
@@ -50,6 +51,9 @@ $(BUILD)/libunit.so: $(CORE) $(APP) $(SLCAN) host/abi.c $(wildcard include/*.h) 
 
 $(BUILD)/host/selftest: $(CORE) $(APP) $(SELFTEST) host/io_host.c $(wildcard include/*.h) | $(BUILD)/host/
 	$(HOST_CC) $(HOST_CFLAGS) -o $@ $(CORE) $(APP) $(SELFTEST) host/io_host.c
+
+$(BUILD)/asan/libunit.so: $(CORE) $(APP) $(SLCAN) host/abi.c $(wildcard include/*.h) | $(BUILD)/asan/
+	$(HOST_CC) $(HOST_CFLAGS) $(ASAN_FLAGS) -fPIC -shared -o $@ $(CORE) $(APP) $(SLCAN) host/abi.c
 
 $(BUILD)/asan/selftest: $(CORE) $(APP) $(SELFTEST) host/io_host.c $(wildcard include/*.h) | $(BUILD)/asan/
 	$(HOST_CC) $(HOST_CFLAGS) $(ASAN_FLAGS) -o $@ $(CORE) $(APP) $(SELFTEST) host/io_host.c

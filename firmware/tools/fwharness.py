@@ -223,6 +223,22 @@ def qemu_argv(elf, *extra: str, serial: str = "stdio") -> list[str]:
     return [*QEMU, "-serial", serial, *extra, "-kernel", str(elf)]
 
 
+def asan_env(*paths) -> dict:
+    """The environment for a Python that loads an ASan/UBSan build (``build/asan/libunit.so``).
+
+    The ASan runtime must come first (``LD_PRELOAD``), and Python must allocate with ``malloc``
+    (``PYTHONMALLOC``) so that its objects, the ctypes structs among them, get red zones; leaks
+    are not checked (the interpreter's are not ours); any finding aborts. ``paths`` go first on
+    ``PYTHONPATH``, after the project."""
+    runtime = subprocess.run(["gcc", "-print-file-name=libasan.so"], capture_output=True, text=True,
+                             check=True).stdout.strip()
+    env = dict(os.environ, LD_PRELOAD=runtime, PYTHONMALLOC="malloc",
+               ASAN_OPTIONS="detect_leaks=0:abort_on_error=1",
+               UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1")
+    env["PYTHONPATH"] = os.pathsep.join([*map(str, paths), str(FIRMWARE.parent), env.get("PYTHONPATH", "")])
+    return env
+
+
 def need(tools=M0_TOOLS) -> None:
     """In a test: skip when a tool is missing, or fail when the environment variable CI is set."""
     import pytest

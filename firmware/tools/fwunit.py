@@ -15,8 +15,9 @@ import struct
 
 from contract import frames as fr
 from contract.e2e import protect
+from contract.reasons import Reason
 from contract.scaling import setpoint_q
-from local_unit.faults import FAULT_KINDS
+from local_unit.faults import FAULT_KINDS, Fault
 from local_unit.rings import StageBox
 from local_unit.unit import Staged, StageKind, Unit
 
@@ -42,6 +43,7 @@ class Twin:
         if rc != 0:
             raise Mismatch(f"app_init: expected 0, found {rc}")
         self.last_dac = None          # the newest DAC frame's count (what the I/O node would apply)
+        self.seen = {}                # ("frame", kind) and ("ack", (ok, reason)): how many
         self.check("init", [], 0)
 
     def _c(self, gs):
@@ -86,6 +88,9 @@ class Twin:
             c.append((ack.kind, ack.ok, ack.reason, ack.value, ack.sample))
         if py != c:
             raise Mismatch(f"call {self.calls} take acks: Python {py}, C {c}")
+        for rec in py:
+            key = ("ack", f"{StageKind(rec[0]).name.lower()} {Reason(rec[2]).name.lower()}")
+            self.seen[key] = self.seen.get(key, 0) + 1
         return py
 
     # -- comparison ----------------------------------------------------------------------------
@@ -113,6 +118,8 @@ class Twin:
             diff = [(name, p, q) for name, p, q in zip(_STATE, py, c) if p != q]
             raise Mismatch(f"call {self.calls} {what}: state differs (name, Python, C): {diff}")
         for i, d in py_frames:
+            key = ("frame", _kind(i, d))
+            self.seen[key] = self.seen.get(key, 0) + 1
             if fr.DAC_BASE < i <= fr.DAC_BASE + fr.NODE_MAX:
                 self.last_dac = struct.unpack_from("<H", d, 2)[0]
         return py_frames
@@ -120,6 +127,13 @@ class Twin:
 
 _STATE = ("faults", "mode", "consecutive", "is_open", "open_sample", "started", "last_sample", "dac_counter",
           "y0_q16", "version", "staged", "acks_dropped", "u_q", "dac_prev", "y0_q", "xhat")
+
+
+def _kind(arbitration_id: int, data: bytes) -> str:
+    """'dac', 'dac held', 'dac safe' or 'emcy 0xFF10' ...: what a frame the unit sent is."""
+    if fr.DAC_BASE < arbitration_id <= fr.DAC_BASE + fr.NODE_MAX:
+        return "dac" + (" safe" if data[1] & 0x10 else "") + (" held" if data[1] & 0x20 else "")
+    return f"emcy 0x{int.from_bytes(data[:2], 'little'):04X}"
 
 
 def _show(frames) -> str:
@@ -242,8 +256,9 @@ def _stage(rng, twin, case, targets) -> None:
 def scenario(lib, case, targets, rng, samples: int = 50) -> Twin:
     """``samples`` samples of a closed loop around ``case`` through a new :class:`Twin`: SYNC lost or
     repeated, producer restarts, outages, sensor faults, bit flips, wrong lengths and ids, replays,
-    duplicates, wrong sample numbers, counter jumps, reserved bits, staged gain sets (``targets``,
-    and refused ones) and set-points; raises :class:`Mismatch` at the first difference."""
+    duplicates, late frames, wrong sample numbers, counter jumps, reserved bits, faults the CAN edge
+    counts, staged gain sets (``targets``, and refused ones) and set-points; raises
+    :class:`Mismatch` at the first difference."""
     fault_limit = rng.randint(1, 6)
     lo, hi = case.adc.lo, case.adc.hi
     twin = Twin(lib, case.gs, fault_limit=fault_limit, setpoint=rng.uniform(lo, hi) * rng.random())
@@ -267,14 +282,63 @@ def scenario(lib, case, targets, rng, samples: int = 50) -> Twin:
             _stage(rng, twin, case, targets)
         if rng.random() < 0.1:
             twin.frame(*_noise(rng, io.node))
+        late = not outage and rng.random() < 0.04                # the ADC frame comes after the deadline
         if outage:
             outage -= 1
-        else:
+        elif not late:
             outage = _send_adc(rng, io, twin, fault_limit)
         if rng.random() < 0.9:
             twin.expire()                                         # the deadline (a no-op once closed)
+        if late:
+            twin.frame(fr.ADC_BASE + io.node, io.adc())
+        if rng.random() < 0.02:                                   # what the CAN edge counts
+            twin.count(rng.choice([Fault.BUS_ERROR, Fault.REMOTE, Fault.SEND_ERROR, Fault.UNKNOWN_ID]))
         if rng.random() < 0.5:
             twin.take_acks()
         io.advance()
     twin.take_acks()
     return twin
+
+
+def run(lib, count: int, seed: int, samples: int = 40) -> dict:
+    """``count`` random gain sets of the design pipeline (``fwcases.random_cases``), each with a
+    switch target (``fwcases.switch_target``) and a :func:`scenario`; what they did, summed."""
+    import random
+
+    import numpy as np
+
+    import fwcases
+    cases = [c for c in fwcases.random_cases(count, seed=seed) if c.gs.n <= lib.n_max]
+    nrng, rng = np.random.default_rng(seed), random.Random(seed)
+    seen = {"gain sets": 0, "calls": 0, "frames": {}, "faults": dict.fromkeys(FAULT_KINDS, 0), "acks": {}}
+    for i, case in enumerate(cases):
+        target = fwcases.switch_target(case, cases[(i + 1) % len(cases)], nrng, case.gs.version + 1, lib.n_max)
+        twin = scenario(lib, case, [case.gs] + ([target] if target else []), rng, samples)
+        seen["gain sets"] += 1
+        seen["calls"] += twin.calls
+        for k, v in twin.seen.items():
+            bucket = seen["acks" if k[0] == "ack" else "frames"]
+            bucket[k[1]] = bucket.get(k[1], 0) + v
+        for k, v in zip(FAULT_KINDS, twin.app.faults):
+            seen["faults"][k] += v
+    return seen
+
+
+def main(argv=None) -> int:
+    """``python fwunit.py LIB COUNT SEED``: :func:`run` on the library LIB (e.g. the ASan build); 0 if exact."""
+    import json
+    import sys
+
+    import fwharness
+    lib_path, count, seed = (argv if argv is not None else sys.argv[1:])[:3]
+    try:
+        seen = run(fwharness.Lib(lib_path), int(count), int(seed))
+    except Mismatch as exc:
+        print(f"fwunit: mismatch: {exc}", file=sys.stderr)
+        return 1
+    print(json.dumps(seen))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
