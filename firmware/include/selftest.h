@@ -14,8 +14,9 @@
  *   O                   loop_coast                                  -> "ok"
  *   S                   state: u_q dac_prev y0_q xhat[0..n-1]
  *   B count adc         count steps between bench_begin/bench_end   -> last DAC count
- *   A count adc         count ADC frames of gain set 0's node through app_on_frame between
- *                       the markers (a fresh app on slot 0, the current set-point) -> frames sent
+ *   A count adc         count (<= 32) ADC frames of gain set 0's node, samples 1..count after a
+ *                       first one, through app_on_frame between the markers (a fresh app on
+ *                       slot 0, the current set-point) -> frames sent
  *   M                   stack bytes used so far (painted high-water mark; -1 on the host)
  *   X status            stop with that exit status
  *

@@ -184,31 +184,37 @@ static void run_bench(int64_t count, int64_t adc)
     put_int(bench_sink);
 }
 
-/* count ADC frames (counters 0..15 in turn) through app_on_frame: the whole per-sample work */
-static void run_frames(int64_t count, int64_t adc)
+#define BENCH_FRAMES 32     /* the most A samples: one prebuilt frame each, sample numbers moving forward */
+
+/* count ADC frames (samples 1..count, counters in turn) through app_on_frame: the whole per-sample work */
+static int run_frames(int64_t count, int64_t adc)
 {
-    static can_frame_t in[16];
+    static can_frame_t in[BENCH_FRAMES + 1];
     can_frame_t out[APP_OUT_MAX];
     frame_t f = {0};
     int64_t i;
     int sent = 0;
 
+    if (count < 0 || count > BENCH_FRAMES) {
+        return -1;
+    }
     (void)app_init(&app, slots[0].node, &slots[0], fx_align(S.y0_q, slots[0].sX, 16), 3);
     f.kind = FRAME_ADC;
     f.node = slots[0].node;
-    for (i = 0; i < 16; i++) {
+    for (i = 0; i <= count; i++) {
         f.value = (uint16_t)(adc + (i & 7));
         f.sample = (uint16_t)i;
-        f.counter = (uint8_t)i;
+        f.counter = (uint8_t)(i & 15);
         (void)frames_encode_pdo(&f, &in[i]);
     }
-    sent = app_on_frame(&app, &in[15], out);      /* the first frame also loads the staged set */
+    sent = app_on_frame(&app, &in[0], out);       /* the first sample (no history yet) outside */
     bench_begin();
-    for (i = 0; i < count; i++) {
-        sent += app_on_frame(&app, &in[i & 15], out);
+    for (i = 1; i <= count; i++) {
+        sent += app_on_frame(&app, &in[i], out);
     }
     bench_end();
     put_int(sent);
+    return 0;
 }
 
 /* One command whose letter is cmd; returns 0, or 1 to stop (status in *status). */
@@ -229,7 +235,7 @@ static int command(int cmd, int *status)
     case 'O': loop_coast(&S); put_str("ok"); break;
     case 'S': put_state(); break;
     case 'B': if (get_ints(a, 2)) { return -1; } run_bench(a[0], a[1]); break;
-    case 'A': if (get_ints(a, 2)) { return -1; } run_frames(a[0], a[1]); break;
+    case 'A': if (get_ints(a, 2) || run_frames(a[0], a[1])) { return -1; } break;
     case 'M': put_int(io_stack_used()); break;
     case 'X': if (get_ints(a, 1)) { return -1; } *status = (int)a[0]; return 1;
     default: return -1;
