@@ -1,4 +1,4 @@
-"""The C E2E check, frame codec, SLCAN line protocol and interim bus app against contract/ and python-can."""
+"""The C E2E check, frame codec, SLCAN line protocol and the app's ADC-to-DAC path against contract/ and python-can."""
 import ctypes as ct
 import random
 import sys
@@ -215,7 +215,7 @@ def test_slcan_formats_frames_as_python_can_parses_them(lib):
         assert (int(text[1:4], 16), dlc, bytes.fromhex(text[5:5 + 2 * dlc])) == (f.id, f.len, bytes(f.data[:f.len]))
 
 
-def test_interim_app_answers_adc_frames_with_the_dac_frames_of_local_unit(lib):
+def test_app_answers_adc_frames_without_sync_with_the_dac_frames_of_local_unit_loop(lib):
     from loophelpers import paper_gainset
     gs = paper_gainset("r02")
     cgs = lib.gainset(gs)

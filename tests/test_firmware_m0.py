@@ -132,8 +132,8 @@ def test_host_build_under_ubsan_stays_silent_on_hostile_gain_sets():
     assert "err" not in res.stdout.decode()
 
 
-def _size(n_max):
-    out = fw.make("size", n_max=n_max, SIZE_FLAGS="--json")
+def _size(n_max, **variables):
+    out = fw.make("size", n_max=n_max, SIZE_FLAGS="--json", **variables)
     return json.loads(out.strip().splitlines()[-1])
 
 
@@ -147,7 +147,7 @@ def test_make_size_puts_the_unit_core_within_4_kib_flash_and_1_kib_ram_at_n_max_
 
 
 def test_make_size_grows_the_ram_with_n_max_and_applies_no_budget_at_8(m0):
-    four, eight = _size(4), _size(8)
+    four, eight = _size(4, BUDGET=""), _size(8)                # the growth, whether or not 4 is in budget
     # from N_MAX = 4 to 8, each of the two gain-set buffers grows by A 4*(64 - 16) + B, C, F 3*4*4
     # + K 4*4 = 256 B and the loop's xhat and x0 by 2*4*4 = 32 B (all int32, no padding added)
     assert eight["core"]["static_ram"] - four["core"]["static_ram"] == 2 * 256 + 32
