@@ -50,10 +50,15 @@ void app_count(app_t *a, int fault)
     }
 }
 
-/* contract.frames.extend_sample: the first number after ref whose low 16 bits are s16. */
-static uint32_t extend(uint32_t ref, uint16_t s16)
+/*
+ * contract.frames.extend_sample / sample_ahead: *l = the first number after ref whose low 16 bits
+ * are s16; 1 if it is a past sample (not ahead of ref by less than SAMPLE_WINDOW; with no
+ * sample yet, every number is ahead).
+ */
+static int past(const app_t *a, uint32_t ref, uint16_t s16, uint32_t *l)
 {
-    return ref + 1u + ((s16 - ref - 1u) & 0xFFFFu);
+    *l = ref + 1u + ((s16 - ref - 1u) & 0xFFFFu);
+    return (a->is_open || a->started) && *l - ref >= SAMPLE_WINDOW;
 }
 
 /*
@@ -91,20 +96,19 @@ static int producer_restarted(app_t *a, uint16_t s16)
     return a->resync_run >= APP_RESYNC_SYNCS;
 }
 
-/* Unit.on_sync: close a sample still open (its ADC never came) and open this one, forward only. */
+/* Unit.on_sync: close a sample still open (its ADC never came) and open this one, forward only;
+ * frames written, or -fault for a frame dropped (counted by the caller). */
 static int on_sync(app_t *a, uint16_t s16, can_frame_t *out)
 {
-    uint32_t ref = a->is_open ? a->open_sample : a->last_sample;
-    uint32_t l = extend(ref, s16);
+    uint32_t l;
     int n = 0;
 
     if (a->is_open && s16 == (uint16_t)a->open_sample) {
         return 0;
     }
-    if ((a->is_open || a->started) && l - ref >= SAMPLE_WINDOW) {      /* a past sample */
+    if (past(a, a->is_open ? a->open_sample : a->last_sample, s16, &l)) {
         if (!producer_restarted(a, s16)) {
-            app_count(a, APP_F_LATE);
-            return 0;
+            return -APP_F_LATE;
         }
         a->adc_rx.last = E2E_NONE;      /* a restarted I/O node's counter starts over too */
         a->adc_seen = 0;
@@ -141,21 +145,20 @@ static __attribute__((noinline)) void take_over(app_t *a, const frame_t *f, int 
     }
 }
 
-/* Unit._on_adc: an ADC frame of this node with a good CRC: sample number, E2E counter, then step or hold. */
+/* Unit._on_adc: an ADC frame of this node with a good CRC: sample number, E2E counter, then step or
+ * hold; frames written, or -fault. */
 static int on_adc(app_t *a, const frame_t *f, can_frame_t *out)
 {
     e2e_rx_t *rx = &a->adc_rx;
-    uint32_t l = a->is_open ? a->open_sample : extend(a->last_sample, f->sample);
+    uint32_t l = a->open_sample;
     int fault, good;
 
-    if (a->is_open ? f->sample != (uint16_t)l : a->started && l - a->last_sample >= SAMPLE_WINDOW) {
-        app_count(a, rx->last != E2E_NONE && f->counter == rx->last ? APP_F_REPEATED : APP_F_LATE);
-        return 0;
+    if (a->is_open ? f->sample != (uint16_t)l : past(a, a->last_sample, f->sample, &l)) {
+        return rx->last != E2E_NONE && f->counter == rx->last ? -APP_F_REPEATED : -APP_F_LATE;
     }
     fault = rx_take(rx, f->counter, a->adc_seen ? l - a->adc_sample : 1u);
     if (fault) {
-        app_count(a, fault);
-        return 0;
+        return -fault;
     }
     a->faults[APP_F_LOST] = (int32_t)rx->lost;
     a->adc_sample = a->open_sample = l;
@@ -192,7 +195,12 @@ int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
     if (!a->loop.gs) {
         return 0;                       /* pre-operational: no loop to run */
     }
-    return kind == FRAME_SYNC ? on_sync(a, f.sample, out) : on_adc(a, &f, out);
+    rc = kind == FRAME_SYNC ? on_sync(a, f.sample, out) : on_adc(a, &f, out);
+    if (rc < 0) {                       /* dropped, counted as -rc */
+        app_count(a, -rc);
+        return 0;
+    }
+    return rc;
 }
 
 int app_expire(app_t *a, can_frame_t out[APP_OUT_MAX])

@@ -53,7 +53,7 @@ int app_take_ack(app_t *a, app_ack_t *ack)
 static int apply_gainset(app_t *a, const gainset_t *gs, unsigned at)
 {
     const gainset_t *run = a->loop.gs;
-    int64_t value = 0;
+    int64_t value = (int64_t)gs->version;     /* applied, or refused as a replay */
     uint8_t reason = APP_R_NONE;
 
     if (gs->node != a->node) {
@@ -61,23 +61,22 @@ static int apply_gainset(app_t *a, const gainset_t *gs, unsigned at)
         value = gs->node;
     } else if (run && gs->version <= run->version) {
         reason = APP_R_REPLAY;
-        value = (int64_t)gs->version;
     } else if (run && (gs->adc_bits != run->adc_bits || gs->adc_zero != run->adc_zero
                        || gs->dac_bits != run->dac_bits || gs->dac_zero != run->dac_zero)) {
         reason = APP_R_IO;
+        value = 0;
     } else if (gs->n < 1 || gs->n > N_MAX) {
         reason = APP_R_DIMENSIONS;
         value = gs->n;
     }
     if (reason != APP_R_NONE) {
         app_count(a, APP_F_REJECTED_GAINSET);
-        push_ack(a, ACK(APP_STAGE_GAINSET, reason) | at, value);
-        return reason;
+    } else {
+        (void)(run ? loop_switch(&a->loop, gs) : loop_init(&a->loop, gs, 1));
+        unit_load_setpoint(a);
     }
-    (void)(run ? loop_switch(&a->loop, gs) : loop_init(&a->loop, gs, 1));
-    unit_load_setpoint(a);
-    push_ack(a, ACK(APP_STAGE_GAINSET, APP_R_NONE) | at, (int64_t)gs->version);
-    return APP_R_NONE;
+    push_ack(a, ACK(APP_STAGE_GAINSET, reason) | at, value);
+    return reason;
 }
 
 /* StageBox.put: the new item's slot; NULL when the box is full: refused at once (an ack, and a gain
@@ -156,8 +155,8 @@ static int due(const app_t *a, uint32_t l)
     return -1;
 }
 
-/* Unit._emcy: an EMCY frame with the fault total (sent saturated) and sample l. */
-static int emcy(app_t *a, uint16_t code, uint8_t mode, uint32_t l, can_frame_t *out)
+/* Unit._emcy: an EMCY frame with the fault total (sent saturated) and the open sample. */
+static int emcy(app_t *a, uint16_t code, uint8_t mode, can_frame_t *out)
 {
     frame_t f;
     uint32_t sum = 0;
@@ -172,7 +171,7 @@ static int emcy(app_t *a, uint16_t code, uint8_t mode, uint32_t l, can_frame_t *
     f.code = code;
     f.reg = code ? 0x11u : 0u;
     f.faults = sum;
-    f.sample = (uint16_t)l;
+    f.sample = (uint16_t)a->open_sample;
     f.mode = mode;
     (void)frames_encode_emcy(&f, out);
     return 1;
@@ -202,22 +201,22 @@ static int boundary(app_t *a, uint32_t l, can_frame_t *out)
         return 0;
     }
     a->rejected_seen = a->faults[APP_F_REJECTED_GAINSET];
-    return emcy(a, APP_EMCY_GAINSET_REJECTED, a->mode, l, out);
+    return emcy(a, APP_EMCY_GAINSET_REJECTED, a->mode, out);
 }
 
 /* Unit._dac: the sample's one DAC frame (a frame of its own, off the boundary's stack path). */
-static __attribute__((noinline)) void dac_frame(app_t *a, int32_t dac, uint32_t l, can_frame_t *out)
+static __attribute__((noinline)) void dac_frame(app_t *a, int32_t dac, can_frame_t *out)
 {
+    static const uint8_t mode_bits[3] = {0, FRAME_DAC_HELD, FRAME_DAC_SAFE};    /* by APP_MODE_* */
     const loop_q31_t *S = &a->loop;
     frame_t f;
 
     f.kind = FRAME_DAC;
     f.node = a->node;
     f.value = (uint16_t)dac;
-    f.sample = (uint16_t)l;
+    f.sample = (uint16_t)a->open_sample;
     f.counter = a->dac_counter;
-    f.status = (uint8_t)((a->mode == APP_MODE_SAFE ? FRAME_DAC_SAFE : 0u)
-                         | (a->mode == APP_MODE_HOLD ? FRAME_DAC_HELD : 0u)
+    f.status = (uint8_t)(mode_bits[a->mode]
                          | (S->u_q == S->u_min_q || S->u_q == S->u_max_q ? FRAME_DAC_SATURATED : 0u));
     f.version = (uint16_t)S->gs->version;
     a->dac_counter = (uint8_t)((a->dac_counter + 1u) & 0x0Fu);
@@ -234,7 +233,7 @@ int unit_close(app_t *a, int fault, int32_t adc, can_frame_t *out)
 
     if (fault < 0) {
         if (a->mode == APP_MODE_SAFE) {
-            n += emcy(a, APP_EMCY_NO_ERROR, APP_MODE_NORMAL, l, &out[n]);
+            n += emcy(a, APP_EMCY_NO_ERROR, APP_MODE_NORMAL, &out[n]);
         }
         a->mode = APP_MODE_NORMAL;
         a->consecutive = 0;
@@ -246,13 +245,13 @@ int unit_close(app_t *a, int fault, int32_t adc, can_frame_t *out)
             a->mode = APP_MODE_HOLD;
         } else if (a->mode != APP_MODE_SAFE) {
             loop_hold(S, S->gs->u_safe);
-            n += emcy(a, APP_EMCY_SAFE_OUTPUT, APP_MODE_SAFE, l, &out[n]);
+            n += emcy(a, APP_EMCY_SAFE_OUTPUT, APP_MODE_SAFE, &out[n]);
             a->mode = APP_MODE_SAFE;
         }
         loop_coast(S);
         dac = S->dac_prev + S->gs->dac_zero;
     }
-    dac_frame(a, dac, l, &out[n]);
+    dac_frame(a, dac, &out[n]);
     a->last_sample = l;
     a->started = 1;
     a->is_open = 0;
