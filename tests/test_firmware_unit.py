@@ -1,6 +1,6 @@
 """The C unit's sample state machine (firmware/src/app.c, unit_stage.c) against local_unit.unit.Unit,
 frame for frame: every frame sent byte for byte, the fault counters, the mode, the sample numbers,
-the loop state and the acks after every call (firmware/tools/fwunit.py)."""
+the loop state and the acks after every call (firmware/tools/fwunit.py, fwscenario.py)."""
 import ctypes as ct
 import json
 import os
@@ -16,6 +16,7 @@ from local_unit.unit import Fault
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "firmware" / "tools"))
 import fwharness as fw  # noqa: E402
+import fwscenario  # noqa: E402
 import fwunit  # noqa: E402
 
 TOOLS = Path(fw.__file__).resolve().parent
@@ -49,13 +50,13 @@ def _covers_every_path(seen):
 
 @pytest.mark.slow
 def test_c_unit_is_byte_exact_with_local_unit_on_1000_random_gain_sets_with_faults(lib8):
-    seen = fwunit.run(lib8, 1000, seed=21)
+    seen = fwscenario.run(lib8, 1000, seed=21)
     assert seen["gain sets"] == 1000 and seen["calls"] > 100_000
     _covers_every_path(seen)
 
 
 def test_n_max_4_build_is_byte_exact_for_plants_up_to_order_4(lib4):
-    seen = fwunit.run(lib4, 200, seed=22)
+    seen = fwscenario.run(lib4, 200, seed=22)
     assert seen["gain sets"] >= 60
     assert seen["frames"]["dac"] > 1000 and seen["acks"]["gainset none"] > 10
 
@@ -69,7 +70,7 @@ def _asan_run(*args, timeout=600):
 def test_asan_build_is_byte_exact_and_silent():
     fw.need(fw.HOST_TOOLS)
     fw.make("host-asan", n_max=8)
-    res = _asan_run(str(TOOLS / "fwunit.py"), str(fw.build_dir(8) / "asan" / "libunit.so"), "150", "23")
+    res = _asan_run(str(TOOLS / "fwscenario.py"), str(fw.build_dir(8) / "asan" / "libunit.so"), "150", "23")
     assert res.returncode == 0 and "Sanitizer" not in res.stderr and "runtime error" not in res.stderr, \
         res.stderr[-3000:]
     seen = json.loads(res.stdout)
@@ -170,12 +171,12 @@ def test_app_init_refuses_a_node_or_a_fault_limit_out_of_range(lib8, paper, node
     assert not app.loop.gs
 
 
-def test_fwunit_main_exits_1_with_the_mismatch_on_stderr(lib8, capsys, monkeypatch):
+def test_fwscenario_main_exits_1_with_the_mismatch_on_stderr(lib8, capsys, monkeypatch):
     def differ(*_a, **_k):
         raise fwunit.Mismatch("call 3 expire: frames differ")
-    monkeypatch.setattr(fwunit, "run", differ)
-    assert fwunit.main([str(lib8.path), "1", "1"]) == 1
-    assert capsys.readouterr().err.strip() == "fwunit: mismatch: call 3 expire: frames differ"
+    monkeypatch.setattr(fwscenario, "run", differ)
+    assert fwscenario.main([str(lib8.path), "1", "1"]) == 1
+    assert capsys.readouterr().err.strip() == "fwscenario: mismatch: call 3 expire: frames differ"
 
 
 def test_asan_env_preloads_the_sanitizer_runtime():
