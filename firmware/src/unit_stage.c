@@ -1,0 +1,259 @@
+/*
+ * unit_stage.c - the sample boundary of app.h: staged items, acks, and the frames a
+ * closing sample sends (twin of local_unit/unit.py: Unit.stage, _boundary, _step,
+ * _faulty, _dac, _emcy; local_unit/rings.py: StageBox, AckQueue; staged.py: refusal).
+ */
+#include "app.h"
+
+#include "fixed.h"
+#include "unit.h"
+
+#define SERIAL_HALF 0x80000000u         /* apply_at <= l: l - apply_at, mod 2^32, below half the range */
+
+void unit_load_setpoint(app_t *a)
+{
+    loop_set_setpoint(&a->loop, fx_align(a->y0_q16, 16, a->loop.gs->sX));
+}
+
+#define ACK(kind, reason) ((unsigned)(kind) << 8 | (reason))
+#define ACK_AT_LAST 0x10000u            /* the ack's sample is last_sample, not the open one */
+
+/* AckQueue.push of ACK(kind, reason) [| ACK_AT_LAST]: a full ring drops the new ack and counts it. */
+static void push_ack(app_t *a, unsigned how, int64_t value)
+{
+    app_ack_t *k;
+    unsigned i = a->ack_head + a->n_ack;
+
+    if (a->n_ack == APP_ACK_MAX) {
+        a->ack_dropped += a->ack_dropped < FX_INT32_MAX;
+        return;
+    }
+    k = &a->ack[i >= APP_ACK_MAX ? i - APP_ACK_MAX : i];
+    k->value = value;
+    k->sample = how & ACK_AT_LAST ? a->last_sample : a->open_sample;
+    k->kind = (uint8_t)(how >> 8);
+    k->reason = (uint8_t)how;
+    k->ok = k->reason == APP_R_NONE;
+    a->n_ack++;
+}
+
+int app_take_ack(app_t *a, app_ack_t *ack)
+{
+    if (!a->n_ack) {
+        return 0;
+    }
+    *ack = a->ack[a->ack_head];
+    a->ack_head = (uint8_t)(a->ack_head + 1u == APP_ACK_MAX ? 0u : a->ack_head + 1u);
+    a->n_ack--;
+    return 1;
+}
+
+/* Unit._apply_gainset with staged.refusal (and the order this build holds): switch bumplessly, or
+ * refuse (counted); the reason. */
+static int apply_gainset(app_t *a, const gainset_t *gs, unsigned at)
+{
+    const gainset_t *run = a->loop.gs;
+    int64_t value = (int64_t)gs->version;     /* applied, or refused as a replay */
+    uint8_t reason = APP_R_NONE;
+
+    if (gs->node != a->node) {
+        reason = APP_R_NODE;
+        value = gs->node;
+    } else if (run && gs->version <= run->version) {
+        reason = APP_R_REPLAY;
+    } else if (run && (gs->adc_bits != run->adc_bits || gs->adc_zero != run->adc_zero
+                       || gs->dac_bits != run->dac_bits || gs->dac_zero != run->dac_zero)) {
+        reason = APP_R_IO;
+        value = 0;
+    } else if (gs->n < 1 || gs->n > N_MAX) {
+        reason = APP_R_DIMENSIONS;
+        value = gs->n;
+    }
+    if (reason != APP_R_NONE) {
+        app_count(a, APP_F_REJECTED_GAINSET);
+    } else {
+        (void)(run ? loop_switch(&a->loop, gs) : loop_init(&a->loop, gs, 1));
+        unit_load_setpoint(a);
+    }
+    push_ack(a, ACK(APP_STAGE_GAINSET, reason) | at, value);
+    return reason;
+}
+
+/* StageBox.put: the new item's slot; NULL when the box is full: refused at once (an ack, and a gain
+ * set is counted), as Unit.stage does. */
+static app_item_t *put(app_t *a, uint8_t kind, uint32_t apply_at, int has_apply_at)
+{
+    app_item_t *item = &a->stage[a->n_stage];
+
+    if (a->n_stage == APP_STAGE_MAX) {
+        if (kind == APP_STAGE_GAINSET) {
+            app_count(a, APP_F_REJECTED_GAINSET);
+        }
+        push_ack(a, ACK(kind, APP_R_REJECTED) | ACK_AT_LAST, 0);
+        return 0;
+    }
+    a->n_stage++;
+    item->apply_at = apply_at;
+    item->kind = kind;
+    item->has_apply_at = has_apply_at != 0;
+    return item;
+}
+
+int app_stage(app_t *a, const gainset_t *gs, uint32_t apply_at, int has_apply_at)
+{
+    app_item_t *item;
+
+    if (!a->loop.gs) {                  /* pre-operational: no sample boundary to wait for */
+        return apply_gainset(a, gs, ACK_AT_LAST);
+    }
+    item = put(a, APP_STAGE_GAINSET, apply_at, has_apply_at);
+    if (!item) {
+        return APP_R_REJECTED;
+    }
+    item->v.gs = gs;
+    return APP_R_NONE;
+}
+
+int app_stage_setpoint(app_t *a, int64_t y0_q16, uint32_t apply_at, int has_apply_at)
+{
+    app_item_t *item = put(a, APP_STAGE_SETPOINT, apply_at, has_apply_at);
+
+    if (!item) {
+        return APP_R_REJECTED;
+    }
+    item->v.y0_q16 = y0_q16;
+    return APP_R_NONE;
+}
+
+gainset_t *app_staging(app_t *a)
+{
+    int b, i;
+
+    for (b = 0; b < 2; b++) {
+        int used = a->loop.gs == &a->buf[b];
+
+        for (i = 0; i < a->n_stage; i++) {
+            used |= a->stage[i].kind == APP_STAGE_GAINSET && a->stage[i].v.gs == &a->buf[b];
+        }
+        if (!used) {
+            return &a->buf[b];
+        }
+    }
+    return 0;
+}
+
+/* StageBox.take_due: the index of the oldest item due at l, or -1 if none is. */
+static int due(const app_t *a, uint32_t l)
+{
+    int i;
+
+    for (i = 0; i < a->n_stage; i++) {
+        if (!a->stage[i].has_apply_at || l - a->stage[i].apply_at < SERIAL_HALF) {
+            return i;
+        }
+    }
+    return -1;
+}
+
+/* Unit._emcy: an EMCY frame with the fault total (sent saturated) and the open sample. */
+static int emcy(app_t *a, uint16_t code, uint8_t mode, can_frame_t *out)
+{
+    frame_t f;
+    uint32_t sum = 0;
+    int i;
+
+    for (i = 0; i < APP_FAULTS; i++) {
+        sum += (uint32_t)a->faults[i];
+        sum = sum > 0xFFFFu ? 0xFFFFu : sum;
+    }
+    f.kind = FRAME_EMCY;
+    f.node = a->node;
+    f.code = code;
+    f.reg = code ? 0x11u : 0u;
+    f.faults = sum;
+    f.sample = (uint16_t)a->open_sample;
+    f.mode = mode;
+    (void)frames_encode_emcy(&f, out);
+    return 1;
+}
+
+/* Unit._boundary: apply what is due at l; an EMCY 0xFF20 if a gain set was refused since the last one. */
+static int boundary(app_t *a, uint32_t l, can_frame_t *out)
+{
+    int i, j;
+
+    while ((i = due(a, l)) >= 0) {
+        const app_item_t *item = &a->stage[i];
+
+        if (item->kind == APP_STAGE_GAINSET) {
+            apply_gainset(a, item->v.gs, 0);
+        } else {
+            a->y0_q16 = item->v.y0_q16;
+            unit_load_setpoint(a);
+            push_ack(a, ACK(APP_STAGE_SETPOINT, APP_R_NONE), a->y0_q16);
+        }
+        for (j = i + 1; j < a->n_stage; j++) {
+            a->stage[j - 1] = a->stage[j];
+        }
+        a->n_stage--;
+    }
+    if (a->faults[APP_F_REJECTED_GAINSET] == a->rejected_seen) {
+        return 0;
+    }
+    a->rejected_seen = a->faults[APP_F_REJECTED_GAINSET];
+    return emcy(a, APP_EMCY_GAINSET_REJECTED, a->mode, out);
+}
+
+/* Unit._dac: the sample's one DAC frame (a frame of its own, off the boundary's stack path). */
+static __attribute__((noinline)) void dac_frame(app_t *a, int32_t dac, can_frame_t *out)
+{
+    static const uint8_t mode_bits[3] = {0, FRAME_DAC_HELD, FRAME_DAC_SAFE};    /* by APP_MODE_* */
+    const loop_q31_t *S = &a->loop;
+    frame_t f;
+
+    f.kind = FRAME_DAC;
+    f.node = a->node;
+    f.value = (uint16_t)dac;
+    f.sample = (uint16_t)a->open_sample;
+    f.counter = a->dac_counter;
+    f.status = (uint8_t)(mode_bits[a->mode]
+                         | (S->u_q == S->u_min_q || S->u_q == S->u_max_q ? FRAME_DAC_SATURATED : 0u));
+    f.version = (uint16_t)S->gs->version;
+    a->dac_counter = (uint8_t)((a->dac_counter + 1u) & 0x0Fu);
+    (void)frames_encode_pdo(&f, out);
+}
+
+/* Unit._step and _faulty, then _dac and _close: the sample's one DAC frame, and the sample closed. */
+int unit_close(app_t *a, int fault, int32_t adc, can_frame_t *out)
+{
+    loop_q31_t *S = &a->loop;
+    uint32_t l = a->open_sample;
+    int n = boundary(a, l, out);
+    int32_t dac;
+
+    if (fault < 0) {
+        if (a->mode == APP_MODE_SAFE) {
+            n += emcy(a, APP_EMCY_NO_ERROR, APP_MODE_NORMAL, &out[n]);
+        }
+        a->mode = APP_MODE_NORMAL;
+        a->consecutive = 0;
+        dac = loop_step(S, adc);
+    } else {
+        app_count(a, fault);
+        a->consecutive = (uint8_t)(a->consecutive + (a->consecutive < a->fault_limit));
+        if (a->consecutive < a->fault_limit) {
+            a->mode = APP_MODE_HOLD;
+        } else if (a->mode != APP_MODE_SAFE) {
+            loop_hold(S, S->gs->u_safe);
+            n += emcy(a, APP_EMCY_SAFE_OUTPUT, APP_MODE_SAFE, &out[n]);
+            a->mode = APP_MODE_SAFE;
+        }
+        loop_coast(S);
+        dac = S->dac_prev + S->gs->dac_zero;
+    }
+    dac_frame(a, dac, &out[n]);
+    a->last_sample = l;
+    a->started = 1;
+    a->is_open = 0;
+    return n + 1;
+}
