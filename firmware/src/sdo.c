@@ -1,0 +1,344 @@
+/*
+ * sdo.c - the gain-set download of sdo.h.
+ */
+#include "sdo.h"
+
+#include "fixed.h"
+
+#define CMD_INITIATE 0x21u
+#define CMD_INITIATE_OK 0x60u
+#define CMD_SEGMENT_OK 0x20u
+#define CMD_ABORT 0x80u
+#define CMD_ACK 0xE0u
+
+#define ABORT_TOGGLE 0x05030000ul
+#define ABORT_COMMAND 0x05040001ul
+#define ABORT_NO_OBJECT 0x06020000ul
+#define ABORT_LENGTH 0x06070010ul
+#define ABORT_TOO_HIGH 0x06070012ul
+#define ABORT_TOO_LOW 0x06070013ul
+#define ABORT_STATE 0x08000022ul
+
+#define LIM64 0x7FFFFFFFFFFFFFFFull
+#define W32 0x80000000ull                   /* 2^31 bounds every int32 in magnitude */
+
+void sdo_init(sdo_t *s)
+{
+    s->busy = 0;
+    s->setpoint = 0;
+}
+
+/* -- CRC-32 (reflected 0x04C11DB7, as zlib.crc32), a bit at a time ---------------------------- */
+
+static uint32_t crc_step(uint32_t c, uint8_t b)
+{
+    unsigned k;
+
+    c ^= b;
+    for (k = 0; k < 8u; k++) {
+        c = (c >> 1) ^ (0xEDB88320u & (0u - (c & 1u)));
+    }
+    return c;
+}
+
+uint32_t sdo_crc32(uint32_t crc, const uint8_t *p, uint32_t n)
+{
+    crc = ~crc;
+    while (n--) {
+        crc = crc_step(crc, *p++);
+    }
+    return ~crc;
+}
+
+/* -- the int64 bounds of contract/bounds.py ------------------------------------------------------
+ *
+ * For a set whose ranges sdo_check has passed (shifts 0..30, sX and sU 0..24, converters 2..16
+ * bits, sK + sX >= sU), every term of bounds.loop_terms is checked here but these, which cannot
+ * leave int64 then (W = 2^31, Y, U < 2^16): Y 2^sX < 2^40; |B_i| U < 2^47 and its rounding term;
+ * |F_i| W <= 2^62 and its rounding term, x0 + F innov <= W + 2^62 + 1; the differences 2 W; the
+ * hold and switch terms < 2^56. A term can leave int64 iff its bound has bit 63 set: the bounds
+ * are ORed into m (a shift saturates at 2^64 - 1; a sum of two bounds below 2^63 cannot wrap, and
+ * one of a bound at or above 2^63 is already in m, so m's bit 63 is the verdict).
+ */
+
+static uint64_t shl(uint64_t v, unsigned s)       /* v * 2^s, saturating at 2^64 - 1 */
+{
+    return v > (~0ull >> s) ? ~0ull : v << s;
+}
+
+static uint64_t sum_mag(const int32_t *v, unsigned n)   /* sum |v_i| * 2^31 (bounds: "A[i]*xhat") */
+{
+    uint64_t s = 0;
+
+    while (n--) {
+        s += *v < 0 ? (uint64_t)0 - (uint64_t)(int64_t)*v : (uint64_t)*v;
+        v++;
+    }
+    return shl(s, 31);
+}
+
+/* bounds._rounded(v, s) for s >= 0: its term v + 2^(s-1) ORed into *m, its result's bound returned */
+static uint64_t rounded(uint64_t *m, uint64_t v, int s)
+{
+    if (s <= 0) {
+        return v;
+    }
+    *m |= v + (1ull << (s - 1));
+    return (v >> s) + 1u;
+}
+
+static int bounds_fit(const gainset_t *g)
+{
+    uint64_t m = 0, a, b, U;
+    unsigned i, n = g->n;
+    int s;
+
+    U = (uint64_t)(g->dac_zero > (1 << g->dac_bits) - 1 - g->dac_zero ? g->dac_zero
+                   : (1 << g->dac_bits) - 1 - g->dac_zero);
+    for (i = 0; i < n; i++) {                                      /* predict (3.4): A xhat + B u */
+        a = sum_mag(&g->A[i * n], n);
+        b = (uint64_t)fx_mul(g->B[i], (int32_t)U);                  /* |B_i| U: the sign of B_i */
+        b = g->B[i] < 0 ? (uint64_t)0 - b : b;
+        s = g->sB - g->sA - g->sX;
+        b = s > 0 ? (b >> s) + 1u : shl(b, (unsigned)-s);
+        m |= a | b;
+        (void)rounded(&m, a + b, g->sA);
+        m |= a + b;
+    }
+    a = sum_mag(g->C, n);                                          /* the innovation */
+    m |= a | (W32 + rounded(&m, a, g->sC));
+    for (i = 1; i <= n; i++) {                                     /* -K[i], an int32 negation */
+        m |= g->K[i] == INT32_MIN ? ~0ull : 0u;
+    }
+    a = sum_mag(g->K, n + 1u);                                     /* du of (2.12), u_q + du of (2.13) */
+    m |= a | (shl(U, g->sU) + rounded(&m, a, g->sK + g->sX - g->sU));
+    return !(m >> 63);
+}
+
+/* -- contract.gainset.parse's checks on the integers, in its order ---------------------------- */
+
+static int outside(int32_t v, int32_t lo, int32_t hi)
+{
+    return v < lo || v > hi;
+}
+
+int sdo_check(const gainset_t *g, uint8_t node)
+{
+    int32_t adc_max, dac_max;
+
+    if (outside(g->node, 1, 127)) {
+        return SDO_R_OVERFLOW;
+    }
+    if (g->node != node) {
+        return SDO_R_NODE;
+    }
+    if (g->version < 1u || g->version > LIM64) {
+        return SDO_R_OVERFLOW;
+    }
+    if (outside(g->n, 1, N_MAX)) {
+        return SDO_R_DIMENSIONS;
+    }
+    if (g->sA > 30u || g->sB > 30u || g->sC > 30u || g->sF > 30u || g->sK > 30u || g->sX > 24u || g->sU > 24u
+        || outside(g->adc_bits, 2, 16) || outside(g->dac_bits, 2, 16)) {
+        return SDO_R_OVERFLOW;
+    }
+    adc_max = (int32_t)(1u << g->adc_bits) - 1;
+    dac_max = (int32_t)(1u << g->dac_bits) - 1;
+    if (outside(g->adc_zero, 0, adc_max) || outside(g->dac_zero, 0, dac_max) || outside(g->u_min, 0, dac_max)
+        || outside(g->u_max, g->u_min, dac_max) || outside(g->u_safe, g->u_min, g->u_max)
+        || g->adc_bits + g->sX >= 30 || g->dac_bits + g->sU >= 30            /* 2^(bits+s) > 2^30 - 1 */
+        || g->sK + g->sX < g->sU || !bounds_fit(g)) {
+        return SDO_R_OVERFLOW;
+    }
+    return SDO_R_NONE;
+}
+
+/* -- the transfer ------------------------------------------------------------------------------ */
+
+static void put32(uint8_t *p, uint32_t v)
+{
+    p[0] = (uint8_t)v;
+    p[1] = (uint8_t)(v >> 8);
+    p[2] = (uint8_t)(v >> 16);
+    p[3] = (uint8_t)(v >> 24);
+}
+
+/* A response of node: command, then bytes 1..3 (index and subindex, or reason and sample), then a u32. */
+static int reply(can_frame_t *out, uint8_t node, uint8_t cmd, uint32_t b123, uint32_t tail)
+{
+    out->id = SDO_RESPONSE_BASE + node;
+    out->len = 8;
+    out->data[0] = cmd;
+    out->data[1] = (uint8_t)b123;
+    out->data[2] = (uint8_t)(b123 >> 8);
+    out->data[3] = (uint8_t)(b123 >> 16);
+    put32(&out->data[4], tail);
+    return 1;
+}
+
+static int abort_transfer(sdo_t *s, const app_t *a, can_frame_t *out, uint32_t code)
+{
+    s->busy = 0;
+    return reply(out, a->node, CMD_ABORT, (s->setpoint ? SDO_SETPOINT_INDEX : SDO_INDEX)
+                 | (uint32_t)SDO_SUBINDEX << 16, code);
+}
+
+static uint32_t count(uint8_t kind, uint32_t n)
+{
+    return kind == GSIMAGE_ONE ? 1u : kind == GSIMAGE_N ? n : kind == GSIMAGE_NN ? n * n : n + 1u;
+}
+
+/* Image byte s->pos: the CRC trailer, the receiver's head, the set-point, or its place in the staging
+ * gainset_t (little-endian, as the image, on either target; arrays only for an n this build holds). */
+static void put(sdo_t *s, gainset_t *g, uint8_t b)
+{
+    static const gsimage_run_t runs[GSIMAGE_RUNS] = GSIMAGE_RUN_TABLE;
+    uint32_t at = GSIMAGE_RECEIVER_HEAD, len, pos = s->pos++, n;
+    unsigned i;
+
+    if (pos >= s->size - GSIMAGE_TRAILER) {
+        s->trailer |= (uint32_t)b << (8u * (pos - (s->size - GSIMAGE_TRAILER)));
+        return;
+    }
+    s->crc = crc_step(s->crc, b);
+    if (pos < GSIMAGE_RECEIVER_HEAD) {
+        s->head[pos] = b;
+        return;
+    }
+    if (s->setpoint) {
+        ((uint8_t *)&s->y0_q16)[pos - GSIMAGE_SETPOINT_AT_Y0] = b;
+        return;
+    }
+    n = g->n;
+    for (i = 0; i < GSIMAGE_RUNS; i++) {
+        len = runs[i].width * count(runs[i].count, n);
+        if (pos < at + len) {
+            if (runs[i].count == GSIMAGE_ONE || n <= N_MAX) {
+                ((uint8_t *)g)[runs[i].offset + pos - at] = b;
+            }
+            return;
+        }
+        at += len;
+    }
+}
+
+/* apply_at mod 65536 as the sample nearest the unit's next (one past is due at once, as in local_unit). */
+static uint32_t apply_at(const sdo_t *s, const app_t *a)
+{
+    uint32_t next = a->started ? a->last_sample + 1u : 0u;
+    uint16_t d = (uint16_t)((s->head[GSIMAGE_AT_APPLY_AT] | s->head[GSIMAGE_AT_APPLY_AT + 1] << 8) - next);
+
+    return d < 0x8000u ? next + d : next - (0x10000u - d);
+}
+
+/* The whole image is in: check it and stage it; a refusal of the image is acked at once (boundary 0).
+ * app_stage's own refusal (a full box) comes as an ack of app_take_ack, as local_unit's does. */
+static int finish(sdo_t *s, app_t *a, can_frame_t *out)
+{
+    gainset_t *g = app_staging(a);
+    uint32_t value = (uint32_t)s->y0_q16;
+    int has = s->head[GSIMAGE_AT_FLAGS] & GSIMAGE_FLAG_APPLY_AT, r = SDO_R_NONE;
+
+    if (~s->crc != s->trailer) {
+        r = SDO_R_CHECKSUM;
+    } else if (s->head[GSIMAGE_AT_FORMAT] != GSIMAGE_FORMAT || (s->head[GSIMAGE_AT_FLAGS] & ~GSIMAGE_FLAG_APPLY_AT)
+               || (!s->setpoint && s->size != GSIMAGE_SIZE(g->n))) {
+        r = SDO_R_MALFORMED;
+    } else if (s->setpoint) {
+        (void)app_stage_setpoint(a, s->y0_q16, apply_at(s, a), has);
+        return 0;
+    } else if ((r = sdo_check(g, a->node)) == SDO_R_NONE) {
+        (void)app_stage(a, g, apply_at(s, a), has);
+        return 0;
+    }
+    if (!s->setpoint) {
+        value = (uint32_t)g->version;
+    }
+    return reply(out, a->node, (uint8_t)(CMD_ACK | s->setpoint << 1), (uint32_t)r, value);
+}
+
+static int segment(sdo_t *s, app_t *a, const uint8_t *d, can_frame_t out[SDO_OUT_MAX])
+{
+    uint32_t k = 7u - (d[0] >> 1 & 7u), i;
+    gainset_t *g = app_staging(a);
+
+    if ((d[0] >> 4 & 1u) != s->toggle) {
+        return abort_transfer(s, a, out, ABORT_TOGGLE);
+    }
+    if (s->pos + k > s->size || ((d[0] & 1u) && s->pos + k != s->size)) {
+        return abort_transfer(s, a, out, ABORT_LENGTH);
+    }
+    for (i = 0; i < k; i++) {
+        put(s, g, d[1 + i]);
+    }
+    reply(out, a->node, (uint8_t)(CMD_SEGMENT_OK | s->toggle << 4), 0, 0);
+    s->toggle ^= 1u;
+    if (!(d[0] & 1u)) {
+        return 1;
+    }
+    s->busy = 0;
+    return 1 + finish(s, a, &out[1]);
+}
+
+static int initiate(sdo_t *s, app_t *a, const uint8_t *d, can_frame_t *out)
+{
+    uint32_t size = d[4] | (uint32_t)d[5] << 8 | (uint32_t)d[6] << 16 | (uint32_t)d[7] << 24;
+    uint32_t index = d[1] | (uint32_t)d[2] << 8;
+    uint32_t lo = GSIMAGE_SIZE_MIN, hi = GSIMAGE_SIZE_MAX;
+
+    s->setpoint = index == SDO_SETPOINT_INDEX;
+    if ((index != SDO_INDEX && !s->setpoint) || d[3] != SDO_SUBINDEX) {
+        s->setpoint = 0;
+        return abort_transfer(s, a, out, ABORT_NO_OBJECT);
+    }
+    if (s->setpoint) {
+        lo = hi = GSIMAGE_SETPOINT_SIZE;
+    }
+    if (size < lo || size > hi) {
+        return abort_transfer(s, a, out, size < lo ? ABORT_TOO_LOW : ABORT_TOO_HIGH);
+    }
+    if (!s->setpoint && !app_staging(a)) {
+        return abort_transfer(s, a, out, ABORT_STATE);
+    }
+    s->busy = 1;
+    s->toggle = 0;
+    s->pos = 0;
+    s->size = (uint16_t)size;
+    s->crc = ~0u;
+    s->trailer = 0;
+    return reply(out, a->node, CMD_INITIATE_OK, index | (uint32_t)SDO_SUBINDEX << 16, 0);
+}
+
+int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_OUT_MAX])
+{
+    const uint8_t *d = in->data;
+
+    if (in->id != SDO_REQUEST_BASE + a->node) {
+        return 0;
+    }
+    if (in->len != 8u) {
+        return abort_transfer(s, a, out, ABORT_COMMAND);
+    }
+    if (d[0] == CMD_ABORT) {
+        s->busy = 0;
+        return 0;
+    }
+    if (d[0] == CMD_INITIATE) {
+        return initiate(s, a, d, out);
+    }
+    if ((d[0] & 0xE0u) == 0 && s->busy) {
+        return segment(s, a, d, out);
+    }
+    return abort_transfer(s, a, out, ABORT_COMMAND);
+}
+
+int sdo_poll_ack(app_t *a, can_frame_t *out)
+{
+    app_ack_t k;
+
+    if (!app_take_ack(a, &k)) {
+        return 0;
+    }
+    return reply(out, a->node, (uint8_t)(CMD_ACK | (k.kind == APP_STAGE_SETPOINT) << 1 | 1u),
+                 k.reason | (k.sample & 0xFFFFu) << 8, (uint32_t)k.value);
+}
