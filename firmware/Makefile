@@ -28,6 +28,7 @@ CORE := src/fixed.c src/loop.c src/e2e.c src/frames.c
 APP := src/app.c
 SELFTEST := src/selftest.c
 SLCAN := src/slcan.c
+SDO := src/sdo.c
 
 HOST_CFLAGS := $(WARN) $(DEFS) -O2 -g
 ASAN_FLAGS := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
@@ -45,8 +46,8 @@ host: $(BUILD)/libunit.so $(BUILD)/host/selftest
 host-asan: $(BUILD)/asan/selftest
 m0: $(BUILD)/m0/selftest.elf $(BUILD)/m0/unit.elf $(BUILD)/m0/core.elf
 
-$(BUILD)/libunit.so: $(CORE) $(APP) $(SLCAN) host/abi.c $(wildcard include/*.h) | $(BUILD)/
-	$(HOST_CC) $(HOST_CFLAGS) -ffreestanding -fPIC -shared -Wl,-Bsymbolic -o $@ $(CORE) $(APP) $(SLCAN) host/abi.c
+$(BUILD)/libunit.so: $(CORE) $(APP) $(SLCAN) $(SDO) host/abi.c $(wildcard include/*.h) | $(BUILD)/
+	$(HOST_CC) $(HOST_CFLAGS) -ffreestanding -fPIC -shared -Wl,-Bsymbolic -o $@ $(CORE) $(APP) $(SLCAN) $(SDO) host/abi.c
 
 $(BUILD)/host/selftest: $(CORE) $(APP) $(SELFTEST) host/io_host.c $(wildcard include/*.h) | $(BUILD)/host/
 	$(HOST_CC) $(HOST_CFLAGS) -o $@ $(CORE) $(APP) $(SELFTEST) host/io_host.c
@@ -67,9 +68,9 @@ $(BUILD)/m0/gainset_default.c: FORCE | $(BUILD)/m0/
 
 m0obj = $(patsubst %.c,$(BUILD)/m0/obj/%.o,$(1))
 SELFTEST_OBJS := $(call m0obj,$(CORE) $(APP) $(SELFTEST) $(M0_PLATFORM) m0/io_m0.c m0/uart.c m0/main_selftest.c)
-UNIT_OBJS := $(call m0obj,$(CORE) $(APP) $(M0_PLATFORM) m0/main_unit.c $(SLCAN) m0/uart.c m0/canlink_slcan.c) \
+UNIT_OBJS := $(call m0obj,$(CORE) $(APP) $(SDO) $(M0_PLATFORM) m0/main_unit.c $(SLCAN) m0/uart.c m0/canlink_slcan.c) \
              $(BUILD)/m0/obj/gainset_default.o
-CORE_OBJS := $(call m0obj,$(CORE) $(APP) $(M0_PLATFORM) m0/main_unit.c m0/canlink_none.c) \
+CORE_OBJS := $(call m0obj,$(CORE) $(APP) $(SDO) $(M0_PLATFORM) m0/main_unit.c m0/canlink_none.c) \
              $(BUILD)/m0/obj/gainset_default.o
 
 $(BUILD)/m0/selftest.elf: $(SELFTEST_OBJS) m0/nrf51.ld

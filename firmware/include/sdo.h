@@ -14,6 +14,7 @@
 #ifndef FW_SDO_H
 #define FW_SDO_H
 
+#include <stddef.h>
 #include <stdint.h>
 
 #include "app.h"
@@ -43,6 +44,9 @@ typedef struct {
 } sdo_t;
 
 void sdo_init(sdo_t *s);
+
+/* sizeof(sdo_t), for the ctypes mirror (firmware/tools/fwsdo.py); not linked into the M0 images. */
+size_t sdo_sizeof(void);
 
 /* One received frame: an SDO request of a's node is answered (frames written to out, 0..2); others: 0. */
 int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_OUT_MAX]);

@@ -22,6 +22,11 @@
 #define LIM64 0x7FFFFFFFFFFFFFFFull
 #define W32 0x80000000ull                   /* 2^31 bounds every int32 in magnitude */
 
+size_t sdo_sizeof(void)
+{
+    return sizeof(sdo_t);
+}
+
 void sdo_init(sdo_t *s)
 {
     s->busy = 0;

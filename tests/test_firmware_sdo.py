@@ -1,0 +1,195 @@
+"""The C gain-set download (firmware/src/sdo.c, host build) against contract.sdo and contract.gainset_image."""
+import random
+import struct
+import sys
+import zlib
+from pathlib import Path
+
+import pytest
+
+from contract import frames as fr, gainset_image as gi, sdo
+from contract.reasons import Reason
+from loophelpers import paper_gainset
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "firmware" / "tools"))
+import fwcases  # noqa: E402
+import fwharness as fw  # noqa: E402
+import fwsdo  # noqa: E402
+
+
+@pytest.fixture(scope="module", params=[4, 8])
+def lib(request):
+    fw.need(fw.HOST_TOOLS)
+    return fwsdo.attach(fw.load(request.param))
+
+
+def _send(unit, frame) -> list:
+    return [sdo.decode(cid, data) for cid, data in unit.sdo(*sdo.encode(frame))]
+
+
+def _download(unit, image: bytes, index: int = sdo.INDEX) -> tuple[sdo.Download, list]:
+    """The Python client against the C server: (the client, every answer that was not a transfer step)."""
+    client, extra = sdo.Download(unit.node, image, index), []
+    frame = client.first()
+    while frame is not None:
+        answers = _send(unit, frame)
+        frame = None
+        for a in answers:
+            nxt = client.on_frame(a)
+            if isinstance(a, sdo.StagedAck):
+                extra.append(a)
+            frame = frame or nxt
+    return client, extra
+
+
+def _sample(unit, l: int, adc: int) -> list:
+    out = unit.frame(*fr.encode(fr.Sync(l)))
+    out += unit.frame(*fr.encode(fr.Adc(node=unit.node, value=adc, sample=l, counter=l)))
+    return [sdo.decode(c, d) if sdo.is_sdo(c) else fr.decode(c, d) for c, d in out]
+
+
+def test_crc32_in_c_is_zlibs(lib):
+    rng = random.Random(3)
+    for k in [0, 1, 9, *rng.sample(range(2, 600), 30)]:
+        data = bytes(rng.randrange(256) for _ in range(k))
+        assert lib.sdo_crc32(0, data, len(data)) == zlib.crc32(data)
+
+
+def test_download_is_answered_frame_by_frame_and_the_set_applies_at_the_first_boundary(lib):
+    gs = paper_gainset("r02")
+    unit = fwsdo.HostUnit(lib, node=1)
+    client, extra = _download(unit, gi.encode(gs))
+    assert client.done and client.abort is None and extra == []           # no refusal
+    got = _sample(unit, 0, gs.adc_zero)
+    acks = [f for f in got if isinstance(f, sdo.StagedAck)]
+    assert acks == [sdo.StagedAck(1, 0, 0, gs.version & 0xFFFFFFFF, boundary=True)]
+    running = unit.app.loop.gs.contents
+    for f in gi.LAYOUT:
+        if f.member:
+            have = getattr(running, f.name)
+            have = tuple(have[:len(getattr(gs, f.name))]) if f.count != "1" else have
+            assert have == getattr(gs, f.name), f.name
+    assert any(isinstance(f, fr.Dac) and f.version == gs.version & 0xFFFF for f in got)
+
+
+def _resealed(data: bytearray) -> bytes:
+    return bytes(data[:-4]) + struct.pack("<I", zlib.crc32(bytes(data[:-4])))
+
+
+EDGE_U8 = (0, 1, 2, 15, 16, 17, 24, 25, 29, 30, 31, 127, 128, 255)
+EDGE_I32 = (-(1 << 31), -(1 << 31) + 1, -65536, -1, 0, 1, 4095, 65535, 65536, (1 << 30), (1 << 31) - 1)
+EDGE_U64 = (0, 1, 2, (1 << 63) - 1, 1 << 63, (1 << 64) - 1)
+
+
+def _hostile(rng, image: bytes) -> bytes:
+    """``image`` with one to three member fields set to edge values (CRC made right), or broken otherwise."""
+    n = image[gi.offsets(0)["n"]]
+    at, data = gi.offsets(n), bytearray(image)
+    roll = rng.random()
+    if roll < 0.06:                                       # the CRC, the format, the flags, the order
+        i = rng.choice([len(data) - 1, 0, 1, at["n"]])
+        data[i] = (data[i] + rng.randrange(1, 256)) & 0xFF
+        return bytes(data) if i == len(data) - 1 else _resealed(data)
+    fields = [f for f in gi.LAYOUT if f.member and f.name != "n"]
+    for f in rng.sample(fields, rng.randint(1, 3)):
+        k = gi.COUNTS[f.count](n)
+        i = rng.randrange(k)
+        v = rng.choice({"B": EDGE_U8, "i": EDGE_I32, "Q": EDGE_U64}[f.code])
+        if f.code == "i" and rng.random() < 0.3:
+            v = rng.randrange(-(1 << 31), 1 << 31)
+        struct.pack_into("<" + f.code, data, at[f.name] + i * f.width, v)
+    return _resealed(data)
+
+
+def _verdict(unit, image: bytes) -> int:
+    client, extra = _download(unit, image)
+    assert client.done and client.abort is None
+    return extra[0].reason if extra else 0
+
+
+def test_c_verdict_is_pythons_on_random_designs_and_hostile_images(lib):
+    rng = random.Random(2024)
+    cases = fwcases.random_cases(60, seed=5)
+    checked = {}
+    for case in cases:
+        image = gi.encode(case.gs)
+        empty = gi.encode(type("G", (), dict(vars(case.gs), n=0, A=(), B=(), C=(), F=(), K=case.gs.K[:1])))
+        for candidate in [image, empty] + [_hostile(rng, image) for _ in range(12)]:
+            want = gi.verdict(candidate, node=case.gs.node, n_max=lib.n_max)
+            got = _verdict(fwsdo.HostUnit(lib, node=case.gs.node), candidate)
+            assert got == want, (case.gs.n, candidate.hex())
+            checked[want] = checked.get(want, 0) + 1
+    # every refusal kind the image checks give was met, and accepted ones too
+    assert {Reason.NONE, Reason.CHECKSUM, Reason.MALFORMED, Reason.NODE, Reason.DIMENSIONS,
+            Reason.OVERFLOW} <= set(checked), checked
+
+
+def test_an_accumulator_that_can_leave_int64_is_refused_by_the_c_bound_as_by_python(lib):
+    gs = paper_gainset("r02")
+    raw = dict(vars(gs))
+    raw["A"] = (-(1 << 31),) * 9                # sum |A_0j| 2^31 = 3 * 2^62: beyond int64
+    image = gi.encode(type("G", (), raw))
+    assert gi.verdict(image, node=1) is Reason.OVERFLOW
+    assert _verdict(fwsdo.HostUnit(lib), image) == Reason.OVERFLOW
+    raw["A"] = ((1 << 30) - 1,) + (0,) * 8      # 2^61: fits
+    assert _verdict(fwsdo.HostUnit(lib), gi.encode(type("G", (), raw))) == gi.verdict(
+        gi.encode(type("G", (), raw)), node=1)
+
+
+def test_transfer_errors_are_cia_301_aborts(lib):
+    unit = fwsdo.HostUnit(lib)
+    image = gi.encode(paper_gainset())
+    assert _send(unit, sdo.Segment(1, 0, b"1234567")) == [sdo.Abort(1, sdo.ABORT_COMMAND)]   # none under way
+    assert _send(unit, sdo.Initiate(1, len(image), index=0x2002)) == [sdo.Abort(1, sdo.ABORT_NO_OBJECT)]
+    assert _send(unit, sdo.Initiate(1, gi.SIZE_MAX + 1)) == [sdo.Abort(1, sdo.ABORT_TOO_HIGH)]
+    assert _send(unit, sdo.Initiate(1, gi.SIZE_MIN - 1)) == [sdo.Abort(1, sdo.ABORT_TOO_LOW)]
+    assert _send(unit, sdo.Initiate(1, len(image))) == [sdo.InitiateOk(1)]
+    assert _send(unit, sdo.Segment(1, 1, image[:7])) == [sdo.Abort(1, sdo.ABORT_TOGGLE)]
+    assert _send(unit, sdo.Initiate(1, 10 + gi.SIZE_MIN)) == [sdo.InitiateOk(1)]
+    assert _send(unit, sdo.Segment(1, 0, image[:7], last=True)) == [sdo.Abort(1, sdo.ABORT_LENGTH)]
+    assert unit.sdo(0x601, bytes(3)) == [sdo.encode(sdo.Abort(1, sdo.ABORT_COMMAND))]
+
+
+def test_another_nodes_requests_and_the_clients_abort_get_no_answer(lib):
+    unit = fwsdo.HostUnit(lib, node=3)
+    assert unit.sdo(*sdo.encode(sdo.Initiate(4, 99))) == []
+    assert _send(unit, sdo.Initiate(3, 99)) == [sdo.InitiateOk(3)]
+    assert _send(unit, sdo.Abort(3, sdo.ABORT_TIMEOUT, to_unit=True)) == []
+    assert _send(unit, sdo.Segment(3, 0, bytes(7))) == [sdo.Abort(3, sdo.ABORT_COMMAND)]
+
+
+def test_staged_set_applies_at_apply_at_taken_mod_65536_nearest_the_next_sample(lib):
+    first, second = paper_gainset("r1"), paper_gainset("r02", version=2)
+    unit = fwsdo.HostUnit(lib)
+    _download(unit, gi.encode(first))
+    assert [f for f in _sample(unit, 0, first.adc_zero) if isinstance(f, sdo.StagedAck)][0].sample == 0
+    client, extra = _download(unit, gi.encode(second, apply_at=(1 << 16) + 4))
+    assert client.done and extra == []
+    acks = {}
+    for l in range(1, 7):
+        for f in _sample(unit, l, first.adc_zero):
+            if isinstance(f, sdo.StagedAck):
+                acks[l] = f
+    assert acks == {4: sdo.StagedAck(1, 0, 4, 2, boundary=True)}
+
+
+def test_a_second_set_while_one_is_staged_is_refused_for_want_of_a_buffer(lib):
+    unit = fwsdo.HostUnit(lib, gs=paper_gainset("r1"))
+    _sample(unit, 0, 2048)
+    _download(unit, gi.encode(paper_gainset("r02", version=2), apply_at=50))
+    assert _send(unit, sdo.Initiate(1, gi.size(3))) == [sdo.Abort(1, sdo.ABORT_STATE)]
+
+
+def test_setpoint_image_is_staged_and_acked_at_its_boundary(lib):
+    gs = paper_gainset("r02")
+    unit = fwsdo.HostUnit(lib, gs=gs)
+    _sample(unit, 0, gs.adc_zero)
+    y0_q16 = 3 << 16
+    client, extra = _download(unit, gi.encode_setpoint(y0_q16, apply_at=2), index=sdo.SETPOINT_INDEX)
+    assert client.done and extra == []
+    acks = {l: [f for f in _sample(unit, l, gs.adc_zero) if isinstance(f, sdo.StagedAck)] for l in (1, 2, 3)}
+    assert acks == {1: [], 2: [sdo.StagedAck(1, 0, 2, y0_q16, boundary=True, setpoint=True)], 3: []}
+    bad = bytearray(gi.encode_setpoint(y0_q16))
+    bad[5] ^= 1
+    assert _download(unit, bytes(bad), index=sdo.SETPOINT_INDEX)[1] == [
+        sdo.StagedAck(1, Reason.CHECKSUM, 0, y0_q16 ^ 0x100, boundary=False, setpoint=True)]
