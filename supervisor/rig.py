@@ -29,7 +29,7 @@ from fieldbus.can_bus import resolve_bus_config
 from fieldbus.zenoh_session import open_session
 from plant_sim.plant import LinearPlant, PlantIO
 
-from . import busload
+from . import busload, firmware_rig
 from .live import ChangeLog, LiveSchedule
 from .rig_check import compare, loop_samples_per_s, simulate, step_metrics, timing
 from .rig_nodes import Recorder, RigRun, run_inprocess, run_processes
@@ -112,6 +112,9 @@ class RigConfig:
         Bus bit rate for the load figure (:mod:`supervisor.busload`).
     rt_priority : int or None
         SCHED_FIFO priority (1..99) for the loop threads or processes, where the OS allows it.
+    firmware : str or None
+        An M0 image (``unit.elf``) to run as the unit, in QEMU (:mod:`supervisor.firmware_rig`):
+        one loop, in process; the report gains ``firmware`` (:func:`~supervisor.firmware_rig.footprint`).
     """
 
     steps: int
@@ -130,6 +133,7 @@ class RigConfig:
     response_deadline_s: float | None = None
     bitrate: int = busload.DEFAULT_BITRATE
     rt_priority: int | None = None
+    firmware: str | None = None
 
     def __post_init__(self):
         if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
@@ -141,6 +145,8 @@ class RigConfig:
         object.__setattr__(self, "period_s", _seconds("period", self.period_s, zero_is_none=True))
         object.__setattr__(self, "timeout_s", _seconds("timeout", self.timeout_s))
         object.__setattr__(self, "response_deadline_s", _seconds("deadline", self.response_deadline_s))
+        if self.firmware is not None and self.loops != 1:
+            raise ValueError(f"rig: --firmware runs one unit in QEMU: expected --loops 1, found {self.loops}")
         if (self.pushes or self.setpoints) and self.zenoh is None:
             raise ValueError("rig: live changes (pushes, set-points) need the Zenoh link (drop --no-zenoh)")
         object.__setattr__(self, "bus", tuple(self.bus))
@@ -149,7 +155,7 @@ class RigConfig:
 
     @property
     def in_process(self) -> bool:
-        return self.inprocess or self.bus[0] in IN_PROCESS_BUSES
+        return self.inprocess or self.bus[0] in IN_PROCESS_BUSES or self.firmware is not None
 
     @property
     def deadline_s(self) -> float:
@@ -193,8 +199,9 @@ def _run_loops(stack, docs: dict, res, cfg: RigConfig, before, progress) -> RigR
     """Every loop of ``docs`` (node -> gain-set document) on the bus, in process or as processes."""
     if cfg.in_process:
         plants = {n: PlantIO(LinearPlant(res.plant.A, res.plant.B, res.plant.C), res.adc, res.dac) for n in docs}
+        extra = {"units": firmware_rig.units} if cfg.firmware is not None else {}
         return run_inprocess({n: gsmod.parse(d) for n, d in docs.items()}, plants, cfg, before_plant=before,
-                             progress=progress)
+                             progress=progress, **extra)
     tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix="rig-", dir=cfg.workdir))
     paths = {}
     for n, doc in docs.items():
@@ -255,6 +262,8 @@ def run(res, cfg: RigConfig, *, progress=None) -> dict:
     ``progress(done, total)`` is called as DAC frames come in (e.g. a progress bar).
     """
     key = None
+    if cfg.firmware is not None:
+        firmware_rig.check_elf(cfg.firmware)
     if cfg.zenoh is not None:         # the units' key (made if none exists) signs every push
         resolve_bus_config(*cfg.bus)  # a bus refused outright makes no key
         cfg = replace(cfg, key_file=cfg.key_file or str(keyfile.ensure_default_key()))
@@ -305,6 +314,8 @@ def _report(res, cfg, nodes, got: RigRun, loops: dict, own: list, log, load) -> 
     out["aggregate"] = {"loops": len(nodes), "loop_samples_per_s": loop_samples_per_s(rec, nodes, cfg.steps)}
     out["timing"] = dict(timing(rec, nodes, cfg.steps, cfg.period_s, cfg.response_deadline_s), **got.hot_path)
     out["bus_load"] = load.as_dict()
+    if cfg.firmware is not None:
+        out["firmware"] = firmware_rig.footprint(cfg.firmware)
     return out
 
 def write_trace(path, report: dict) -> None:

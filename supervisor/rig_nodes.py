@@ -180,9 +180,27 @@ def _thread(target, policy: list, priority, *args, **kw) -> threading.Thread:
     return threading.Thread(target=body, daemon=True)
 
 
-def run_inprocess(gainsets: dict, plants: dict, cfg: RigConfig, *, before_plant=None, progress=None) -> RigRun:
+def python_units(stack, gainsets: dict, cfg: RigConfig, stop, policy) -> tuple[list, callable]:
+    """The units of :func:`run_inprocess`: a :class:`Unit` per node (and its Zenoh link) on a thread each.
+
+    Returns (threads not started, a callable giving ``{node: fault counters}`` after the run).
+    """
+    units = {n: Unit(gs, n, setpoint=cfg.setpoint) for n, gs in gainsets.items()}
+    if cfg.zenoh is not None:
+        key = read_key_file(cfg.key_file) if cfg.key_file else None
+        for u in units.values():
+            stack.enter_context(open_link(u, config_path=cfg.zenoh[0], port=cfg.zenoh[1], key=key))
+    unit_buses = {n: stack.enter_context(open_bus(*cfg.bus)) for n in units}
+    threads = [_thread(run_unit, policy, cfg.rt_priority, unit_buses[n], u, stop=stop, max_samples=cfg.steps)
+               for n, u in units.items()]
+    return threads, lambda: {n: dict(u.faults) for n, u in units.items()}
+
+
+def run_inprocess(gainsets: dict, plants: dict, cfg: RigConfig, *, before_plant=None, progress=None,
+                  units=python_units) -> RigRun:
     """Threads: one unit per node of ``gainsets``, one plant node serving ``plants``, and the recorder.
 
+    ``units`` starts the units (:func:`python_units`; the firmware's: :mod:`supervisor.firmware_rig`).
     ``before_plant()`` runs once the units are up and before the first SYNC (live changes are
     staged there); then the heap is frozen (``gc.freeze``) and the cycle collector paused until
     the loops end (:func:`quiet_gc`): the frames the recorder keeps would otherwise make each
@@ -194,15 +212,8 @@ def run_inprocess(gainsets: dict, plants: dict, cfg: RigConfig, *, before_plant=
             stack.callback(os.sched_setscheduler, 0, os.sched_getscheduler(0), os.sched_getparam(0))
             policy.append(realtime_policy(cfg.rt_priority))
         rec = Recorder.open(stack, cfg.bus, list(gainsets), cfg.steps, cfg.log, progress)
-        units = {n: Unit(gs, n, setpoint=cfg.setpoint) for n, gs in gainsets.items()}
-        if cfg.zenoh is not None:
-            key = read_key_file(cfg.key_file) if cfg.key_file else None
-            for u in units.values():
-                stack.enter_context(open_link(u, config_path=cfg.zenoh[0], port=cfg.zenoh[1], key=key))
-        unit_buses = {n: stack.enter_context(open_bus(*cfg.bus)) for n in units}
+        threads, faults = units(stack, gainsets, cfg, stop, policy)
         pnode = PlantNode(stack.enter_context(open_bus(*cfg.bus)), plants)
-        threads = [_thread(run_unit, policy, cfg.rt_priority, unit_buses[n], u, stop=stop, max_samples=cfg.steps)
-                   for n, u in units.items()]
         drive = (lambda: pnode.realtime(cfg.steps, cfg.period_s, stop=stop)) if cfg.period_s else \
             (lambda: pnode.lockstep(cfg.steps, stop=stop))
         threads.append(_thread(drive, policy, cfg.rt_priority))
@@ -221,7 +232,7 @@ def run_inprocess(gainsets: dict, plants: dict, cfg: RigConfig, *, before_plant=
             for t in threads:
                 t.join(STOP_TIMEOUT_S)
     hot = {"threads": len(threads), "gc_frozen": True, "policy": sorted(set(policy))}
-    return RigRun(rec, {n: dict(u.faults) for n, u in units.items()}, pnode.stats, hot)
+    return RigRun(rec, faults(), pnode.stats, hot)
 
 
 def _stop(proc, grace_s: float = 0.0) -> tuple[str, str]:

@@ -34,7 +34,6 @@ enum { SDO_R_NONE = 0, SDO_R_MALFORMED = 1, SDO_R_CHECKSUM = 3, SDO_R_NODE = 5, 
 typedef struct {
     int64_t y0_q16;             /* a set-point image's value */
     uint32_t crc;               /* CRC-32 register of the bytes so far (before the final inversion) */
-    uint32_t trailer;           /* the image's own CRC-32 (its last four bytes) */
     uint16_t size;              /* bytes announced by the initiate */
     uint16_t pos;               /* bytes received */
     uint8_t head[GSIMAGE_RECEIVER_HEAD];   /* format, flags, apply_at: kept here, not in gainset_t */

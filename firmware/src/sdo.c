@@ -19,6 +19,7 @@
 #define ABORT_TOO_LOW 0x06070013ul
 #define ABORT_STATE 0x08000022ul
 
+#define CRC32_RESIDUE 0xDEBB20E3u              /* the register after a message and its own CRC-32 */
 #define LIM64 0x7FFFFFFFFFFFFFFFull
 #define W32 0x80000000ull                   /* 2^31 bounds every int32 in magnitude */
 
@@ -193,7 +194,7 @@ static uint32_t count(uint8_t kind, uint32_t n)
     return kind == GSIMAGE_ONE ? 1u : kind == GSIMAGE_N ? n : kind == GSIMAGE_NN ? n * n : n + 1u;
 }
 
-/* Image byte s->pos: the CRC trailer, the receiver's head, the set-point, or its place in the staging
+/* Image byte s->pos (into the CRC, the image's own CRC-32 included): the receiver's head, the set-point, or its place in the staging
  * gainset_t (little-endian, as the image, on either target; arrays only for an n this build holds). */
 static void put(sdo_t *s, gainset_t *g, uint8_t b)
 {
@@ -201,11 +202,10 @@ static void put(sdo_t *s, gainset_t *g, uint8_t b)
     uint32_t at = GSIMAGE_RECEIVER_HEAD, len, pos = s->pos++, n;
     unsigned i;
 
+    s->crc = crc_step(s->crc, b);                    /* the trailer too: then the CRC-32 residue */
     if (pos >= s->size - GSIMAGE_TRAILER) {
-        s->trailer |= (uint32_t)b << (8u * (pos - (s->size - GSIMAGE_TRAILER)));
         return;
     }
-    s->crc = crc_step(s->crc, b);
     if (pos < GSIMAGE_RECEIVER_HEAD) {
         s->head[pos] = b;
         return;
@@ -237,18 +237,23 @@ static uint32_t apply_at(const sdo_t *s, const app_t *a)
 }
 
 /* The whole image is in: check it and stage it; a refusal of the image is acked at once (boundary 0).
- * app_stage's own refusal (a full box) comes as an ack of app_take_ack, as local_unit's does. */
+ * app_stage's own refusal (a full box) comes as an ack of app_take_ack, as local_unit's does. A
+ * set-point before any gain set runs is the one app_init would have been given: taken and acked at
+ * once (sample 0), so it takes no place in the stage box while the start set goes down. */
 static int finish(sdo_t *s, app_t *a, can_frame_t *out)
 {
     gainset_t *g = app_staging(a);
     uint32_t value = (uint32_t)s->y0_q16;
     int has = s->head[GSIMAGE_AT_FLAGS] & GSIMAGE_FLAG_APPLY_AT, r = SDO_R_NONE;
 
-    if (~s->crc != s->trailer) {
+    if (s->crc != CRC32_RESIDUE) {
         r = SDO_R_CHECKSUM;
     } else if (s->head[GSIMAGE_AT_FORMAT] != GSIMAGE_FORMAT || (s->head[GSIMAGE_AT_FLAGS] & ~GSIMAGE_FLAG_APPLY_AT)
                || (!s->setpoint && s->size != GSIMAGE_SIZE(g->n))) {
         r = SDO_R_MALFORMED;
+    } else if (s->setpoint && !a->loop.gs) {       /* pre-operational: the start set-point, as app_init's */
+        a->y0_q16 = s->y0_q16;
+        return reply(out, a->node, CMD_ACK | 3u, 0, value);
     } else if (s->setpoint) {
         (void)app_stage_setpoint(a, s->y0_q16, apply_at(s, a), has);
         return 0;
@@ -310,7 +315,6 @@ static int initiate(sdo_t *s, app_t *a, const uint8_t *d, can_frame_t *out)
     s->pos = 0;
     s->size = (uint16_t)size;
     s->crc = ~0u;
-    s->trailer = 0;
     return reply(out, a->node, CMD_INITIATE_OK, index | (uint32_t)SDO_SUBINDEX << 16, 0);
 }
 

@@ -14,7 +14,7 @@ SDO_OUT_MAX = 2          # sdo.h
 
 
 class Sdo(ct.Structure):
-    _fields_ = [("y0_q16", ct.c_int64), ("crc", ct.c_uint32), ("trailer", ct.c_uint32), ("size", ct.c_uint16),
+    _fields_ = [("y0_q16", ct.c_int64), ("crc", ct.c_uint32), ("size", ct.c_uint16),
                 ("pos", ct.c_uint16), ("head", ct.c_uint8 * 4), ("busy", ct.c_uint8), ("setpoint", ct.c_uint8),
                 ("toggle", ct.c_uint8)]
 
@@ -65,11 +65,11 @@ class HostUnit:
         return [(frames[i].id, bytes(frames[i].data[:frames[i].len])) for i in range(k)]
 
     def sdo(self, arbitration_id: int, data: bytes) -> list:
-        """One SDO request in; the (id, data) frames the receiver answers."""
+        """One SDO request in; the (id, data) frames the receiver answers, then the acks (as main_unit.c)."""
         out = (self.lib.CanFrame * SDO_OUT_MAX)()
         k = self.lib.sdo_on_frame(ct.byref(self.rx), ct.byref(self.app), ct.byref(self._frame(arbitration_id, data)),
                                   out)
-        return self._out(out, k)
+        return self._out(out, k) + self.acks()
 
     def frame(self, arbitration_id: int, data: bytes) -> list:
         """Any other frame to the app (SYNC, ADC); what it answers, then the acks (sdo_poll_ack)."""

@@ -47,6 +47,8 @@ def add_subparser(subparsers) -> None:
     g.add_argument("--json", action="store_true", help="print one JSON object")
     g.add_argument("--log", metavar="FILE", default=None, help="log every frame on the bus (can.Logger)")
     g.add_argument("--inprocess", action="store_true", help="run plant, unit and recorder in this one process")
+    g.add_argument("--firmware", metavar="ELF", default=None,
+                   help="run the unit as this M0 image (firmware/build/m0/unit.elf) in QEMU, bridged over SLCAN")
     g.add_argument("--timeout", type=float, default=None, metavar="S", help="give up after S seconds")
     g = p.add_argument_group("live changes over Zenoh (applied at exactly that sample boundary)")
     g.add_argument("--push-at", nargs=2, action="append", default=[], metavar=("SAMPLE", "GAINSET.json"),
@@ -84,7 +86,8 @@ def config_from_args(args) -> rig.RigConfig:
     cfg = rig.RigConfig(steps=args.steps, bus=rig.choose_bus(args.interface, args.channel), setpoint=args.setpoint,
                         inprocess=args.inprocess, period_s=args.period, log=args.log, timeout_s=args.timeout,
                         zenoh=zenoh_from_args(args), pushes=pushes, setpoints=setpoints, loops=args.loops,
-                        response_deadline_s=args.deadline, bitrate=args.bitrate, rt_priority=args.rt_priority)
+                        response_deadline_s=args.deadline, bitrate=args.bitrate, rt_priority=args.rt_priority,
+                        firmware=args.firmware)
     if cfg.bus[0] in rig.IN_PROCESS_BUSES:
         print(rig.bus_note(cfg, args.interface is None), file=sys.stderr)
     return cfg

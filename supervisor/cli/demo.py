@@ -43,6 +43,8 @@ def add_subparser(sub) -> argparse.ArgumentParser:
     g.add_argument("--real-time", action="store_true", help="real time (default: lockstep, as fast as the bus)")
     g.add_argument("--period", type=float, default=0.05, metavar="S", help="real-time sample period (default 0.05)")
     add_rig_bus_args(g)
+    g.add_argument("--firmware", metavar="ELF", default=None,
+                   help="run the unit as this M0 image (firmware/build/m0/unit.elf) in QEMU, bridged over SLCAN")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_zenoh_args(g, no_zenoh=True)
     add_design_args(p)
@@ -127,7 +129,7 @@ def run(args) -> int:
         cfg = rig.RigConfig(steps=args.steps, bus=rig.choose_bus(args.interface, args.channel), setpoint=y1,
                             period_s=args.period if args.real_time else None, log=os.path.join(args.out, "bus.asc"),
                             zenoh=zenoh_from_args(args), pushes=[(args.push_at, disk.doc)],
-                            setpoints=[(args.second_step_at, y2)])
+                            setpoints=[(args.second_step_at, y2)], firmware=args.firmware)
         print(f"demo: bus {cfg.bus[0]} {cfg.bus[1]} ({rig.bus_note(cfg, args.interface is None)})", file=sys.stderr)
         load = rig.bus_load(free, cfg)
         warning = busload.check(load)
