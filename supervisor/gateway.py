@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import sys
 import threading
+from array import array
 import time
 
 import can
@@ -36,6 +37,7 @@ from local_unit.unit import ACK_CAPACITY, Unit
 CHIP_STAGE_MAX = 2        # firmware/include/app.h: APP_STAGE_MAX (items the chip holds for their boundary)
 TIMEOUT_S = 2.0           # longest wait for one answer of the chip during a transfer
 POLL_S = 0.02
+_NO_FAULTS = array("i")   # the records' fault counters: none travel on the bus
 
 
 class ChipProxy:
@@ -162,7 +164,7 @@ class Gateway:
             return
         p.mode = fr.MODE_SAFE if dac.safe else fr.MODE_HOLD if dac.held else fr.MODE_NORMAL
         adc = -1 if dac.held or dac.safe else self._adc.get(dac.sample, -1)
-        p.records.write(l, p.y0_q16, adc, dac.value, p.mode, p.gs.version, ())
+        p.records.write(l, p.y0_q16, adc, dac.value, p.mode, p.gs.version, _NO_FAULTS)
         p.last_sample = l
 
     def _on_sdo(self, frame) -> None:

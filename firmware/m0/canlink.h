@@ -16,4 +16,8 @@ int can_link_recv(can_frame_t *f, int *opened);
 /* Queue one frame for sending. */
 void can_link_send(const can_frame_t *f);
 
+/* Sleep until a frame may have come (WFI on the link's interrupt); returns at once if one has. A busy
+ * poll instead keeps an emulator's I/O thread waiting for the CPU (QEMU: tens of ms per frame). */
+void can_link_wait(void);
+
 #endif

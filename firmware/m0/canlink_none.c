@@ -22,3 +22,7 @@ void can_link_send(const can_frame_t *f)
 {
     rx_id = f->id;
 }
+
+void can_link_wait(void)
+{
+}

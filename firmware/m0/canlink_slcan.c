@@ -17,6 +17,7 @@ static void put_text(const char *s)
 void can_link_init(void)
 {
     uart_init();
+    uart_wait_init();
     slcan_init(&link);
 }
 
@@ -49,4 +50,9 @@ void can_link_send(const can_frame_t *f)
         slcan_format(f, line);
         put_text(line);
     }
+}
+
+void can_link_wait(void)
+{
+    uart_wait();
 }

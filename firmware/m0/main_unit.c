@@ -52,6 +52,8 @@ int main(void)
             can_link_send(&out[0]);
             app_heartbeat(&app, 0, &out[0]);
             can_link_send(&out[0]);
+        } else {
+            can_link_wait();
         }
     }
 }

@@ -1,5 +1,5 @@
 /*
- * uart.h - the nRF51 UART0, polled (no interrupts, no DMA).
+ * uart.h - the nRF51 UART0, polled (no interrupt handler, no DMA); the RX interrupt only wakes WFI.
  */
 #ifndef FW_UART_H
 #define FW_UART_H
@@ -16,5 +16,12 @@ void uart_put(uint8_t b);
 
 /* Wait until the last byte has left. */
 void uart_flush(void);
+
+/* Let uart_wait sleep until a byte arrives: the RX interrupt wakes WFI, PRIMASK keeps it from
+ * being taken (ARMv6-M: WFI wakes on a pending interrupt even when PRIMASK masks it). */
+void uart_wait_init(void);
+
+/* Sleep (WFI) until a byte may have arrived; returns at once if one has. */
+void uart_wait(void);
 
 #endif

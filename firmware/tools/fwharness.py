@@ -245,12 +245,14 @@ def start_qemu_tcp(elf, attempts: int = 5, timeout: float = 20.0):
     """QEMU running ``elf`` with its UART on a TCP server at 127.0.0.1:PORT; (process, port).
 
     QEMU waits for the one client before it starts the guest, and says so on stderr: that
-    line is the readiness signal (no sleep). A port taken in between is retried on another."""
+    line is the readiness signal (no sleep). A port taken in between is retried on another.
+    ``nodelay=on``: QEMU writes the UART a byte at a time; with Nagle's algorithm each frame's
+    bytes after the first waited for the client's delayed ACK (some 40 ms per frame)."""
     import selectors
     import time
     for _ in range(attempts):
         port = _free_port()
-        proc = subprocess.Popen(qemu_argv(elf, serial=f"tcp:127.0.0.1:{port},server=on,wait=on"),
+        proc = subprocess.Popen(qemu_argv(elf, serial=f"tcp:127.0.0.1:{port},server=on,wait=on,nodelay=on"),
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         sel = selectors.DefaultSelector()
         sel.register(proc.stderr, selectors.EVENT_READ)
