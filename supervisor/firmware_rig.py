@@ -25,14 +25,10 @@ import can
 
 from contract import frames as fr, sdo
 from fieldbus.can_bus import id_filters, open_bus
-from local_unit.staged import Staged, StageKind
-from local_unit.zenoh_link import ZenohLink
-
-from .gateway import ChipProxy, Gateway
+from .gateway import ChipProxy, Gateway, GatewayLink, start_set
 
 TOOLS = Path(__file__).resolve().parent.parent / "firmware" / "tools"
 BOOT_TIMEOUT_S = 20.0          # QEMU start, the SLCAN open, the boot-up heartbeat
-START_TIMEOUT_S = 10.0         # the start set and set-point acked by the unit
 SLCAN_BITRATE = 500000
 
 
@@ -58,7 +54,7 @@ def check_elf(path) -> Path:
                             f"found no file {path}")
     gone = fwharness.missing(("qemu-system-arm",))
     if gone:
-        raise FirmwareError(f"--firmware: expected qemu-system-arm on PATH (scripts/install.sh --apt), found none")
+        raise FirmwareError("--firmware: expected qemu-system-arm on PATH (scripts/install.sh --apt), found none")
     return p
 
 
@@ -149,12 +145,12 @@ class FirmwareUnit:
         thread.start()
         st.callback(thread.join, 2.0)
         st.callback(self._stop.set)
-        self._download_start_set()
+        start_set(self.proxy)
         if self.zenoh is not None:
             from fieldbus.zenoh_session import open_session
             session = st.enter_context(open_session(*self.zenoh))
-            self.link = st.enter_context(ZenohLink(self.proxy, session, key=self.key,
-                                                   allow_unsigned=self.allow_unsigned))
+            self.link = st.enter_context(GatewayLink(self.proxy, session, key=self.key,
+                                                     allow_unsigned=self.allow_unsigned))
 
     @staticmethod
     def _boot(chip) -> int:
@@ -166,24 +162,6 @@ class FirmwareUnit:
                     and bytes(msg.data) == bytes((fr.NMT_BOOTUP,)):
                 return msg.arbitration_id - fr.HEARTBEAT_BASE
         raise FirmwareError(f"--firmware: no boot-up heartbeat from the unit within {BOOT_TIMEOUT_S:g} s")
-
-    def _download_start_set(self) -> None:
-        """The set-point, then the start set, down over CAN; both acked before the plant starts."""
-        p = self.proxy
-        p.stage(Staged(StageKind.SETPOINT, self.setpoint, None, "start-setpoint"))
-        p.stage(Staged(StageKind.GAINSET, self.gs, None, "start-gainset"))
-        want, got = {"start-setpoint", "start-gainset"}, {}
-        deadline = time.monotonic() + START_TIMEOUT_S
-        while want - set(got) and time.monotonic() < deadline:
-            rec = p.acks.pop()
-            if rec is None:
-                time.sleep(0.005)
-            else:
-                got[rec.token] = rec
-        bad = [r for r in got.values() if not r.ok]
-        if want - set(got) or bad:
-            why = f"refused ({bad[0].reason.wire})" if bad else f"no ack within {START_TIMEOUT_S:g} s"
-            raise FirmwareError(f"--firmware: the unit did not take its start set and set-point: {why}")
 
 
 def units(stack, gainsets: dict, cfg, stop, policy) -> tuple[list, callable]:

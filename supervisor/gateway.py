@@ -15,6 +15,12 @@ firmware unit work as to a Python unit.
 A transfer the chip aborts, or that gets no answer within ``timeout_s``, is refused
 (``rejected``, the abort code named); an image the chip refuses is refused with its reason.
 The chip's fault counters do not travel on the bus: the proxy's are empty.
+
+The link's state answer counts as ``pending`` only what the chip holds (:class:`GatewayLink`).
+A chip starts with no gain set (or the one built in): :func:`start_set` sends the set-point
+and the set the gateway starts from, before the link opens. ``supervisor gateway``
+(:mod:`supervisor.cli.gateway`) is the command line; the rig's firmware unit
+(:mod:`supervisor.firmware_rig`) uses the same pieces in process.
 """
 from __future__ import annotations
 
@@ -33,9 +39,11 @@ from fieldbus.can_bus import id_filters
 from local_unit.rings import AckQueue, RecordRing, StageBox
 from local_unit.staged import AckRecord, Staged, StageKind
 from local_unit.unit import ACK_CAPACITY, Unit
+from local_unit.zenoh_link import ZenohLink
 
 CHIP_STAGE_MAX = 2        # firmware/include/app.h: APP_STAGE_MAX (items the chip holds for their boundary)
 TIMEOUT_S = 2.0           # longest wait for one answer of the chip during a transfer
+START_TIMEOUT_S = 10.0    # the start set and set-point acked by the chip
 POLL_S = 0.02
 _NO_FAULTS = array("i")   # the records' fault counters: none travel on the bus
 
@@ -59,6 +67,7 @@ class ChipProxy:
         self.last_sample = -1
         self.faults: dict = {}
         self.rejected = 0
+        self.in_transfer = 0           # 1 while an item is between the stage box and the chip
         self._lock = threading.Lock()
         self.inbox = StageBox(CHIP_STAGE_MAX)
         self.acks = AckQueue(ACK_CAPACITY)
@@ -67,6 +76,21 @@ class ChipProxy:
     def count_rejected(self) -> None:
         with self._lock:
             self.rejected += 1
+
+    def not_on_chip(self) -> int:
+        """Items staged with the gateway that the chip does not hold yet (waiting, or going down)."""
+        return self.in_transfer + len(self.inbox)
+
+
+class GatewayLink(ZenohLink):
+    """:class:`~local_unit.zenoh_link.ZenohLink` whose state answer counts as ``pending`` only the
+    items the chip holds: a rig waits for that before its plant starts (:class:`supervisor.live.LiveSchedule`),
+    and an item still on its way down would miss its ``apply_at``."""
+
+    def state(self) -> dict:
+        st = super().state()
+        st["pending"] = max(0, st["pending"] - self.unit.not_on_chip())
+        return st
 
 
 def _nearest(last: int, s16: int) -> int:
@@ -126,8 +150,10 @@ class Gateway:
         return self._transfer is None and not len(self.proxy.inbox) and not self._on_chip
 
     def _start(self) -> None:
+        self.proxy.in_transfer = 1                         # first: the item never looks as if on the chip
         item = self.proxy.inbox.take_due(1 << 62)          # the oldest, whatever its apply_at
         if item is None:
+            self.proxy.in_transfer = 0
             return
         if item.kind is StageKind.GAINSET:
             image, index = gi.encode(item.value, item.apply_at), sdo.INDEX
@@ -184,6 +210,7 @@ class Gateway:
         elif dl.done:
             self._on_chip.append(item)
             self._transfer = None
+            self.proxy.in_transfer = 0
         else:
             self._transfer = (item, dl, self.clock() + self.timeout_s)
 
@@ -213,6 +240,7 @@ class Gateway:
         """The item refused: its ack record (a gain set counted), one line on the log."""
         if self._transfer is not None and self._transfer[0] is item:
             self._transfer = None
+            self.proxy.in_transfer = 0
         p = self.proxy
         if item.kind is StageKind.GAINSET:
             p.count_rejected()
@@ -222,3 +250,30 @@ class Gateway:
             print(f"gateway: node {p.node}: {item.kind.name.lower()} (request {item.token}): {why}", file=self.log,
                   flush=True)
         p.acks.push(AckRecord(item.token, False, reason, found, p.last_sample if sample is None else sample))
+
+
+class GatewayError(RuntimeError):
+    """The chip did not take the set (or set-point) the gateway starts from."""
+
+
+def start_set(proxy: ChipProxy, *, timeout_s: float = START_TIMEOUT_S) -> None:
+    """Stage the proxy's set-point, then its set, for a :class:`Gateway` thread to send; wait for both acks.
+
+    The chip takes a set-point before any set runs as its start value, and a first set at
+    once (no boundary to wait for). Call before a link drains ``proxy.acks``.
+    """
+    proxy.stage(Staged(StageKind.SETPOINT, proxy.y0, None, "start-setpoint"))
+    proxy.stage(Staged(StageKind.GAINSET, proxy.gs, None, "start-gainset"))
+    want, got = {"start-setpoint", "start-gainset"}, {}
+    deadline = time.monotonic() + timeout_s
+    while want - set(got) and time.monotonic() < deadline:
+        rec = proxy.acks.pop()
+        if rec is None:
+            time.sleep(0.005)
+        else:
+            got[rec.token] = rec
+    bad = [r for r in got.values() if not r.ok]
+    if want - set(got) or bad:
+        why = f"refused ({bad[0].reason.wire})" if bad else f"no ack within {timeout_s:g} s"
+        raise GatewayError(f"gateway: node {proxy.node} did not take its start set v{proxy.gs.version} and "
+                           f"set-point {proxy.y0:g}: {why}")

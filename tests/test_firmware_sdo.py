@@ -58,8 +58,7 @@ def test_crc32_in_c_is_zlibs(lib):
 @pytest.fixture
 def acks(lib):
     """Skip unless the app acks what it applies (the state machine; the interim app.c did not)."""
-    unit = fwsdo.HostUnit(lib)
-    if not _download(unit, gi.encode(paper_gainset()))[1]:
+    if not fwsdo.acks_applied(lib):
         pytest.skip("firmware/src/app.c acks nothing yet (the interim app, before the state machine)")
 
 

@@ -87,3 +87,20 @@ class HostUnit:
     def download(self, frames) -> list:
         """Every (id, data) of ``frames`` (a whole transfer, sent without waiting); all the answers."""
         return [r for cid, data in frames for r in self.sdo(cid, data)]
+
+
+def acks_applied(lib) -> bool:
+    """True when the app acks a gain set it applies (the state machine; the interim app.c acked nothing)."""
+    import sys
+    from pathlib import Path
+    root = str(Path(__file__).resolve().parents[2])
+    if root not in sys.path:
+        sys.path.insert(0, root)
+    from contract import gainset_image as gi, sdo
+    from contract.gainset import parse
+    from supervisor.pipeline import build
+    from supervisor.spec import DesignSpec
+    unit = HostUnit(lib)
+    image = gi.encode(parse(build(DesignSpec(version=1)).doc))
+    answers = unit.download(sdo.encode(f) for f in [sdo.Initiate(1, len(image)), *sdo.segments(1, image)])
+    return any(cid == sdo.RESPONSE_BASE + 1 and data[0] == sdo.CMD_ACK | 1 for cid, data in answers)
