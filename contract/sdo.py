@@ -25,6 +25,11 @@ with it, or the reason it was refused there (or at once when the unit's stage bo
 its last sample). Command specifier 7 (``0xE0``..``0xFF``) is left unused by CiA 301; this
 contract uses it for the ack. A transfer error is an Abort (:data:`ABORT_CODES`); a new
 Initiate abandons a transfer under way. Codes are CiA 301's.
+
+A unit with no gain set running has no boundary to wait for: it applies the first set at once
+and takes a set-point as its start value at once (both acked with ``boundary`` 1; the sample
+of a unit that has run none is 0xFFFF, -1 mod 2^16). The SDO frames are not in
+``pid_loop.dbc``, which holds the loop's PDOs, EMCY and heartbeat.
 """
 from __future__ import annotations
 

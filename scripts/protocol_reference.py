@@ -232,6 +232,35 @@ def gainset_section() -> str:
         rst_to_markdown(inspect.getdoc(g.parse))])
 
 
+def download_section() -> str:
+    """The gain-set image (its layout table generated from ``LAYOUT``) and the SDO download frames."""
+    from contract import gainset_image as gi, sdo
+    _require(inspect.getdoc(sdo), [f"0x{sdo.REQUEST_BASE:03X}", f"0x{sdo.RESPONSE_BASE:03X}",
+                                   f"0x{sdo.INDEX:04X}", f"0x{sdo.SETPOINT_INDEX:04X}"], "the SDO identifiers")
+    types = {"B": "u8", "H": "u16", "I": "u32", "Q": "u64", "i": "i32", "q": "i64"}
+
+    def rows(layout):
+        at = gi.offsets(0, layout)
+        out = []
+        for f in layout:
+            where = "gainset_t" if f.member else "receiver"
+            offset = f"{at[f.name]}" if all(g.count == "1" for g in layout[:layout.index(f)]) else "after the above"
+            out.append((f"`{f.name}`", offset, types[f.code], f.count, where, f.note))
+        return out
+
+    notes = comments(sdo)
+    aborts = [(f"`0x{code:08X}`", f"`{name}`", notes.get(name, "")) for name, code in vars(sdo).items()
+              if name.startswith("ABORT_") and isinstance(code, int)]
+    return "\n\n".join([
+        "## Gain sets over CAN (SDO download)", _doc(gi),
+        f"The gain-set image, {gi.SIZE_MIN} (n = 0) to {gi.SIZE_MAX} (n = {gi.N_MAX}) bytes, "
+        f"{gi.size(3)} for the paper's n = 3 (`LAYOUT`; the C offsets: `firmware/include/gsimage.h`):",
+        md_table(["field", "offset", "type", "count", "held by", "meaning"], rows(gi.LAYOUT)),
+        f"The set-point image, {gi.SETPOINT_SIZE} bytes (`SETPOINT_LAYOUT`):",
+        md_table(["field", "offset", "type", "count", "held by", "meaning"], rows(gi.SETPOINT_LAYOUT)),
+        _doc(sdo), "Abort codes (CiA 301):", md_table(["code", "constant", "meaning"], aborts)])
+
+
 def zenoh_section() -> str:
     from contract import keys as k
     doc = inspect.getdoc(k)
@@ -278,7 +307,8 @@ def timing_section() -> str:
 
 
 def page() -> str:
-    sections = [versions_section(), frames_section(), e2e_section(), gainset_section(), zenoh_section(),
+    sections = [versions_section(), frames_section(), e2e_section(), gainset_section(), download_section(),
+                zenoh_section(),
                 messages_section(), session_section(), timing_section()]
     toc = "\n".join(f"- [{s.splitlines()[0][3:]}](#{_anchor(s.splitlines()[0][3:])})" for s in sections)
     return HEADER + "\n" + toc + "\n\n" + "\n\n".join(sections) + "\n"

@@ -200,3 +200,11 @@ def test_setpoint_image_is_staged_and_acked_at_its_boundary(lib, acks):
     bad[5] ^= 1
     assert _download(unit, bytes(bad), index=sdo.SETPOINT_INDEX)[1] == [
         sdo.StagedAck(1, Reason.CHECKSUM, 0, y0_q16 ^ 0x100, boundary=False, setpoint=True)]
+
+
+def test_a_setpoint_before_any_set_is_the_start_value_taken_at_once(lib):
+    unit = fwsdo.HostUnit(lib)                                   # pre-operational: no set runs
+    y0_q16 = -(7 << 16) + 3
+    client, extra = _download(unit, gi.encode_setpoint(y0_q16, apply_at=9), index=sdo.SETPOINT_INDEX)
+    assert client.done and extra == [sdo.StagedAck(1, 0, 0xFFFF, y0_q16 & 0xFFFFFFFF, boundary=True, setpoint=True)]
+    assert unit.app.y0_q16 == y0_q16 and unit.app.n_stage == 0

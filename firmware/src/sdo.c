@@ -253,7 +253,7 @@ static int finish(sdo_t *s, app_t *a, can_frame_t *out)
         r = SDO_R_MALFORMED;
     } else if (s->setpoint && !a->loop.gs) {       /* pre-operational: the start set-point, as app_init's */
         a->y0_q16 = s->y0_q16;
-        return reply(out, a->node, CMD_ACK | 3u, 0, value);
+        return reply(out, a->node, CMD_ACK | 3u, 0xFFFFu << 8, value);     /* no sample yet: -1 */
     } else if (s->setpoint) {
         (void)app_stage_setpoint(a, s->y0_q16, apply_at(s, a), has);
         return 0;
