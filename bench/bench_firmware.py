@@ -5,7 +5,10 @@ Rows, each a ratio to a baseline measured in the same run:
 - M0 ``loop_step`` cycles for n = 8 against n = 3 (the count of one step grows with n^2 + n);
 - M0 ``loop_step`` instructions for n = 3 against the same step's cycles (the cycles per instruction);
 - the host build's ``loop_step`` through ctypes against ``local_unit.loop.step`` per sample
-  (same gain set, same inputs, timed in alternating blocks).
+  (same gain set, same inputs, timed in alternating blocks);
+- lockstep samples per second of the rig (``supervisor bench``) with the unit as ``unit.elf``
+  in QEMU, on the bus through SLCAN (``--firmware``), against the same rig with the Python unit
+  (in process on the project's vbus, no Zenoh); skipped while the app acks nothing (interim).
 
 Run: ``python -m bench.bench_firmware``. Needs the toolchain (``scripts/install.sh --apt``).
 """
@@ -60,9 +63,32 @@ def _host_row(samples: int, blocks: int) -> dict:
                "local_unit loop.step (Python)")
 
 
-def rows(steps: int = 20, samples: int = 20000, blocks: int = 20) -> list[dict]:
-    """The three rows; ``steps`` traced M0 steps per n, ``samples`` host samples in ``blocks`` blocks."""
-    return [*_m0_rows(steps), _host_row(samples, blocks)]
+def _bus_rows(samples: int) -> list[dict]:
+    import fwsdo
+    from supervisor import rig
+    from supervisor.pipeline import build
+    from supervisor.spec import DesignSpec
+    if not fwsdo.acks_applied(fwsdo.attach(fw.load(4))):
+        print("bench_firmware: the app acks nothing yet (interim app.c): no bus row", file=sys.stderr)
+        return []
+    fw.make("m0")
+    res, rate = build(DesignSpec()), {}
+    for name, elf in (("firmware", str(fw.build_dir() / "m0" / "unit.elf")), ("python", None)):
+        cfg = rig.RigConfig(steps=samples, bus=rig.choose_bus("vbus", None), firmware=elf)
+        report = rig.run(res, cfg)
+        if not report["exact"]:
+            raise RuntimeError(f"bench_firmware: the {name} unit's trace is not exact: {report['first_difference']}")
+        rate[name] = report["aggregate"]["loop_samples_per_s"]
+    return [row("lockstep samples/s, the unit as unit.elf in QEMU over SLCAN", rate["firmware"], rate["python"],
+                "the Python unit in process (vbus)", unit="1/s")]
+
+
+def rows(steps: int = 20, samples: int = 20000, blocks: int = 20, bus_samples: int = 300) -> list[dict]:
+    """``steps`` traced M0 steps per n, ``samples`` host samples in ``blocks`` blocks, ``bus_samples`` rig samples."""
+    if fw.missing():
+        print(f"bench_firmware: toolchain missing ({', '.join(fw.missing())}): no rows", file=sys.stderr)
+        return []
+    return [*_m0_rows(steps), _host_row(samples, blocks), *_bus_rows(bus_samples)]
 
 
 def main(argv=None) -> int:
