@@ -208,3 +208,50 @@ def test_a_setpoint_before_any_set_is_the_start_value_taken_at_once(lib):
     client, extra = _download(unit, gi.encode_setpoint(y0_q16, apply_at=9), index=sdo.SETPOINT_INDEX)
     assert client.done and extra == [sdo.StagedAck(1, 0, 0xFFFF, y0_q16 & 0xFFFFFFFF, boundary=True, setpoint=True)]
     assert unit.app.y0_q16 == y0_q16 and unit.app.n_stage == 0
+
+
+def _extreme_set(rng, n: int, edge: bool):
+    """A set within every range of parse, its coefficients drawn near the int64 bounds of contract.bounds."""
+    big = (1 << 31) - 1
+
+    def coeff():
+        if edge:
+            return rng.choice([-(1 << 31), big, (1 << 30), -(1 << 30) - 1, 0, 1])
+        return rng.choice([-1, 1]) * rng.randrange(1 << rng.randrange(1, 32))
+
+    adc_bits, dac_bits = rng.randint(2, 16), rng.randint(2, 16)
+    sX, sU = rng.randint(0, min(24, 29 - adc_bits)), rng.randint(0, min(24, 29 - dac_bits))
+    sK = rng.randint(max(0, sU - sX), 30)
+    dac_max = (1 << dac_bits) - 1
+    u_min = rng.randint(0, dac_max)
+    u_max = rng.randint(u_min, dac_max)
+    return type("G", (), dict(
+        node=1, version=rng.randint(1, (1 << 63) - 1), n=n, sA=rng.randint(0, 30), sB=rng.randint(0, 30),
+        sC=rng.choice([0, rng.randint(0, 30)]), sF=rng.randint(0, 30), sK=sK, sX=sX, sU=sU, adc_bits=adc_bits,
+        dac_bits=dac_bits, adc_zero=rng.randint(0, (1 << adc_bits) - 1), dac_zero=rng.randint(0, dac_max),
+        u_min=u_min, u_max=u_max, u_safe=rng.randint(u_min, u_max), A=tuple(coeff() for _ in range(n * n)),
+        B=tuple(coeff() for _ in range(n)), C=tuple(coeff() for _ in range(n)), F=tuple(coeff() for _ in range(n)),
+        K=tuple(coeff() for _ in range(n + 1))))
+
+
+def test_c_int64_bound_is_pythons_on_sets_drawn_at_the_edges(lib):
+    rng = random.Random(77)
+    seen = set()
+    for k in range(3000):
+        gs = _extreme_set(rng, rng.randint(1, lib.n_max), edge=k % 2 == 0)
+        want = gi.verdict(gi.encode(gs), node=1, n_max=lib.n_max)
+        assert lib.sdo_check(lib.gainset(gs), 1) == want, vars(gs)
+        seen.add(want)
+    assert seen == {Reason.NONE, Reason.OVERFLOW}
+
+
+def test_c_int64_bound_at_the_exact_edges_of_the_innovation_term():
+    # C sums to 2^32 - 1: c = (2^32 - 1) 2^31 fits; with sC = 0 the term W + c = 2^63 does not, with sC = 1
+    # its rounding term c + 1 does
+    fw.need(fw.HOST_TOOLS)
+    lib = fwsdo.attach(fw.load(4))
+    base = dict(vars(paper_gainset("r02")))
+    for sC, want in ((0, Reason.OVERFLOW), (1, Reason.NONE)):
+        gs = type("G", (), dict(base, C=((1 << 31) - 1, -(1 << 31), 0), sC=sC))
+        assert gi.verdict(gi.encode(gs), node=1) is want
+        assert lib.sdo_check(lib.gainset(gs), 1) == want

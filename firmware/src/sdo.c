@@ -59,12 +59,20 @@ uint32_t sdo_crc32(uint32_t crc, const uint8_t *p, uint32_t n)
 /* -- the int64 bounds of contract/bounds.py ------------------------------------------------------
  *
  * For a set whose ranges sdo_check has passed (shifts 0..30, sX and sU 0..24, converters 2..16
- * bits, sK + sX >= sU), every term of bounds.loop_terms is checked here but these, which cannot
- * leave int64 then (W = 2^31, Y, U < 2^16): Y 2^sX < 2^40; |B_i| U < 2^47 and its rounding term;
- * |F_i| W <= 2^62 and its rounding term, x0 + F innov <= W + 2^62 + 1; the differences 2 W; the
- * hold and switch terms < 2^56. A term can leave int64 iff its bound has bit 63 set: the bounds
- * are ORed into m (a shift saturates at 2^64 - 1; a sum of two bounds below 2^63 cannot wrap, and
- * one of a bound at or above 2^63 is already in m, so m's bit 63 is the verdict).
+ * bits, sK + sX >= sU), these terms of bounds.loop_terms can leave int64 (W = 2^31; U, Y < 2^16):
+ *
+ *   predict, row i:  a = sum_j |A_ij| W,  b = B_i u aligned (|B_i| U << (sA+sX-sB), or >> with
+ *                    its +1),  a + b,  a + b + 2^(sA-1)
+ *   the innovation:  c = sum |C_j| W,  then c + 2^(sC-1) (sC > 0) or W + c (sC = 0)
+ *   -K[i], i >= 1:   |K_i| <= 2^31 - 1 (int32 negation)
+ *   du of (2.12):    d = sum |K_i| W,  then d + 2^(s-1) (s = sK+sX-sU > 0) or U 2^sU + d (s = 0)
+ *
+ * and no other can once these fit: Y 2^sX < 2^40; |B_i| U < 2^47 with its rounding term; for sC > 0,
+ * W + (c >> sC) + 1 <= W + 2^62 + 1; for s > 0, U 2^sU + (d >> s) + 1 < 2^40 + 2^62 + 1;
+ * |F_i| W <= 2^62, its rounding term and x0 + F innov <= W + 2^62 + 1; the differences 2 W; the
+ * hold and switch terms < 2^56. A term leaves int64 iff its bound has bit 63 set: the bounds are
+ * ORed into m (a shift saturates at 2^64 - 1; a sum of bounds below 2^63 cannot wrap, and one of a
+ * bound at or above 2^63 already put bit 63 in m).
  */
 
 static uint64_t shl(uint64_t v, unsigned s)       /* v * 2^s, saturating at 2^64 - 1 */
@@ -72,7 +80,7 @@ static uint64_t shl(uint64_t v, unsigned s)       /* v * 2^s, saturating at 2^64
     return v > (~0ull >> s) ? ~0ull : v << s;
 }
 
-static uint64_t sum_mag(const int32_t *v, unsigned n)   /* sum |v_i| * 2^31 (bounds: "A[i]*xhat") */
+static uint64_t sum_mag(const int32_t *v, unsigned n)   /* sum |v_i| * 2^31 */
 {
     uint64_t s = 0;
 
@@ -83,54 +91,51 @@ static uint64_t sum_mag(const int32_t *v, unsigned n)   /* sum |v_i| * 2^31 (bou
     return shl(s, 31);
 }
 
-/* bounds._rounded(v, s) for s >= 0: its term v + 2^(s-1) ORed into *m, its result's bound returned */
-static uint64_t rounded(uint64_t *m, uint64_t v, int s)
+static uint64_t half(int s)                       /* 2^(s-1), the rounding term of a right shift by s > 0 */
 {
-    if (s <= 0) {
-        return v;
-    }
-    *m |= v + (1ull << (s - 1));
-    return (v >> s) + 1u;
+    return s > 0 ? 1ull << (s - 1) : 0u;
 }
 
 static int bounds_fit(const gainset_t *g)
 {
     uint64_t m = 0, a, b, U;
     unsigned i, n = g->n;
+    int32_t top = (int32_t)(1u << g->dac_bits) - 1 - g->dac_zero;
     int s;
 
-    U = (uint64_t)(g->dac_zero > (1 << g->dac_bits) - 1 - g->dac_zero ? g->dac_zero
-                   : (1 << g->dac_bits) - 1 - g->dac_zero);
+    U = (uint64_t)(g->dac_zero > top ? g->dac_zero : top);
     for (i = 0; i < n; i++) {                                      /* predict (3.4): A xhat + B u */
         a = sum_mag(&g->A[i * n], n);
-        b = (uint64_t)fx_mul(g->B[i], (int32_t)U);                  /* |B_i| U: the sign of B_i */
+        b = (uint64_t)fx_mul(g->B[i], (int32_t)U);                  /* B_i U, exact; then its magnitude */
         b = g->B[i] < 0 ? (uint64_t)0 - b : b;
         s = g->sB - g->sA - g->sX;
         b = s > 0 ? (b >> s) + 1u : shl(b, (unsigned)-s);
-        m |= a | b;
-        (void)rounded(&m, a + b, g->sA);
-        m |= a + b;
+        m |= a | b | (a + b) | (a + b + half(g->sA));
     }
     a = sum_mag(g->C, n);                                          /* the innovation */
-    m |= a | (W32 + rounded(&m, a, g->sC));
-    for (i = 1; i <= n; i++) {                                     /* -K[i], an int32 negation */
+    m |= a | (a + (g->sC ? half(g->sC) : W32));
+    for (i = 1; i <= n; i++) {                                     /* -K[i] */
         m |= g->K[i] == INT32_MIN ? ~0ull : 0u;
     }
-    a = sum_mag(g->K, n + 1u);                                     /* du of (2.12), u_q + du of (2.13) */
-    m |= a | (shl(U, g->sU) + rounded(&m, a, g->sK + g->sX - g->sU));
+    a = sum_mag(g->K, n + 1u);                                     /* du (2.12), u_q + du (2.13) */
+    s = g->sK + g->sX - g->sU;
+    m |= a | (a + (s ? half(s) : (U << g->sU)));
     return !(m >> 63);
 }
 
-/* -- contract.gainset.parse's checks on the integers, in its order ---------------------------- */
+/* -- contract.gainset.parse's checks on the integers, in its order ----------------------------- */
 
-static int outside(int32_t v, int32_t lo, int32_t hi)
+static int outside(int32_t v, int32_t lo, int32_t hi)     /* v not in lo..hi (hi >= lo): one compare */
 {
-    return v < lo || v > hi;
+    return (uint32_t)v - (uint32_t)lo > (uint32_t)hi - (uint32_t)lo;
 }
 
 int sdo_check(const gainset_t *g, uint8_t node)
 {
+    static const uint8_t shift_max[7] = {30, 30, 30, 30, 30, 24, 24};    /* sA sB sC sF sK, sX sU */
+    const uint8_t *shift = &g->sA;          /* sA .. dac_bits are consecutive (gsimage.h checks it) */
     int32_t adc_max, dac_max;
+    unsigned i;
 
     if (outside(g->node, 1, 127)) {
         return SDO_R_OVERFLOW;
@@ -144,8 +149,12 @@ int sdo_check(const gainset_t *g, uint8_t node)
     if (outside(g->n, 1, N_MAX)) {
         return SDO_R_DIMENSIONS;
     }
-    if (g->sA > 30u || g->sB > 30u || g->sC > 30u || g->sF > 30u || g->sK > 30u || g->sX > 24u || g->sU > 24u
-        || outside(g->adc_bits, 2, 16) || outside(g->dac_bits, 2, 16)) {
+    for (i = 0; i < 7u; i++) {
+        if (shift[i] > shift_max[i]) {
+            return SDO_R_OVERFLOW;
+        }
+    }
+    if (outside(g->adc_bits, 2, 16) || outside(g->dac_bits, 2, 16)) {
         return SDO_R_OVERFLOW;
     }
     adc_max = (int32_t)(1u << g->adc_bits) - 1;
