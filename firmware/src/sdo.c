@@ -178,8 +178,9 @@ static void put32(uint8_t *p, uint32_t v)
     p[3] = (uint8_t)(v >> 24);
 }
 
-/* A response of node: command, then bytes 1..3 (index and subindex, or reason and sample), then a u32. */
-static int reply(can_frame_t *out, uint8_t node, uint8_t cmd, uint32_t b123, uint32_t tail)
+/* A response of node: command, then bytes 1..3 (index and subindex, or reason and sample), then a u32
+ * (out of line: -Os inlined its four calls, 90 B more). */
+__attribute__((noinline)) static int reply(can_frame_t *out, uint8_t node, uint8_t cmd, uint32_t b123, uint32_t tail)
 {
     out->id = SDO_RESPONSE_BASE + node;
     out->len = 8;
@@ -237,7 +238,7 @@ static void put(sdo_t *s, gainset_t *g, uint8_t b)
 }
 
 /* apply_at mod 65536 as the sample nearest the unit's next (one past is due at once, as in local_unit). */
-static uint32_t apply_at(const sdo_t *s, const app_t *a)
+__attribute__((noinline)) static uint32_t apply_at(const sdo_t *s, const app_t *a)
 {
     uint32_t next = a->started ? a->last_sample + 1u : 0u;
     uint16_t d = (uint16_t)((s->head[GSIMAGE_AT_APPLY_AT] | s->head[GSIMAGE_AT_APPLY_AT + 1] << 8) - next);
