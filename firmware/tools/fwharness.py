@@ -89,12 +89,12 @@ def _structs(n: int, stage_max: int, ack_max: int) -> dict:
         _fields_ = [("value", ct.c_int64), ("sample", u32), ("kind", u8), ("ok", u8), ("reason", u8)]
 
     class App(ct.Structure):
-        _fields_ = [("loop", Loop), ("buf", Gainset * 2), ("stage", Item * stage_max), ("ack", Ack * ack_max),
-                    ("y0_q16", ct.c_int64), ("faults", i32 * APP_FAULTS), ("rejected_seen", i32),
-                    ("ack_dropped", i32), ("adc_rx", E2eRx), ("open_sample", u32), ("last_sample", u32),
-                    ("adc_sample", u32), ("resync_s16", u16)] + \
-                   [(k, u8) for k in ("node", "fault_limit", "consecutive", "mode", "is_open", "started", "adc_seen",
-                                      "fresh", "resync_run", "dac_counter", "n_stage", "ack_head", "n_ack")]
+        _fields_ = [(k, u8) for k in ("node", "fault_limit", "consecutive", "mode", "is_open", "started", "adc_seen",
+                                      "fresh", "resync_run", "dac_counter", "n_stage", "ack_head", "n_ack")] + \
+                   [("resync_s16", u16), ("open_sample", u32), ("last_sample", u32), ("adc_sample", u32),
+                    ("adc_rx", E2eRx), ("rejected_seen", i32), ("ack_dropped", i32), ("faults", i32 * APP_FAULTS),
+                    ("y0_q16", ct.c_int64), ("loop", Loop), ("stage", Item * stage_max), ("ack", Ack * ack_max),
+                    ("buf", Gainset * 2)]
 
     return {"Gainset": Gainset, "Loop": Loop, "Frame": Frame, "CanFrame": CanFrame, "E2eRx": E2eRx,
             "Slcan": Slcan, "App": App, "Item": Item, "Ack": Ack}
@@ -221,6 +221,22 @@ def run_selftest(argv: list[str], script: str, timeout: float = 60) -> list[str]
 def qemu_argv(elf, *extra: str, serial: str = "stdio") -> list[str]:
     """The QEMU command line that runs ``elf`` on the microbit with its UART on ``serial``."""
     return [*QEMU, "-serial", serial, *extra, "-kernel", str(elf)]
+
+
+def asan_env(*paths) -> dict:
+    """The environment for a Python that loads an ASan/UBSan build (``build/asan/libunit.so``).
+
+    The ASan runtime must come first (``LD_PRELOAD``), and Python must allocate with ``malloc``
+    (``PYTHONMALLOC``) so that its objects, the ctypes structs among them, get red zones; leaks
+    are not checked (the interpreter's are not ours); any finding aborts. ``paths`` go first on
+    ``PYTHONPATH``, after the project."""
+    runtime = subprocess.run(["gcc", "-print-file-name=libasan.so"], capture_output=True, text=True,
+                             check=True).stdout.strip()
+    env = dict(os.environ, LD_PRELOAD=runtime, PYTHONMALLOC="malloc",
+               ASAN_OPTIONS="detect_leaks=0:abort_on_error=1",
+               UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1")
+    env["PYTHONPATH"] = os.pathsep.join([*map(str, paths), str(FIRMWARE.parent), env.get("PYTHONPATH", "")])
+    return env
 
 
 def need(tools=M0_TOOLS) -> None:

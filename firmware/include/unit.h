@@ -1,0 +1,19 @@
+/*
+ * unit.h - what app.c and unit_stage.c share inside the unit (not part of the app API).
+ */
+#ifndef FW_UNIT_H
+#define FW_UNIT_H
+
+#include "app.h"
+
+/* Load the set-point in force (a->y0_q16, Q16) into the loop in its Q sX (local_unit.loop.load_setpoint). */
+void unit_load_setpoint(app_t *a);
+
+/*
+ * Close the open sample (Unit._step with fault < 0 and the ADC count adc; Unit._faulty with no
+ * valid measurement, counted once as fault): the boundary, hold or the safe output, the DAC frame.
+ * Frames written to out.
+ */
+int unit_close(app_t *a, int fault, int32_t adc, can_frame_t *out);
+
+#endif
