@@ -14,7 +14,8 @@ firmware unit work as to a Python unit.
 
 A transfer the chip aborts, or that gets no answer within ``timeout_s``, is refused
 (``rejected``, the abort code named); an image the chip refuses is refused with its reason.
-The chip's fault counters do not travel on the bus: the proxy's are empty.
+The chip's fault counters do not travel on the bus: the proxy's are empty. The firmware has
+no manual mode (``local_unit/manual.py``): a mode push is refused (``rejected``).
 
 The link's state answer counts as ``pending`` only what the chip holds (:class:`GatewayLink`).
 A chip starts with no gain set (or the one built in): :func:`start_set` sends the set-point
@@ -36,6 +37,7 @@ from contract.errors import FrameError
 from contract.reasons import Reason
 from contract.scaling import setpoint_q
 from fieldbus.can_bus import id_filters
+from local_unit.manual import Manual
 from local_unit.rings import AckQueue, RecordRing, StageBox
 from local_unit.staged import AckRecord, Staged, StageKind
 from local_unit.unit import ACK_CAPACITY, Unit
@@ -69,6 +71,7 @@ class ChipProxy:
         self.rejected = 0
         self.in_transfer = 0           # 1 while an item is between the stage box and the chip
         self._lock = threading.Lock()
+        self.manual = Manual()         # the firmware has no manual mode: always auto, no lease
         self.inbox = StageBox(CHIP_STAGE_MAX)
         self.acks = AckQueue(ACK_CAPACITY)
         self.records = RecordRing(1, 0, self._record)
@@ -154,6 +157,11 @@ class Gateway:
         item = self.proxy.inbox.take_due(1 << 62)          # the oldest, whatever its apply_at
         if item is None:
             self.proxy.in_transfer = 0
+            return
+        if item.kind is StageKind.MODE:
+            self.proxy.in_transfer = 0
+            self._refuse(item, Reason.REJECTED, "the firmware unit has no manual mode (local_unit/manual.py is "
+                                                "not ported): refused")
             return
         if item.kind is StageKind.GAINSET:
             image, index = gi.encode(item.value, item.apply_at), sdo.INDEX
