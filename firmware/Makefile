@@ -72,9 +72,9 @@ $(BUILD)/m0/gainset_default.c: FORCE | $(BUILD)/m0/
 
 m0obj = $(patsubst %.c,$(BUILD)/m0/obj/%.o,$(1))
 SELFTEST_OBJS := $(call m0obj,$(CORE) $(APP) $(SELFTEST) $(M0_PLATFORM) m0/io_m0.c m0/uart.c m0/main_selftest.c)
-UNIT_OBJS := $(call m0obj,$(CORE) $(APP) $(SDO) $(M0_PLATFORM) m0/main_unit.c $(SLCAN) m0/uart.c m0/canlink_slcan.c) \
+UNIT_OBJS := $(call m0obj,$(CORE) $(APP) $(SDO) $(M0_PLATFORM) m0/main_unit.c m0/timer.c $(SLCAN) m0/uart.c m0/canlink_slcan.c) \
              $(BUILD)/m0/obj/gainset_default.o
-CORE_OBJS := $(call m0obj,$(CORE) $(APP) $(SDO) $(M0_PLATFORM) m0/main_unit.c m0/canlink_none.c) \
+CORE_OBJS := $(call m0obj,$(CORE) $(APP) $(SDO) $(M0_PLATFORM) m0/main_unit.c m0/timer.c m0/canlink_none.c) \
              $(BUILD)/m0/obj/gainset_default.o
 
 $(BUILD)/m0/selftest.elf: $(SELFTEST_OBJS) m0/nrf51.ld

@@ -81,8 +81,9 @@ def _chip(elf):
     bus = None
     try:
         bus = can.Bus(interface="slcan", channel=f"socket://127.0.0.1:{port}", bitrate=500000, sleep_after_open=0)
-        boot = bus.recv(timeout=10)
-        assert boot is not None and boot.arbitration_id == fr.HEARTBEAT_BASE + 1
+        boot, state = bus.recv(timeout=10), bus.recv(timeout=10)          # boot-up, then pre-operational
+        assert [(m.arbitration_id, bytes(m.data)) for m in (boot, state) if m is not None] == [
+            fr.encode(fr.Heartbeat(1, fr.NMT_BOOTUP)), fr.encode(fr.Heartbeat(1, fr.NMT_PREOPERATIONAL))]
         yield bus
     finally:
         if bus is not None:
@@ -157,3 +158,56 @@ def test_gateway_command_starts_the_unit_and_answers_for_it_on_zenoh(elf, tmp_pa
             gw.kill()
             gw.communicate()
         fw.stop(proc)
+
+
+def test_a_sample_without_its_adc_frame_closes_at_the_deadline_as_the_python_unit_and_remote_frames_count(elf):
+    """SYNC without ADC: the M0 unit's own deadline (TIMER0) closes the sample, held, then safe after three,
+    frame for frame as local_unit.unit.Unit.expire; a remote frame counts in the EMCY's fault total."""
+    import can
+    from contract.scaling import setpoint_q
+    from local_unit.faults import Fault
+    from local_unit.unit import Unit
+    gs = paper_gainset("r02")
+    twin = Unit(gs, setpoint=1.0)
+    with _chip(elf) as bus:
+        _download_setpoint(bus, setpoint_q(1.0, gs.y_lsb))
+        _download(bus, gi.encode(gs))
+
+        def send(frame):
+            cob, data = fr.encode(frame)
+            bus.send(can.Message(arbitration_id=cob, data=data, is_extended_id=False))
+
+        def chip_frames(k):
+            got = []
+            for _ in range(k):
+                msg = bus.recv(timeout=5)
+                assert msg is not None, f"no frame from the unit after {got}"
+                got.append((msg.arbitration_id, bytes(msg.data)))
+            return got
+
+        send(fr.Sync(0))
+        adc = fr.Adc(node=1, value=gs.adc_zero + 100, sample=0)
+        send(adc)
+        want = twin.on_frame(*fr.encode(fr.Sync(0))) + twin.on_frame(*fr.encode(adc))
+        assert chip_frames(len(want)) == want
+        bus.send(can.Message(arbitration_id=fr.ADC_BASE + 1, is_remote_frame=True, dlc=8, is_extended_id=False))
+        twin.count(Fault.REMOTE)
+        for l in (1, 2, 3):
+            send(fr.Sync(l))
+            want = twin.on_frame(*fr.encode(fr.Sync(l))) + twin.expire()
+            assert chip_frames(len(want)) == want, l
+    assert twin.mode == fr.MODE_SAFE
+
+
+def _download_setpoint(bus, y0_q16: int) -> None:
+    import can
+    client = sdo.Download(1, gi.encode_setpoint(y0_q16), sdo.SETPOINT_INDEX)
+    frame = client.first()
+    while not client.done:
+        cob, data = sdo.encode(frame)
+        bus.send(can.Message(arbitration_id=cob, data=data, is_extended_id=False))
+        msg = bus.recv(timeout=10)
+        assert msg is not None
+        frame = client.on_frame(sdo.decode(msg.arbitration_id, bytes(msg.data))) or frame
+    ack = bus.recv(timeout=10)
+    assert ack is not None and sdo.decode(ack.arbitration_id, bytes(ack.data)).setpoint

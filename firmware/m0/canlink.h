@@ -10,11 +10,15 @@
 
 void can_link_init(void);
 
-/* 1 and a received frame in *f, else 0 (never blocks). Sets *opened when the bus just came up. */
-int can_link_recv(can_frame_t *f, int *opened);
+/* What can_link_recv saw when it returns 0: nothing, the bus just came up, or a frame the unit
+ * does not take (counted as local_unit/node.py counts them: remote, extended). */
+enum { CAN_LINK_NONE = 0, CAN_LINK_OPENED = 1, CAN_LINK_REMOTE = 2, CAN_LINK_EXTENDED = 3 };
 
-/* Queue one frame for sending. */
-void can_link_send(const can_frame_t *f);
+/* 1 and a received standard data frame in *f, else 0 and *event (never blocks). */
+int can_link_recv(can_frame_t *f, int *event);
+
+/* Queue one frame for sending; 0, or -1 when the link cannot take it (a send error). */
+int can_link_send(const can_frame_t *f);
 
 /* Sleep until a frame may have come (WFI on the link's interrupt); returns at once if one has. A busy
  * poll instead keeps an emulator's I/O thread waiting for the CPU (QEMU: tens of ms per frame). */

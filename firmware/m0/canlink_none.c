@@ -10,17 +10,18 @@ void can_link_init(void)
 {
 }
 
-int can_link_recv(can_frame_t *f, int *opened)
+int can_link_recv(can_frame_t *f, int *event)
 {
-    *opened = 0;
+    *event = CAN_LINK_NONE;
     f->id = rx_id;
     f->len = 0;
     return rx_id != 0;
 }
 
-void can_link_send(const can_frame_t *f)
+int can_link_send(const can_frame_t *f)
 {
     rx_id = f->id;
+    return 0;
 }
 
 void can_link_wait(void)

@@ -6,6 +6,8 @@
 #include "uart.h"
 
 static slcan_t link;
+static uint8_t line_start = 1;      /* the next byte begins a line */
+static char line_kind;              /* its first byte: 't' a frame, 'T'/'x' extended, 'r'/'R' remote */
 
 static void put_text(const char *s)
 {
@@ -21,35 +23,51 @@ void can_link_init(void)
     slcan_init(&link);
 }
 
-int can_link_recv(can_frame_t *f, int *opened)
+/* The event of a line slcan.c refused: a remote or an extended frame (it answers those BEL). */
+static int refused(char kind)
+{
+    return kind == 'r' || kind == 'R' ? CAN_LINK_REMOTE : kind == 'T' || kind == 'x' ? CAN_LINK_EXTENDED
+                                                                                     : CAN_LINK_NONE;
+}
+
+int can_link_recv(can_frame_t *f, int *event)
 {
     char reply[SLCAN_REPLY_MAX];
     uint8_t b;
     int rc;
 
-    *opened = 0;
+    *event = CAN_LINK_NONE;
     while (uart_poll(&b)) {
+        if (line_start) {
+            line_kind = (char)b;
+        }
+        line_start = b == '\r';
         rc = slcan_feed(&link, b, f, reply);
         put_text(reply);
         if (rc == SLCAN_OPENED) {
-            *opened = 1;
+            *event = CAN_LINK_OPENED;
             return 0;
         }
         if (rc == SLCAN_FRAME) {
             return 1;
         }
+        if (line_start && link.open == 1 && (*event = refused(line_kind)) != CAN_LINK_NONE) {
+            return 0;
+        }
     }
     return 0;
 }
 
-void can_link_send(const can_frame_t *f)
+int can_link_send(const can_frame_t *f)
 {
     char line[SLCAN_LINE_MAX];
 
-    if (link.open == 1) {
-        slcan_format(f, line);
-        put_text(line);
+    if (link.open != 1) {
+        return -1;
     }
+    slcan_format(f, line);
+    put_text(line);
+    return 0;
 }
 
 void can_link_wait(void)

@@ -1,14 +1,14 @@
 /*
- * main_unit.c - the unit on the bus (app.h): poll the CAN link, hand frames to the app and
- * to the gain-set download (sdo.h), send what they answer and the acks of staged items.
- * A boot-up heartbeat when the bus comes up, then the state.
- *
- * No timer yet: a sample whose ADC frame never comes is closed by the next SYNC (app.h),
- * not by a deadline of its own (a real part calls app_expire from a timer).
+ * main_unit.c - the unit on the bus (app.h), the loop of local_unit/node.py: poll the CAN link,
+ * hand frames to the app and to the gain-set download (sdo.h), send what they answer and the
+ * acks of staged items; close an open sample at its deadline (app_expire, TIMER0); count the
+ * frames the unit does not take and the frames the link cannot send. A boot-up heartbeat when
+ * the bus comes up, then the state. Between frames the core sleeps (WFI).
  */
 #include "app.h"
 #include "canlink.h"
 #include "sdo.h"
+#include "timer.h"
 
 #ifndef UNIT_NODE
 #define UNIT_NODE 1
@@ -16,42 +16,74 @@
 #ifndef UNIT_FAULT_LIMIT
 #define UNIT_FAULT_LIMIT 3
 #endif
+#ifndef UNIT_ADC_TIMEOUT_US
+#define UNIT_ADC_TIMEOUT_US 500000u     /* after SYNC opens a sample (local-unit --adc-timeout 0.5) */
+#endif
 
 extern const gainset_t *const gainset_default;     /* NULL unless built with GAINSET=doc.json */
 extern const int64_t setpoint_default;           /* Q16 ADC counts from adc_zero */
 
 static app_t app;
 static sdo_t sdo;
+static uint32_t deadline_for;                    /* the open sample the deadline runs for */
+static uint8_t deadline_armed;
 
-static void send_all(const can_frame_t *out, int n)
+static void send_one(const can_frame_t *f)
+{
+    if (can_link_send(f)) {
+        app_count(&app, APP_F_SEND_ERROR);
+    }
+}
+
+/* n frames of out, then the acks of staged items applied or refused since (sdo_poll_ack). */
+static void send_all(can_frame_t *out, int n)
 {
     int i;
 
     for (i = 0; i < n; i++) {
-        can_link_send(&out[i]);
+        send_one(&out[i]);
+    }
+    while (sdo_poll_ack(&app, &out[0])) {
+        send_one(&out[0]);
+    }
+}
+
+/* Node._track_deadline: a newly opened sample starts the deadline, none open stops it. */
+static void track_deadline(void)
+{
+    if (!app.is_open) {
+        deadline_armed = 0;
+        deadline_stop();
+    } else if (!deadline_armed || deadline_for != app.open_sample) {
+        deadline_armed = 1;
+        deadline_for = app.open_sample;
+        deadline_start(UNIT_ADC_TIMEOUT_US);
     }
 }
 
 int main(void)
 {
     can_frame_t in, out[APP_OUT_MAX > SDO_OUT_MAX ? APP_OUT_MAX : SDO_OUT_MAX];
-    int opened;
+    int event;
 
     (void)app_init(&app, UNIT_NODE, gainset_default, setpoint_default, UNIT_FAULT_LIMIT);
     sdo_init(&sdo);
+    deadline_init();
     can_link_init();
     for (;;) {
-        if (can_link_recv(&in, &opened)) {
-            send_all(out, in.id >= SDO_REQUEST_BASE && in.id < SDO_REQUEST_BASE + 0x80u
-                              ? sdo_on_frame(&sdo, &app, &in, out) : app_on_frame(&app, &in, out));
-            while (sdo_poll_ack(&app, &out[0])) {
-                can_link_send(&out[0]);
-            }
-        } else if (opened) {
+        if (can_link_recv(&in, &event)) {
+            send_all(out, in.id - SDO_REQUEST_BASE < 0x80u ? sdo_on_frame(&sdo, &app, &in, out)
+                                                          : app_on_frame(&app, &in, out));
+            track_deadline();
+        } else if (event == CAN_LINK_OPENED) {
             app_heartbeat(&app, 1, &out[0]);
-            can_link_send(&out[0]);
-            app_heartbeat(&app, 0, &out[0]);
-            can_link_send(&out[0]);
+            app_heartbeat(&app, 0, &out[1]);
+            send_all(out, 2);
+        } else if (event != CAN_LINK_NONE) {
+            app_count(&app, event == CAN_LINK_REMOTE ? APP_F_REMOTE : APP_F_UNKNOWN_ID);
+        } else if (deadline_armed && deadline_passed()) {
+            send_all(out, app_expire(&app, out));
+            track_deadline();
         } else {
             can_link_wait();
         }
