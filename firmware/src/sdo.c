@@ -75,7 +75,7 @@ uint32_t sdo_crc32(uint32_t crc, const uint8_t *p, uint32_t n)
  * bound at or above 2^63 already put bit 63 in m).
  */
 
-static uint64_t shl(uint64_t v, unsigned s)       /* v * 2^s, saturating at 2^64 - 1 */
+__attribute__((noinline)) static uint64_t shl(uint64_t v, unsigned s)       /* v * 2^s, saturating at 2^64 - 1 */
 {
     return v > (~0ull >> s) ? ~0ull : v << s;
 }
@@ -91,7 +91,7 @@ static uint64_t sum_mag(const int32_t *v, unsigned n)   /* sum |v_i| * 2^31 */
     return shl(s, 31);
 }
 
-static uint64_t half(int s)                       /* 2^(s-1), the rounding term of a right shift by s > 0 */
+__attribute__((noinline)) static uint64_t half(int s)                       /* 2^(s-1), the rounding term of a right shift by s > 0 */
 {
     return s > 0 ? 1ull << (s - 1) : 0u;
 }
@@ -206,7 +206,7 @@ static uint32_t count(uint8_t kind, uint32_t n)
 
 /* Image byte s->pos (into the CRC, the image's own CRC-32 included): the receiver's head, the set-point, or its place in the staging
  * gainset_t (little-endian, as the image, on either target; arrays only for an n this build holds). */
-static void put(sdo_t *s, gainset_t *g, uint8_t b)
+__attribute__((noinline)) static void put(sdo_t *s, gainset_t *g, uint8_t b)
 {
     static const gsimage_run_t runs[GSIMAGE_RUNS] = GSIMAGE_RUN_TABLE;
     uint32_t at = GSIMAGE_RECEIVER_HEAD, len, pos = s->pos++, n;
@@ -249,8 +249,8 @@ __attribute__((noinline)) static uint32_t apply_at(const sdo_t *s, const app_t *
 /* The whole image is in: check it and stage it; a refusal of the image is acked at once (boundary 0).
  * app_stage's own refusal (a full box) comes as an ack of app_take_ack, as local_unit's does. A
  * set-point before any gain set runs is the one app_init would have been given: taken and acked at
- * once (sample 0), so it takes no place in the stage box while the start set goes down. */
-static int finish(sdo_t *s, app_t *a, can_frame_t *out)
+ * once (sample -1: none yet), so it takes no place in the stage box while the start set goes down. */
+__attribute__((noinline)) static int finish(sdo_t *s, app_t *a, can_frame_t *out)
 {
     gainset_t *g = app_staging(a);
     uint32_t value = (uint32_t)s->y0_q16;
