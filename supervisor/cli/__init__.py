@@ -8,7 +8,7 @@ import sys
 from fieldbus.cliargs import error
 
 SUBCOMMANDS = ("design", "plot", "bench", "demo", "push", "setpoint", "manual", "auto", "status", "watch", "router",
-               "identify", "tune", "keygen", "replay")
+               "identify", "tune", "keygen", "replay", "gateway")
 
 
 def build_parser() -> argparse.ArgumentParser:
