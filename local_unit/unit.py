@@ -281,6 +281,7 @@ class Unit:
             return []
         out = self._boundary(l)
         self.count(fault)
+        loop.coast(self.s)             # x(l) from u(l-1), the output the plant had, before any safe output
         if self.consecutive < self.fault_limit:
             self.consecutive += 1
         if self.consecutive >= self.fault_limit:
@@ -290,7 +291,6 @@ class Unit:
             self.mode = fr.MODE_SAFE
         else:
             self.mode = fr.MODE_HOLD
-        loop.coast(self.s)
         dac = self.s.dac_prev + self.s.dac_zero
         out.append(self._dac(dac, l))
         self._close(l, None, dac)

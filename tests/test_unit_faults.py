@@ -153,6 +153,26 @@ def test_first_good_sample_after_safe_resumes_bumplessly_with_emcy_0000():
     assert b.unit.consecutive == 0
 
 
+@pytest.mark.parametrize("limit", [1, 3])
+def test_going_safe_coasts_the_estimate_on_the_output_the_plant_had_not_on_the_safe_output(limit):
+    b = Bench(fault_limit=limit)
+    run_to(b, 9)
+    for _ in range(limit - 1):                                 # held samples: the output stays as it was
+        b.sync()
+        b.finish(b.unit.expire())
+    s, gs, n = b.unit.s, b.gs, b.gs.n
+    applied = s.dac_prev                                       # DAC counts (from the zero) over the sample closing
+    assert abs(applied + gs.dac_zero - gs.u_safe) > 100        # far from the safe output, so the case tells
+    # (3.4) open loop, in floats from the set's integers: x0(l) = A xhat(l-1) + B u(l-1), u(l-1) applied
+    a = np.array(gs.A, dtype=float).reshape(n, n) / 2 ** gs.sA
+    want = a @ (np.array(s.xhat[:n]) / 2 ** gs.sX) + np.array(gs.B, dtype=float) / 2 ** gs.sB * applied
+    b.sync()
+    dac, _ = b.finish(b.unit.expire())
+    assert dac.safe and dac.value == gs.u_safe
+    got = np.array(b.unit.s.xhat[:n]) / 2 ** gs.sX
+    assert np.max(np.abs(got - want)) < 1e-3, (got, want)     # ADC counts; u_safe instead would be off by ~350
+
+
 def test_faults_never_raise_on_garbage():
     b = Bench()
     rng = np.random.default_rng(0)
@@ -191,9 +211,9 @@ def test_every_outage_holds_then_goes_safe_after_exactly_n_then_recovers_bumples
         for j in range(1, k + 1):                              # ADC(l) sent (its counter moves), never arrives
             b.sync()
             b.adc_frame()
+            loop.coast(ref)                                    # on the output the plant had, then safe
             if j == limit:
                 loop.hold(ref, b.gs.u_safe)
-            loop.coast(ref)
             dac, out = b.finish(b.unit.expire())
             assert (dac.held, dac.safe) == ((False, True) if j >= limit else (True, False)), (k, j)
             assert dac.value == (b.gs.u_safe if j >= limit else good)
