@@ -2,7 +2,8 @@
 
 Nothing here calls the unit's code or ``contract.frames``/``contract.e2e``: the CRC is computed
 bit by bit, the frames are packed by hand, and :class:`ExpectedUnit` is the sample state machine
-the issue asks for (forward-only samples, the sample checked before the alive counter, an E2E
+the issue asks for (forward-only samples, the sample checked before the alive counter: a frame
+of a past sample is ``late``, only a copy of the last frame taken is ``repeated``; an E2E
 window that follows the outage, the CRC checked before reserved bits, a sensor fault counted
 once). Its faults are counted by the names of the unit's JSON counters.
 
@@ -123,7 +124,8 @@ class ExpectedUnit:
         self.consecutive = getattr(unit, "consecutive", self.consecutive)
         rx = getattr(unit, "adc_rx", None)
         if rx is not None and getattr(rx, "last", None) is not None:
-            self.ctr, self.ctr_sample = rx.last, self.last
+            taken = getattr(unit, "_adc_sample", None)          # the sample of the frame whose counter it holds
+            self.ctr, self.ctr_sample = rx.last, self.last if taken is None else taken
         s, m, gs = getattr(unit, "s", None), self.model, unit.gs
         if s is not None:
             m.xhat = [s.xhat[i] / 2 ** gs.sX for i in range(m.n)]
@@ -183,7 +185,8 @@ class ExpectedUnit:
             return Counter(field=1), []
         n = self.forward(s16) if self.open is None else self.open
         if (self.open is None and self.past(n)) or (self.open is not None and s16 != self.open & 0xFFFF):
-            return Counter(late=1), []
+            again = self.ctr_sample is not None and (s16, ctr) == (self.ctr_sample & 0xFFFF, self.ctr)
+            return Counter(repeated=1) if again else Counter(late=1), []   # a copy of the last frame taken
         if self.ctr is not None:
             delta = (ctr - self.ctr) & 0x0F
             if delta == 0:

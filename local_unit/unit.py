@@ -10,9 +10,10 @@ Sample numbers only move forward: a SYNC or ADC frame not ahead of the open (or 
 sample by less than ``SAMPLE_WINDOW`` (:func:`contract.frames.sample_ahead`) is counted
 ``late`` and dropped, so it never steps a sample again nor moves a staged ``apply_at``;
 ``RESYNC_SYNCS`` such SYNCs in sequence (a restarted producer) are followed, forward. An
-ADC frame is checked by identifier, length, CRC, reserved fields, E2E counter, then
-sample number; only a frame for its sample takes the counter, whose window follows the
-outage (:class:`contract.e2e.E2EReceiver` with ``span`` = samples since the last one).
+ADC frame is checked by identifier, length, CRC, reserved fields, sample number (``late``;
+``repeated`` for a copy of the last frame taken), then E2E counter; only a frame for its
+sample takes the counter, whose window follows the outage
+(:class:`contract.e2e.E2EReceiver` with ``span`` = samples since the last one).
 With no sample history (started, or restarted from its store) the unit takes u(l-1)
 from the first valid ADC frame's applied DAC (:func:`loop.hold`), not the zero count.
 
@@ -30,7 +31,7 @@ import dataclasses
 import threading
 
 from contract import frames as fr
-from contract.e2e import COUNTER_SPAN, E2EReceiver, E2EStatus
+from contract.e2e import E2EReceiver, E2EStatus
 from contract.errors import FrameError
 from contract.gainset import GainSet
 from contract.reasons import Reason
@@ -224,9 +225,10 @@ class Unit:
     def _on_adc(self, frame: fr.Adc, data: bytes) -> list:
         """An ADC frame of this node with a good CRC: E2E counter and sample number, then step or hold."""
         l = self._sample_of(frame.sample)
-        if l is None:                  # only an exact repeat of the counter tells more than "late"
-            status = self.adc_rx.classify(data, COUNTER_SPAN - 1)
-            self.count(Fault.REPEATED if status is E2EStatus.REPEATED else Fault.LATE)
+        if l is None:                  # a past sample's: late, unless a copy of the last frame taken
+            last = self._adc_sample    # (a 4-bit counter equal modulo 16 is no repeat of an older frame)
+            again = last is not None and frame.sample == last & 0xFFFF and frame.counter == self.adc_rx.last
+            self.count(Fault.REPEATED if again else Fault.LATE)
             return []
         span = 1 if self._adc_sample is None else l - self._adc_sample
         status = self.adc_rx.classify(data, span)

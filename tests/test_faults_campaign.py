@@ -56,6 +56,29 @@ def test_a_replayed_adc_is_late_and_does_not_use_up_the_counter(res):
     assert faults == Counter() and [x[0] for x in out] == ["dac"]
 
 
+@pytest.mark.parametrize("open_next", [False, True])
+def test_a_copy_of_the_last_adc_frame_taken_is_repeated_an_older_frame_with_its_counter_late(res, open_next):
+    exp = _expected(res)
+    for l in range(20):
+        exp.on_frame(*o.sync(l))
+        exp.on_frame(*_adc(l, ctr=l & 0x0F))
+    if open_next:
+        exp.on_frame(*o.sync(20))
+    assert exp.on_frame(*_adc(19, ctr=3))[0] == Counter(repeated=1)     # sample 19, counter 3: the last one again
+    assert exp.on_frame(*_adc(3, ctr=3))[0] == Counter(late=1)          # counter 3 too, but sample 3 is 16 back
+
+
+def test_the_oracle_adopts_the_sample_of_the_frame_whose_counter_the_unit_holds(res):
+    unit, exp = Unit(res.gainset, setpoint=1.0), _expected(res)
+    for l in range(4):
+        unit.on_frame(*o.sync(l))
+        unit.on_frame(*_adc(l))
+    unit.on_frame(*o.sync(4))
+    unit.expire()                                   # sample 4 timed out: the counter is still sample 3's
+    exp.adopt(unit)
+    assert (exp.last, exp.ctr, exp.ctr_sample) == (4, 3, 3)
+
+
 def test_the_first_frame_after_an_outage_of_k_samples_is_taken(res):
     exp = _expected(res, limit=8)
     for l in range(12):

@@ -39,6 +39,28 @@ def test_repeated_adc_frame_is_rejected():
     assert b.unit.faults["repeated"] == 1
 
 
+def test_a_copy_of_the_last_adc_frame_while_the_next_sample_is_open_is_repeated():
+    b = Bench()
+    b.good_sample()
+    b.sync()                                                   # sample 1 open
+    assert b.unit.on_frame(*b.last_adc) == []
+    assert b.unit.fault_counts() == {"repeated": 1} and b.unit.open_sample == 1
+    dac, _ = b.finish(b.unit.on_frame(*b.adc_frame()))         # the genuine ADC(1) is still taken
+    assert not dac.held
+
+
+@pytest.mark.parametrize("back", [16, 32, 15, 3])
+def test_a_replayed_older_adc_frame_is_late_whatever_its_counter_says(back):
+    # the 16-bit sample number says the frame is past; a 4-bit counter equal modulo 16 is no repeat
+    b = Bench()
+    sent = run_to(b, 40)
+    b.sync()
+    assert b.unit.on_frame(*sent[40 - back]) == []
+    assert b.unit.fault_counts() == {"late": 1}
+    dac, _ = b.finish(b.unit.on_frame(*b.adc_frame()))         # the counter was not touched: ADC(41) taken
+    assert not dac.held and b.unit.fault_counts() == {"late": 1}
+
+
 def test_adc_counter_jump_is_a_wrong_sequence():
     b = Bench()
     b.good_sample()
