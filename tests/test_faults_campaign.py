@@ -7,7 +7,7 @@ from collections import Counter
 import pytest
 
 from faults import __main__ as campaign
-from faults import fuzz, oracle as o, record, txfull
+from faults import fuzz, oracle as o, persist, record, txfull
 from faults.harness import DirectTarget, design
 from faults.judge import Judge
 from faults.model import FloatLoop
@@ -210,3 +210,15 @@ def test_a_row_that_raises_is_an_error_row_and_the_exit_status_is_1(monkeypatch,
 def test_the_quick_transmit_queue_row_is_green(capsys):
     assert campaign.main(["--quick", "--rows", "9"]) == 0
     assert "transmit queue full" in capsys.readouterr().out
+
+
+def test_the_persistence_row_takes_the_replay_floor_for_part_of_the_store_and_a_temp_file_for_a_leftover(
+        res, tmp_path):
+    from contract import gainset as gsmod
+    from local_unit.store import Store, temp_path
+    store = tmp_path / "store.json"
+    Store(store).save(gsmod.seal(dict(res.doc, version=2)))           # writes store.json and store.json.floor
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["store.json", "store.json.floor"]
+    assert persist.leftovers(str(tmp_path)) == []
+    open(temp_path(store), "wb").close()                               # what a kill mid-write leaves
+    assert persist.leftovers(str(tmp_path)) == [".store.json.tmp"]
