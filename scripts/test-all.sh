@@ -9,7 +9,15 @@ export PATH="$PWD/.venv/bin:$PATH"
 echo "== native tests (virtual CAN bus, Zenoh on loopback)" >&2
 python -m pytest -q
 
-echo "== SocketCAN tests (vcan0)" >&2
+echo "== fault campaign, quick (docs/reliability.md; rows 3-5 need vcan0: they run with the SocketCAN tests)" >&2
+python -m faults --quick
+
+echo "== SocketCAN tests (vcan0), then the campaign's vcan rows 3-5, in one VM boot" >&2
 mkdir -p .vcan-out
-VCAN_VM_TIMEOUT=${VCAN_VM_TIMEOUT:-1500} scripts/vcan-vm.sh --native-if-possible --rwdir .vcan-out -- \
-    python -m pytest -q -m vcan -p no:cacheprovider -p no:benchmark -p no:hypothesispytest --basetemp=.vcan-out/tmp tests/test_vm_smoke.py tests/test_vcan_bench.py
+# Both run even when the first fails; a failure of either fails CI.
+vm_steps='rc=0
+python -m pytest -q -m vcan -p no:cacheprovider -p no:benchmark -p no:hypothesispytest --basetemp=.vcan-out/tmp \
+    tests/test_vm_smoke.py tests/test_vcan_bench.py || rc=1
+python -m faults --quick --rows 3,4,5 || rc=1
+exit $rc'
+VCAN_VM_TIMEOUT=${VCAN_VM_TIMEOUT:-1800} scripts/vcan-vm.sh --native-if-possible --rwdir .vcan-out -- bash -c "$vm_steps"
