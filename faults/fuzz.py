@@ -74,8 +74,11 @@ class Stream:
         if kind == "garbage":
             data = r.randbytes(8)
             return (self.adc_id, data, {}) if data[0] != o.e2e_crc(self.adc_id, data) else None
-        if kind == "field":
-            return self.adc_id, self.adc(l, value, status=0x80 | r.choice([0, 0x10, 0x20])), {}
+        if kind == "field":                         # the reserved bit, or bytes 6-7 set without bit 6
+            if r.random() < 0.5:
+                return self.adc_id, o.pdo(self.adc_id, self.ctr, r.choice([0, 0x10, 0x20]), value, l,
+                                          r.randrange(1, 1 << 16)), {}
+            return self.adc_id, self.adc(l, value, status=0x80 | r.choice([0, 0x10, 0x20, 0x40])), {}
         if kind == "replay_adc":
             old = [d for d in self.history[-40:] if int.from_bytes(d[4:6], "little") != l & 0xFFFF]
             return (self.adc_id, r.choice(old), {}) if old else None

@@ -11,7 +11,9 @@ the gain set's integers read as the reals they stand for (``q / 2**shift``):
 A sample without a valid measurement holds u and runs the model open loop (the estimate
 coasts on the output that was applied); after ``fault_limit`` of them u is the safe output;
 the next good sample resumes (2.13) from whatever u is then (bumpless). A restarted unit
-starts at rest (xhat = 0) from the DAC count it is told the plant applies.
+takes over from the DAC count the I/O node says it applies (:meth:`FloatLoop.resume`): u(l-1)
+is that count and the estimate the one at which (3.4) stands still for it and the first
+measurement, so its first step moves u only by what (2.12) asks of that measurement.
 """
 from __future__ import annotations
 
@@ -77,6 +79,21 @@ class FloatLoop:
         self.applied = round_half_up(self.u)
         return self.dac
 
+    def resume(self, adc: int, dac: int) -> None:
+        """Take over a running plant: u(l-1) = ``dac`` (absolute counts), xhat the fixed point of (3.4).
+
+        With u and y held, xhat = x0 + F (y - C x0), x0 = A xhat + B u, so
+        (I - (I - F C) A) xhat = (I - F C) B u + F y: solved directly, not iterated.
+        """
+        self.u = self._clamp(float(dac - self.dac_zero))
+        self.applied = round_half_up(self.u)
+        n, y = self.n, adc - self.adc_zero
+        g = [[(i == j) - self.F[i] * self.C[j] for j in range(n)] for i in range(n)]       # I - F C
+        ga = [[sum(g[i][k] * self.A[k][j] for k in range(n)) for j in range(n)] for i in range(n)]
+        m = [[(i == j) - ga[i][j] for j in range(n)] for i in range(n)]
+        rhs = [sum(g[i][k] * self.B[k] for k in range(n)) * self.applied + self.F[i] * y for i in range(n)]
+        self.xhat = _solve(m, rhs)
+
     def fault(self, safe: bool) -> int:
         """A sample with no valid measurement: coast on the applied output, then hold it (or go safe)."""
         self.xhat = self._predict()
@@ -84,3 +101,22 @@ class FloatLoop:
             self.u = self.safe_u
             self.applied = round_half_up(self.u)
         return self.dac
+
+
+def _solve(m: list, rhs: list) -> list:
+    """x with m x = rhs (Gaussian elimination with partial pivoting; n <= 8)."""
+    n = len(rhs)
+    a = [row[:] + [rhs[i]] for i, row in enumerate(m)]
+    for c in range(n):
+        p = max(range(c, n), key=lambda r: abs(a[r][c]))
+        if a[p][c] == 0.0:
+            raise ValueError("resume: expected an observer with no pole at 1, found a singular fixed point")
+        a[c], a[p] = a[p], a[c]
+        for r in range(c + 1, n):
+            f = a[r][c] / a[c][c]
+            for k in range(c, n + 1):
+                a[r][k] -= f * a[c][k]
+    x = [0.0] * n
+    for r in range(n - 1, -1, -1):
+        x[r] = (a[r][n] - sum(a[r][k] * x[k] for k in range(r + 1, n))) / a[r][r]
+    return x

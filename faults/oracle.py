@@ -8,8 +8,9 @@ window that follows the outage, the CRC checked before reserved bits, a sensor f
 once). Its faults are counted by the names of the unit's JSON counters.
 
 Frames (CiA 301/401 ids, node 1..127, little-endian): SYNC 0x080 (2 bytes, sample u16);
-ADC 0x280+node (8 bytes: crc, counter | status, value u16, sample u16, reserved u16),
-status bit 4 overrange, bit 5 sensor fault, bits 6-7 reserved; DAC 0x300+node (8 bytes: crc,
+ADC 0x280+node (8 bytes: crc, counter | status, value u16, sample u16, applied u16), status
+bit 4 overrange, bit 5 sensor fault, bit 6 "applied" valid (the DAC count the I/O node applies,
+else bytes 6-7 are zero), bit 7 reserved; DAC 0x300+node (8 bytes: crc,
 counter | status, value u16, sample u16, version u16), status bit 4 safe, bit 5 held;
 EMCY 0x080+node (8 bytes: code u16, register, faults u16, sample u16, mode); heartbeat
 0x700+node (1 byte). E2E: CRC-8 SAE J1850 over (data id low, data id high, bytes 1..7),
@@ -25,7 +26,8 @@ from .model import FloatLoop
 SYNC_ID, EMCY_BASE, ADC_BASE, DAC_BASE, HB_BASE = 0x080, 0x080, 0x280, 0x300, 0x700
 DLC = {"sync": 2, "emcy": 8, "adc": 8, "dac": 8, "heartbeat": 1}
 WINDOW = 0x8000                 # a sample number this far ahead of the last closed one is a past one
-ADC_RESERVED = 0xC0             # status bits the ADC frame keeps reserved
+ADC_RESERVED = 0x80             # the status bit the ADC frame keeps reserved
+ADC_APPLIED = 0x40              # bytes 6-7 carry the applied DAC count (zero without this bit)
 NORMAL, HOLD, SAFE = 0, 1, 2
 EMCY_SAFE, EMCY_RECOVERED = 0xFF10, 0x0000
 
@@ -179,9 +181,9 @@ class ExpectedUnit:
     def _adc(self, data: bytes):
         if data[0] != e2e_crc(self.adc_id, data):
             return Counter(crc=1), []
-        _, cs, value, s16, _ = struct.unpack("<BBHHH", data)
+        _, cs, value, s16, applied = struct.unpack("<BBHHH", data)
         status, ctr = cs & 0xF0, cs & 0x0F
-        if status & ADC_RESERVED:
+        if status & ADC_RESERVED or (applied and not status & ADC_APPLIED):
             return Counter(field=1), []
         n = self.forward(s16) if self.open is None else self.open
         if (self.open is None and self.past(n)) or (self.open is not None and s16 != self.open & 0xFFFF):

@@ -3,7 +3,8 @@
 :class:`BusTrace` records one node's SYNC, ADC and DAC frames as they arrive (a thread on its own
 bus). :func:`follow` walks the recorded samples: a normal DAC frame must be the float law's step on
 that sample's ADC count, a held or safe one its fault step, all within ``tol`` counts; a restart
-(the unit process started anew) resets the law to rest from the DAC count the plant was applying.
+(the unit process started anew) starts the law again, taking over from the DAC count the I/O node
+reports applying (:meth:`faults.model.FloatLoop.resume`).
 """
 from __future__ import annotations
 
@@ -68,23 +69,31 @@ def mode_of(dac) -> int:
 def follow(gs, setpoint: float, events, tol: int = 1, restarts=()) -> dict:
     """Judge the DAC frames of ``events`` against the float law; ``restarts`` [(t, dac count applied)].
 
-    Returns ``{"dacs", "off": [(index, got, want, mode)], "max_dev", "outside"}`` (``outside``:
-    frames beyond the limits).
+    A unit with no sample history (at the start, and after each restart) takes over at its first
+    good sample from the DAC count that sample's ADC frame says the I/O node applies
+    (:meth:`~faults.model.FloatLoop.resume`), or from rest when the frame reports none or the zero
+    count. Returns ``{"dacs", "off": [(index, got, want, mode)], "max_dev", "outside"}``
+    (``outside``: frames beyond the limits).
     """
-    law, adc = FloatLoop(gs, setpoint), {}
+    law, adc, fresh = FloatLoop(gs, setpoint), {}, True
     pending = sorted(restarts)
     out = {"dacs": 0, "off": [], "max_dev": 0, "outside": 0}
     for t, kind, f in events:
         while pending and pending[0][0] <= t:
-            law = FloatLoop(gs, setpoint, pending.pop(0)[1])
+            law, fresh = FloatLoop(gs, setpoint, pending.pop(0)[1]), True
             adc.clear()
         if kind == "adc":
-            adc[f.sample] = None if f.sensor_fault or f.overrange else f.value
+            adc[f.sample] = None if f.sensor_fault or f.overrange else f
         elif kind == "dac":
             mode = mode_of(f)
-            if mode == NORMAL and adc.get(f.sample) is None:
+            a = adc.get(f.sample)
+            if mode == NORMAL and a is None:
                 continue                    # a step on an ADC frame this recorder did not see: cannot judge
-            want = law.step(adc[f.sample]) if mode == NORMAL else law.fault(mode == SAFE)
+            if mode == NORMAL and fresh:
+                if a.applied is not None and a.applied != gs.dac_zero:
+                    law.resume(a.value, a.applied)
+                fresh = False
+            want = law.step(a.value) if mode == NORMAL else law.fault(mode == SAFE)
             dev = abs(f.value - want)
             out["dacs"] += 1
             out["max_dev"] = max(out["max_dev"], dev)

@@ -200,7 +200,7 @@ def row4(quick: bool, tmp: str) -> Result:
     law = _limits_and_law(tally, gs, tr.snapshot(), restarts=restarts[:-1])
     notes = [f"local-unit killed {cycles} times and started again from its store (v2); (DAC the I/O node applied, "
              f"the restarted unit's first DAC, its version): {bumps}; a bump is more than {limit} counts (2 %)",
-             f"on the float law, restarted from rest at the applied DAC: {law['dacs'] - len(law['off'])} of "
+             f"on the float law, taking over from the applied DAC at each restart: {law['dacs'] - len(law['off'])} of "
              f"{law['dacs']} DAC frames (max {law['max_dev']} counts)"]
     return Result(4, "unit killed (SIGKILL), restarted from its store", cycles, tally.failures,
                   f"{pnode.stats['missing']} samples without a DAC while it was down", notes=notes + tally.lines(),

@@ -222,3 +222,35 @@ def test_the_persistence_row_takes_the_replay_floor_for_part_of_the_store_and_a_
     assert persist.leftovers(str(tmp_path)) == []
     open(temp_path(store), "wb").close()                               # what a kill mid-write leaves
     assert persist.leftovers(str(tmp_path)) == [".store.json.tmp"]
+
+
+def test_the_float_resume_is_the_fixed_point_of_the_observer_for_its_output_and_measurement(res):
+    import numpy as np
+    gs = res.gainset
+    law = FloatLoop(gs, 1.0)
+    law.resume(2100, 2600)
+    a, b = np.array(law.A), np.array(law.B)
+    c, f, x = np.array(law.C), np.array(law.F), np.array(law.xhat)
+    x0 = a @ x + b * (2600 - gs.dac_zero)                               # (3.4) with u held at the applied count
+    assert np.allclose(x, x0 + f * ((2100 - gs.adc_zero) - c @ x0), atol=1e-9)
+    assert law.dac == 2600
+
+
+def test_a_unit_restarted_at_a_running_plant_takes_over_as_the_float_resume_says(res):
+    from contract import frames as fr
+    from faults.harness import plant_io
+    gs, io = res.gainset, plant_io(res)
+    unit, dac = Unit(gs, setpoint=1.0), gs.dac_zero
+    for l in range(40):                                                 # the first unit runs the plant
+        unit.on_frame(*o.sync(l))
+        dac = struct.unpack("<H", unit.on_frame(*_adc(l, io.sample(l)))[-1][1][2:4])[0]
+        io.apply(l, dac)
+    adc = io.sample(40)
+    law = FloatLoop(gs, 1.0)
+    law.resume(adc, dac)
+    fresh = Unit(gs, setpoint=1.0)                                      # restarted: no history, told the DAC
+    fresh.on_frame(*o.sync(40))
+    out = fresh.on_frame(*fr.encode(fr.Adc(node=1, value=adc, sample=40, counter=3, applied=dac)))
+    first = fr.decode(*out[-1]).value
+    assert abs(first - law.step(adc)) <= 1
+    assert abs(first - dac) < abs(FloatLoop(gs, 1.0, dac).step(adc) - dac)   # closer than a restart from rest
