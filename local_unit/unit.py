@@ -10,10 +10,9 @@ Sample numbers only move forward: a SYNC or ADC frame not ahead of the open (or 
 sample by less than ``SAMPLE_WINDOW`` (:func:`contract.frames.sample_ahead`) is counted
 ``late`` and dropped, so it never steps a sample again nor moves a staged ``apply_at``;
 ``RESYNC_SYNCS`` such SYNCs in sequence (a restarted producer) are followed, forward. An
-ADC frame is checked by identifier, length, CRC, reserved fields, sample number (``late``;
-``repeated`` for a copy of the last frame taken), then E2E counter; only a frame for its
-sample takes the counter, whose window follows the outage
-(:class:`contract.e2e.E2EReceiver` with ``span`` = samples since the last one).
+ADC frame is checked by identifier, length, CRC, reserved fields, sample number (``late``, or
+``repeated`` for a copy of the last frame taken), then E2E counter; only a frame for its sample takes
+the counter, whose window follows the outage (:class:`contract.e2e.E2EReceiver`, ``span`` = samples since the last one).
 With no sample history (started, or restarted from its store) the unit takes u(l-1)
 from the first valid ADC frame's applied DAC (:func:`loop.hold`), not the zero count.
 
@@ -225,8 +224,8 @@ class Unit:
     def _on_adc(self, frame: fr.Adc, data: bytes) -> list:
         """An ADC frame of this node with a good CRC: E2E counter and sample number, then step or hold."""
         l = self._sample_of(frame.sample)
-        if l is None:                  # a past sample's: late, unless a copy of the last frame taken
-            last = self._adc_sample    # (a 4-bit counter equal modulo 16 is no repeat of an older frame)
+        if l is None:                  # a past sample's: late; a copy of the last frame taken: repeated
+            last = self._adc_sample
             again = last is not None and frame.sample == last & 0xFFFF and frame.counter == self.adc_rx.last
             self.count(Fault.REPEATED if again else Fault.LATE)
             return []
