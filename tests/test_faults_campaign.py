@@ -7,7 +7,7 @@ from collections import Counter
 import pytest
 
 from faults import __main__ as campaign
-from faults import fuzz, oracle as o, record, txfull
+from faults import fuzz, oracle as o, persist, record, txfull
 from faults.harness import DirectTarget, design
 from faults.judge import Judge
 from faults.model import FloatLoop
@@ -54,6 +54,29 @@ def test_a_replayed_adc_is_late_and_does_not_use_up_the_counter(res):
     assert exp.on_frame(*_adc(3))[0] == Counter(late=1)
     faults, out = exp.on_frame(*_adc(5))
     assert faults == Counter() and [x[0] for x in out] == ["dac"]
+
+
+@pytest.mark.parametrize("open_next", [False, True])
+def test_a_copy_of_the_last_adc_frame_taken_is_repeated_an_older_frame_with_its_counter_late(res, open_next):
+    exp = _expected(res)
+    for l in range(20):
+        exp.on_frame(*o.sync(l))
+        exp.on_frame(*_adc(l, ctr=l & 0x0F))
+    if open_next:
+        exp.on_frame(*o.sync(20))
+    assert exp.on_frame(*_adc(19, ctr=3))[0] == Counter(repeated=1)     # sample 19, counter 3: the last one again
+    assert exp.on_frame(*_adc(3, ctr=3))[0] == Counter(late=1)          # counter 3 too, but sample 3 is 16 back
+
+
+def test_the_oracle_adopts_the_sample_of_the_frame_whose_counter_the_unit_holds(res):
+    unit, exp = Unit(res.gainset, setpoint=1.0), _expected(res)
+    for l in range(4):
+        unit.on_frame(*o.sync(l))
+        unit.on_frame(*_adc(l))
+    unit.on_frame(*o.sync(4))
+    unit.expire()                                   # sample 4 timed out: the counter is still sample 3's
+    exp.adopt(unit)
+    assert (exp.last, exp.ctr, exp.ctr_sample) == (4, 3, 3)
 
 
 def test_the_first_frame_after_an_outage_of_k_samples_is_taken(res):
@@ -187,3 +210,47 @@ def test_a_row_that_raises_is_an_error_row_and_the_exit_status_is_1(monkeypatch,
 def test_the_quick_transmit_queue_row_is_green(capsys):
     assert campaign.main(["--quick", "--rows", "9"]) == 0
     assert "transmit queue full" in capsys.readouterr().out
+
+
+def test_the_persistence_row_takes_the_replay_floor_for_part_of_the_store_and_a_temp_file_for_a_leftover(
+        res, tmp_path):
+    from contract import gainset as gsmod
+    from local_unit.store import Store, temp_path
+    store = tmp_path / "store.json"
+    Store(store).save(gsmod.seal(dict(res.doc, version=2)))           # writes store.json and store.json.floor
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["store.json", "store.json.floor"]
+    assert persist.leftovers(str(tmp_path)) == []
+    open(temp_path(store), "wb").close()                               # what a kill mid-write leaves
+    assert persist.leftovers(str(tmp_path)) == [".store.json.tmp"]
+
+
+def test_the_float_resume_is_the_fixed_point_of_the_observer_for_its_output_and_measurement(res):
+    import numpy as np
+    gs = res.gainset
+    law = FloatLoop(gs, 1.0)
+    law.resume(2100, 2600)
+    a, b = np.array(law.A), np.array(law.B)
+    c, f, x = np.array(law.C), np.array(law.F), np.array(law.xhat)
+    x0 = a @ x + b * (2600 - gs.dac_zero)                               # (3.4) with u held at the applied count
+    assert np.allclose(x, x0 + f * ((2100 - gs.adc_zero) - c @ x0), atol=1e-9)
+    assert law.dac == 2600
+
+
+def test_a_unit_restarted_at_a_running_plant_takes_over_as_the_float_resume_says(res):
+    from contract import frames as fr
+    from faults.harness import plant_io
+    gs, io = res.gainset, plant_io(res)
+    unit, dac = Unit(gs, setpoint=1.0), gs.dac_zero
+    for l in range(40):                                                 # the first unit runs the plant
+        unit.on_frame(*o.sync(l))
+        dac = struct.unpack("<H", unit.on_frame(*_adc(l, io.sample(l)))[-1][1][2:4])[0]
+        io.apply(l, dac)
+    adc = io.sample(40)
+    law = FloatLoop(gs, 1.0)
+    law.resume(adc, dac)
+    fresh = Unit(gs, setpoint=1.0)                                      # restarted: no history, told the DAC
+    fresh.on_frame(*o.sync(40))
+    out = fresh.on_frame(*fr.encode(fr.Adc(node=1, value=adc, sample=40, counter=3, applied=dac)))
+    first = fr.decode(*out[-1]).value
+    assert abs(first - law.step(adc)) <= 1
+    assert abs(first - dac) < abs(FloatLoop(gs, 1.0, dac).step(adc) - dac)   # closer than a restart from rest
