@@ -25,7 +25,8 @@ ROWS = {1: ("fuzz", "CAN fuzz"), 2: ("outage", "ADC outage"), 3: ("vmrows", "pla
         4: ("vmrows", "unit killed, restarted from its store"), 5: ("vmrows", "vcan0 down, then up, under load"),
         6: ("midpush", "killed mid-push"), 7: ("badsets", "bad gain sets over Zenoh, and a flood"),
         8: ("persist", "persistence under kill -9"), 9: ("txfull", "transmit queue full"),
-        10: ("soak", "soak: 4 loops in real time"), 11: ("replaylog", "field-log replay")}
+        10: ("soak", "soak: 4 loops in real time"), 11: ("replaylog", "field-log replay"),
+        12: ("firmware_rows", "C unit (host build): CAN fuzz and ADC outage")}
 VM_ROWS = (3, 4, 5)
 
 

@@ -20,7 +20,7 @@ class Result:
     Parameters
     ----------
     row : int
-        The row number of the issue's list (1..11).
+        The row number of the issue's list (1..11), or 12: rows 1 and 2 against the C unit.
     name : str
         What the row does, in a few words.
     cases : int

@@ -7,8 +7,9 @@ The names (lower case) are the JSON keys of telemetry, state and ``supervisor be
 
 Each bad frame is counted once, under the first check it fails, in the order the unit
 checks: error frame (``bus_error``), remote frame (``remote``), extended or unknown
-identifier (``unknown_id``), length, CRC, reserved fields, E2E counter (``repeated``,
-``wrong_sequence``), sample number (``late``), converter status (``sensor``).
+identifier (``unknown_id``), length, CRC, reserved fields, sample number (``late``; a copy
+of the last frame taken: ``repeated``), E2E counter (``wrong_sequence``), converter status
+(``sensor``).
 
 The counters live in an ``array('i')`` indexed by :class:`Fault`, as a C array indexed by
 an enum would; :class:`FaultCounts` reads them by name for the edges.
@@ -26,7 +27,7 @@ class Fault(IntEnum):
     """What went wrong, one counter each (the index into the counter array)."""
     TIMEOUT = 0            # a sample closed at its deadline with no ADC frame for it
     CRC = 1                # E2E CRC mismatch (checked before the reserved fields)
-    REPEATED = 2           # E2E: the same alive counter again
+    REPEATED = 2           # a copy of the last frame taken (same sample, same alive counter)
     WRONG_SEQUENCE = 3     # E2E: the alive counter jumped too far
     LENGTH = 4             # a frame of the wrong data length
     FIELD = 5              # a reserved bit or value outside the contract

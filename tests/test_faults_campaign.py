@@ -188,7 +188,7 @@ def test_the_markdown_table_escapes_pipes_and_joins_notes():
 
 def test_rows_flag_takes_known_numbers_only():
     assert campaign.parse_rows("11, 2,2") == [2, 11]
-    with pytest.raises(ValueError, match=r"--rows: expected row numbers 1..11 separated by commas, found '0,3'"):
+    with pytest.raises(ValueError, match=r"--rows: expected row numbers 1..12 separated by commas, found '0,3'"):
         campaign.parse_rows("0,3")
 
 

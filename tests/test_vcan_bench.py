@@ -99,7 +99,8 @@ def test_bad_frames_from_cansend_are_rejected_counted_and_the_loop_runs_on(tmp_p
     print("faults after injection:", {k: v for k, v in faults.items() if v})
     assert faults["crc"] >= 1 and faults["length"] >= 1, faults
     assert faults["unknown_id"] == 0, faults          # 0x123 never reaches the unit: its kernel filters drop it
-    assert faults["repeated"] + faults["wrong_sequence"] >= 1, faults
+    # the copy of ADC(3) is "repeated" while sample 3 is still the last one taken, "late" once ADC(4) was
+    assert faults["repeated"] + faults["late"] + faults["wrong_sequence"] >= 1, faults
     assert faults["timeout"] == 0 and report["samples_recorded"] == STEPS
     assert report["exact"] is True, report
 

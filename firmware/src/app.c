@@ -154,7 +154,9 @@ static int on_adc(app_t *a, const frame_t *f, can_frame_t *out)
     int fault, good;
 
     if (a->is_open ? f->sample != (uint16_t)l : past(a, a->last_sample, f->sample, &l)) {
-        return rx->last != E2E_NONE && f->counter == rx->last ? -APP_F_REPEATED : -APP_F_LATE;
+        /* a past sample's: late; a copy of the last frame taken (its sample and counter): repeated */
+        return a->adc_seen && f->sample == (uint16_t)a->adc_sample && f->counter == rx->last
+            ? -APP_F_REPEATED : -APP_F_LATE;
     }
     fault = rx_take(rx, f->counter, a->adc_seen ? l - a->adc_sample : 1u);
     if (fault) {

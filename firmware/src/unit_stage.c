@@ -240,6 +240,7 @@ int unit_close(app_t *a, int fault, int32_t adc, can_frame_t *out)
         dac = loop_step(S, adc);
     } else {
         app_count(a, fault);
+        loop_coast(S);      /* x(l) from u(l-1), the output the plant had, before any safe output */
         a->consecutive = (uint8_t)(a->consecutive + (a->consecutive < a->fault_limit));
         if (a->consecutive < a->fault_limit) {
             a->mode = APP_MODE_HOLD;
@@ -248,7 +249,6 @@ int unit_close(app_t *a, int fault, int32_t adc, can_frame_t *out)
             n += emcy(a, APP_EMCY_SAFE_OUTPUT, APP_MODE_SAFE, &out[n]);
             a->mode = APP_MODE_SAFE;
         }
-        loop_coast(S);
         dac = S->dac_prev + S->gs->dac_zero;
     }
     dac_frame(a, dac, &out[n]);
