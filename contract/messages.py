@@ -10,7 +10,8 @@ Payloads (JSON, UTF-8; a key in ``[...]`` is present only in some messages):
 message         payload
 ==============  ================================================================================
 gainset push    {"request": id, "apply_at": sample|null, "gainset": <gain-set document>}
-setpoint push   {"request": id, "apply_at": sample|null, "y0": float}
+setpoint push   {"request": id, "apply_at": sample|null, "y0": float, ["node": int, "issued_ms": int],
+                ["signature": str]}
 mode push       {"request": id, "apply_at": sample|null, "node": int, "mode": "manual"|"auto",
                 ["u": float, "lease_s": float], "issued_ms": int, ["signature": str]}
 ack             {"request": id|null, "kind": "gainset"|"setpoint"|"mode", "ok": bool,
@@ -56,15 +57,21 @@ limits) while its observer keeps running on y and u; ``"auto"`` returns to the l
 velocity form continues from the output in force (bumpless both ways). ``lease_s`` (in
 (0, ``MAX_LEASE_S``]) starts when the request is applied; every manual request renews it; when
 it runs out the unit keeps its output and its control state becomes ``"hold"`` until an
-explicit auto or manual. ``node`` is the unit's node; ``issued_ms`` the sender's UTC clock in
-ms, above every mode push the unit accepted before (its replay floor, else ``replay``), at
-most ``VERSION_AHEAD_MS`` past the unit's clock (else ``ahead``) and at most
-``MODE_MAX_AGE_MS`` behind it (else ``late``). ``signature`` is
+explicit auto or manual. A mode's ok-ack carries ``control``, the state applied, and ``u``,
+the output in force (after clamping).
+
+Control pushes (set-points and modes) are signed and replay-protected the same way.
+``node`` is the unit's node; ``issued_ms`` the sender's UTC clock in ms, above every push of
+that kind the unit accepted before (its replay floor, else ``replay``), at most
+``VERSION_AHEAD_MS`` past the unit's clock (else ``ahead``) and at most
+``CONTROL_MAX_AGE_MS`` behind it (else ``late``). ``signature`` is
 ``"hmac-sha256:" + hex(HMAC-SHA256(key, canonical(push - {request, signature})))`` with the
-key of the gain sets (:func:`sign_mode`): it covers node, mode, u, lease, issue time and
-``apply_at``. A unit with a key takes only pushes signed with it, one without a key none
-unless it allows unsigned pushes (``signature``). A mode's ok-ack carries ``control``, the
-state applied, and ``u``, the output in force (after clamping).
+key of the gain sets (:func:`sign_push`): it covers every field but the request id, ``apply_at``
+included. A unit with a key takes only pushes signed with it, one without a key none unless it
+allows unsigned pushes (``signature``). The supervisor always sends ``node`` and ``issued_ms``;
+a mode push must carry them, a set-point only when it is signed (an unsigned one without them,
+to a unit that allows unsigned pushes, has no replay floor). The kinds' required fields differ
+(``y0``, ``mode``), so a signed push of one kind never passes as the other.
 
 Telemetry: the newest sample at most every ``telemetry_period_s`` (default 0.1 s); ``y``
 and ``u`` in engineering units (``y`` null in a held sample), ``faults`` only the
@@ -99,7 +106,8 @@ KINDS = ("gainset", "setpoint", "mode")
 MODES = ("manual", "auto")                  # what a mode push asks for
 CONTROLS = ("auto", "manual", "hold")       # the unit's control state by its code (0, 1, 2)
 MAX_LEASE_S = 3600.0                        # a manual lease is at most an hour
-MODE_MAX_AGE_MS = 600_000                   # a mode push issued more than 10 min before the unit's clock is late
+CONTROL_MAX_AGE_MS = 600_000                # a control push issued more than 10 min before the unit's clock is late
+MODE_MAX_AGE_MS = CONTROL_MAX_AGE_MS        # the name of manual mode (issue 11)
 
 
 _DESCRIPTIONS = {
@@ -154,7 +162,9 @@ def _check_envelope(kind: str, env: dict) -> str:
         y0 = env.get("y0")
         if not _finite(y0):
             raise MessageError(f"setpoint: expected a finite number 'y0', found {y0!r}"[:200], request=req)
+        _check_issue(env, req, kind, required="signature" in env)
     elif kind == "mode":
+        _check_issue(env, req, kind, required=True)
         _check_mode(env, req)
     return req
 
@@ -163,18 +173,23 @@ def _finite(v) -> bool:
     return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
 
 
+def _check_issue(env: dict, req: str, kind: str, required: bool) -> None:
+    """``node`` and ``issued_ms`` (integers >= 0; checked when present unless ``required``) and ``signature``."""
+    for key in ("node", "issued_ms"):
+        v = env.get(key)
+        if (required or key in env) and (isinstance(v, bool) or not isinstance(v, int) or v < 0):
+            raise MessageError(f"{kind}: expected an integer >= 0 {key!r}, found {v!r}"[:200], request=req)
+    if not isinstance(env.get("signature", ""), str):
+        raise MessageError(f"{kind}: expected a string 'signature', found {env.get('signature')!r}"[:200],
+                           request=req)
+
+
 def _check_mode(env: dict, req: str) -> None:
-    """The fields of a mode push (:class:`MessageError`, malformed, naming the first bad one)."""
+    """The fields of a mode push but the issue fields (:class:`MessageError`, malformed, naming the first bad one)."""
     def bad(what, key):
         return MessageError(f"mode: expected {what} {key!r}, found {env.get(key)!r}"[:200], request=req)
     if env.get("mode") not in MODES:
         raise bad("'manual' or 'auto' as", "mode")
-    for key in ("node", "issued_ms"):
-        v = env.get(key)
-        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-            raise bad("an integer >= 0", key)
-    if not isinstance(env.get("signature", ""), str):
-        raise bad("a string", "signature")
     if env["mode"] == "auto":
         if "u" in env or "lease_s" in env:
             raise MessageError("mode: expected no 'u' or 'lease_s' with 'auto', found "
@@ -188,33 +203,44 @@ def _check_mode(env: dict, req: str) -> None:
 
 
 def mode_body(node: int, mode: str, issued_ms: int, u: float | None = None, lease_s: float | None = None) -> dict:
-    """The body of a mode push (:func:`encode_push` adds request and apply_at; :func:`sign_mode` signs it)."""
+    """The body of a mode push (:func:`encode_push` adds request and apply_at; :func:`sign_push` signs it)."""
     body = {"node": node, "mode": mode, "issued_ms": issued_ms}
     if mode == "manual":
         body.update(u=u, lease_s=lease_s)
     return body
 
 
-def sign_mode(body: dict, apply_at: int | None, key: bytes) -> dict:
-    """``body`` with its ``signature``: HMAC-SHA256 with ``key`` over the push without request id."""
+def setpoint_body(node: int, y0: float, issued_ms: int) -> dict:
+    """The body of a set-point push as the supervisor sends it (:func:`sign_push` signs it)."""
+    return {"node": node, "y0": y0, "issued_ms": issued_ms}
+
+
+def sign_push(body: dict, apply_at: int | None, key: bytes) -> dict:
+    """A control push's ``body`` with its ``signature``: HMAC-SHA256 with ``key`` over the push without request id.
+
+    ``apply_at`` is the one :func:`encode_push` will be given: the signature covers it.
+    """
     core = {k: v for k, v in body.items() if k != "signature"}
     return dict(core, signature=compute_signature(dict(core, apply_at=apply_at), key))
 
 
-def mode_signed(env: dict, key: bytes) -> bool:
-    """True if the mode push ``env`` (as decoded) carries the signature of ``key``."""
+def push_signed(env: dict, key: bytes) -> bool:
+    """True if the control push ``env`` (as decoded) carries the signature of ``key`` (compared in constant time)."""
     found = env.get("signature")
     expected = compute_signature({k: v for k, v in env.items() if k != "request"}, key)
     return isinstance(found, str) and hmac.compare_digest(found.encode(), expected.encode())
 
 
+sign_mode, mode_signed = sign_push, push_signed     # the names of manual mode (issue 11)
+
+
 def encode_push(request: str, apply_at: int | None, body: dict) -> str:
-    """The JSON text of a push ``{"request", "apply_at", **body}`` (body: ``{"gainset": doc}`` or ``{"y0": v}``).
+    """The JSON text of a push ``{"request", "apply_at", **body}`` (body: ``{"gainset": doc}``, a set-point's or a mode's).
 
     Raises
     ------
     MessageError
-        What :func:`decode_push` would refuse: a bad request id, ``apply_at`` or ``y0``.
+        What :func:`decode_push` would refuse: a bad request id, ``apply_at``, ``y0`` or mode field.
     """
     env = dict({"request": request, "apply_at": apply_at}, **body)
     _check_envelope("mode" if "mode" in body else "setpoint" if "y0" in body else "gainset", env)

@@ -10,8 +10,8 @@ through the same :class:`contextlib.ExitStack` as the bus and the log. This modu
 the only one that reads the parsed flags; the rest of the unit takes plain values.
 
 The link's key is ``--key-file``, else the default key file (:func:`fieldbus.keyfile.load_key`).
-With a key the unit accepts only gain sets (and manual / auto mode pushes) signed with it;
-without one it refuses every pushed set, unless started with ``--allow-unsigned``
+With a key the unit accepts only gain sets, set-points and manual / auto mode pushes signed
+with it; without one it refuses every push, unless started with ``--allow-unsigned``
 (``docs/security.md``). The start set
 (``--gainset``, from the unit's own disk) need not be signed; a ``--store`` set must be,
 when there is a key. Flag values that could hang or break the unit are refused first
@@ -46,11 +46,11 @@ def add_link_args(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("supervisor link (Zenoh, loopback only)")
     add_zenoh_args(g, no_zenoh=True)
     g.add_argument("--key-file", metavar="FILE", default=None,
-                   help="HMAC key (hex digits or raw bytes, >= 16 bytes): accept only gain sets and mode pushes "
-                        "signed with it (default: the default key file, see supervisor keygen)")
+                   help="HMAC key (hex digits or raw bytes, >= 16 bytes): accept only gain sets, set-points and "
+                        "mode pushes signed with it (default: the default key file, see supervisor keygen)")
     g.add_argument("--allow-unsigned", action="store_true",
-                   help="run without a key and accept unsigned gain sets and mode pushes from anyone on the Zenoh "
-                        "network (without a key and without this flag, every pushed set is refused)")
+                   help="run without a key and accept unsigned gain sets, set-points and mode pushes from anyone "
+                        "on the Zenoh network (without a key and without this flag, every push is refused)")
     g.add_argument("--store", metavar="FILE", default=None,
                    help="persist the last applied gain set here and restart from it")
     g.add_argument("--telemetry-period", metavar="S", type=float, default=0.1,
@@ -62,8 +62,8 @@ def start_link(args, unit: Unit, stack: contextlib.ExitStack, key: bytes | None 
     if args.no_zenoh:
         return None
     if key is None and not args.allow_unsigned:
-        print(f"local-unit: no key (--key-file, or {default_path()}): every pushed gain set will be refused; "
-              "run `supervisor keygen` or start with --allow-unsigned", file=sys.stderr, flush=True)
+        print(f"local-unit: no key (--key-file, or {default_path()}): every pushed gain set, set-point and mode "
+              "will be refused; run `supervisor keygen` or start with --allow-unsigned", file=sys.stderr, flush=True)
     return stack.enter_context(open_link(unit, config_path=args.zenoh_config, port=args.zenoh_port, key=key,
                                          store_path=args.store, telemetry_period_s=args.telemetry_period,
                                          allow_unsigned=args.allow_unsigned))

@@ -3,12 +3,14 @@
 The names (lower case) are the JSON keys of telemetry, state and ``supervisor bench`` output::
 
     timeout crc repeated wrong_sequence length field unknown_id late sensor lost
-    bus_error send_error rejected_gainset remote
+    bus_error send_error rejected_gainset remote lease
 
 Each bad frame is counted once, under the first check it fails, in the order the unit
 checks: error frame (``bus_error``), remote frame (``remote``), extended or unknown
 identifier (``unknown_id``), length, CRC, reserved fields, E2E counter (``repeated``,
-``wrong_sequence``), sample number (``late``), converter status (``sensor``).
+``wrong_sequence``), sample number (``late``), converter status (``sensor``). ``lease`` is
+not a frame's: it counts the manual leases that ran out (:mod:`local_unit.manual`), at the
+sample that closed them.
 
 The counters live in an ``array('i')`` indexed by :class:`Fault`, as a C array indexed by
 an enum would; :class:`FaultCounts` reads them by name for the edges.
@@ -38,6 +40,7 @@ class Fault(IntEnum):
     SEND_ERROR = 11        # a frame the bus would not take (dropped, never retried)
     REJECTED_GAINSET = 12  # a gain set refused, by the link or at the sample boundary
     REMOTE = 13            # a remote (RTR) frame: the contract has none
+    LEASE = 14             # a manual lease ran out: the unit holds its output (control "hold")
 
     @property
     def key(self) -> str:

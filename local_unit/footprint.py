@@ -10,7 +10,7 @@ does (int64 aligned to 8, as on ARM EABI).
 :class:`Chip` is the control state, the 1 KiB goal: the loop, a second coefficient block
 so that a gain set received mid-sample can wait for its sample boundary (the chip stages
 one gain set at a time; the PC build lets up to ``STAGE_CAPACITY`` wait, their blocks in
-the ``GainSet`` objects) and the unit's state. :class:`LinkBuffers` are the ack queue, the
+the ``GainSet`` objects) and the unit's state, manual mode included. :class:`LinkBuffers` are the ack queue, the
 staged items and the newest record (what telemetry sends; the PC build keeps
 ``RECORD_CAPACITY`` records for traces); they are reported apart and in the total.
 """
@@ -44,15 +44,22 @@ class LoopQ31(ct.Structure):
 
 
 class UnitState(ct.Structure):
-    """The sample state machine: sample numbers, fault counters, E2E receiver, producer resync, mode."""
+    """The sample state machine: sample numbers, fault counters, E2E receiver, producer resync, mode, manual mode.
+
+    The manual mode (:class:`~local_unit.manual.Manual`) is ``lease`` (samples left),
+    ``manual_dac`` (the manual output, absolute DAC counts) and its control state, kept in the
+    ``mode`` byte above the fault mode as a record's mode byte keeps it; its lapses are the
+    ``LEASE`` fault counter. The two 4-bit E2E alive counters share a byte. Both packings keep
+    the control state within 1 KiB.
+    """
     _fields_ = [("open_sample", ct.c_uint32), ("last_sample", ct.c_uint32), ("adc_sample", ct.c_uint32),
                 ("rejected_seen", ct.c_int32), ("faults", ct.c_int32 * len(Fault)), ("e2e_lost", ct.c_uint32),
-                ("resync_s16", ct.c_uint16),
+                ("lease", ct.c_int32), ("resync_s16", ct.c_uint16), ("manual_dac", ct.c_uint16),
                 ("node", ct.c_uint8), ("fault_limit", ct.c_uint8), ("consecutive", ct.c_uint8),
-                ("mode", ct.c_uint8),
+                ("mode", ct.c_uint8),         # bits 0-1 the fault mode, bits 2-3 the control (auto, manual, hold)
                 ("flags", ct.c_uint8),        # bit0 sample open, bit1 e2e seen, bit2 adc taken, bit3 fresh (no history)
-                ("e2e_last", ct.c_uint8), ("e2e_max_delta", ct.c_uint8), ("dac_counter", ct.c_uint8),
-                ("resync_run", ct.c_uint8)]
+                ("alive", ct.c_uint8),        # bits 0-3 the last ADC alive counter, bits 4-7 the next DAC one
+                ("e2e_max_delta", ct.c_uint8), ("resync_run", ct.c_uint8)]
 
 
 class Chip(ct.Structure):

@@ -5,29 +5,28 @@ is applied at a sample boundary (:meth:`Manual.apply`). While the control state 
 ``AUTO`` every sample with a valid measurement runs the observer on y and u and drives the
 manual count (:func:`local_unit.loop.track`), so the velocity form's state is the output
 applied and ``auto`` continues from it without a bump. The lease counts the samples left of
-a manual request; when it runs out the output stays and the state becomes ``HOLD`` (counted
-in ``expired``). The safe output ends a manual request the same way (:meth:`Manual.on_safe`):
-once y returns the unit holds the safe output until an explicit auto or manual request.
+a manual request; when it runs out the output stays and the state becomes ``HOLD`` (the unit
+counts the lapse as ``Fault.LEASE``; :meth:`Manual.tick` says when). The safe output ends a
+manual request the same way (:meth:`Manual.on_safe`): once y returns the unit holds the safe
+output until an explicit auto or manual request.
 
-Integers only; state fixed in size (four fields).
+Integers only; state fixed in size (three fields: ``Chip.unit`` of :mod:`local_unit.footprint`).
 """
 from __future__ import annotations
 
 from . import loop
-from .fixed import INT32_MAX
 from .staged import Control, Staged
 
 
 class Manual:
-    """Control state (:class:`Control`), the manual DAC count (absolute), the lease left and the lapses."""
+    """Control state (:class:`Control`), the manual DAC count (absolute) and the lease left."""
 
-    __slots__ = ("control", "dac", "lease", "expired")
+    __slots__ = ("control", "dac", "lease")
 
     def __init__(self):
         self.control = Control.AUTO
         self.dac = 0              # the manual output, absolute DAC counts (clamped to the limits)
         self.lease = 0            # samples left of the manual request's lease
-        self.expired = 0          # leases that ran out (saturates at INT32_MAX)
 
     @property
     def auto(self) -> bool:
@@ -63,5 +62,4 @@ class Manual:
         if self.lease > 0:
             return False
         self.control = Control.HOLD
-        self.expired = min(self.expired + 1, INT32_MAX)
         return True

@@ -64,7 +64,7 @@ class Unit:
 
     Public state read by the edges: ``node``, ``gs`` (the active :class:`GainSet`), ``mode``,
     ``last_sample``, ``open_sample``, ``y0`` (set-point in force, engineering units), ``y0_q16``,
-    ``manual`` (:class:`~local_unit.manual.Manual`: ``control``, the manual count, lease, lapses),
+    ``manual`` (:class:`~local_unit.manual.Manual`: ``control``, the manual count, the lease),
     ``faults`` (counters by name), ``acks`` (:class:`~local_unit.rings.AckQueue` of
     :class:`AckRecord`), ``records`` (:class:`~local_unit.rings.RecordRing` of :class:`Record`),
     ``inbox`` (:class:`~local_unit.rings.StageBox` of the staged items not yet applied).
@@ -319,7 +319,8 @@ class Unit:
         self.last_sample = l
         mode = self.mode | (self.manual.control << _MODE_BITS)
         self.records.write(l, self.y0_q16, -1 if adc is None else adc, dac, mode, self.gs.version, self._faults)
-        self.manual.tick()
+        if self.manual.tick():
+            self.count(Fault.LEASE)
 
     def _dac(self, dac: int, l: int) -> tuple:
         s = self.s

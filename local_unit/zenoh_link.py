@@ -1,6 +1,6 @@
 """The local unit's end of the supervisor link (Zenoh): pushes in, acks and telemetry out.
 
-Zenoh callbacks never touch the loop: a valid gain set or set-point is only *staged*
+Zenoh callbacks never touch the loop: a valid gain set, set-point or mode is only *staged*
 (``unit.stage``) and the loop applies it at a sample boundary; an invalid one is
 answered at once with ``ok: false`` and its reason. One link thread ("pump") drains
 ``unit.acks`` (an ``ok: true`` ack goes out only after the loop applied the item, and
@@ -16,8 +16,9 @@ against the floor and the staged sets, the ``apply_at`` horizon, room in the sta
 Secure by default: with a key only sets signed with it are staged; without one every
 pushed set is refused (``signature``, :data:`NO_KEY` says what to do) unless the link was
 opened with ``allow_unsigned`` (``local-unit --allow-unsigned``). See ``docs/security.md``.
-Mode pushes (manual / auto) are signed with the same key and checked by
-:mod:`local_unit.mode_push`; a lease that runs out is reported in one line.
+Control pushes (set-points and manual / auto modes) are signed with the same key and checked,
+with a replay floor per kind, by :mod:`local_unit.mode_push`; a lease that runs out is
+reported in one line.
 """
 from __future__ import annotations
 
@@ -34,6 +35,7 @@ from contract.messages import Ack, MessageError, Reason, decode_push, describe
 from fieldbus.zenoh_session import open_session
 
 from . import admission, mode_push, payloads
+from .faults import Fault
 from .store import Store
 from .unit import Staged, StageKind
 
@@ -51,10 +53,10 @@ class ZenohLink:
     session : zenoh.Session
         Opened by the caller (see :func:`fieldbus.zenoh_session.open_session`), not closed here.
     key : bytes or None
-        HMAC key: when set, only gain sets signed with it are accepted.
+        HMAC key: when set, only gain sets, set-points and modes signed with it are accepted.
     allow_unsigned : bool
-        Without a key, every pushed gain set is refused (``signature``) unless this is True;
-        then any well-formed set is accepted (``local-unit --allow-unsigned``). Ignored with a key.
+        Without a key, every push is refused (``signature``) unless this is True; then any
+        well-formed one is accepted (``local-unit --allow-unsigned``). Ignored with a key.
     store : Store or None
         Where an applied gain set is persisted before its ack goes out.
     telemetry_period_s : float
@@ -80,8 +82,8 @@ class ZenohLink:
         self.log = log or sys.stderr
         self.wall_clock_s = wall_clock_s
         self.sample_period_s = sample_period_s
-        self.mode_floor = 0                        # issued_ms of the newest mode push accepted
-        self._lapses = unit.manual.expired         # manual leases that ran out, as last reported
+        self.floors = {"setpoint": 0, "mode": 0}   # issued_ms of the newest control push accepted, per kind
+        self._lapses = unit.faults[Fault.LEASE]    # manual leases that ran out, as last reported
         self.floor = max(unit.gs.version, store.floor() if store is not None else 0)   # highest version applied
         self.room = min(unit.inbox.capacity, unit.acks.capacity)
         self.pending: dict[str, tuple] = {}        # request -> (kind, GainSet or y0, apply_at)
@@ -143,47 +145,30 @@ class ZenohLink:
             self._unhandled(request, "gainset", exc)
 
     def _on_setpoint(self, sample) -> None:
-        request = None
-        try:
-            request, env = decode_push(bytes(sample.payload.to_bytes()), "setpoint")
-            y0, span = float(env["y0"]), payloads.adc(self.unit.gs)
-            if not span.lo <= y0 <= span.hi:
-                raise MessageError(describe(Reason.RANGE, f"[{span.lo:.6g}, {span.hi:.6g}]", repr(env["y0"])),
-                                   Reason.RANGE)
-            with self._lock:
-                self._check_new(request, "setpoint")
-                admission.check_staging(env.get("apply_at"), self.unit.last_sample, len(self.pending), self.room,
-                                        "setpoint")
-                self.pending[request] = ("setpoint", y0, env.get("apply_at"))
-            self.unit.stage(Staged(StageKind.SETPOINT, y0, env.get("apply_at"), request))
-            self._wake.set()
-        except MessageError as exc:
-            self._reject(request or exc.request, "setpoint", exc.reason, str(exc))
-        except Exception as exc:
-            self._unhandled(request, "setpoint", exc)
+        self._on_control(sample, "setpoint")
 
     def _on_mode(self, sample) -> None:
+        self._on_control(sample, "mode")
+
+    def _on_control(self, sample, kind: str) -> None:
+        """A set-point or mode push: the checks of :mod:`local_unit.mode_push`, then stage or reject."""
         request = None
         try:
-            request, env = decode_push(bytes(sample.payload.to_bytes()), "mode")
-            at = env.get("apply_at")
+            request, env = decode_push(bytes(sample.payload.to_bytes()), kind)
             with self._lock:
-                self._check_new(request, "mode")
-                mode_push.check(env, node=self.node, key=self.key, allow_unsigned=self.allow_unsigned,
-                                floor_ms=self.mode_floor, now_ms=int(self.wall_clock_s() * 1000))
-                manual = env["mode"] == "manual"
-                lease = mode_push.lease_samples(env["lease_s"], mode_push.period_s(self.unit.gs, self.sample_period_s)) \
-                    if manual else 0
-                admission.check_staging(at, self.unit.last_sample, len(self.pending), self.room, "mode")
-                u = float(env["u"]) if manual else None
-                self.pending[request] = ("mode", u, at)
-                self.mode_floor = env["issued_ms"]
-            self.unit.stage(Staged(StageKind.MODE, u, at, request, lease=lease))
+                self._check_new(request, kind)
+                mode_push.check(env, kind, node=self.node, key=self.key, allow_unsigned=self.allow_unsigned,
+                                floor_ms=self.floors[kind], now_ms=int(self.wall_clock_s() * 1000))
+                item = mode_push.item(env, kind, request, self.unit.gs, self.sample_period_s)
+                admission.check_staging(item.apply_at, self.unit.last_sample, len(self.pending), self.room, kind)
+                self.pending[request] = (kind, item.value, item.apply_at)
+                self.floors[kind] = env.get("issued_ms", self.floors[kind])
+            self.unit.stage(item)
             self._wake.set()
         except MessageError as exc:
-            self._reject(request or exc.request, "mode", exc.reason, str(exc))
+            self._reject(request or exc.request, kind, exc.reason, str(exc))
         except Exception as exc:
-            self._unhandled(request, "mode", exc)
+            self._unhandled(request, kind, exc)
 
     def _unhandled(self, request, kind: str, exc: Exception) -> None:
         """A bug's exception in a callback: refused (``rejected``) unless the item was staged already."""
@@ -277,7 +262,7 @@ class ZenohLink:
 
     def _report_lapses(self) -> None:
         """One line per manual lease that ran out (the unit holds its output, ``control`` hold)."""
-        lapses = self.unit.manual.expired
+        lapses = self.unit.faults[Fault.LEASE]
         if lapses != self._lapses:
             print(f"local-unit: node {self.node}: manual lease ran out; holding the output until auto or manual "
                   f"({lapses} lapses)", file=self.log, flush=True)

@@ -2,7 +2,7 @@
 
 :class:`ZenohModeLink` is what :func:`supervisor.experiment.run` (and ``supervisor tune``)
 calls to reach the unit: signed manual / auto pushes (:func:`supervisor.manual.set_mode`), its
-state, gain-set pushes and set-points (:mod:`supervisor.link`). :class:`CanSource` turns the
+state, gain-set pushes and signed set-points (:mod:`supervisor.link`). :class:`CanSource` turns the
 bus traffic of one node into closed samples: y(l) from ADC(l), and the u the plant held over
 sample l from the ``applied`` count of ADC(l + 1) (the truth even when a DAC frame came late),
 else from DAC(l). The bus is opened by the caller and passed in; so is the clock.
@@ -46,7 +46,7 @@ class ZenohModeLink:
         return link.push(self.session, self.node, doc, timeout_s=self.timeout_s)
 
     def setpoint(self, y0: float) -> dict:
-        return link.set_setpoint(self.session, self.node, y0, timeout_s=self.timeout_s)
+        return link.set_setpoint(self.session, self.node, y0, timeout_s=self.timeout_s, key=self.key)
 
 
 class CanSource:

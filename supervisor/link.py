@@ -1,7 +1,9 @@
-"""The supervisor's end of the Zenoh link: push gain sets and set-points, read state and telemetry.
+"""The supervisor's end of the Zenoh link: push gain sets, set-points and modes, read state and telemetry.
 
 A push publishes ``{"request", "apply_at", "gainset"}`` on the node's gain-set key and
-waits for the ack carrying the same request id; the unit acks ``ok: true`` only once
+waits for the ack carrying the same request id; a control push (set-point or mode,
+:func:`send_control`) is signed with the HMAC key and carries the node and ``issued_ms``
+(:func:`issue_ms`), which the unit's replay floor checks. the unit acks ``ok: true`` only once
 its loop applied the set at a sample boundary. Before publishing it waits (bounded)
 until the unit's subscriber is matched, so a push from a process that has just opened
 its session is not lost. Pushes and acks are built and read with :mod:`contract.messages`;
@@ -21,7 +23,7 @@ import threading
 import time
 
 from contract import keys
-from contract.messages import Ack, encode_push, new_request
+from contract.messages import Ack, encode_push, new_request, setpoint_body, sign_push
 from fieldbus.zenoh_session import DEFAULT_PORT, PORT_ENV, ZenohLinkError, default_port
 
 
@@ -149,7 +151,49 @@ def send_gainset(session, node: int, doc: dict, apply_at=None, match_timeout_s: 
     return Pending(session, node, "gainset", keys.gainset(node), {"gainset": doc}, apply_at, match_timeout_s)
 
 
-def _finish(p: Pending, deadline: float, session, confirm=None) -> dict:
+_CONTROL_KEYS = {"setpoint": keys.setpoint, "mode": keys.mode}
+_issued = [0]
+_issued_lock = threading.Lock()
+
+
+def issue_ms(wall_clock_s=time.time) -> int:
+    """The UTC clock in ms, above every value this process issued before (a control push's ``issued_ms``)."""
+    with _issued_lock:
+        _issued[0] = max(int(wall_clock_s() * 1000), _issued[0] + 1)
+        return _issued[0]
+
+
+def send_control(session, node: int, kind: str, body: dict, key: bytes | None = None, apply_at=None,
+                 match_timeout_s: float = 5.0) -> Pending:
+    """Publish a control push of ``kind`` (``"setpoint"`` or ``"mode"``), signed with ``key`` (None: unsigned).
+
+    ``body`` carries ``node`` and ``issued_ms`` (:func:`contract.messages.setpoint_body`,
+    :func:`contract.messages.mode_body`); :func:`contract.messages.sign_push` signs it with
+    ``apply_at``. Returns its :class:`Pending` ack (the caller closes it).
+    """
+    if key is not None:
+        body = sign_push(body, apply_at, key)
+    return Pending(session, node, kind, _CONTROL_KEYS[kind](node), body, apply_at, match_timeout_s)
+
+
+def send_setpoint(session, node: int, y0: float, apply_at=None, key: bytes | None = None,
+                  match_timeout_s: float = 5.0) -> Pending:
+    """Publish a set-point push (signed with ``key``) and return its :class:`Pending` ack (the caller closes it)."""
+    return send_control(session, node, "setpoint", setpoint_body(node, y0, issue_ms()), key, apply_at,
+                        match_timeout_s)
+
+
+def finish(p: Pending, deadline: float, session, confirm=None) -> dict:
+    """Wait for ``p``'s ack until ``deadline`` (monotonic s), close ``p``, and return the ack.
+
+    ``confirm(state)``: when no ack came, the unit's state query may show the push applied
+    all the same (its ack lost), and the ack is made from it.
+
+    Raises
+    ------
+    LinkError
+        No ack by ``deadline`` (and none confirmed).
+    """
     with p:
         ack = p.wait(deadline - time.monotonic())
     if ack is not None:
@@ -173,14 +217,17 @@ def push(session, node: int, doc: dict, apply_at=None, timeout_s: float = 5.0) -
     """
     deadline = time.monotonic() + timeout_s
     p = send_gainset(session, node, doc, apply_at, timeout_s)
-    return _finish(p, deadline, session, lambda st: st.get("version") == doc.get("version"))
+    return finish(p, deadline, session, lambda st: st.get("version") == doc.get("version"))
 
 
-def set_setpoint(session, node: int, y0: float, apply_at=None, timeout_s: float = 5.0) -> dict:
-    """Send a set-point (engineering units) and return its ack (``ok`` True once applied)."""
+def set_setpoint(session, node: int, y0: float, apply_at=None, timeout_s: float = 5.0,
+                 key: bytes | None = None) -> dict:
+    """Send a set-point (engineering units, signed with ``key``; None: unsigned) and return its ack.
+
+    ``ok`` True once applied; a unit with a key refuses an unsigned one (``signature``).
+    """
     deadline = time.monotonic() + timeout_s
-    p = Pending(session, node, "setpoint", keys.setpoint(node), {"y0": y0}, apply_at, timeout_s)
-    return _finish(p, deadline, session)
+    return finish(send_setpoint(session, node, y0, apply_at, key, timeout_s), deadline, session)
 
 
 def query_state(session, node="*", timeout_s: float = 1.0) -> dict:

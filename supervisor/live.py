@@ -17,7 +17,7 @@ import time
 from contract import keys
 from contract.messages import Ack
 
-from .link import LinkError, Pending, query_state, send_gainset
+from .link import LinkError, Pending, query_state, send_gainset, send_setpoint
 
 
 class ChangeLog:
@@ -103,12 +103,14 @@ class ChangeLog:
 class LiveSchedule:
     """``pushes`` [(sample, gain-set doc)] and ``setpoints`` [(sample, y0)] for ``node``, on ``session``.
 
-    ``log`` (a :class:`ChangeLog`) is told which requests are the rig's own.
+    ``log`` (a :class:`ChangeLog`) is told which requests are the rig's own; ``key`` signs the
+    set-points (the gain sets come signed).
     """
 
     def __init__(self, node: int, pushes=(), setpoints=(), session=None, log: ChangeLog | None = None,
-                 timeout_s: float = 120.0):     # as long as a child's start-up (the test VM is ~20x slower)
-        self.node, self.session, self.log, self.timeout_s = node, session, log, timeout_s
+                 timeout_s: float = 120.0,     # as long as a child's start-up (the test VM is ~20x slower)
+                 key: bytes | None = None):
+        self.node, self.session, self.log, self.timeout_s, self.key = node, session, log, timeout_s, key
         self.items = sorted([(int(l), "gainset", doc) for l, doc in pushes] +
                             [(int(l), "setpoint", float(y0)) for l, y0 in setpoints], key=lambda t: t[0])
         self.pending: list[tuple[int, str, object, Pending]] = []
@@ -127,7 +129,7 @@ class LiveSchedule:
             if kind == "gainset":
                 p = send_gainset(self.session, self.node, value, apply_at=l)
             else:
-                p = Pending(self.session, self.node, "setpoint", keys.setpoint(self.node), {"y0": value}, l)
+                p = send_setpoint(self.session, self.node, value, apply_at=l, key=self.key)
             if self.log is not None:
                 self.log.own(p.request, value if kind == "gainset" else None)
             self.pending.append((l, kind, value, p))

@@ -1,32 +1,24 @@
 """The supervisor's end of manual mode (issue 11): signed mode pushes and their acks.
 
-A mode push travels like a set-point (:class:`supervisor.link.Pending` on
+A mode push is a control push like a set-point (:func:`supervisor.link.send_control` on
 :func:`contract.keys.mode`, the same ack waiting), with a body that
-:func:`contract.messages.mode_body` builds and :func:`contract.messages.sign_mode` signs with
+:func:`contract.messages.mode_body` builds and :func:`contract.messages.sign_push` signs with
 the gain sets' HMAC key. ``issued_ms`` is the UTC clock in ms, made strictly increasing within
-this process (:func:`issue_ms`), since the unit refuses a push not newer than the last it took.
-Used by ``supervisor manual``, ``supervisor auto`` and the tuning experiment.
+this process (:func:`supervisor.link.issue_ms`), since the unit refuses a push not newer than
+the last it took. Used by ``supervisor manual``, ``supervisor auto`` and the tuning experiment.
 """
 from __future__ import annotations
 
-import threading
 import time
 
-from contract import keys
-from contract.messages import mode_body, sign_mode
+from contract.messages import mode_body
 
 from . import link
+from .link import issue_ms
+
+__all__ = ["DEFAULT_LEASE_S", "issue_ms", "set_mode"]
 
 DEFAULT_LEASE_S = 30.0
-_issued = [0]
-_issued_lock = threading.Lock()
-
-
-def issue_ms(wall_clock_s=time.time) -> int:
-    """The UTC clock in ms, above every value this process issued before."""
-    with _issued_lock:
-        _issued[0] = max(int(wall_clock_s() * 1000), _issued[0] + 1)
-        return _issued[0]
 
 
 def set_mode(session, node: int, mode: str, u: float | None = None, lease_s: float = DEFAULT_LEASE_S,
@@ -43,9 +35,6 @@ def set_mode(session, node: int, mode: str, u: float | None = None, lease_s: flo
     supervisor.link.LinkError
         Nothing subscribes to the node's mode key, or no ack within ``timeout_s``.
     """
-    body = mode_body(node, mode, issue_ms(), u=u, lease_s=lease_s)
-    if key is not None:
-        body = sign_mode(body, apply_at, key)
     deadline = time.monotonic() + timeout_s
-    p = link.Pending(session, node, "mode", keys.mode(node), body, apply_at, timeout_s)
-    return link._finish(p, deadline, session)
+    body = mode_body(node, mode, issue_ms(), u=u, lease_s=lease_s)
+    return link.finish(link.send_control(session, node, "mode", body, key, apply_at, timeout_s), deadline, session)

@@ -270,7 +270,7 @@ def run(res, cfg: RigConfig, *, progress=None) -> dict:
     with contextlib.ExitStack() as stack:
         session = stack.enter_context(open_session(*cfg.zenoh)) if cfg.zenoh is not None else None
         log = stack.enter_context(ChangeLog(session, nodes)) if session is not None else None
-        lives = [stack.enter_context(LiveSchedule(n, pushes[n], cfg.setpoints, session, log)) for n in nodes
+        lives = [stack.enter_context(LiveSchedule(n, pushes[n], cfg.setpoints, session, log, key=key)) for n in nodes
                  if cfg.pushes or cfg.setpoints]
         got = _run_loops(stack, docs, res, cfg, (lambda: _stage_all(lives)) if lives else None, progress)
         own = [c for live in lives for c in live.results()]

@@ -37,3 +37,11 @@ def raw_push(session, payload: bytes, key=None):
 def envelope(doc, request="req-1", apply_at=None) -> bytes:
     """A push envelope for the gain-set document ``doc``, as JSON bytes."""
     return json.dumps({"request": request, "apply_at": apply_at, "gainset": doc}).encode()
+
+
+def setpoint_push(y0, request="sp-1", apply_at=None, key=KEY, node=1, issued_ms=None) -> bytes:
+    """A set-point push as JSON bytes, signed with ``key`` (None: unsigned), issued now unless ``issued_ms``."""
+    from contract.messages import encode_push, setpoint_body, sign_push
+    from supervisor.link import issue_ms
+    body = setpoint_body(node, y0, issue_ms() if issued_ms is None else issued_ms)
+    return encode_push(request, apply_at, body if key is None else sign_push(body, apply_at, key)).encode()

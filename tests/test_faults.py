@@ -5,12 +5,12 @@ from local_unit.faults import FAULT_KINDS, Fault, FaultCounts, bump, new_counter
 from local_unit.fixed import INT32_MAX
 
 JSON_KEYS = ["timeout", "crc", "repeated", "wrong_sequence", "length", "field", "unknown_id", "late", "sensor",
-             "lost", "bus_error", "send_error", "rejected_gainset", "remote"]     # telemetry/state/bench keys: a contract
+             "lost", "bus_error", "send_error", "rejected_gainset", "remote", "lease"]     # telemetry/state/bench keys: a contract
 
 
 def test_fault_names_are_the_json_keys_in_counter_order():
     assert list(FAULT_KINDS) == JSON_KEYS
-    assert [f.key for f in sorted(Fault)] == JSON_KEYS and [int(f) for f in Fault] == list(range(14))
+    assert [f.key for f in sorted(Fault)] == JSON_KEYS and [int(f) for f in Fault] == list(range(15))
 
 
 def test_counts_read_by_name_and_nonzero_lists_only_what_happened():
@@ -20,7 +20,7 @@ def test_counts_read_by_name_and_nonzero_lists_only_what_happened():
     bump(c, Fault.BUS_ERROR)
     counts = FaultCounts(c)
     assert counts["late"] == 2 and counts[Fault.BUS_ERROR] == 1 and counts["timeout"] == 0
-    assert list(counts) == JSON_KEYS and len(counts) == 14 and sum(counts.values()) == 3
+    assert list(counts) == JSON_KEYS and len(counts) == 15 and sum(counts.values()) == 3
     assert counts.nonzero() == {"late": 2, "bus_error": 1}
 
 

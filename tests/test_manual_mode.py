@@ -97,7 +97,9 @@ def test_the_lease_runs_out_into_hold_which_keeps_the_output_and_counts_the_laps
     dacs = [b.good_sample()[0].value for _ in range(12)]
     assert dacs == [DAC.to_counts(0.5)] * 12
     assert [r.control for r in list(b.unit.records)[-12:]] == [Control.MANUAL] * 5 + [Control.HOLD] * 7
-    assert b.unit.control is Control.HOLD and b.unit.manual.expired == 1
+    assert b.unit.control is Control.HOLD and b.unit.faults["lease"] == 1
+    assert b.unit.fault_counts() == {"lease": 1}                  # one lapse, counted once, nothing else
+    assert b.unit.records[-1].faults["lease"] == 1                # and carried by the records (telemetry)
 
 
 def test_a_new_manual_request_renews_the_lease():
@@ -108,9 +110,9 @@ def test_a_new_manual_request_renews_the_lease():
     manual(b.unit, 0.5, lease=5, token="again")
     for _ in range(4):
         b.good_sample()
-    assert b.unit.control is Control.MANUAL and b.unit.manual.expired == 0
+    assert b.unit.control is Control.MANUAL and b.unit.faults["lease"] == 0
     b.good_sample()
-    assert b.unit.control is Control.HOLD
+    assert b.unit.control is Control.HOLD and b.unit.faults["lease"] == 1
 
 
 def test_auto_from_hold_is_bumpless_too():
@@ -148,6 +150,7 @@ def test_telemetry_and_state_name_the_control_state():
     b.good_sample()
     st = payloads.state(b.unit, 0, None, 0.0)
     assert (st["control"], st["lease_samples"], st["lease_expired"]) == ("hold", 0, 1)
+    assert st["faults"] == {"lease": 1}
 
 
 def test_status_and_watch_show_manual_and_m_hold_in_the_mode_column_and_faults_first():

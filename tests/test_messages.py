@@ -26,7 +26,7 @@ def test_a_wire_name_this_version_does_not_know_is_rejected():
 
 
 def test_the_reason_table_in_the_docstring_lists_exactly_the_codes():
-    rows = re.findall(r"^\s{4}([a-z]+)\s{2,}(?:both|gainset|setpoint|file)\s", Reason.__doc__, re.M)
+    rows = re.findall(r"^\s{4}([a-z]+)\s{2,}(?:all|gainset|setpoint|mode|file)\s", Reason.__doc__, re.M)
     assert rows == ["null"] + WIRE_NAMES
 
 

@@ -12,7 +12,7 @@ import pytest
 
 from contract import gainset, keys
 from fieldbus.zenoh_session import open_session
-from linkhelpers import KEY, Acks, raw_push
+from linkhelpers import KEY, Acks, raw_push, setpoint_push
 from local_unit.unit import Unit
 from local_unit.zenoh_link import ZenohLink
 from supervisor import link as sl
@@ -54,7 +54,7 @@ def test_push_mid_run_with_apply_at_switches_at_exactly_one_boundary_without_a_b
 def test_setpoint_is_applied_at_a_boundary_and_bad_values_are_rejected(env):
     step(env.unit, env.io, 0)
     result = {}
-    t = threading.Thread(target=lambda: result.update(ack=sl.set_setpoint(env.sup, 1, 0.5)))
+    t = threading.Thread(target=lambda: result.update(ack=sl.set_setpoint(env.sup, 1, 0.5, key=KEY)))
     t.start()
     wait_until(lambda: env.unit.inbox.qsize(), 5, "the set-point to be staged")
     step(env.unit, env.io, 1)
@@ -64,7 +64,7 @@ def test_setpoint_is_applied_at_a_boundary_and_bad_values_are_rejected(env):
     acks = Acks(env.sup)
     for req, body, reason in (("nan", b'{"request": "nan", "y0": NaN}', "malformed"),
                               ("str", b'{"request": "str", "y0": "1.0"}', "malformed"),
-                              ("far", b'{"request": "far", "y0": 100.0}', "range")):
+                              ("far", setpoint_push(100.0, "far"), "range")):
         raw_push(env.sup, body, keys.setpoint(1))
         assert acks.get(req)["reason"] == reason
     assert env.unit.y0 == 0.5

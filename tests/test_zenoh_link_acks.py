@@ -3,7 +3,6 @@ import io
 
 import pytest
 
-from contract import keys
 from contract.messages import Reason
 from linkhelpers import KEY
 from local_unit.rings import AckQueue
@@ -20,7 +19,8 @@ def coded(env):
 
 
 def _staged(env, kind, body):
-    pend = sl.Pending(env.sup, 1, kind, keys.gainset(1) if kind == "gainset" else keys.setpoint(1), body)
+    pend = sl.send_gainset(env.sup, 1, body["gainset"]) if kind == "gainset" else \
+        sl.send_setpoint(env.sup, 1, body["y0"], key=KEY)
     wait_until(lambda: pend.request in env.link.pending, 5, f"the {kind} to be staged")
     return pend
 

@@ -9,7 +9,7 @@ import pytest
 
 from contract import gainset, keys
 from contract.scaling import Converter
-from linkhelpers import KEY, OTHER_KEY, Acks, envelope, raw_push
+from linkhelpers import KEY, OTHER_KEY, Acks, envelope, raw_push, setpoint_push
 from local_unit.rings import AckQueue
 from zenoh_helpers import DAC, A, B, C, F, K_R1, make_doc, step, wait_until
 
@@ -129,7 +129,7 @@ def test_apply_at_is_refused_beyond_the_staging_horizon_and_accepted_at_it(env):
     raw_push(env.sup, envelope(make_doc(6, key=KEY), "far", apply_at=APPLY_AT_HORIZON + 1))
     assert acks.get("far")["message"] == (f"apply_at {APPLY_AT_HORIZON + 1} is beyond the staging horizon "
                                           f"(expected <= {APPLY_AT_HORIZON}: last sample 0 + {APPLY_AT_HORIZON})")
-    raw_push(env.sup, b'{"request": "sp", "apply_at": %d, "y0": 0.5}' % (APPLY_AT_HORIZON + 1), keys.setpoint(1))
+    raw_push(env.sup, setpoint_push(0.5, "sp", APPLY_AT_HORIZON + 1), keys.setpoint(1))
     assert acks.get("sp")["reason"] == "ahead"
     raw_push(env.sup, envelope(make_doc(6, key=KEY), "edge", apply_at=APPLY_AT_HORIZON))
     wait_until(lambda: "edge" in env.link.pending, 5, "the set at the horizon to be staged")

@@ -1,6 +1,8 @@
 """``supervisor setpoint``: change a unit's set-point and wait until its loop applied it.
 
-Exit status: 0 once applied; 1 when rejected or no unit answered; 2 for a bad flag.
+Set-point pushes are signed with the HMAC key (``--key-file``, else the default key file), as
+mode pushes are; a unit with a key refuses an unsigned one. Exit status: 0 once applied; 1 when
+rejected or no unit answered; 2 for a bad flag or an unusable key file.
 """
 from __future__ import annotations
 
@@ -8,6 +10,7 @@ import argparse
 import math
 import sys
 
+from fieldbus.keyfile import load_key
 from fieldbus.zenoh_session import ZenohLinkError
 
 from .. import link
@@ -23,6 +26,8 @@ def add_subparser(sub) -> argparse.ArgumentParser:
     p.add_argument("--apply-at", type=int, default=None, metavar="SAMPLE",
                    help="apply at this sample (default: the next sample boundary)")
     p.add_argument("--timeout", type=float, default=5.0, metavar="S", help="seconds to wait for the ack (default 5)")
+    p.add_argument("--key-file", metavar="FILE", default=None,
+                   help="sign with the HMAC key in FILE (default: the default key file when it exists)")
     add_zenoh_group(p)
     p.set_defaults(func=run)
     return p
@@ -38,8 +43,13 @@ def run(args) -> int:
     if not 0 < args.timeout <= MAX_WAIT_S:
         return error(f"--timeout: expected seconds in (0, {MAX_WAIT_S:g}], found {args.timeout}")
     try:
+        key = load_key(args.key_file)           # --key-file wins over the default key file
+    except OSError as exc:
+        return error(exc)
+    try:
         with open_zenoh(args) as session:
-            ack = link.set_setpoint(session, args.node, args.value, apply_at=args.apply_at, timeout_s=args.timeout)
+            ack = link.set_setpoint(session, args.node, args.value, apply_at=args.apply_at, timeout_s=args.timeout,
+                                    key=key)
     except (ZenohLinkError, link.LinkError) as exc:
         return error(exc, 1)
     return report(args.node, "set-point", ack, args.apply_at)
