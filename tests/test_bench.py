@@ -191,7 +191,7 @@ def test_a_push_and_a_set_point_from_another_shell_are_listed_and_the_trace_is_s
                 time.sleep(0.01)
             signed = gainset.seal(doc, keyfile.load_default())     # the key the bench made for its run
             seen["push"] = link.push(s, 1, signed, timeout_s=10)
-            seen["setpoint"] = link.set_setpoint(s, 1, 1.25, timeout_s=10)
+            seen["setpoint"] = link.set_setpoint(s, 1, 1.25, timeout_s=10, key=keyfile.load_default())
 
     t = threading.Thread(target=other_shell, daemon=True)
     t.start()

@@ -138,6 +138,34 @@ def test_setpoint_exits_0_once_applied_and_1_when_out_of_range(capsys):
         assert "rejected set-point: range" in capsys.readouterr().err and unit.y0 == -0.5
 
 
+def test_setpoint_signs_with_the_key_file_for_a_unit_with_a_key_and_is_refused_unsigned(tmp_path, capsys):
+    port, keyfile = free_port(), tmp_path / "key"
+    keyfile.write_text(KEY.hex())
+    keyfile.chmod(0o600)
+    with running_unit(port, key=KEY) as (unit, lk, _):
+        assert main(["setpoint", "--node", "1", "0.25", "--zenoh-port", str(port)]) == 1     # no key file here
+        assert "rejected set-point: signature" in capsys.readouterr().err and unit.y0 == 1.0
+        assert main(["setpoint", "--node", "1", "0.25", "--zenoh-port", str(port), "--key-file", str(keyfile)]) == 0
+        assert unit.y0 == 0.25 and lk.counts["rejected"] == 1
+
+
+def test_setpoint_signs_with_the_default_key_file_when_there_is_one(capsys):
+    from fieldbus import keyfile
+    key = keyfile.read_key_file(keyfile.generate())          # the test's own default path (conftest)
+    port = free_port()
+    with running_unit(port, key=key) as (unit, _, _):
+        assert main(["setpoint", "--node", "1", "0.5", "--zenoh-port", str(port)]) == 0
+    assert unit.y0 == 0.5 and "applied set-point y0 = 0.5" in capsys.readouterr().out
+
+
+def test_setpoint_refuses_a_key_file_that_is_not_a_key_with_one_line(tmp_path, capsys):
+    bad = tmp_path / "short"
+    bad.write_text("abcd")
+    assert main(["setpoint", "--node", "1", "0.5", "--key-file", str(bad), "--zenoh-port", str(free_port())]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: key file") and "at least 16 bytes" in err and err.count("\n") == 1
+
+
 def test_status_json_lists_alive_units_versions_and_fresh_telemetry(tmp_path, capsys):
     port = free_port()
     with running_unit(port, version=4), running_unit(port, version=2, node=2):
