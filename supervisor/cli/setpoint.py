@@ -20,7 +20,8 @@ from .push import MAX_WAIT_S, report
 
 def add_subparser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("setpoint", help="set a unit's set-point y0 (engineering units)",
-                       description="Publish a set-point to node N and wait until its loop applied it.")
+                       description="Publish a set-point to node N, signed with the HMAC key (--key-file, else the "
+                                   "default key file), and wait until its loop applied it.")
     p.add_argument("value", type=float, metavar="VALUE", help="set-point y0, engineering units")
     p.add_argument("--node", type=int, required=True, help="node id 1..127")
     p.add_argument("--apply-at", type=int, default=None, metavar="SAMPLE",
