@@ -94,6 +94,26 @@ def test_a_refused_setpoint_comes_back_with_its_wire_reason():
     assert json.loads(s.sent[0][1])["y0"] == 9.0
 
 
+def test_a_setpoint_is_sent_signed_with_the_key_over_node_value_issue_time_and_apply_at():
+    from contract.messages import push_signed
+    s = Session(lambda p: [])
+    with sl.send_setpoint(s, 3, 0.5, apply_at=40, key=bytes(16)):
+        pass
+    key, raw = s.sent[0]
+    env = json.loads(raw)
+    assert key == keys.setpoint(3) and (env["node"], env["y0"], env["apply_at"]) == (3, 0.5, 40)
+    assert push_signed(env, bytes(16)) and not push_signed(dict(env, apply_at=41), bytes(16))
+    assert not push_signed(env, bytes(range(16)))
+
+
+def test_issued_ms_is_the_clock_in_ms_and_strictly_increasing_even_when_the_clock_steps_back(monkeypatch):
+    monkeypatch.setattr(sl, "_issued", [0])          # this process's later pushes keep the real clock
+    first = sl.issue_ms(lambda: 4_000_000_000.0)
+    assert first == 4_000_000_000_000
+    assert sl.issue_ms(lambda: 3_000_000_000.0) == first + 1 and sl.issue_ms(lambda: 3_000_000_000.0) == first + 2
+    assert sl.issue_ms(lambda: 5_000_000_000.5) == 5_000_000_000_500
+
+
 def test_a_lost_ack_is_confirmed_by_the_state_query_when_the_unit_runs_the_pushed_version():
     s = Session(states=[{"node": 1, "version": 7}])
     ack = sl.push(s, 1, {"version": 7}, timeout_s=0.05)
