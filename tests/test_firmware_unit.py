@@ -42,7 +42,8 @@ def paper():
 
 def _covers_every_path(seen):
     """The run went through every path the twin is meant to compare (else it proves little)."""
-    assert all(seen["faults"].values()), seen["faults"]
+    c_kinds = list(seen["faults"])[:fw.APP_FAULTS]      # the C unit has no manual mode (no lease counter)
+    assert all(seen["faults"][k] for k in c_kinds), seen["faults"]
     assert {"dac", "dac held", "dac safe", "emcy 0xFF10", "emcy 0x0000", "emcy 0xFF20"} <= set(seen["frames"])
     assert {"gainset none", "gainset replay", "gainset node", "gainset io", "setpoint none"} <= set(seen["acks"])
     assert "gainset rejected" in seen["acks"] or "setpoint rejected" in seen["acks"]      # a full stage box

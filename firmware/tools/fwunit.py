@@ -18,7 +18,7 @@ from local_unit.faults import FAULT_KINDS
 from local_unit.rings import StageBox
 from local_unit.unit import Staged, StageKind, Unit
 
-from fwharness import APP_OUT_MAX
+from fwharness import APP_FAULTS, APP_OUT_MAX
 
 U32 = 0xFFFFFFFF
 
@@ -96,10 +96,13 @@ class Twin:
         u, a = self.unit, self.app
         s, S = u.s, a.loop
         n = u.gs.n
-        py = ([u.faults[k] for k in FAULT_KINDS], u.mode, u.consecutive, u.open_sample is not None,
+        # the C unit has no manual mode, so no lease counter: it must agree on the kinds it has, and the
+        # Python unit must count none of the others in these runs
+        counts = [u.faults[k] for k in FAULT_KINDS]
+        py = (counts[:APP_FAULTS] + [sum(counts[APP_FAULTS:])], u.mode, u.consecutive, u.open_sample is not None,
               (u.open_sample or 0) & U32, u.last_sample >= 0, u.last_sample & U32, u.dac_counter, u.y0_q16,
               u.gs.version, len(u.inbox), u.acks.dropped, s.u_q, s.dac_prev, s.y0_q, list(s.xhat)[:n])
-        c = (list(a.faults), a.mode, a.consecutive, bool(a.is_open), a.open_sample if a.is_open else 0,
+        c = (list(a.faults) + [0], a.mode, a.consecutive, bool(a.is_open), a.open_sample if a.is_open else 0,
              bool(a.started), a.last_sample, a.dac_counter, a.y0_q16, S.gs.contents.version, a.n_stage,
              a.ack_dropped, S.u_q, S.dac_prev, S.y0_q, list(S.xhat)[:n])
         return py, c
