@@ -3,8 +3,9 @@
 The model comes from a gain-set document: ``design.plant_model`` (the true plant; falling
 back to ``design.model``), keys A, B, C, dt; the converters from ``io.adc`` / ``io.dac``.
 One plant per node: ``--gainset`` repeated (each its own node), or one gain set replicated
-over ``--nodes 1,2,3,4``. Prints one JSON summary line on stdout at the end:
-``{"plant_sim": {"mode", "nodes", "stats", "y_final"}}``. Errors: ``error: ...`` (one line) on stderr,
+over ``--nodes 1,2,3,4``. ``--model sopdt|PATH.toml`` sets the plant instead, independently of any
+gain set (:mod:`plant_sim.model_args`; then ``--gainset`` is optional). Prints one JSON summary
+line on stdout at the end: ``{"plant_sim": {"mode", "nodes", "stats", "y_final", "plant"}}``. Errors: ``error: ...`` (one line) on stderr,
 exit 2; flag values that could hang or break the node are refused before it starts (:func:`check_args`).
 A plant that diverges out of the float range ends the run with exit 1.
 """
@@ -25,14 +26,16 @@ from fieldbus.cliargs import add_bus_args, error
 from fieldbus.cliinput import INT32_MAX, input_file, integer, name, number, output_file, seconds
 from fieldbus.signals import stop_on_signals
 
+from .model_args import add_model_args, check_model_flags, check_period, converters, describe, plant_model
 from .node import PlantNode
 from .plant import LinearPlant, PlantIO
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="plant-sim", description="Simulated plant I/O node(s) on CAN.")
-    p.add_argument("--gainset", metavar="FILE", action="append", required=True,
-                   help="gain-set JSON with design.plant_model (repeatable: one plant per file's node)")
+    p.add_argument("--gainset", metavar="FILE", action="append", default=[],
+                   help="gain-set JSON with design.plant_model (repeatable: one plant per file's node); "
+                        "required unless --model is given")
     p.add_argument("--nodes", default=None, metavar="N,N,..",
                    help="node ids (one gain set: replicated over them; several: one id per file)")
     p.add_argument("--plant-model", choices=("true", "design"), default="true",
@@ -49,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-sync", action="store_true", help="another node produces SYNC: follow it")
     add_bus_args(p)
     p.add_argument("--log", metavar="FILE", default=None, help="log frames with can.Logger (.asc, .blf, .log, .csv)")
+    add_model_args(p)
     return p
 
 
@@ -95,11 +99,17 @@ def parse_nodes(text, count: int) -> list | None:
     return nodes
 
 
-def build_plants(args) -> dict:
-    """node id -> PlantIO, from the gain-set files and the flags."""
+def build_plants(args, model=None) -> dict:
+    """node id -> PlantIO, from the gain-set files (or the converter flags) and the flags; ``model``
+    (a :class:`supervisor.models.Model`, from ``--model``) replaces every gain set's plant."""
+    disturbance = parse_disturbance(args.disturbance)
+    if not args.gainset:
+        adc, dac = converters(args)
+        check_against_span(args.noise, disturbance, adc, dac)
+        return {n: PlantIO(LinearPlant(model.A, model.B, model.C), adc, dac, noise_std=args.noise, seed=args.seed,
+                           disturbance=disturbance) for n in parse_nodes(args.nodes or "1", 1)}
     sets = [load(path) for path in args.gainset]
     nodes = parse_nodes(args.nodes, len(sets))
-    disturbance = parse_disturbance(args.disturbance)
     pairs = list(zip(nodes, sets * len(nodes) if len(sets) == 1 else sets)) if nodes else [(g.node, g) for g in sets]
     if len({n for n, _ in pairs}) != len(pairs):
         raise ContractError(f"plant-sim: expected one gain set per node, found nodes {[n for n, _ in pairs]}")
@@ -108,7 +118,8 @@ def build_plants(args) -> dict:
         io_doc = gs.doc["io"]
         adc = Converter(**{k: io_doc["adc"][k] for k in ("bits", "lsb", "zero")})
         dac = Converter(**{k: io_doc["dac"][k] for k in ("bits", "lsb", "zero")})
-        plant = plant_from_doc(gs.doc, args.plant_model, source=str(path))
+        plant = plant_from_doc(gs.doc, args.plant_model, source=str(path)) if model is None else \
+            LinearPlant(model.A, model.B, model.C)
         check_against_span(args.noise, disturbance, adc, dac)
         plants[node] = PlantIO(plant, adc, dac, noise_std=args.noise, seed=args.seed, disturbance=disturbance)
     return plants
@@ -126,6 +137,9 @@ def check_args(args) -> None:
     name(args.channel, "-c/--channel")
     for path in args.gainset:
         input_file(path, "--gainset")
+    check_model_flags(args)
+    if args.model not in (None, "sopdt"):
+        input_file(args.model, "--model")
     output_file(args.log, "--log")
 
 
@@ -141,7 +155,9 @@ def main(argv=None) -> int:
     stop = threading.Event()
     try:
         check_args(args)
-        plants = build_plants(args)
+        model = plant_model(args)
+        check_period(args.period, model)
+        plants = build_plants(args, model)
         with contextlib.ExitStack() as stack:
             stack.enter_context(stop_on_signals(stop))     # first: a SIGTERM from here on ends cleanly
             bus = stack.enter_context(open_bus(args.interface, args.channel))
@@ -162,7 +178,7 @@ def main(argv=None) -> int:
         return error("plant-sim: the simulated plant diverged (its output left the float range)", 1)
     y_final = {n: io.plant.output() for n, io in plants.items()}
     print(json.dumps({"plant_sim": {"mode": mode, "nodes": sorted(plants), "stats": node.stats,
-                                    "y_final": y_final}}), flush=True)
+                                    "y_final": y_final, "plant": describe(args, model)}}), flush=True)
     return 0
 
 

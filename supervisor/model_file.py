@@ -2,11 +2,17 @@
 
 Two forms: the state space (A, B, C, dt) and ``kind = "sopdt"`` (gain, delay, T1, T2, dt: the
 plant (3.1) by :func:`supervisor.models.sopdt_model`), which ``supervisor identify -o`` writes.
+A *plant* (``plant-sim --model``, ``supervisor bench --plant``, the robust check) may have a
+dead time longer than the local unit's states hold: :func:`sopdt_plant`, ``load_toml(path, any_delay=True)``.
 """
 from __future__ import annotations
 
 import dataclasses
 import json
+import math
+from numbers import Real
+
+import numpy as np
 
 from .errors import ModelError
 from .models import Model, check_model, sopdt_model
@@ -16,7 +22,7 @@ try:                                   # Python >= 3.11
 except ImportError:                    # Python 3.10: the same parser, as the package tomli
     import tomli as tomllib
 
-__all__ = ["load_toml", "model_from_sopdt_toml", "write_sopdt_toml", "toml_number", "SOPDT_KEYS"]
+__all__ = ["load_toml", "model_from_sopdt_toml", "sopdt_plant", "describe_toml", "write_sopdt_toml", "toml_number", "SOPDT_KEYS"]
 
 SOPDT_KEYS = ("gain", "delay", "T1", "T2", "dt")     #: the numbers of a ``kind = "sopdt"`` file, in order
 ABC_KEYS = ("A", "B", "C", "dt")                     #: the keys of a state-space file
@@ -61,7 +67,37 @@ def _read(path, source: str) -> dict:
                          f"at offset {exc.start} that is not UTF-8") from None
 
 
-def load_toml(path) -> Model:
+def sopdt_plant(gain: float, delay: float, T1: float, T2: float, dt: float) -> Model:
+    """The exact ZOH plant (3.1) with a dead time of any length (a plant, not a design model).
+
+    As the identification's response (:func:`supervisor.identify_fit.unit_response`) does it:
+    the k = floor(delay / dt) whole samples are a shift register in front of
+    ``sopdt_model(gain, delay - k dt, T1, T2, dt)``, whose own delay is under one sample.
+    State order: [the sopdt model's states, u(l-1), ..., u(l-k)]; k = 0 is that model itself.
+
+    Raises
+    ------
+    ModelError
+        As :func:`supervisor.models.sopdt_model` (values out of range, overflow), delay included.
+    """
+    real = all(isinstance(v, Real) and not isinstance(v, bool) and math.isfinite(v) for v in (delay, dt))
+    k = int(delay // dt) if real and delay > 0 and dt > 0 else 0    # else sopdt_model says what is wrong
+    inner = sopdt_model(gain, max(delay - k * dt, 0.0) if k else delay, T1, T2, dt)
+    if k == 0:
+        return inner
+    n = inner.n
+    A, B, C = np.zeros((n + k, n + k)), np.zeros((n + k, 1)), np.zeros((1, n + k))
+    A[:n, :n], A[:n, n + k - 1:] = inner.A, inner.B      # the model sees u(l-k)
+    B[n, 0] = 1.0                                        # register 1 <- u(l)
+    for i in range(1, k):
+        A[n + i, n + i - 1] = 1.0                        # register i+1 <- register i
+    C[0, :n] = inner.C[0]
+    return Model(A=A, B=B, C=C, dt_s=float(dt), name=f"sopdt K={gain:g} tau={delay:g}s T1={T1:g}s T2={T2:g}s "
+                 f"dt={dt:g}s", note=f"exact ZOH plant: {k} whole samples of dead time as a shift register "
+                 f"before {inner.note}")
+
+
+def load_toml(path, any_delay: bool = False) -> Model:
     """Read a model from a TOML file, in either of two forms.
 
     The state space (1.1), without a ``kind`` key::
@@ -83,6 +119,9 @@ def load_toml(path) -> Model:
         T2 = 0.5                      # seconds; 0 for first order
         dt = 0.25                     # seconds
 
+    ``any_delay``: a sopdt file is read as a plant, :func:`sopdt_plant` (any dead time); else as a
+    design model, which the local unit's n <= N_MAX states bound.
+
     Raises
     ------
     ModelError
@@ -92,7 +131,18 @@ def load_toml(path) -> Model:
     """
     source = str(path)
     doc = _read(path, source)
-    return model_from_sopdt_toml(doc, source) if "kind" in doc else _state_space(doc, source)
+    return model_from_sopdt_toml(doc, source, any_delay) if "kind" in doc else _state_space(doc, source)
+
+
+def describe_toml(path) -> dict:
+    """What a model file says, JSON-able: ``path``, ``kind`` ("sopdt" or "state space"), ``name`` and
+    ``params`` (gain, delay, T1, T2, dt; or A, B, C, dt). The file is checked by :func:`load_toml` first."""
+    model = load_toml(path, any_delay=True)
+    doc = _read(path, str(path))
+    if "kind" in doc:
+        return {"path": str(path), "kind": "sopdt", "name": model.name,
+                "params": {k: toml_number(doc[k], k, str(path)) for k in SOPDT_KEYS}}
+    return {"path": str(path), "kind": "state space", "name": model.name, "params": model.as_dict()}
 
 
 def _state_space(doc: dict, source: str) -> Model:
@@ -114,8 +164,10 @@ def _state_space(doc: dict, source: str) -> Model:
     return Model(A=A, B=B, C=C, dt_s=dt_s, name=name, note=f"loaded from {source}")
 
 
-def model_from_sopdt_toml(doc: dict, source: str) -> Model:
+def model_from_sopdt_toml(doc: dict, source: str, any_delay: bool = False) -> Model:
     """The :func:`sopdt_model` of a parsed TOML ``doc``: ``kind = "sopdt"``, gain, delay, T1, T2, dt, name (optional).
+
+    ``any_delay``: :func:`sopdt_plant` instead (a plant's dead time of any length).
 
     Raises
     ------
@@ -133,7 +185,7 @@ def model_from_sopdt_toml(doc: dict, source: str) -> Model:
     values = [toml_number(doc[k], k, source) for k in SOPDT_KEYS]
     name = _name(doc, source)
     try:
-        model = sopdt_model(*values)
+        model = (sopdt_plant if any_delay else sopdt_model)(*values)
     except ModelError as exc:
         raise ModelError(f"{source}: {exc}") from None
     return dataclasses.replace(model, name=name, note=f"loaded from {source}: {model.note}")

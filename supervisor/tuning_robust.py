@@ -1,8 +1,8 @@
 """The robust check of a fixed design: closed-loop poles at the corners of the identified box.
 
 The plant at each corner of the +-n_sigma box of (gain, delay, T1, T2) is the exact ZOH model of
-(3.1) the identification fits (:func:`corner_plant`: the whole samples of the dead time as a
-shift, :func:`supervisor.models.sopdt_model` with the rest). The loop is the chip's (2.14) in
+(3.1) the identification fits (:func:`corner_plant`, :func:`supervisor.model_file.sopdt_plant`:
+the whole samples of the dead time as a shift, :func:`supervisor.models.sopdt_model` with the rest). The loop is the chip's (2.14) in
 velocity form with the observer (3.4) running on the *design* model, in float, without converters
 or limits (:func:`closed_loop_matrix`); its eigenvalues decide. Method: ``docs/tuning.md``.
 """
@@ -14,7 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .models import Model, sopdt_model
+from .model_file import sopdt_plant
+from .models import Model
 
 __all__ = ["Robust", "corners", "corner_plant", "closed_loop_matrix", "robust_check", "PARAMS", "MIN_FRACTION",
            "MAX_DELAY_SAMPLES"]
@@ -96,25 +97,8 @@ def _buildable(c: dict, dt: float) -> bool:
 
 
 def corner_plant(gain: float, delay: float, T1: float, T2: float, dt: float) -> Model:
-    """The exact ZOH plant (3.1) with a dead time of any length.
-
-    As the identification's response (:func:`supervisor.identify_fit.unit_response`) does it:
-    the k = floor(delay / dt) whole samples are a shift register in front of
-    ``sopdt_model(gain, delay - k dt, T1, T2, dt)``, whose own delay is under one sample.
-    State order: [the sopdt model's states, u(l-1), ..., u(l-k)].
-    """
-    k = int(delay // dt)
-    inner = sopdt_model(gain, max(delay - k * dt, 0.0), T1, T2, dt)
-    if k == 0:
-        return inner
-    n = inner.n
-    A, B, C = np.zeros((n + k, n + k)), np.zeros((n + k, 1)), np.zeros((1, n + k))
-    A[:n, :n], A[:n, n + k - 1:] = inner.A, inner.B      # the model sees u(l-k)
-    B[n, 0] = 1.0                                        # register 1 <- u(l)
-    for i in range(1, k):
-        A[n + i, n + i - 1] = 1.0                        # register i+1 <- register i
-    C[0, :n] = inner.C[0]
-    return Model(A=A, B=B, C=C, dt_s=dt, name=f"corner {inner.name} + {k} whole samples of dead time")
+    """A corner's exact ZOH plant (3.1), any dead time: :func:`supervisor.model_file.sopdt_plant`."""
+    return sopdt_plant(gain, delay, T1, T2, dt)
 
 
 def closed_loop_matrix(plant: Model, model: Model, K, f) -> np.ndarray:
