@@ -30,6 +30,7 @@ from fieldbus.zenoh_session import open_session
 from plant_sim.plant import LinearPlant, PlantIO
 
 from . import busload
+from .model_file import describe_toml, load_toml
 from .live import ChangeLog, LiveSchedule
 from .rig_check import compare, loop_samples_per_s, simulate, step_metrics, timing
 from .rig_nodes import Recorder, RigRun, run_inprocess, run_processes
@@ -112,6 +113,10 @@ class RigConfig:
         Bus bit rate for the load figure (:mod:`supervisor.busload`).
     rt_priority : int or None
         SCHED_FIFO priority (1..99) for the loop threads or processes, where the OS allows it.
+    plant : str or None
+        A model file (``supervisor.model_file.load_toml``, any dead time) the plant node simulates
+        instead of the design's model: a model-mismatch bench. Its dt must be the design's. The
+        exactness check simulates the design on this plant.
     """
 
     steps: int
@@ -130,6 +135,7 @@ class RigConfig:
     response_deadline_s: float | None = None
     bitrate: int = busload.DEFAULT_BITRATE
     rt_priority: int | None = None
+    plant: str | None = None
 
     def __post_init__(self):
         if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
@@ -187,6 +193,22 @@ def check_setpoints(res, cfg: RigConfig) -> None:
 def bus_load(res, cfg: RigConfig) -> busload.BusLoad:
     """The worst-case load of ``cfg.loops`` loops at the run's period (lockstep: the model's dt)."""
     return busload.bus_load(cfg.loops, cfg.period_s or float(res.model.dt_s), cfg.bitrate)
+
+
+def plant_for(res, cfg: RigConfig):
+    """(the Result with ``plant`` = the plant run and checked, the report's ``plant`` description).
+
+    ``cfg.plant``: that file's model (a dead time of any length), refused unless its dt is the
+    design's; else the design's own model.
+    """
+    if cfg.plant is None:
+        return res, {"path": None, "kind": "design model", "name": res.plant.name,
+                     "params": res.plant.as_dict()}
+    plant = load_toml(cfg.plant, any_delay=True)
+    if not math.isclose(plant.dt_s, res.model.dt_s, rel_tol=1e-9):
+        raise ValueError(f"rig: plant {cfg.plant}: expected the design's dt = {res.model.dt_s:g} s, "
+                         f"found dt = {plant.dt_s:g} s")
+    return replace(res, plant=plant), describe_toml(cfg.plant)
 
 
 def _run_loops(stack, docs: dict, res, cfg: RigConfig, before, progress) -> RigRun:
@@ -259,6 +281,7 @@ def run(res, cfg: RigConfig, *, progress=None) -> dict:
         resolve_bus_config(*cfg.bus)  # a bus refused outright makes no key
         cfg = replace(cfg, key_file=cfg.key_file or str(keyfile.ensure_default_key()))
         key = keyfile.read_key_file(cfg.key_file)
+    res, plant = plant_for(res, cfg)
     nodes = nodes_of(res, cfg)
     check_setpoints(res, cfg)
     docs = {n: retarget(res.doc, n) for n in nodes}
@@ -277,10 +300,10 @@ def run(res, cfg: RigConfig, *, progress=None) -> dict:
         if log is not None:
             log.close()
     loops = _check_loops(got.recorder.finish(), sets, res, cfg, log)
-    return _report(res, cfg, nodes, got, loops, own, log, load)
+    return _report(res, cfg, nodes, got, loops, own, log, load, plant)
 
 
-def _report(res, cfg, nodes, got: RigRun, loops: dict, own: list, log, load) -> dict:
+def _report(res, cfg, nodes, got: RigRun, loops: dict, own: list, log, load, plant: dict) -> dict:
     first = loops[nodes[0]]
     external = [c for n in nodes for c in log.external(n)] if log is not None else []
     out = {"bus": {"interface": cfg.bus[0], "channel": cfg.bus[1]},
@@ -297,7 +320,7 @@ def _report(res, cfg, nodes, got: RigRun, loops: dict, own: list, log, load) -> 
             f"applied at {refused[0]['applied_at']} ({refused[0]['reason']})" if refused else None)
     out["metrics"] = first["metrics"]
     out["faults"] = got.faults.get(nodes[0], {})
-    out["plant"] = got.plant_stats
+    out["plant"] = {**got.plant_stats, **plant}       # the node's counters, and which plant it simulated
     out["loops"] = [{"node": n, "exact": c["exact"], "max_du_counts": c["max_du_counts"], "metrics": c["metrics"],
                      "faults": got.faults.get(n, {}), "samples_recorded": c["samples_recorded"],
                      "first_difference": c["first_difference"]} for n, c in loops.items()]

@@ -261,7 +261,8 @@ def _commands(paths: dict, cfg: RigConfig) -> tuple[dict, list]:
                  *(["--key-file", cfg.key_file] if cfg.key_file else [])]
              for n, p in paths.items()}
     plant = [sys.executable, "-m", "plant_sim.cli", *[a for p in paths.values() for a in ("--gainset", str(p))],
-             "--nodes", ",".join(map(str, paths)), "--steps", str(cfg.steps), *bus]
+             "--nodes", ",".join(map(str, paths)), "--steps", str(cfg.steps), *bus,
+             *(["--model", str(cfg.plant)] if cfg.plant else [])]
     return units, plant + (["--period", repr(cfg.period_s)] if cfg.period_s else [])
 
 

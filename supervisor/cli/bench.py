@@ -48,6 +48,10 @@ def add_subparser(subparsers) -> None:
     g.add_argument("--log", metavar="FILE", default=None, help="log every frame on the bus (can.Logger)")
     g.add_argument("--inprocess", action="store_true", help="run plant, unit and recorder in this one process")
     g.add_argument("--timeout", type=float, default=None, metavar="S", help="give up after S seconds")
+    g.add_argument("--plant", metavar="PATH.toml", default=None,
+                   help="simulate this plant instead of the design model (a model-mismatch bench): A, B, C, dt or "
+                        "kind = \"sopdt\", any dead time, the design's dt; 'exact' checks against the integer "
+                        "simulation on it")
     g = p.add_argument_group("live changes over Zenoh (applied at exactly that sample boundary)")
     g.add_argument("--push-at", nargs=2, action="append", default=[], metavar=("SAMPLE", "GAINSET.json"),
                    help="push this gain set so that SAMPLE is the first sample computed with it (repeatable)")
@@ -84,7 +88,8 @@ def config_from_args(args) -> rig.RigConfig:
     cfg = rig.RigConfig(steps=args.steps, bus=rig.choose_bus(args.interface, args.channel), setpoint=args.setpoint,
                         inprocess=args.inprocess, period_s=args.period, log=args.log, timeout_s=args.timeout,
                         zenoh=zenoh_from_args(args), pushes=pushes, setpoints=setpoints, loops=args.loops,
-                        response_deadline_s=args.deadline, bitrate=args.bitrate, rt_priority=args.rt_priority)
+                        response_deadline_s=args.deadline, bitrate=args.bitrate, rt_priority=args.rt_priority,
+                        plant=args.plant)
     if cfg.bus[0] in rig.IN_PROCESS_BUSES:
         print(rig.bus_note(cfg, args.interface is None), file=sys.stderr)
     return cfg
@@ -111,6 +116,8 @@ def print_summary(report: dict) -> None:
     bus, t = report["bus"], report["timing"]
     print(f"bench: {report['processes']} process(es) on {bus['interface']} {bus['channel']}, node {report['node']}, "
           f"{report['samples_recorded']}/{report['steps']} samples ({report['mode']})")
+    if report["plant"].get("path"):
+        print(f"plant: {report['plant']['path']} ({report['plant']['kind']}), not the design model")
     print(f"exact vs simulate_integer: {report['exact']} (max |du| {report['max_du_counts']} counts)")
     if report["first_difference"]:
         print(f"first difference: {report['first_difference']}")
