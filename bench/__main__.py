@@ -20,7 +20,7 @@ import json
 import sys
 import time
 
-from bench import bench_can_latency, bench_design, bench_push, bench_realtime, bench_step
+from bench import bench_can_latency, bench_design, bench_identify, bench_push, bench_realtime, bench_step
 from bench.common import machine, markdown_table, print_table
 
 # (module, keyword arguments for its rows()): full run, --quick run
@@ -29,6 +29,7 @@ PLAN = [
     (bench_step, {"samples": 40000}, {"samples": 4000}),
     (bench_can_latency, {"rounds": 2000, "steps": 300, "cycles": 5}, {"rounds": 200, "steps": 40, "cycles": 1}),
     (bench_realtime, {"samples": 10_000, "max_tries": 6}, {"samples": 100, "max_tries": 6, "lockstep_samples": 200}),
+    (bench_identify, {"repeat": 10}, {"repeat": 2}),
     (bench_push, {"pushes": 1000}, {"pushes": 100, "fanout_rounds": 4}),   # Zenoh last: its sessions leave threads
 ]
 
