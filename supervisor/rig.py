@@ -276,12 +276,12 @@ def run(res, cfg: RigConfig, *, progress=None) -> dict:
 
     ``progress(done, total)`` is called as DAC frames come in (e.g. a progress bar).
     """
+    res, plant = plant_for(res, cfg)  # a plant file refused makes no key either
     key = None
     if cfg.zenoh is not None:         # the units' key (made if none exists) signs every push
         resolve_bus_config(*cfg.bus)  # a bus refused outright makes no key
         cfg = replace(cfg, key_file=cfg.key_file or str(keyfile.ensure_default_key()))
         key = keyfile.read_key_file(cfg.key_file)
-    res, plant = plant_for(res, cfg)
     nodes = nodes_of(res, cfg)
     check_setpoints(res, cfg)
     docs = {n: retarget(res.doc, n) for n in nodes}
