@@ -101,7 +101,7 @@ def parse_nodes(text, count: int) -> list | None:
 
 def build_plants(args, model=None) -> dict:
     """node id -> PlantIO, from the gain-set files (or the converter flags) and the flags; ``model``
-    (a :class:`supervisor.models.Model`, from ``--model``) replaces every gain set's plant."""
+    (a :class:`plant_sim.model_args.PlantModel`, from ``--model``) replaces every gain set's plant."""
     disturbance = parse_disturbance(args.disturbance)
     if not args.gainset:
         adc, dac = converters(args)

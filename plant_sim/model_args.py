@@ -2,8 +2,9 @@
 
 ``--model sopdt --gain G --delay D --T1 T1 --T2 T2 --dt DT`` or ``--model PATH.toml`` (either
 form of :func:`supervisor.model_file.load_toml`) replaces the gain set's ``design.plant_model``.
-The model is read by the supervisor's own reader, as a *plant*: a dead time of any length
-(:func:`supervisor.model_file.sopdt_plant`), so a plant can be one the unit could not be designed for.
+The file is read by :mod:`plant_sim.model_file` (the one reader of the format, which the supervisor's
+``load_toml`` uses too) as a *plant*: a dead time of any length (:mod:`plant_sim.zoh`), so a plant
+can be one the unit could not be designed for. plant_sim never imports the supervisor.
 Without ``--gainset`` the converters come from ``--adc-bits/--y-range/--dac-bits/--u-range``
 (the defaults of ``supervisor design``) and the node ids from ``--nodes`` (default 1).
 """
@@ -11,17 +12,34 @@ from __future__ import annotations
 
 import argparse
 import math
+from typing import NamedTuple
+
+import numpy as np
 
 from contract.errors import ContractError
 from contract.scaling import Converter
 
-__all__ = ["add_model_args", "plant_model", "converters", "describe", "SOPDT_FLAGS", "CONVERTER_FLAGS"]
+from . import model_file
+from .zoh import sopdt_matrices
+
+__all__ = ["PlantModel", "add_model_args", "check_model_flags", "check_period", "plant_model", "converters",
+           "describe", "SOPDT_FLAGS", "CONVERTER_FLAGS"]
 
 SOPDT_FLAGS = (("gain", 1.0, "static gain K"), ("delay", 0.3, "dead time tau, s"),
                ("T1", 1.5, "first time constant, s"), ("T2", 1.2, "second time constant, s; 0 = first order"),
                ("dt", 1.0, "sample period, s"))     #: supervisor's --model sopdt flags and defaults (ModelSpec)
 CONVERTER_FLAGS = ("adc_bits", "y_range", "dac_bits", "u_range")
 _CONVERTER_DEFAULTS = {"adc_bits": 12, "y_range": (-2.0, 4.0), "dac_bits": 12, "u_range": (-2.0, 2.0)}
+
+
+class PlantModel(NamedTuple):
+    """The plant of ``--model``: x(l+1) = A x + B u, y = C x, sampled every ``dt_s``."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    dt_s: float
+    name: str
 
 
 def add_model_args(p: argparse.ArgumentParser) -> None:
@@ -60,18 +78,17 @@ def check_model_flags(args) -> None:
         raise ContractError("plant-sim: expected --gainset FILE or --model sopdt|PATH.toml, found neither")
 
 
-def plant_model(args):
-    """The :class:`supervisor.models.Model` of ``--model`` (None without it); ModelError naming the culprit."""
+def plant_model(args) -> PlantModel | None:
+    """The :class:`PlantModel` of ``--model`` (None without it); ``ValueError`` naming the culprit."""
     if args.model is None:
         return None
-    from supervisor.errors import ModelError
-    from supervisor.model_file import load_toml, sopdt_plant    # the supervisor's reader: one parser
     try:
         if args.model == "sopdt":
-            return sopdt_plant(*_sopdt_values(args).values())
-        return load_toml(args.model, any_delay=True)
-    except ModelError as exc:
-        raise ModelError(f"--model: {exc}") from None
+            v = _sopdt_values(args)
+            return PlantModel(*sopdt_matrices(*v.values()), v["dt"], "sopdt (flags)")
+        return PlantModel(*model_file.plant_matrices(args.model))
+    except ValueError as exc:
+        raise ValueError(f"--model: {exc}") from None
 
 
 def _sopdt_values(args) -> dict:
@@ -94,8 +111,7 @@ def describe(args, model) -> dict:
         return {"source": "gainset", "which": args.plant_model}
     if args.model == "sopdt":
         return {"source": "flags", "kind": "sopdt", "path": None, "params": _sopdt_values(args)}
-    from supervisor.model_file import describe_toml
-    return {"source": "file", **describe_toml(args.model)}
+    return {"source": "file", **model_file.describe(args.model)}
 
 
 def check_period(period, model) -> None:

@@ -2,7 +2,7 @@
 
 The plant at each corner of the +-n_sigma box of (gain, delay, T1, T2) is the exact ZOH model of
 (3.1) the identification fits (:func:`corner_plant`, :func:`supervisor.model_file.sopdt_plant`:
-the whole samples of the dead time as a shift, :func:`supervisor.models.sopdt_model` with the rest). The loop is the chip's (2.14) in
+as many delayed-input states as the dead time needs). The loop is the chip's (2.14) in
 velocity form with the observer (3.4) running on the *design* model, in float, without converters
 or limits (:func:`closed_loop_matrix`); its eigenvalues decide. Method: ``docs/tuning.md``.
 """

@@ -70,7 +70,7 @@ def test_the_toml_plant_follows_the_independent_zoh_simulation_under_a_known_inp
         io.apply(l, int(c))
     u = [io.dac.to_value(int(c)) for c in counts]
     assert np.allclose(y, independent_zoh(u, **PLANT), atol=1e-10)
-    assert model.n > 8                       # longer than a design model may be: a plant's dead time is free
+    assert model.A.shape[0] > 8              # longer than a design model may be: a plant's dead time is free
 
 
 def test_the_sopdt_flags_give_the_same_plant_as_the_file(tmp_path):
@@ -165,3 +165,32 @@ def test_bad_model_flags_get_one_error_line(tmp_path, capsys, flags, text):
                                                  "--dac-timeout", "0.01"]
     line = check_refused(cli.main, argv, capsys)
     assert re.search(text, line), line
+
+
+@pytest.mark.parametrize("gain, delay, T1, T2, dt", [(1.5, 0.0, 2.0, 0.5, 0.5), (-0.7, 0.8, 3.0, 0.0, 0.5),
+                                                    (2.0, 2.2, 1.0, 1.0, 0.5), (1.0, 0.3 + 1e-12, 1.5, 1.2, 0.1)])
+def test_the_plants_zoh_is_the_design_models_matrices_bit_for_bit_where_the_unit_holds_it(gain, delay, T1, T2, dt):
+    """plant_sim.zoh is the plant's copy of supervisor.models.sopdt_model's computation (plant_sim may not
+    import the supervisor): the two must not drift apart."""
+    from plant_sim.zoh import sopdt_matrices
+    from supervisor.models import sopdt_model
+    m = sopdt_model(gain, delay, T1, T2, dt)
+    A, B, C = sopdt_matrices(gain, delay, T1, T2, dt)
+    assert np.array_equal(A, m.A) and np.array_equal(B, m.B) and np.array_equal(C, m.C)
+
+
+def test_the_plain_reader_reads_a_state_space_plant_and_refuses_bad_shapes_with_a_value_error(tmp_path):
+    from plant_sim.model_file import plant_matrices
+    good = tmp_path / "ss.toml"
+    good.write_text('name = "two"\ndt = 0.5\nA = [[0.5, 0.1], [0.0, 0.3]]\nB = [[1.0], [0.5]]\nC = [[1.0, 0.0]]\n')
+    A, B, C, dt, name = plant_matrices(good)
+    assert A.shape == (2, 2) and B.shape == (2, 1) and C.shape == (1, 2) and (dt, name) == (0.5, "two")
+    for text, match in [("dt = 0.5\nA = [[0.5]]\nB = [1.0, 2.0]\nC = [1.0]\n", r"expected A \(n, n\), B \(n\)"),
+                        ("dt = 0.5\nA = [[inf]]\nB = [1.0]\nC = [1.0]\n", "expected finite A, B, C"),
+                        ("dt = 0.0\nA = [[0.5]]\nB = [1.0]\nC = [1.0]\n", "a finite dt > 0, found dt = 0.0"),
+                        ('kind = "sopdt"\ngain = 1\ndelay = 0\nT1 = 0\nT2 = 0\ndt = 1\n', "sopdt: expected delay_s")]:
+        bad = tmp_path / "bad.toml"
+        bad.write_text(text)
+        with pytest.raises(ValueError, match=match) as info:
+            plant_matrices(bad)
+        assert str(info.value).startswith(f"{bad}: ")
