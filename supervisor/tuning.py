@@ -150,7 +150,7 @@ def _pairs(settling_s, overshoot_pct, r, alpha, base: DesignSpec, period: float)
     if None not in spec_pair:
         return disk_from_spec(settling_s, overshoot_pct, period)
     if None not in disk_pair:
-        return float(r), float(alpha)
+        return r, alpha                          # DesignSpec checks them (a one-line ModelError)
     return base.r, base.alpha
 
 
@@ -158,8 +158,9 @@ def _model_spec(identified) -> ModelSpec:
     try:
         return ModelSpec(kind="sopdt", gain=identified.gain, delay_s=identified.delay, T1_s=identified.T1,
                          T2_s=identified.T2, dt_s=identified.dt)
-    except AttributeError as exc:
-        raise TuningError(f"tune: identified: expected gain, delay, T1, T2, dt (an Identified), found {exc}") from None
+    except (AttributeError, SupervisorError) as exc:
+        raise TuningError(f"tune: identified: expected numbers gain, delay, T1, T2, dt (an Identified), "
+                          f"found {exc}") from None
 
 
 def design_from_fit(identified, base: DesignSpec, *, settling_s=None, overshoot_pct=None, r=None, alpha=None,
@@ -201,7 +202,8 @@ def design_from_fit(identified, base: DesignSpec, *, settling_s=None, overshoot_
         spec = dataclasses.replace(base, model=model, r=disk[0], alpha=disk[1])
         result = build(spec, key=key)
     except (SupervisorError, ContractError) as exc:
-        raise TuningError(f"tune: cannot design for the identified {identified.kind}: {exc}", "design") from exc
+        raise TuningError(f"tune: cannot design for the identified {getattr(identified, 'kind', 'model')}: {exc}",
+                          "design") from exc
     robust = robust_check(result, identified, n_sigma)
     d = result.design
     tuned = Tuned(spec=spec, result=result, robust=robust, predicted=result.report()["metrics"],

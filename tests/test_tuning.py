@@ -140,3 +140,12 @@ def test_the_plain_second_order_constant_4_misses_the_settling_spec_on_some_of_t
         m = design_from_fit(ident, WIDE, settling_s=settling, overshoot_pct=pct, n_sigma=0.0).predicted
         late += m["settling_time_s"] > 1.2 * settling
     assert late >= 1
+
+
+def test_an_identified_model_without_its_numbers_is_refused_naming_them():
+    with pytest.raises(TuningError, match="identified: expected numbers gain, delay, T1, T2, dt .*found") as info:
+        design_from_fit(SimpleNamespace(kind="sopdt", gain="1.5", delay=0.7, T1=3.0, T2=1.0, dt=0.5), WIDE,
+                        r=0.5, alpha=0.3)
+    assert info.value.reason == "spec"
+    with pytest.raises(TuningError, match="identified: expected numbers .*found .*'delay'"):
+        design_from_fit(SimpleNamespace(kind="sopdt", gain=1.5, T1=3.0, T2=1.0, dt=0.5), WIDE, r=0.5, alpha=0.3)
