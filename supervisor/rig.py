@@ -30,6 +30,7 @@ from fieldbus.zenoh_session import open_session
 from plant_sim.plant import LinearPlant, PlantIO
 
 from . import busload, firmware_rig
+from .model_file import describe_toml, load_toml
 from .live import ChangeLog, LiveSchedule
 from .rig_check import compare, loop_samples_per_s, simulate, step_metrics, timing
 from .rig_nodes import Recorder, RigRun, run_inprocess, run_processes
@@ -115,6 +116,10 @@ class RigConfig:
     firmware : str or None
         An M0 image (``unit.elf``) to run as the unit, in QEMU (:mod:`supervisor.firmware_rig`):
         one loop, in process; the report gains ``firmware`` (:func:`~supervisor.firmware_rig.footprint`).
+    plant : str or None
+        A model file (``supervisor.model_file.load_toml``, any dead time) the plant node simulates
+        instead of the design's model: a model-mismatch bench. Its dt must be the design's. The
+        exactness check simulates the design on this plant.
     """
 
     steps: int
@@ -134,6 +139,7 @@ class RigConfig:
     bitrate: int = busload.DEFAULT_BITRATE
     rt_priority: int | None = None
     firmware: str | None = None
+    plant: str | None = None
 
     def __post_init__(self):
         if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
@@ -193,6 +199,22 @@ def check_setpoints(res, cfg: RigConfig) -> None:
 def bus_load(res, cfg: RigConfig) -> busload.BusLoad:
     """The worst-case load of ``cfg.loops`` loops at the run's period (lockstep: the model's dt)."""
     return busload.bus_load(cfg.loops, cfg.period_s or float(res.model.dt_s), cfg.bitrate)
+
+
+def plant_for(res, cfg: RigConfig):
+    """(the Result with ``plant`` = the plant run and checked, the report's ``plant`` description).
+
+    ``cfg.plant``: that file's model (a dead time of any length), refused unless its dt is the
+    design's; else the design's own model.
+    """
+    if cfg.plant is None:
+        return res, {"path": None, "kind": "design model", "name": res.plant.name,
+                     "params": res.plant.as_dict()}
+    plant = load_toml(cfg.plant, any_delay=True)
+    if not math.isclose(plant.dt_s, res.model.dt_s, rel_tol=1e-9):
+        raise ValueError(f"rig: plant {cfg.plant}: expected the design's dt = {res.model.dt_s:g} s, "
+                         f"found dt = {plant.dt_s:g} s")
+    return replace(res, plant=plant), describe_toml(cfg.plant)
 
 
 def _run_loops(stack, docs: dict, res, cfg: RigConfig, before, progress) -> RigRun:
@@ -261,6 +283,7 @@ def run(res, cfg: RigConfig, *, progress=None) -> dict:
 
     ``progress(done, total)`` is called as DAC frames come in (e.g. a progress bar).
     """
+    res, plant = plant_for(res, cfg)  # a plant file refused makes no key either
     key = None
     if cfg.firmware is not None:
         firmware_rig.check_elf(cfg.firmware)
@@ -286,10 +309,10 @@ def run(res, cfg: RigConfig, *, progress=None) -> dict:
         if log is not None:
             log.close()
     loops = _check_loops(got.recorder.finish(), sets, res, cfg, log)
-    return _report(res, cfg, nodes, got, loops, own, log, load)
+    return _report(res, cfg, nodes, got, loops, own, log, load, plant)
 
 
-def _report(res, cfg, nodes, got: RigRun, loops: dict, own: list, log, load) -> dict:
+def _report(res, cfg, nodes, got: RigRun, loops: dict, own: list, log, load, plant: dict) -> dict:
     first = loops[nodes[0]]
     external = [c for n in nodes for c in log.external(n)] if log is not None else []
     out = {"bus": {"interface": cfg.bus[0], "channel": cfg.bus[1]},
@@ -306,7 +329,7 @@ def _report(res, cfg, nodes, got: RigRun, loops: dict, own: list, log, load) -> 
             f"applied at {refused[0]['applied_at']} ({refused[0]['reason']})" if refused else None)
     out["metrics"] = first["metrics"]
     out["faults"] = got.faults.get(nodes[0], {})
-    out["plant"] = got.plant_stats
+    out["plant"] = {**got.plant_stats, **plant}       # the node's counters, and which plant it simulated
     out["loops"] = [{"node": n, "exact": c["exact"], "max_du_counts": c["max_du_counts"], "metrics": c["metrics"],
                      "faults": got.faults.get(n, {}), "samples_recorded": c["samples_recorded"],
                      "first_difference": c["first_difference"]} for n, c in loops.items()]
