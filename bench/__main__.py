@@ -8,7 +8,9 @@ on the same bus and lockstep loop-samples per second for 4 and 16 loops on one b
 on the project's vbus and on python-can's virtual bus (``bench_can_latency``), the shortest
 real-time period with no deadline miss for 1, 4 and 16 loops (``bench_realtime``: minutes, as it
 runs real time), push-to-ack vs a bare Zenoh round trip, median and p99, and a push to 16 units
-at once vs a push to one (``bench_push``, on a free loopback port). Every figure is a ratio to a baseline measured in
+at once vs a push to one (``bench_push``, on a free loopback port), identification vs a bare
+``least_squares`` (``bench_identify``), and the firmware's step on the emulated M0 and on the host,
+and the rig with the unit as firmware in QEMU vs the Python unit (``bench_firmware``). Every figure is a ratio to a baseline measured in
 the same run, so the table does not depend on how fast the machine is; the machine is named
 anyway. ``--quick`` takes fewer repeats (a smoke test: the ratios are noisier). The time each
 benchmark took goes to stderr.
@@ -20,7 +22,7 @@ import json
 import sys
 import time
 
-from bench import bench_can_latency, bench_design, bench_identify, bench_push, bench_realtime, bench_step
+from bench import bench_can_latency, bench_design, bench_firmware, bench_identify, bench_push, bench_realtime, bench_step
 from bench.common import machine, markdown_table, print_table
 
 # (module, keyword arguments for its rows()): full run, --quick run
@@ -30,6 +32,8 @@ PLAN = [
     (bench_can_latency, {"rounds": 2000, "steps": 300, "cycles": 5}, {"rounds": 200, "steps": 40, "cycles": 1}),
     (bench_realtime, {"samples": 10_000, "max_tries": 6}, {"samples": 100, "max_tries": 6, "lockstep_samples": 200}),
     (bench_identify, {"repeat": 10}, {"repeat": 2}),
+    (bench_firmware, {"steps": 20, "samples": 20000, "blocks": 20, "bus_samples": 300},
+     {"steps": 5, "samples": 2000, "blocks": 4, "bus_samples": 60}),
     (bench_push, {"pushes": 1000}, {"pushes": 100, "fanout_rounds": 4}),   # Zenoh last: its sessions leave threads
 ]
 
@@ -49,7 +53,7 @@ def main(argv=None) -> int:
     p.add_argument("--quick", action="store_true", help="fewer repeats (a smoke test, about a minute)")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--json", action="store_true", help="print the rows as a JSON list")
-    out.add_argument("--markdown", action="store_true", help="print a Markdown table (for the README)")
+    out.add_argument("--markdown", action="store_true", help="print a Markdown table (for docs/performance.md)")
     args = p.parse_args(argv)
     print(f"bench: {machine()}{' (quick)' if args.quick else ''}", file=sys.stderr, flush=True)
     t0 = time.perf_counter()

@@ -45,7 +45,8 @@ def _host_row(samples: int, blocks: int) -> dict:
     gs = next(c.gs for c in fwcases.random_cases(50, seed=3) if c.gs.n == 3)
     cgs, S = lib.gainset(gs), lib.Loop()
     lib.loop_init(ct.byref(S), ct.byref(cgs), 1)
-    s = loop.init(gs)
+    s = loop.LoopQ31()
+    loop.init(s, gs)
     counts = [gs.adc_zero + (l * 37) % 200 for l in range(samples)]
     size = max(1, samples // blocks)
     t_c, t_py, ref = [], [], ct.byref(S)

@@ -59,4 +59,4 @@ def state(unit, pending: int, sample_time_unix_s: float | None, now_unix_s: floa
     return {"node": unit.node, "version": gs.version, "gainset": gs.doc, "mode": unit.mode,
             "control": CONTROLS[m.control], "sample": unit.last_sample, "y0": unit.y0,
             "faults": _nonzero(unit.faults), "pending": pending, "lease_samples": m.lease,
-            "lease_expired": unit.faults["lease"], "sample_time_unix_s": sample_time_unix_s, "time_unix_s": now_unix_s}
+            "lease_expired": unit.faults.get("lease", 0), "sample_time_unix_s": sample_time_unix_s, "time_unix_s": now_unix_s}

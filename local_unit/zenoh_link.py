@@ -83,7 +83,7 @@ class ZenohLink:
         self.wall_clock_s = wall_clock_s
         self.sample_period_s = sample_period_s
         self.floors = {"setpoint": 0, "mode": 0}   # issued_ms of the newest control push accepted, per kind
-        self._lapses = unit.faults[Fault.LEASE]    # manual leases that ran out, as last reported
+        self._lapses = unit.faults.get(Fault.LEASE, 0)   # manual leases that ran out (a gateway knows none)
         self.floor = max(unit.gs.version, store.floor() if store is not None else 0)   # highest version applied
         self.room = min(unit.inbox.capacity, unit.acks.capacity)
         self.pending: dict[str, tuple] = {}        # request -> (kind, GainSet or y0, apply_at)
@@ -262,7 +262,7 @@ class ZenohLink:
 
     def _report_lapses(self) -> None:
         """One line per manual lease that ran out (the unit holds its output, ``control`` hold)."""
-        lapses = self.unit.faults[Fault.LEASE]
+        lapses = self.unit.faults.get(Fault.LEASE, 0)
         if lapses != self._lapses:
             print(f"local-unit: node {self.node}: manual lease ran out; holding the output until auto or manual "
                   f"({lapses} lapses)", file=self.log, flush=True)

@@ -22,6 +22,12 @@ EXPECTED = [
     "shortest miss-free real-time period, 1 loop on one bus",
     "shortest miss-free real-time period, 4 loops on one bus",
     "shortest miss-free real-time period, 16 loops on one bus",
+    "identify --structure fopdt (120 samples, 4 starts)",
+    "identify --structure auto (120 samples, 4 starts)",
+    "M0 loop_step n=8, cycles (QEMU count, 16 MHz M0 timings)",
+    "M0 loop_step n=3, cycles per instruction",
+    "host C loop_step via ctypes, n=3 (per sample)",
+    "lockstep samples/s, the unit as unit.elf in QEMU over SLCAN",
     "gain set push -> applied ack, median",
     "gain set push -> applied ack, p99",
     "supervisor.link.push() call, median",
@@ -45,7 +51,7 @@ def test_quick_json_gives_every_row_with_a_finite_positive_ratio():
     assert [r["name"] for r in rows] == EXPECTED
     for r in rows:
         assert set(r) == KEYS, r
-        assert r["baseline_name"] and r["unit"] in ("s", "1/s"), r
+        assert r["baseline_name"] and r["unit"] in ("s", "1/s", "cycles"), r
         for k in ("value", "baseline", "ratio"):
             assert isinstance(r[k], float) and math.isfinite(r[k]) and r[k] > 0, (k, r)
     assert "bench: all took" in out.stderr
