@@ -8,37 +8,38 @@
  */
 #include "fixed.h"
 
+/* u as int64 without an implementation-defined conversion (GCC compiles it to nothing) */
+static int64_t s64(uint64_t u)
+{
+    return u >> 63 ? -(int64_t)~u - 1 : (int64_t)u;
+}
+
 int32_t fx_sat32(int64_t v)
 {
-    if (v > FX_INT32_MAX) {
-        return FX_INT32_MAX;
-    }
-    if (v < FX_INT32_MIN) {
-        return FX_INT32_MIN;
+    if (((uint64_t)v + 0x80000000u) >> 32) {          /* v outside [-2^31, 2^31) */
+        return v < 0 ? FX_INT32_MIN : FX_INT32_MAX;
     }
     return (int32_t)v;
 }
 
+/* r = a + b or a - b modulo 2^64; it overflowed iff bit 63 of (a ^ r) & same is set, where same
+ * has bit 63 set when the signs of the operands allow an overflow (one routine for both). */
+static int64_t sat_wrap(uint64_t a, uint64_t r, uint64_t same)
+{
+    if (((a ^ r) & same) >> 63) {
+        return a >> 63 ? FX_INT64_MIN : FX_INT64_MAX;
+    }
+    return s64(r);
+}
+
 int64_t fx_add64(int64_t a, int64_t b)
 {
-    if (b > 0 && a > FX_INT64_MAX - b) {
-        return FX_INT64_MAX;
-    }
-    if (b < 0 && a < FX_INT64_MIN - b) {
-        return FX_INT64_MIN;
-    }
-    return a + b;
+    return sat_wrap((uint64_t)a, (uint64_t)a + (uint64_t)b, ~((uint64_t)a ^ (uint64_t)b));
 }
 
 int64_t fx_sub64(int64_t a, int64_t b)
 {
-    if (b < 0 && a > FX_INT64_MAX + b) {
-        return FX_INT64_MAX;
-    }
-    if (b > 0 && a < FX_INT64_MIN + b) {
-        return FX_INT64_MIN;
-    }
-    return a - b;
+    return sat_wrap((uint64_t)a, (uint64_t)a - (uint64_t)b, (uint64_t)a ^ (uint64_t)b);
 }
 
 int64_t fx_mul(int32_t a, int32_t b)
@@ -64,48 +65,36 @@ int64_t fx_msub(int64_t acc, int32_t a, int32_t b)
     return fx_add64(acc, -fx_mul(a, b));           /* |a*b| <= 2^62: the negation fits */
 }
 
-/* floor(v / 2^s) for 0 < s < 64, without shifting a negative value. */
-static int64_t asr64(int64_t v, int s)
-{
-    if (v >= 0) {
-        return (int64_t)((uint64_t)v >> s);
-    }
-    return -1 - (int64_t)((uint64_t)(-1 - v) >> s);  /* -1 - v >= 0 for every negative v */
-}
-
-/* v * 2^k saturated to int64, for k > 0. */
+/* v * 2^k saturated to int64, for k > 0: in range iff ~lim <= v <= lim, lim = 2^(63-k) - 1. A k past 63
+ * saturates as 63 does (only 0 and -1 are in range: -1 * 2^63 is INT64_MIN itself, -2^k saturates to it). */
 static int64_t lsl_sat64(int64_t v, int k)
 {
     int64_t lim;
 
-    if (v == 0) {
-        return 0;
-    }
-    if (k >= 63) {
-        return v > 0 ? FX_INT64_MAX : FX_INT64_MIN;    /* -1 * 2^63 is INT64_MIN itself */
-    }
-    lim = (int64_t)((uint64_t)FX_INT64_MAX >> k);       /* 2^(63-k) - 1 */
+    k = k > 63 ? 63 : k;
+    lim = (int64_t)((uint64_t)FX_INT64_MAX >> k);
     if (v > lim) {
         return FX_INT64_MAX;
     }
-    if (v < -lim - 1) {
+    if (v < ~lim) {
         return FX_INT64_MIN;
     }
-    return v * ((int64_t)1 << k);                        /* in range: exact */
+    return s64((uint64_t)v << k);                        /* in range: exact */
 }
 
 int64_t fx_rshift_round(int64_t v, int s)
 {
-    if (s > 0) {
-        if (s >= 64) {
-            return 0;     /* v + 2^(s-1) saturates (v >= 0) or stays in [0, 2^63): floor is 0 */
-        }
-        return asr64(fx_add64(v, (int64_t)1 << (s - 1)), s);
+    uint64_t u, neg;
+
+    if (s <= 0) {
+        return s ? lsl_sat64(v, -s) : v;
     }
-    if (s < 0) {
-        return lsl_sat64(v, -s);
+    if (s >= 64) {
+        return 0;     /* v + 2^(s-1) saturates (v >= 0) or stays in [0, 2^63): floor is 0 */
     }
-    return v;
+    u = (uint64_t)fx_add64(v, s64((uint64_t)1 << (s - 1)));
+    neg = 0u - (u >> 63);                                /* all ones for a negative sum */
+    return s64(((u ^ neg) >> s) ^ neg);                  /* floor(sum / 2^s): no shift of a negative value */
 }
 
 int64_t fx_align(int64_t v, int from_shift, int to_shift)
