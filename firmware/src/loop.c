@@ -9,12 +9,18 @@
 
 #include "fixed.h"
 
+/* A DAC count (absolute) in Q sU of gs, relative to its dac_zero. */
+static __attribute__((noinline)) int64_t dac_q(const gainset_t *gs, int32_t dac)
+{
+    return fx_align((int64_t)dac - gs->dac_zero, 0, gs->sU);
+}
+
 /* The output limits of gs in Q sU; (u - dac_zero) << sU fits int32 in a checked gain set. */
 static void load_limits(loop_q31_t *S, const gainset_t *gs)
 {
     S->gs = gs;
-    S->u_min_q = fx_sat32(fx_align((int64_t)gs->u_min - gs->dac_zero, 0, gs->sU));
-    S->u_max_q = fx_sat32(fx_align((int64_t)gs->u_max - gs->dac_zero, 0, gs->sU));
+    S->u_min_q = fx_sat32(dac_q(gs, gs->u_min));
+    S->u_max_q = fx_sat32(dac_q(gs, gs->u_max));
 }
 
 static void zero_estimate(loop_q31_t *S)
@@ -54,7 +60,7 @@ void loop_reset(loop_q31_t *S, int32_t dac)
 
 void loop_hold(loop_q31_t *S, int32_t dac)
 {
-    set_output(S, fx_align((int64_t)dac - S->gs->dac_zero, 0, S->gs->sU));
+    set_output(S, dac_q(S->gs, dac));
 }
 
 void loop_set_setpoint(loop_q31_t *S, int64_t y0_q)
@@ -62,17 +68,21 @@ void loop_set_setpoint(loop_q31_t *S, int64_t y0_q)
     S->y0_q = fx_sat32(y0_q);
 }
 
+/* v, a Q s0 value relative to z0 (a count), as a Q s1 value relative to z1: through the absolute value. */
+static int64_t rebase(int64_t v, int32_t z0, int s0, int32_t z1, int s1)
+{
+    v = fx_align(fx_add64(v, fx_align(z0, 0, s0)), s0, s1);
+    return fx_sub64(v, fx_align(z1, 0, s1));
+}
+
 int loop_switch(loop_q31_t *S, const gainset_t *gs)
 {
     const gainset_t *old = S->gs;
-    int64_t u_abs_q, y0_abs;
     int i;
 
     if (gs->n < 1 || gs->n > N_MAX) {
         return LOOP_ERR_N;
     }
-    u_abs_q = fx_add64(S->u_q, fx_align(old->dac_zero, 0, old->sU));
-    y0_abs = fx_add64(S->y0_q, fx_align(old->adc_zero, 0, old->sX));
     if (gs->n == old->n) {
         for (i = 0; i < gs->n; i++) {
             S->xhat[i] = fx_sat32(fx_align(S->xhat[i], old->sX, gs->sX));
@@ -80,11 +90,9 @@ int loop_switch(loop_q31_t *S, const gainset_t *gs)
     } else {
         zero_estimate(S);
     }
-    y0_abs = fx_align(y0_abs, old->sX, gs->sX);
-    u_abs_q = fx_align(u_abs_q, old->sU, gs->sU);
+    S->y0_q = fx_sat32(rebase(S->y0_q, old->adc_zero, old->sX, gs->adc_zero, gs->sX));
     load_limits(S, gs);
-    set_output(S, fx_sub64(u_abs_q, fx_align(gs->dac_zero, 0, gs->sU)));
-    S->y0_q = fx_sat32(fx_sub64(y0_abs, fx_align(gs->adc_zero, 0, gs->sX)));
+    set_output(S, rebase(S->u_q, old->dac_zero, old->sU, gs->dac_zero, gs->sU));
     return LOOP_OK;
 }
 
