@@ -32,10 +32,13 @@ static void zero_estimate(loop_q31_t *S)
     }
 }
 
-/* u_q <- clamp(u_rel), and the DAC count it rounds to. */
+/* u_q <- clamp(u_rel), and the DAC count it rounds to. The limits are int32, so clamping the int32
+ * saturation of u_rel gives what fx_clamp(u_rel, ...) does, in the same order (lo first). */
 static void set_output(loop_q31_t *S, int64_t u_rel)
 {
-    S->u_q = (int32_t)fx_clamp(u_rel, S->u_min_q, S->u_max_q);
+    int32_t v = fx_sat32(u_rel);
+
+    S->u_q = v < S->u_min_q ? S->u_min_q : v > S->u_max_q ? S->u_max_q : v;
     S->dac_prev = (int32_t)fx_rshift_round(S->u_q, S->gs->sU);
 }
 
@@ -139,11 +142,11 @@ int32_t loop_step(loop_q31_t *S, int32_t adc)
         acc = fx_mac(acc, gs->C[i], S->x0[i]);                              /* Q(sC + sX) */
     }
     innov = fx_sat32(fx_sub64(yq, fx_rshift_round(acc, gs->sC)));           /* Q sX */
-    du = fx_mac(0, gs->K[0], fx_sat32((int64_t)S->y0_q - yq));              /* Q(sK + sX) */
+    du = fx_mul(gs->K[0], fx_sat32((int64_t)S->y0_q - yq));                 /* Q(sK + sX): 0 + a product */
     for (i = 0; i < n; i++) {
         int32_t x_new = fx_sat32(fx_add64(S->x0[i],
                                           fx_rshift_round(fx_mul(gs->F[i], innov), gs->sF)));
-        du = fx_msub(du, gs->K[i + 1], fx_sat32((int64_t)x_new - S->xhat[i]));
+        du = fx_sub64(du, fx_mul(gs->K[i + 1], fx_sat32((int64_t)x_new - S->xhat[i])));   /* fx_msub */
         S->xhat[i] = x_new;
     }
     set_output(S, fx_add64(S->u_q, fx_rshift_round(du, gs->sK + sX - gs->sU)));  /* Q sU */
