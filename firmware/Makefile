@@ -32,7 +32,10 @@ SLCAN := src/slcan.c
 
 HOST_CFLAGS := $(WARN) $(DEFS) -O2 -g
 ASAN_FLAGS := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
-M0_CFLAGS := $(WARN) $(DEFS) -mcpu=cortex-m0 -mthumb -mfloat-abi=soft -Os -g -ffreestanding \
+# -Os tuned for size (each measured on core.elf, see docs/firmware.md: -56 B together); no -flto: with the
+# link and the built-in gain set opaque it saves nothing, and it would hide the per-object stack usage
+M0_SIZE_FLAGS := -fno-thread-jumps -fno-tree-forwprop -fno-inline-small-functions
+M0_CFLAGS := $(WARN) $(DEFS) -mcpu=cortex-m0 -mthumb -mfloat-abi=soft -Os $(M0_SIZE_FLAGS) -g -ffreestanding \
              -ffunction-sections -fdata-sections -fstack-usage -fcallgraph-info=su
 M0_LDFLAGS := -mcpu=cortex-m0 -mthumb -mfloat-abi=soft -nostartfiles -nostdlib -T m0/nrf51.ld \
               -Wl,--gc-sections -Wl,--no-warn-rwx-segments
