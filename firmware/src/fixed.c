@@ -16,10 +16,12 @@ static int64_t s64(uint64_t u)
 
 int32_t fx_sat32(int64_t v)
 {
+    uint32_t u = (uint32_t)((uint64_t)v & 0xFFFFFFFFu);
+
     if (((uint64_t)v + 0x80000000u) >> 32) {          /* v outside [-2^31, 2^31) */
-        return v < 0 ? FX_INT32_MIN : FX_INT32_MAX;
+        u = 0x7FFFFFFFu + (uint32_t)((uint64_t)v >> 63); /* INT32_MAX, or INT32_MIN for a negative v */
     }
-    return (int32_t)v;
+    return u >> 31 ? -(int32_t)~u - 1 : (int32_t)u;   /* as int32 without an implementation-defined conversion */
 }
 
 /* r = a + b or a - b modulo 2^64; it overflowed iff bit 63 of (a ^ r) & same is set, where same
@@ -27,7 +29,7 @@ int32_t fx_sat32(int64_t v)
 static int64_t sat_wrap(uint64_t a, uint64_t r, uint64_t same)
 {
     if (((a ^ r) & same) >> 63) {
-        return a >> 63 ? FX_INT64_MIN : FX_INT64_MAX;
+        r = (uint64_t)FX_INT64_MAX + (a >> 63);          /* INT64_MAX, or INT64_MIN for a negative a */
     }
     return s64(r);
 }

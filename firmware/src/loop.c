@@ -12,7 +12,7 @@
 /* A DAC count (absolute) in Q sU of gs, relative to its dac_zero. */
 static __attribute__((noinline)) int64_t dac_q(const gainset_t *gs, int32_t dac)
 {
-    return fx_align((int64_t)dac - gs->dac_zero, 0, gs->sU);
+    return fx_rshift_round((int64_t)dac - gs->dac_zero, -(int)gs->sU);       /* fx_align(.., 0, sU) */
 }
 
 /* The output limits of gs in Q sU; (u - dac_zero) << sU fits int32 in a checked gain set. */
@@ -128,27 +128,35 @@ void loop_coast(loop_q31_t *S)
     }
 }
 
+/* xhat(l) = x0(l) + F innov (3.4), and du of (2.12) less its K1 term (given as du), Q(sK + sX). */
+static __attribute__((noinline)) int64_t correct(loop_q31_t *S, int32_t innov, int64_t du)
+{
+    const gainset_t *gs = S->gs;
+    int i;
+
+    for (i = 0; i < gs->n; i++) {    /* x0 read after the products: fewer int64 live across the calls */
+        int32_t x_new = fx_sat32(fx_add64(fx_rshift_round(fx_mul(gs->F[i], innov), gs->sF), S->x0[i]));
+        int64_t p = fx_mul(gs->K[i + 1], fx_sat32((int64_t)x_new - S->xhat[i]));
+
+        S->xhat[i] = x_new;
+        du = fx_sub64(du, p);                                               /* fx_msub */
+    }
+    return du;
+}
+
 int32_t loop_step(loop_q31_t *S, int32_t adc)
 {
     const gainset_t *gs = S->gs;
-    int n = gs->n, sX = gs->sX;
-    int32_t yq, innov;
+    int32_t yq = fx_sat32(fx_align((int64_t)adc - gs->adc_zero, 0, gs->sX));   /* Q sX */
     int64_t acc = 0, du;
     int i;
 
-    yq = fx_sat32(fx_align((int64_t)adc - gs->adc_zero, 0, sX));            /* Q sX */
     predict(S);
-    for (i = 0; i < n; i++) {
+    for (i = 0; i < gs->n; i++) {
         acc = fx_mac(acc, gs->C[i], S->x0[i]);                              /* Q(sC + sX) */
     }
-    innov = fx_sat32(fx_sub64(yq, fx_rshift_round(acc, gs->sC)));           /* Q sX */
     du = fx_mul(gs->K[0], fx_sat32((int64_t)S->y0_q - yq));                 /* Q(sK + sX): 0 + a product */
-    for (i = 0; i < n; i++) {
-        int32_t x_new = fx_sat32(fx_add64(S->x0[i],
-                                          fx_rshift_round(fx_mul(gs->F[i], innov), gs->sF)));
-        du = fx_sub64(du, fx_mul(gs->K[i + 1], fx_sat32((int64_t)x_new - S->xhat[i])));   /* fx_msub */
-        S->xhat[i] = x_new;
-    }
-    set_output(S, fx_add64(S->u_q, fx_rshift_round(du, gs->sK + sX - gs->sU)));  /* Q sU */
+    du = correct(S, fx_sat32(fx_sub64(yq, fx_rshift_round(acc, gs->sC))), du);   /* the innovation, Q sX */
+    set_output(S, fx_add64(S->u_q, fx_rshift_round(du, gs->sK + gs->sX - gs->sU)));  /* Q sU */
     return fx_sat32((int64_t)S->dac_prev + gs->dac_zero);
 }
