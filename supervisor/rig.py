@@ -29,7 +29,8 @@ from fieldbus.can_bus import resolve_bus_config
 from fieldbus.zenoh_session import open_session
 from plant_sim.plant import LinearPlant, PlantIO
 
-from . import busload
+from . import busload, firmware_rig
+from .model_file import describe_toml, load_toml
 from .live import ChangeLog, LiveSchedule
 from .rig_check import compare, loop_samples_per_s, simulate, step_metrics, timing
 from .rig_nodes import Recorder, RigRun, run_inprocess, run_processes
@@ -112,6 +113,13 @@ class RigConfig:
         Bus bit rate for the load figure (:mod:`supervisor.busload`).
     rt_priority : int or None
         SCHED_FIFO priority (1..99) for the loop threads or processes, where the OS allows it.
+    firmware : str or None
+        An M0 image (``unit.elf``) to run as the unit, in QEMU (:mod:`supervisor.firmware_rig`):
+        one loop, in process; the report gains ``firmware`` (:func:`~supervisor.firmware_rig.footprint`).
+    plant : str or None
+        A model file (``supervisor.model_file.load_toml``, any dead time) the plant node simulates
+        instead of the design's model: a model-mismatch bench. Its dt must be the design's. The
+        exactness check simulates the design on this plant.
     """
 
     steps: int
@@ -130,6 +138,8 @@ class RigConfig:
     response_deadline_s: float | None = None
     bitrate: int = busload.DEFAULT_BITRATE
     rt_priority: int | None = None
+    firmware: str | None = None
+    plant: str | None = None
 
     def __post_init__(self):
         if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
@@ -141,6 +151,8 @@ class RigConfig:
         object.__setattr__(self, "period_s", _seconds("period", self.period_s, zero_is_none=True))
         object.__setattr__(self, "timeout_s", _seconds("timeout", self.timeout_s))
         object.__setattr__(self, "response_deadline_s", _seconds("deadline", self.response_deadline_s))
+        if self.firmware is not None and self.loops != 1:
+            raise ValueError(f"rig: --firmware runs one unit in QEMU: expected --loops 1, found {self.loops}")
         if (self.pushes or self.setpoints) and self.zenoh is None:
             raise ValueError("rig: live changes (pushes, set-points) need the Zenoh link (drop --no-zenoh)")
         object.__setattr__(self, "bus", tuple(self.bus))
@@ -149,7 +161,7 @@ class RigConfig:
 
     @property
     def in_process(self) -> bool:
-        return self.inprocess or self.bus[0] in IN_PROCESS_BUSES
+        return self.inprocess or self.bus[0] in IN_PROCESS_BUSES or self.firmware is not None
 
     @property
     def deadline_s(self) -> float:
@@ -189,12 +201,29 @@ def bus_load(res, cfg: RigConfig) -> busload.BusLoad:
     return busload.bus_load(cfg.loops, cfg.period_s or float(res.model.dt_s), cfg.bitrate)
 
 
+def plant_for(res, cfg: RigConfig):
+    """(the Result with ``plant`` = the plant run and checked, the report's ``plant`` description).
+
+    ``cfg.plant``: that file's model (a dead time of any length), refused unless its dt is the
+    design's; else the design's own model.
+    """
+    if cfg.plant is None:
+        return res, {"path": None, "kind": "design model", "name": res.plant.name,
+                     "params": res.plant.as_dict()}
+    plant = load_toml(cfg.plant, any_delay=True)
+    if not math.isclose(plant.dt_s, res.model.dt_s, rel_tol=1e-9):
+        raise ValueError(f"rig: plant {cfg.plant}: expected the design's dt = {res.model.dt_s:g} s, "
+                         f"found dt = {plant.dt_s:g} s")
+    return replace(res, plant=plant), describe_toml(cfg.plant)
+
+
 def _run_loops(stack, docs: dict, res, cfg: RigConfig, before, progress) -> RigRun:
     """Every loop of ``docs`` (node -> gain-set document) on the bus, in process or as processes."""
     if cfg.in_process:
         plants = {n: PlantIO(LinearPlant(res.plant.A, res.plant.B, res.plant.C), res.adc, res.dac) for n in docs}
+        extra = {"units": firmware_rig.units} if cfg.firmware is not None else {}
         return run_inprocess({n: gsmod.parse(d) for n, d in docs.items()}, plants, cfg, before_plant=before,
-                             progress=progress)
+                             progress=progress, **extra)
     tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix="rig-", dir=cfg.workdir))
     paths = {}
     for n, doc in docs.items():
@@ -254,7 +283,10 @@ def run(res, cfg: RigConfig, *, progress=None) -> dict:
 
     ``progress(done, total)`` is called as DAC frames come in (e.g. a progress bar).
     """
+    res, plant = plant_for(res, cfg)  # a plant file refused makes no key either
     key = None
+    if cfg.firmware is not None:
+        firmware_rig.check_elf(cfg.firmware)
     if cfg.zenoh is not None:         # the units' key (made if none exists) signs every push
         resolve_bus_config(*cfg.bus)  # a bus refused outright makes no key
         cfg = replace(cfg, key_file=cfg.key_file or str(keyfile.ensure_default_key()))
@@ -270,17 +302,17 @@ def run(res, cfg: RigConfig, *, progress=None) -> dict:
     with contextlib.ExitStack() as stack:
         session = stack.enter_context(open_session(*cfg.zenoh)) if cfg.zenoh is not None else None
         log = stack.enter_context(ChangeLog(session, nodes)) if session is not None else None
-        lives = [stack.enter_context(LiveSchedule(n, pushes[n], cfg.setpoints, session, log)) for n in nodes
+        lives = [stack.enter_context(LiveSchedule(n, pushes[n], cfg.setpoints, session, log, key=key)) for n in nodes
                  if cfg.pushes or cfg.setpoints]
         got = _run_loops(stack, docs, res, cfg, (lambda: _stage_all(lives)) if lives else None, progress)
         own = [c for live in lives for c in live.results()]
         if log is not None:
             log.close()
     loops = _check_loops(got.recorder.finish(), sets, res, cfg, log)
-    return _report(res, cfg, nodes, got, loops, own, log, load)
+    return _report(res, cfg, nodes, got, loops, own, log, load, plant)
 
 
-def _report(res, cfg, nodes, got: RigRun, loops: dict, own: list, log, load) -> dict:
+def _report(res, cfg, nodes, got: RigRun, loops: dict, own: list, log, load, plant: dict) -> dict:
     first = loops[nodes[0]]
     external = [c for n in nodes for c in log.external(n)] if log is not None else []
     out = {"bus": {"interface": cfg.bus[0], "channel": cfg.bus[1]},
@@ -297,7 +329,7 @@ def _report(res, cfg, nodes, got: RigRun, loops: dict, own: list, log, load) -> 
             f"applied at {refused[0]['applied_at']} ({refused[0]['reason']})" if refused else None)
     out["metrics"] = first["metrics"]
     out["faults"] = got.faults.get(nodes[0], {})
-    out["plant"] = got.plant_stats
+    out["plant"] = {**got.plant_stats, **plant}       # the node's counters, and which plant it simulated
     out["loops"] = [{"node": n, "exact": c["exact"], "max_du_counts": c["max_du_counts"], "metrics": c["metrics"],
                      "faults": got.faults.get(n, {}), "samples_recorded": c["samples_recorded"],
                      "first_difference": c["first_difference"]} for n, c in loops.items()]
@@ -305,6 +337,8 @@ def _report(res, cfg, nodes, got: RigRun, loops: dict, own: list, log, load) -> 
     out["aggregate"] = {"loops": len(nodes), "loop_samples_per_s": loop_samples_per_s(rec, nodes, cfg.steps)}
     out["timing"] = dict(timing(rec, nodes, cfg.steps, cfg.period_s, cfg.response_deadline_s), **got.hot_path)
     out["bus_load"] = load.as_dict()
+    if cfg.firmware is not None:
+        out["firmware"] = firmware_rig.footprint(cfg.firmware)
     return out
 
 def write_trace(path, report: dict) -> None:
