@@ -125,21 +125,25 @@ int app_stage_setpoint(app_t *a, int64_t y0_q16, uint32_t apply_at, int has_appl
     return APP_R_NONE;
 }
 
+/* 1 if g is the running gain set or a staged one. */
+static __attribute__((noinline)) int holds(const app_t *a, const gainset_t *g)
+{
+    int used = a->loop.gs == g, i;
+
+    for (i = 0; i < a->n_stage; i++) {
+        used |= a->stage[i].kind == APP_STAGE_GAINSET && a->stage[i].v.gs == g;
+    }
+    return used;
+}
+
 gainset_t *app_staging(app_t *a)
 {
-    int b, i;
+    gainset_t *g = &a->buf[0];
 
-    for (b = 0; b < 2; b++) {
-        int used = a->loop.gs == &a->buf[b];
-
-        for (i = 0; i < a->n_stage; i++) {
-            used |= a->stage[i].kind == APP_STAGE_GAINSET && a->stage[i].v.gs == &a->buf[b];
-        }
-        if (!used) {
-            return &a->buf[b];
-        }
+    if (holds(a, g)) {
+        g = &a->buf[1];
     }
-    return 0;
+    return holds(a, g) ? 0 : g;
 }
 
 /* StageBox.take_due: the index of the oldest item due at l, or -1 if none is. */
