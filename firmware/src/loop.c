@@ -9,12 +9,18 @@
 
 #include "fixed.h"
 
+/* A DAC count (absolute) in Q sU of gs, relative to its dac_zero. */
+static __attribute__((noinline)) int64_t dac_q(const gainset_t *gs, int32_t dac)
+{
+    return fx_rshift_round((int64_t)dac - gs->dac_zero, -(int)gs->sU);       /* fx_align(.., 0, sU) */
+}
+
 /* The output limits of gs in Q sU; (u - dac_zero) << sU fits int32 in a checked gain set. */
 static void load_limits(loop_q31_t *S, const gainset_t *gs)
 {
     S->gs = gs;
-    S->u_min_q = fx_sat32(fx_align((int64_t)gs->u_min - gs->dac_zero, 0, gs->sU));
-    S->u_max_q = fx_sat32(fx_align((int64_t)gs->u_max - gs->dac_zero, 0, gs->sU));
+    S->u_min_q = fx_sat32(dac_q(gs, gs->u_min));
+    S->u_max_q = fx_sat32(dac_q(gs, gs->u_max));
 }
 
 static void zero_estimate(loop_q31_t *S)
@@ -26,10 +32,13 @@ static void zero_estimate(loop_q31_t *S)
     }
 }
 
-/* u_q <- clamp(u_rel), and the DAC count it rounds to. */
+/* u_q <- clamp(u_rel), and the DAC count it rounds to. The limits are int32, so clamping the int32
+ * saturation of u_rel gives what fx_clamp(u_rel, ...) does, in the same order (lo first). */
 static void set_output(loop_q31_t *S, int64_t u_rel)
 {
-    S->u_q = (int32_t)fx_clamp(u_rel, S->u_min_q, S->u_max_q);
+    int32_t v = fx_sat32(u_rel);
+
+    S->u_q = v < S->u_min_q ? S->u_min_q : v > S->u_max_q ? S->u_max_q : v;
     S->dac_prev = (int32_t)fx_rshift_round(S->u_q, S->gs->sU);
 }
 
@@ -54,7 +63,7 @@ void loop_reset(loop_q31_t *S, int32_t dac)
 
 void loop_hold(loop_q31_t *S, int32_t dac)
 {
-    set_output(S, fx_align((int64_t)dac - S->gs->dac_zero, 0, S->gs->sU));
+    set_output(S, dac_q(S->gs, dac));
 }
 
 void loop_set_setpoint(loop_q31_t *S, int64_t y0_q)
@@ -62,17 +71,21 @@ void loop_set_setpoint(loop_q31_t *S, int64_t y0_q)
     S->y0_q = fx_sat32(y0_q);
 }
 
+/* v, a Q s0 value relative to z0 (a count), as a Q s1 value relative to z1: through the absolute value. */
+static int64_t rebase(int64_t v, int32_t z0, int s0, int32_t z1, int s1)
+{
+    v = fx_align(fx_add64(v, fx_align(z0, 0, s0)), s0, s1);
+    return fx_sub64(v, fx_align(z1, 0, s1));
+}
+
 int loop_switch(loop_q31_t *S, const gainset_t *gs)
 {
     const gainset_t *old = S->gs;
-    int64_t u_abs_q, y0_abs;
     int i;
 
     if (gs->n < 1 || gs->n > N_MAX) {
         return LOOP_ERR_N;
     }
-    u_abs_q = fx_add64(S->u_q, fx_align(old->dac_zero, 0, old->sU));
-    y0_abs = fx_add64(S->y0_q, fx_align(old->adc_zero, 0, old->sX));
     if (gs->n == old->n) {
         for (i = 0; i < gs->n; i++) {
             S->xhat[i] = fx_sat32(fx_align(S->xhat[i], old->sX, gs->sX));
@@ -80,11 +93,9 @@ int loop_switch(loop_q31_t *S, const gainset_t *gs)
     } else {
         zero_estimate(S);
     }
-    y0_abs = fx_align(y0_abs, old->sX, gs->sX);
-    u_abs_q = fx_align(u_abs_q, old->sU, gs->sU);
+    S->y0_q = fx_sat32(rebase(S->y0_q, old->adc_zero, old->sX, gs->adc_zero, gs->sX));
     load_limits(S, gs);
-    set_output(S, fx_sub64(u_abs_q, fx_align(gs->dac_zero, 0, gs->sU)));
-    S->y0_q = fx_sat32(fx_sub64(y0_abs, fx_align(gs->adc_zero, 0, gs->sX)));
+    set_output(S, rebase(S->u_q, old->dac_zero, old->sU, gs->dac_zero, gs->sU));
     return LOOP_OK;
 }
 
@@ -117,27 +128,35 @@ void loop_coast(loop_q31_t *S)
     }
 }
 
+/* xhat(l) = x0(l) + F innov (3.4), and du of (2.12) less its K1 term (given as du), Q(sK + sX). */
+static __attribute__((noinline)) int64_t correct(loop_q31_t *S, int32_t innov, int64_t du)
+{
+    const gainset_t *gs = S->gs;
+    int i;
+
+    for (i = 0; i < gs->n; i++) {    /* x0 read after the products: fewer int64 live across the calls */
+        int32_t x_new = fx_sat32(fx_add64(fx_rshift_round(fx_mul(gs->F[i], innov), gs->sF), S->x0[i]));
+        int64_t p = fx_mul(gs->K[i + 1], fx_sat32((int64_t)x_new - S->xhat[i]));
+
+        S->xhat[i] = x_new;
+        du = fx_sub64(du, p);                                               /* fx_msub */
+    }
+    return du;
+}
+
 int32_t loop_step(loop_q31_t *S, int32_t adc)
 {
     const gainset_t *gs = S->gs;
-    int n = gs->n, sX = gs->sX;
-    int32_t yq, innov;
+    int32_t yq = fx_sat32(fx_align((int64_t)adc - gs->adc_zero, 0, gs->sX));   /* Q sX */
     int64_t acc = 0, du;
     int i;
 
-    yq = fx_sat32(fx_align((int64_t)adc - gs->adc_zero, 0, sX));            /* Q sX */
     predict(S);
-    for (i = 0; i < n; i++) {
+    for (i = 0; i < gs->n; i++) {
         acc = fx_mac(acc, gs->C[i], S->x0[i]);                              /* Q(sC + sX) */
     }
-    innov = fx_sat32(fx_sub64(yq, fx_rshift_round(acc, gs->sC)));           /* Q sX */
-    du = fx_mac(0, gs->K[0], fx_sat32((int64_t)S->y0_q - yq));              /* Q(sK + sX) */
-    for (i = 0; i < n; i++) {
-        int32_t x_new = fx_sat32(fx_add64(S->x0[i],
-                                          fx_rshift_round(fx_mul(gs->F[i], innov), gs->sF)));
-        du = fx_msub(du, gs->K[i + 1], fx_sat32((int64_t)x_new - S->xhat[i]));
-        S->xhat[i] = x_new;
-    }
-    set_output(S, fx_add64(S->u_q, fx_rshift_round(du, gs->sK + sX - gs->sU)));  /* Q sU */
+    du = fx_mul(gs->K[0], fx_sat32((int64_t)S->y0_q - yq));                 /* Q(sK + sX): 0 + a product */
+    du = correct(S, fx_sat32(fx_sub64(yq, fx_rshift_round(acc, gs->sC))), du);   /* the innovation, Q sX */
+    set_output(S, fx_add64(S->u_q, fx_rshift_round(du, gs->sK + gs->sX - gs->sU)));  /* Q sU */
     return fx_sat32((int64_t)S->dac_prev + gs->dac_zero);
 }
