@@ -57,10 +57,10 @@ def _structs(n: int, stage_max: int, ack_max: int) -> dict:
     i32, u8, u16, u32, u64 = ct.c_int32, ct.c_uint8, ct.c_uint16, ct.c_uint32, ct.c_uint64
 
     class Gainset(ct.Structure):
-        _fields_ = [("version", u64), ("A", i32 * (n * n)), ("B", i32 * n), ("C", i32 * n), ("F", i32 * n),
-                    ("K", i32 * (n + 1)), ("adc_zero", i32), ("dac_zero", i32), ("u_min", i32), ("u_max", i32),
-                    ("u_safe", i32)] + [(k, u8) for k in ("node", "n", "sA", "sB", "sC", "sF", "sK", "sX", "sU",
-                                                          "adc_bits", "dac_bits")]
+        _fields_ = [(k, u8) for k in ("node", "n", "sA", "sB", "sC", "sF", "sK", "sX", "sU", "adc_bits", "dac_bits")] + \
+                   [(k, i32) for k in ("adc_zero", "dac_zero", "u_min", "u_max", "u_safe")] + \
+                   [("version", u64), ("A", i32 * (n * n)), ("B", i32 * n), ("C", i32 * n), ("F", i32 * n),
+                    ("K", i32 * (n + 1))]
 
     class Loop(ct.Structure):
         _fields_ = [("gs", ct.POINTER(Gainset)), ("xhat", i32 * n), ("x0", i32 * n), ("u_q", i32),
