@@ -230,7 +230,8 @@ def run_inprocess(gainsets: dict, plants: dict, cfg: RigConfig, *, before_plant=
         finally:
             stop.set()
             for t in threads:
-                t.join(STOP_TIMEOUT_S)
+                if t.ident is not None:           # a failure before the plant started leaves it unstarted
+                    t.join(STOP_TIMEOUT_S)
     hot = {"threads": len(threads), "gc_frozen": True, "policy": sorted(set(policy))}
     return RigRun(rec, faults(), pnode.stats, hot)
 

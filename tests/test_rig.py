@@ -244,3 +244,12 @@ def test_three_loops_share_the_bus_and_each_is_checked_against_its_own_simulatio
     t = report["timing"]
     assert t["deadline_misses"] == 0 and t["loop_samples"] == 60 and t["threads"] == 4 and t["gc_frozen"]
     assert set(t["response_s"]) == {"p50", "p99", "max"} and t["response_s"]["p50"] > 0
+
+
+def test_a_failure_before_the_plant_starts_propagates_as_itself_not_as_a_join_error():
+    sets = {1: loophelpers.paper_gainset("r1", node=1)}
+
+    def before():
+        raise ValueError("staging refused")
+    with pytest.raises(ValueError, match="staging refused"):
+        rig.run_inprocess(sets, {1: _plant()}, _virtual(steps=5), before_plant=before)
