@@ -9,12 +9,15 @@ the tuner meets the plant only through the bus and the unit. The unit starts fro
 set designed for a placeholder SOPDT at the plant's sample period (the rig's SYNC period, which a
 real unit's set also records), at rest at set-point 0.
 
-Processes over vcan0 (``plant-sim --model`` and ``local-unit`` as OS processes) are not done here yet.
+:func:`tune_on` runs the tuner on such a rig (``supervisor demo --tune`` too); :func:`write_state_space_toml`
+writes a design model as the plant file. Processes over vcan0 (``plant-sim --model`` and ``local-unit`` as OS
+processes) are not done here yet.
 """
 from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 import secrets
 import socket
 import threading
@@ -99,3 +102,25 @@ def sim_rig(plant_path, base: DesignSpec, *, period_s: float = 0.01, noise: floa
             t.start()
         _wait_up(session, unit, base.node)
         yield SimRig(session, rec_bus, key, unit, base.node)
+
+
+def tune_on(rig: SimRig, spec) -> tuple:
+    """:func:`supervisor.tuner.tune_design` on ``rig``: the samples from its bus, the modes and the push over its
+    Zenoh session signed with its key. Returns (report, :class:`supervisor.tuning.Tuned`)."""
+    from .experiment_io import CanSource, ZenohModeLink
+    from .tuner import tune_design, unit_base
+    mlink = ZenohModeLink(rig.session, rig.node, rig.key, spec.timeout_s)
+    state = mlink.state()
+    _, adc, dac, _ = unit_base(state, spec)
+    return tune_design(mlink, CanSource(rig.bus, rig.node, adc, dac, near=state.get("sample")), spec, key=rig.key)
+
+
+def write_state_space_toml(path, model) -> None:
+    """Write ``model`` (A, B, C, dt, name) in the state-space form that :func:`supervisor.model_file.load_toml`
+    reads back (numbers with ``repr``: bit for bit)."""
+    def vec(v) -> str:
+        return "[" + ", ".join(repr(float(x)) for x in v) + "]"
+    rows = ", ".join(vec(r) for r in model.A)
+    with open(path, "w") as fh:
+        fh.write(f"name = {json.dumps(model.name)}\ndt = {float(model.dt_s)!r}\nA = [{rows}]\n"
+                 f"B = {vec(model.B.ravel())}\nC = {vec(model.C.ravel())}\n")

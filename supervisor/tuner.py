@@ -108,7 +108,13 @@ def _back(link, trace, report, message):
 
 
 def tune(link, source, spec: TuneSpec, key: bytes | None = None) -> dict:
-    """Run the whole tuning of the module text; returns the JSON-able report.
+    """Run the whole tuning of the module text; returns the JSON-able report (:func:`tune_design`'s first item)."""
+    return tune_design(link, source, spec, key)[0]
+
+
+def tune_design(link, source, spec: TuneSpec, key: bytes | None = None) -> tuple:
+    """Run the whole tuning of the module text; returns (the JSON-able report, the
+    :class:`supervisor.tuning.Tuned` design that was pushed, or designed with ``dry_run``).
 
     Raises
     ------
@@ -143,7 +149,7 @@ def tune(link, source, spec: TuneSpec, key: bytes | None = None) -> dict:
     report.update(design=tuned.design, robust=tuned.robust.to_dict(), version=tuned.result.gainset.version,
                   predicted={k: _json(v) for k, v in tuned.predicted.items()})
     if spec.dry_run:
-        return report
+        return report, tuned
     try:
         ack = link.push(tuned.result.doc)
     except OSError as exc:
@@ -154,14 +160,14 @@ def tune(link, source, spec: TuneSpec, key: bytes | None = None) -> dict:
     report["pushed"] = True
     if not trace.was_auto:
         report["note"] = "the unit was not in auto before: left in manual at its prior output, no closed-loop step"
-        return report
+        return report, tuned
     ack = link.auto()
     if not ack.get("ok"):
         raise TuneError(f"tune: pushed, but node {base.node} refused auto: {ack.get('reason')} ({ack.get('message')})",
                         report)
     source.flush()
     report["measured"] = closed_loop(link, source, spec, state, trace, tuned.predicted, dt, adc)
-    return report
+    return report, tuned
 
 
 def _cl_plan(spec: TuneSpec, state, trace, predicted, dt, adc) -> tuple:

@@ -5,6 +5,9 @@ local-unit on the best bus available (SocketCAN vcan0 when it is up, else the pr
 in-process vbus), steps the set-point to 1, pushes the disk design over Zenoh, steps
 the set-point again, and ends with a metrics table per phase, the trace, the bus log and a
 figure. The bus trace is checked against the supervisor's integer simulation (``exact``).
+``--tune`` first tunes a unit against the same plant, which only the plant reads
+(:mod:`supervisor.cli.demo_tune`), and runs the phases with the tuned set in place of the
+r = 1, alpha = 0 design.
 """
 from __future__ import annotations
 
@@ -20,6 +23,7 @@ import numpy as np
 from fieldbus.cliargs import add_zenoh_args
 
 from .. import busload, rig
+from . import demo_tune
 from .bench import change_line
 from .common import USER_ERRORS, add_design_args, add_rig_bus_args, error, spec_from_args, subcommand_main, \
     zenoh_from_args
@@ -46,6 +50,7 @@ def add_subparser(sub) -> argparse.ArgumentParser:
     g.add_argument("--firmware", metavar="ELF", default=None,
                    help="run the unit as this M0 image (firmware/build/m0/unit.elf) in QEMU, bridged over SLCAN")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
+    demo_tune.add_args(g)
     add_zenoh_args(g, no_zenoh=True)
     add_design_args(p)
     p.set_defaults(func=run)
@@ -114,9 +119,23 @@ def markdown_table(rows) -> str:
     return "\n".join(lines)
 
 
+def _designs(args, spec):
+    """(first design, disk design, the tuning phase or None, the plant file or None)."""
+    from ..pipeline import build            # scipy: imported when a design is run
+    if not args.tune:
+        return build(replace(spec, r=1.0, alpha=0.0, version=1)), build(replace(spec, r=0.2, alpha=0.8, version=2)), \
+            None, None
+    phase = demo_tune.run_phase(args, spec)
+    for line in demo_tune.lines(phase):
+        print(line)
+    first = phase.tuned.result
+    return first, build(replace(spec, r=0.2, alpha=0.8, version=first.gainset.version + 1)), phase, phase.plant_path
+
+
 def run(args) -> int:
-    from ..pipeline import build            # scipy and matplotlib: imported when a design is run
     from ..plot import plot_demo
+    from ..experiment import ExperimentError
+    from ..tuner import TuneError
     if not 0 < args.push_at <= args.second_step_at < args.steps:
         return error(f"demo: expected 0 < --push-at <= --second-step-at < --steps, found "
                      f"{args.push_at}, {args.second_step_at}, {args.steps}")
@@ -124,12 +143,11 @@ def run(args) -> int:
     try:
         os.makedirs(args.out, exist_ok=True)
         spec = spec_from_args(args)
-        free = build(replace(spec, r=1.0, alpha=0.0, version=1))
-        disk = build(replace(spec, r=0.2, alpha=0.8, version=2))
+        free, disk, tuned, plant = _designs(args, spec)
         cfg = rig.RigConfig(steps=args.steps, bus=rig.choose_bus(args.interface, args.channel), setpoint=y1,
                             period_s=args.period if args.real_time else None, log=os.path.join(args.out, "bus.asc"),
                             zenoh=zenoh_from_args(args), pushes=[(args.push_at, disk.doc)],
-                            setpoints=[(args.second_step_at, y2)], firmware=args.firmware)
+                            setpoints=[(args.second_step_at, y2)], firmware=args.firmware, plant=plant)
         print(f"demo: bus {cfg.bus[0]} {cfg.bus[1]} ({rig.bus_note(cfg, args.interface is None)})", file=sys.stderr)
         load = rig.bus_load(free, cfg)
         warning = busload.check(load)
@@ -137,23 +155,28 @@ def run(args) -> int:
         if warning:
             print(warning, file=sys.stderr)
         report = rig.run(free, cfg, progress=Progress(not args.no_progress))
-    except USER_ERRORS + (RuntimeError, ValueError) as exc:
+    except USER_ERRORS + (RuntimeError, ValueError, ExperimentError, TuneError) as exc:
         return error(exc)
     dt = float(free.model.dt_s)
-    names = [p.format(y1=y1, y2=y2, push=args.push_at, step2=args.second_step_at) for p in PHASES]
+    first = f"tuned r={free.design.r:.3g} alpha={free.design.alpha:.3g}" if tuned else "r=1 alpha=0"
+    names = [p.replace("r=1 alpha=0", first).format(y1=y1, y2=y2, push=args.push_at, step2=args.second_step_at)
+             for p in PHASES]
     bounds = [(0, args.push_at), (args.push_at, args.second_step_at), (args.second_step_at, args.steps)]
     rows = phase_table(report, [(n, b) for n, b in zip(names, bounds) if b[0] < b[1]], dt)
     rig.write_trace(os.path.join(args.out, "trace.csv"), report)
     plot_demo(os.path.join(args.out, "demo.png"), report, [free.design, disk.design],
               [free.observer_poles, disk.observer_poles], [c["applied_at"] for c in report["changes"]
                                                             if c["kind"] == "gainset" and c["ok"]], dt,
-              title="paper model (3.2): set-point steps, disk design pushed over Zenoh mid-run")
+              title="paper model (3.2): set-point steps, disk design pushed over Zenoh mid-run"
+              + (" (first: the tuned set)" if tuned else ""))
     table = markdown_table(rows)
     summary = {"bus": report["bus"], "processes": report["processes"], "mode": report["mode"],
                "exact": report["exact"], "max_du_counts": report["max_du_counts"], "changes": report["changes"],
                "first_difference": report["first_difference"], "phases": rows, "faults": report["faults"],
                "timing": report["timing"], "bus_load": report["bus_load"],
-               "K": {"r=1 alpha=0": free.design.K.tolist(), "r=0.2 alpha=0.8": disk.design.K.tolist()}}
+               "K": {first: free.design.K.tolist(), "r=0.2 alpha=0.8": disk.design.K.tolist()}}
+    if tuned:
+        summary["tune"] = tuned.report
     with open(os.path.join(args.out, "metrics.md"), "w") as fh:
         fh.write(table + "\n")
     with open(os.path.join(args.out, "report.json"), "w") as fh:
