@@ -10,7 +10,9 @@ real-time period with no deadline miss for 1, 4 and 16 loops (``bench_realtime``
 runs real time), push-to-ack vs a bare Zenoh round trip, median and p99, and a push to 16 units
 at once vs a push to one (``bench_push``, on a free loopback port), identification vs a bare
 ``least_squares`` (``bench_identify``), and the firmware's step on the emulated M0 and on the host,
-and the rig with the unit as firmware in QEMU vs the Python unit (``bench_firmware``). Every figure is a ratio to a baseline measured in
+and the rig with the unit as firmware in QEMU vs the Python unit (``bench_firmware``), and
+``supervisor tune --sim``'s tune-to-push wall time in lockstep vs the identification alone
+(``bench_tune``). Every figure is a ratio to a baseline measured in
 the same run, so the table does not depend on how fast the machine is; the machine is named
 anyway. ``--quick`` takes fewer repeats (a smoke test: the ratios are noisier). The time each
 benchmark took goes to stderr.
@@ -22,7 +24,8 @@ import json
 import sys
 import time
 
-from bench import bench_can_latency, bench_design, bench_firmware, bench_identify, bench_push, bench_realtime, bench_step
+from bench import bench_can_latency, bench_design, bench_firmware, bench_identify, bench_push, bench_realtime, \
+    bench_step, bench_tune
 from bench.common import machine, markdown_table, print_table
 
 # (module, keyword arguments for its rows()): full run, --quick run
@@ -35,6 +38,7 @@ PLAN = [
     (bench_firmware, {"steps": 20, "samples": 20000, "blocks": 20, "bus_samples": 300},
      {"steps": 5, "samples": 2000, "blocks": 4, "bus_samples": 60}),
     (bench_push, {"pushes": 1000}, {"pushes": 100, "fanout_rounds": 4}),   # Zenoh last: its sessions leave threads
+    (bench_tune, {"repeat": 5}, {"repeat": 2}),                            # Zenoh too: after the push latencies
 ]
 
 

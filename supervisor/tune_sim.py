@@ -2,7 +2,8 @@
 
 :func:`sim_rig` runs, as threads of this process on one channel of the project's in-process
 bus (``vbus``, :mod:`fieldbus.vbus`): the plant I/O node (:class:`plant_sim.node.PlantNode`, in
-real time, one SYNC every ``period_s`` of wall time; the plant's own ``dt`` is its model time),
+real time, one SYNC every ``period_s`` of wall time; the plant's own ``dt`` is its model time; or,
+with ``period_s=None``, in lockstep: the next SYNC as soon as the unit's DAC frame is in),
 and a local unit (:func:`local_unit.node.run`) with its Zenoh link on a free loopback port. The
 plant model is a TOML file that only the plant reads (:func:`supervisor.model_file.load_toml`);
 the tuner meets the plant only through the bus and the unit. The unit starts from a factory gain
@@ -67,6 +68,13 @@ def _wait_up(session, unit, node: int, timeout_s: float = 20.0) -> None:
     raise link.LinkError(f"tune --sim: the simulated unit did not come up within {timeout_s:g} s")
 
 
+def _plant_thread(pnode: PlantNode, period_s: float | None, stop: threading.Event) -> threading.Thread:
+    """The plant node's thread: real time every ``period_s``, or lockstep when it is None."""
+    if period_s is None:
+        return threading.Thread(target=pnode.lockstep, args=(FOREVER,), kwargs={"stop": stop}, daemon=True)
+    return threading.Thread(target=pnode.realtime, args=(FOREVER, period_s), kwargs={"stop": stop}, daemon=True)
+
+
 @dataclasses.dataclass
 class SimRig:
     """What :func:`sim_rig` yields: the supervisor's session, a bus for the recorder, the key, the unit."""
@@ -78,9 +86,12 @@ class SimRig:
 
 
 @contextlib.contextmanager
-def sim_rig(plant_path, base: DesignSpec, *, period_s: float = 0.01, noise: float = 0.0, seed: int = 0,
+def sim_rig(plant_path, base: DesignSpec, *, period_s: float | None = 0.01, noise: float = 0.0, seed: int = 0,
             port: int | None = None):
-    """Start plant, unit and link (threads); yield a :class:`SimRig`; stop them all on exit."""
+    """Start plant, unit and link (threads); yield a :class:`SimRig`; stop them all on exit.
+
+    ``period_s``: wall seconds per sample, or None for lockstep (as fast as the unit answers).
+    """
     model = load_toml(plant_path)                    # the plant's model: read here, handed to the plant only
     gs = factory_set(base, float(model.dt_s))
     key, channel, port = secrets.token_bytes(32), f"tune-{uuid.uuid4().hex[:12]}", port or free_port()
@@ -94,8 +105,7 @@ def sim_rig(plant_path, base: DesignSpec, *, period_s: float = 0.01, noise: floa
         plant = PlantIO(LinearPlant(model.A, model.B, model.C), base.adc, base.dac, noise_std=noise, seed=seed)
         pnode = PlantNode(stack.enter_context(open_bus("vbus", channel)), {base.node: plant})
         threads = [threading.Thread(target=run_unit, args=(unit_bus, unit), kwargs={"stop": stop}, daemon=True),
-                   threading.Thread(target=pnode.realtime, args=(FOREVER, period_s), kwargs={"stop": stop},
-                                    daemon=True)]
+                   _plant_thread(pnode, period_s, stop)]
         stack.callback(lambda: [t.join(5.0) for t in threads])
         stack.callback(stop.set)
         for t in threads:
@@ -104,15 +114,16 @@ def sim_rig(plant_path, base: DesignSpec, *, period_s: float = 0.01, noise: floa
         yield SimRig(session, rec_bus, key, unit, base.node)
 
 
-def tune_on(rig: SimRig, spec) -> tuple:
+def tune_on(rig: SimRig, spec, wrap=None) -> tuple:
     """:func:`supervisor.tuner.tune_design` on ``rig``: the samples from its bus, the modes and the push over its
-    Zenoh session signed with its key. Returns (report, :class:`supervisor.tuning.Tuned`)."""
+    Zenoh session signed with its key (``wrap(link)``, when given, is the link used: a benchmark times its
+    push). Returns (report, :class:`supervisor.tuning.Tuned`)."""
     from .experiment_io import CanSource, ZenohModeLink
     from .tuner import tune_design, unit_base
     mlink = ZenohModeLink(rig.session, rig.node, rig.key, spec.timeout_s)
     state = mlink.state()
     _, adc, dac, _ = unit_base(state, spec)
-    return tune_design(mlink, CanSource(rig.bus, rig.node, adc, dac, near=state.get("sample")), spec, key=rig.key)
+    return tune_design(wrap(mlink) if wrap else mlink, CanSource(rig.bus, rig.node, adc, dac, near=state.get("sample")), spec, key=rig.key)
 
 
 def write_state_space_toml(path, model) -> None:

@@ -33,6 +33,7 @@ EXPECTED = [
     "supervisor.link.push() call, median",
     "supervisor.link.push() call, p99",
     "gain set pushed to 16 units at once, until every ack (median)",
+    "tune --sim to push, lockstep (SOPDT plant, step experiment)",
 ]
 KEYS = {"name", "value", "baseline", "baseline_name", "unit", "ratio"}
 
