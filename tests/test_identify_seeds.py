@@ -18,7 +18,7 @@ from test_identify import _identified, _residence
 #: optimiser's doing: a grid of 539 (FOPDT) / 1617 (SOPDT) starts over (tau, ln T, q) finds no lower cost
 #: than identify()'s fits. fopdt-205 and sopdt-200 miss at the least-squares optimum of either structure
 #: (sopdt-200's best SOPDT has q = 0.044: a FOPDT); sopdt-203's SOPDT optimum would hold (1.4 %), but
-#: AIC prefers the FOPDT by 0.85 (a likelihood ratio of 2.85 < chi2(1, 0.95) = 3.84: T2 is not significant).
+#: AIC prefers the FOPDT by 0.85 (a likelihood ratio of 1.15 < chi2(1, 0.95) = 3.84: T2 is not significant).
 RISE_MISSES = {("fopdt", 205), ("sopdt", 200), ("sopdt", 203)}
 CASES = [(k, s) for k in ("fopdt", "sopdt") for s in range(200, 215)]
 
