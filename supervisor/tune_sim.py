@@ -123,7 +123,8 @@ def tune_on(rig: SimRig, spec, wrap=None) -> tuple:
     mlink = ZenohModeLink(rig.session, rig.node, rig.key, spec.timeout_s)
     state = mlink.state()
     _, adc, dac, _ = unit_base(state, spec)
-    return tune_design(wrap(mlink) if wrap else mlink, CanSource(rig.bus, rig.node, adc, dac, near=state.get("sample")), spec, key=rig.key)
+    source = CanSource(rig.bus, rig.node, adc, dac, near=state.get("sample"))
+    return tune_design(wrap(mlink) if wrap else mlink, source, spec, key=rig.key)
 
 
 def write_state_space_toml(path, model) -> None:
