@@ -2,19 +2,23 @@
 
 :func:`sim_rig` runs, as threads of this process on one channel of the project's in-process
 bus (``vbus``, :mod:`fieldbus.vbus`): the plant I/O node (:class:`plant_sim.node.PlantNode`, in
-real time, one SYNC every ``period_s`` of wall time; the plant's own ``dt`` is its model time),
+real time, one SYNC every ``period_s`` of wall time; the plant's own ``dt`` is its model time; or,
+with ``period_s=None``, in lockstep: the next SYNC as soon as the unit's DAC frame is in),
 and a local unit (:func:`local_unit.node.run`) with its Zenoh link on a free loopback port. The
 plant model is a TOML file that only the plant reads (:func:`supervisor.model_file.load_toml`);
 the tuner meets the plant only through the bus and the unit. The unit starts from a factory gain
 set designed for a placeholder SOPDT at the plant's sample period (the rig's SYNC period, which a
 real unit's set also records), at rest at set-point 0.
 
-Processes over vcan0 (``plant-sim --model`` and ``local-unit`` as OS processes) are not done here yet.
+:func:`tune_on` runs the tuner on such a rig (``supervisor demo --tune`` too); :func:`write_state_space_toml`
+writes a design model as the plant file. Processes over vcan0 (``plant-sim --model`` and ``local-unit`` as OS
+processes) are not done here yet.
 """
 from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 import secrets
 import socket
 import threading
@@ -64,6 +68,13 @@ def _wait_up(session, unit, node: int, timeout_s: float = 20.0) -> None:
     raise link.LinkError(f"tune --sim: the simulated unit did not come up within {timeout_s:g} s")
 
 
+def _plant_thread(pnode: PlantNode, period_s: float | None, stop: threading.Event) -> threading.Thread:
+    """The plant node's thread: real time every ``period_s``, or lockstep when it is None."""
+    if period_s is None:
+        return threading.Thread(target=pnode.lockstep, args=(FOREVER,), kwargs={"stop": stop}, daemon=True)
+    return threading.Thread(target=pnode.realtime, args=(FOREVER, period_s), kwargs={"stop": stop}, daemon=True)
+
+
 @dataclasses.dataclass
 class SimRig:
     """What :func:`sim_rig` yields: the supervisor's session, a bus for the recorder, the key, the unit."""
@@ -75,9 +86,12 @@ class SimRig:
 
 
 @contextlib.contextmanager
-def sim_rig(plant_path, base: DesignSpec, *, period_s: float = 0.01, noise: float = 0.0, seed: int = 0,
+def sim_rig(plant_path, base: DesignSpec, *, period_s: float | None = 0.01, noise: float = 0.0, seed: int = 0,
             port: int | None = None):
-    """Start plant, unit and link (threads); yield a :class:`SimRig`; stop them all on exit."""
+    """Start plant, unit and link (threads); yield a :class:`SimRig`; stop them all on exit.
+
+    ``period_s``: wall seconds per sample, or None for lockstep (as fast as the unit answers).
+    """
     model = load_toml(plant_path)                    # the plant's model: read here, handed to the plant only
     gs = factory_set(base, float(model.dt_s))
     key, channel, port = secrets.token_bytes(32), f"tune-{uuid.uuid4().hex[:12]}", port or free_port()
@@ -91,11 +105,34 @@ def sim_rig(plant_path, base: DesignSpec, *, period_s: float = 0.01, noise: floa
         plant = PlantIO(LinearPlant(model.A, model.B, model.C), base.adc, base.dac, noise_std=noise, seed=seed)
         pnode = PlantNode(stack.enter_context(open_bus("vbus", channel)), {base.node: plant})
         threads = [threading.Thread(target=run_unit, args=(unit_bus, unit), kwargs={"stop": stop}, daemon=True),
-                   threading.Thread(target=pnode.realtime, args=(FOREVER, period_s), kwargs={"stop": stop},
-                                    daemon=True)]
+                   _plant_thread(pnode, period_s, stop)]
         stack.callback(lambda: [t.join(5.0) for t in threads])
         stack.callback(stop.set)
         for t in threads:
             t.start()
         _wait_up(session, unit, base.node)
         yield SimRig(session, rec_bus, key, unit, base.node)
+
+
+def tune_on(rig: SimRig, spec, wrap=None) -> tuple:
+    """:func:`supervisor.tuner.tune_design` on ``rig``: the samples from its bus, the modes and the push over its
+    Zenoh session signed with its key (``wrap(link)``, when given, is the link used: a benchmark times its
+    push). Returns (report, :class:`supervisor.tuning.Tuned`)."""
+    from .experiment_io import CanSource, ZenohModeLink
+    from .tuner import tune_design, unit_base
+    mlink = ZenohModeLink(rig.session, rig.node, rig.key, spec.timeout_s)
+    state = mlink.state()
+    _, adc, dac, _ = unit_base(state, spec)
+    source = CanSource(rig.bus, rig.node, adc, dac, near=state.get("sample"))
+    return tune_design(wrap(mlink) if wrap else mlink, source, spec, key=rig.key)
+
+
+def write_state_space_toml(path, model) -> None:
+    """Write ``model`` (A, B, C, dt, name) in the state-space form that :func:`supervisor.model_file.load_toml`
+    reads back (numbers with ``repr``: bit for bit)."""
+    def vec(v) -> str:
+        return "[" + ", ".join(repr(float(x)) for x in v) + "]"
+    rows = ", ".join(vec(r) for r in model.A)
+    with open(path, "w") as fh:
+        fh.write(f"name = {json.dumps(model.name)}\ndt = {float(model.dt_s)!r}\nA = [{rows}]\n"
+                 f"B = {vec(model.B.ravel())}\nC = {vec(model.C.ravel())}\n")
