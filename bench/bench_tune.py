@@ -64,8 +64,8 @@ def tune_once(plant_path: str, trace_path: str, noise: float, seed: int) -> floa
 
 
 def read_trace(path: str) -> tuple:
-    """(u, y) of the trace the tuning wrote, in its order: what the tuner identified, with the
-    plant's dt (its ``t_s`` has a gap at the step in lockstep, the samples before the ack's)."""
+    """(u, y) of the trace the tuning wrote, in its order: what the tuner identified (one row per sample,
+    identified with the plant's dt)."""
     with open(path, newline="") as fh:
         rows = list(csv.DictReader(fh))
     return tuple(np.array([float(r[k]) for r in rows]) for k in ("u", "y"))

@@ -196,6 +196,11 @@ class _Run:
         while self.last < sample - 1:
             self.next()
 
+    def take_until(self, sample: int) -> None:
+        """Record the samples closed before ``sample`` (still at the output before the push): no gap in the trace."""
+        while self.last < sample - 1:
+            self.take()
+
     def take(self) -> Sample:
         """The next sample, recorded and checked: a measurement, the y limits, the lease renewed."""
         smp = self.next()
@@ -231,7 +236,7 @@ class _Run:
                               f"{self.s.max_time_s:g} s", "unsteady", self.trace)
 
     def step(self) -> None:
-        self.until(self.push("manual", self.trace.u_prior + self.s.step_size))
+        self.take_until(self.push("manual", self.trace.u_prior + self.s.step_size))
         start = len(self.trace.samples)
         while len(self.trace.samples) - start < self.s.max_samples:
             self.take()
@@ -242,7 +247,7 @@ class _Run:
     def relay(self) -> None:
         t, s = self.trace, self.s
         relay = Relay(t.u_prior, s.relay_amplitude, s.relay_hysteresis, t.y_base)
-        self.until(self.push("manual", relay.u))
+        self.take_until(self.push("manual", relay.u))
         start = len(t.samples)
         while len(t.samples) - start < s.max_samples:
             u = relay.next_u(self.take().y)

@@ -162,3 +162,39 @@ def test_settled_needs_a_significant_response_and_a_flat_window():
 def test_bad_settings_are_refused_with_one_line(kw, found):
     with pytest.raises(ValueError, match=found.replace("(", r"\(")):
         settings(**kw)
+
+
+class LateUnit(FakeUnit):
+    """A unit whose mode pushes apply ``delay`` samples after they arrive (at a later sample boundary)."""
+
+    def __init__(self, delay=3, **kw):
+        super().__init__(**kw)
+        self.delay, self.pending = delay, []
+
+    def _push(self, mode, u):
+        if self.refuse or (self.silent_after is not None and self.l >= self.silent_after):
+            return super()._push(mode, u)
+        at = self.l + self.delay
+        self.pending.append((at, mode, u))
+        self.log.append((at, mode, u))
+        return {"ok": True, "sample": at, "control": mode}
+
+    def next(self, timeout_s):
+        while self.pending and self.pending[0][0] <= self.l:
+            _, self.control, u = self.pending.pop(0)
+            self.u = u if self.control == "manual" else self.u
+        return super().next(timeout_s)
+
+
+def test_the_samples_between_a_step_push_and_its_sample_are_recorded_so_the_trace_has_no_gap(tmp_path):
+    from supervisor.identify import identify
+    unit = LateUnit(delay=3)
+    trace = run(unit, unit, settings())
+    samples = [s.sample for s in trace.samples]
+    assert samples == list(range(samples[0], samples[0] + len(samples)))     # one row per sample, none skipped
+    u = np.array(trace.u)
+    k = int(np.argmax(u > 0.5))                                             # the first sample at the stepped output
+    assert k >= 20 + 2 and np.all(u[:k] == 0.5) and np.all(u[k:] == 0.75)   # the gap's samples are at u_prior
+    rows = trace.rows(y0=1.0)
+    fit = identify([r[5] for r in rows], [r[3] for r in rows], [r[2] for r in rows], structure="fopdt")
+    assert abs(fit.gain - 2.0) < 0.02 * 2.0
