@@ -55,6 +55,10 @@ def test_tune_sim_meets_the_spec_on_a_plant_it_is_never_told(tmp_path, capsys):
     assert m["overshoot_pct"] <= P + 1.0 and m["settling_time_s"] <= 1.2 * S, m
     header = (tmp_path / "trace.csv").read_text().splitlines()[0]
     assert header == "sample,y0,y,u,faults,t_s"
+    # the trace tune wrote is one that `supervisor identify` reads (uniform t_s: no gap at the step)
+    assert main(["identify", str(tmp_path / "trace.csv"), "--structure", "sopdt", "--json"]) == 0
+    again = json.loads(capsys.readouterr().out)["model"]
+    assert abs(again["gain"] / TRUTH["gain"] - 1) <= 0.03
 
 
 def _rig_tune(path, spec, **rig):
