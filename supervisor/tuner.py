@@ -125,9 +125,11 @@ def tune_design(link, source, spec: TuneSpec, key: bytes | None = None) -> tuple
         itself was refused), or the closed-loop check could not run; ``report`` holds what was done.
     """
     from .identify import identify
-    from .tuning import design_from_fit
+    from .tuning import design_from_fit, disk_from_spec
     state = link.state()
     base, adc, dac, dt = unit_base(state, spec)
+    if spec.settling_s is not None and spec.overshoot_pct is not None:
+        disk_from_spec(spec.settling_s, spec.overshoot_pct, dt)    # a spec this period cannot meet: before the experiment
     trace = ex.run(link, source, settings(spec, dt, adc), back_to_auto=spec.dry_run)
     if spec.trace_path:
         write_trace(spec.trace_path, trace, state.get("y0"))

@@ -122,3 +122,12 @@ def test_tune_sim_with_a_plant_file_that_cannot_be_read_is_a_one_line_error(tmp_
     assert main(["tune", "--sim", "--plant", str(tmp_path / "none.toml"), "--step-size", "1", *SIM]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "none.toml" in err and err.count("\n") == 1
+
+
+def test_a_settling_time_the_units_period_cannot_meet_is_refused_before_the_experiment(tmp_path, capsys):
+    trace = tmp_path / "trace.csv"
+    code = main(["tune", "--sim", "--plant", plant(tmp_path), "--step-size", "0.5", "--settling", "0.05",
+                 "--overshoot", "5", "--trace", str(trace), *SIM])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and err[-1].startswith("error: ") and "settling_s" in err[-1], err
+    assert not trace.exists()                   # no experiment ran: the trace is written after it
