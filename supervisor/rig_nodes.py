@@ -248,6 +248,9 @@ def _stop(proc, grace_s: float = 0.0) -> tuple[str, str]:
     return "", ""
 
 
+stop_child = _stop      # public: supervisor.tune_procs stops its children with it
+
+
 def _last_json(text: str, key: str) -> dict:
     for line in reversed((text or "").splitlines()):
         with contextlib.suppress(ValueError):

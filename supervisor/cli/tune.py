@@ -5,7 +5,8 @@ the samples are recorded from the CAN bus (``-i/-c``), the unit is driven over Z
 pushes and the gain set signed with ``--key-file``, else the default key file). ``--sim
 --plant PATH.toml`` runs the same code against a plant I/O node and a unit started here
 (:mod:`supervisor.tune_sim`: threads over the in-process bus, a Zenoh peer on a free loopback
-port); only the plant reads the TOML file. Exit status: 0 tuned (or ``--dry-run`` designed);
+port; with ``-i socketcan -c vcan0``, any bus between processes, :mod:`supervisor.tune_procs`:
+``plant-sim`` and ``local-unit`` as OS processes); only the plant reads the TOML file. Exit status: 0 tuned (or ``--dry-run`` designed);
 1 when the experiment, the identification, the design, its robust check or the push failed (the
 unit back at its prior output, nothing pushed); 2 for a bad flag.
 """
@@ -26,6 +27,8 @@ from ..experiment import METHODS, ExperimentError
 from ..identify import KINDS
 from .common import D, USER_ERRORS, add_zenoh_group, error, open_zenoh, subcommand_main
 from .status import check_node
+
+SIM_PERIOD_S = 0.01       # --sim with threads: wall seconds per sample (the plant's dt is its model time)
 
 
 def add_subparser(sub) -> argparse.ArgumentParser:
@@ -69,8 +72,9 @@ def add_subparser(sub) -> argparse.ArgumentParser:
     g = p.add_argument_group("simulation")
     g.add_argument("--sim", action="store_true", help="run against a plant node and a unit started here")
     g.add_argument("--plant", metavar="PATH.toml", default=None, help="--sim: the plant model (only the plant reads it)")
-    g.add_argument("--sim-period", type=float, default=0.01, metavar="S",
-                   help="--sim: wall seconds per sample (default 0.01)")
+    g.add_argument("--sim-period", type=float, default=None, metavar="S",
+                   help=f"--sim: wall seconds per sample (default {SIM_PERIOD_S:g}; with -i socketcan, processes in "
+                        "real time: the plant's dt)")
     g.add_argument("--noise", type=float, default=0.0, metavar="STD", help="--sim: measurement noise std")
     g.add_argument("--seed", type=int, default=0, help="--sim: noise seed (default 0)")
     g.add_argument("--y-range", type=float, nargs=2, default=D.y_range, metavar=("LO", "HI"),
@@ -97,8 +101,11 @@ def check(args) -> str | None:
         return "--plant: expected a PATH.toml with --sim, found none"
     if args.plant and not args.sim:
         return "--plant: expected with --sim only (a real plant is tuned through its unit)"
-    if args.sim and args.interface not in (None, "vbus"):
-        return f"-i/--interface: --sim runs over the in-process bus (vbus) only for now, found {args.interface!r}"
+    if args.sim and args.interface == "virtual":
+        return ("-i/--interface: expected vbus (threads) or a bus between processes such as socketcan (--sim), "
+                "found 'virtual' (python-can's virtual bus does not cross processes)")
+    if args.sim and args.interface not in (None, "vbus") and not args.channel:
+        return f"-c/--channel: expected a channel for --sim -i {args.interface} (e.g. vcan0), found none"
     return check_node(args.node)
 
 
@@ -124,12 +131,20 @@ def _run_on(session, bus, node: int, key, spec) -> dict:
 
 
 def tune_sim(args, spec) -> dict:
-    """``--sim``: the same tuning against the rig of :mod:`supervisor.tune_sim`."""
+    """``--sim``: the same tuning against the threads of :mod:`supervisor.tune_sim` (no ``-i``, or vbus),
+    or the processes of :mod:`supervisor.tune_procs` (a bus between processes: ``-i socketcan -c vcan0``)."""
     from ..spec import DesignSpec
-    from ..tune_sim import sim_rig
     base = DesignSpec(y_range=tuple(args.y_range), u_range=tuple(args.u_range), node=args.node or 1)
-    with sim_rig(args.plant, base, period_s=args.sim_period, noise=args.noise, seed=args.seed) as rig:
-        return _run_on(rig.session, rig.bus, rig.node, rig.key, spec)
+    if args.interface in (None, "vbus"):
+        from ..tune_sim import sim_rig
+        period = SIM_PERIOD_S if args.sim_period is None else args.sim_period
+        rig = sim_rig(args.plant, base, period_s=period, noise=args.noise, seed=args.seed)
+    else:
+        from ..tune_procs import proc_rig
+        rig = proc_rig(args.plant, base, (args.interface, args.channel), period_s=args.sim_period, noise=args.noise,
+                       seed=args.seed)
+    with rig as r:
+        return _run_on(r.session, r.bus, r.node, r.key, spec)
 
 
 def tune_unit(args, spec) -> dict:
