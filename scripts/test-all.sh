@@ -17,7 +17,7 @@ mkdir -p .vcan-out
 # Both run even when the first fails; a failure of either fails CI.
 vm_steps='rc=0
 python -m pytest -q -m vcan -p no:cacheprovider -p no:benchmark -p no:hypothesispytest --basetemp=.vcan-out/tmp \
-    tests/test_vm_smoke.py tests/test_vcan_bench.py || rc=1
+    tests/test_vm_smoke.py tests/test_vcan_bench.py tests/test_vcan_tune.py || rc=1
 python -m faults --quick --rows 3,4,5 || rc=1
 exit $rc'
 VCAN_VM_TIMEOUT=${VCAN_VM_TIMEOUT:-1800} scripts/vcan-vm.sh --native-if-possible --rwdir .vcan-out -- bash -c "$vm_steps"
