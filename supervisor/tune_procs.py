@@ -44,6 +44,7 @@ from .tune_sim import FOREVER, factory_set, free_port
 START_TIMEOUT_S = 180.0     # both children up (each ~60 s in the VM, started at once on its few CPUs)
 READY_SAMPLES = 3           # DAC frames of the unit seen before it counts as running
 QUERY_EVERY_S = 0.5         # the unit's state is asked at most this often while waiting
+QUERY_TIMEOUT_S = 2.0       # one state query's wait (the bound ZenohModeLink.state puts on it; slow in the VM)
 TAIL = 300                  # characters of a child's stderr quoted in an error
 
 
@@ -190,6 +191,6 @@ def proc_rig(plant_path, base: DesignSpec, bus: tuple, *, period_s: float | None
         children.start(commands(plant_path, gs_path, key_path, node=base.node, bus=bus, port=port,
                                 period_s=period_s, noise=noise, seed=seed))
         wait_ready(children, rec_bus, base.node,
-                   lambda: bool(link.query_state(session, base.node, timeout_s=0.5).get(base.node)),
+                   lambda: bool(link.query_state(session, base.node, timeout_s=QUERY_TIMEOUT_S).get(base.node)),
                    timeout_s=timeout_s)
         yield ProcRig(session, rec_bus, read_key_file(key_path), base.node, children)
