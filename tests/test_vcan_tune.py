@@ -32,7 +32,8 @@ def test_tune_sim_with_processes_over_vcan0_identifies_pushes_and_meets_the_spec
     S, P = 2.0, 5.0
     code = main(["tune", "--sim", "--plant", str(path), "-i", "socketcan", "-c", "vcan0", "--step-size", "0.5",
                  "--settling", str(S), "--overshoot", str(P), "--y-range", "-1", "4", "--u-range", "-1", "2",
-                 "--noise", "0.002", "--seed", "3", "--max-time", "20", "--cl-time", "3", "--timeout", "20", "--json"])
+                 "--noise", "0.002", "--seed", "3", "--max-time", "20", "--cl-time", "3", "--timeout", "20",
+                 "--lease", "30", "--json"])
     captured = capsys.readouterr()
     assert code == 0, captured.out + captured.err
     rep = json.loads(captured.out)
