@@ -195,7 +195,7 @@ def test_a_push_and_a_set_point_from_another_shell_are_listed_and_the_trace_is_s
 
     t = threading.Thread(target=other_shell, daemon=True)
     t.start()
-    done["rc"] = supervisor_main(["bench", "--json", "--version", "1", "--steps", "120", "--period", "0.02",
+    done["rc"] = supervisor_main(["bench", "--json", "--version", "1", "--steps", "120", "--period", "0.05",
                                   "-i", "vbus"])
     t.join(20)
     report = json.loads(capsys.readouterr().out)
@@ -205,4 +205,4 @@ def test_a_push_and_a_set_point_from_another_shell_are_listed_and_the_trace_is_s
     assert ext == [("gainset", at, True), ("setpoint", y0_at, True)]
     assert report["version"][at - 1] == 1 and report["version"][at] == 70000 and report["version"][-1] == 70000
     assert report["y0"][y0_at - 1] == 1.0 and report["y0"][y0_at] == 1.25
-    assert report["exact"] is True and done["rc"] == 0, report["first_difference"]
+    assert report["exact"] is True and done["rc"] == 0, (report["first_difference"], report["faults"], report["timing"])
