@@ -84,6 +84,10 @@ class Node:
     def handle(self, msg) -> None:
         """One received message: error, remote and extended frames counted, 11-bit data frames to the unit."""
         tell(self.listeners, msg)
+        self.take(msg)
+
+    def take(self, msg) -> None:
+        """:meth:`handle` without telling the listeners (:func:`serve` tells them once for all its nodes)."""
         if msg.is_error_frame:
             self.unit.count(Fault.BUS_ERROR)
             return
@@ -116,6 +120,11 @@ class Node:
         if self.deadline is not None and now >= self.deadline:
             self.send(self.unit.expire())
             self._track_deadline()
+
+    def due(self) -> float:
+        """The clock time of the next duty (sample deadline or heartbeat); ``inf`` before the first poll."""
+        due = [t for t in (self.deadline, self.next_heartbeat) if t is not None]
+        return min(due) if self.next_heartbeat is not None else float("inf")
 
     def wait_s(self) -> float:
         """How long the next ``bus.recv`` may block without missing a duty."""
@@ -157,3 +166,43 @@ def run(bus, unit, *, clock=time.monotonic, stop: threading.Event, adc_timeout_s
     while not stop.is_set() and (max_samples is None or node.samples < max_samples):
         node.step_once(None)
     return node
+
+
+def serve(bus, units, *, clock=time.monotonic, stop: threading.Event, adc_timeout_s: float = 0.5,
+          heartbeat_s: float = 1.0, max_samples: int | None = None, listeners=(), filters: bool = True) -> list:
+    """Serve several ``units`` on one ``bus`` from one thread (a dispatcher) until ``stop`` or ``max_samples``.
+
+    Each unit keeps its own :class:`Node` (deadline, heartbeat, counters); a received frame
+    goes to the node(s) it is for: SYNC to every node, ADC(n) to node n, anything else (an
+    error frame, an extended or remote frame) to every node, as each would have seen it on a
+    bus object of its own. A node that has closed ``max_samples`` samples stops taking frames;
+    the call returns when all have (or at ``stop``), with the nodes in the order of ``units``.
+    With ``filters`` the bus accepts SYNC and the ADC ids of the units (what :func:`unit_filters`
+    gives each, SYNC once). Listeners hear every received frame once and every sent one.
+    """
+    nodes = [Node(bus, u, clock=clock, adc_timeout_s=adc_timeout_s, heartbeat_s=heartbeat_s, listeners=listeners)
+             for u in units]
+    by_id = {fr.ADC_BASE + n.unit.node: n for n in nodes}
+    if len(by_id) != len(nodes):
+        raise ValueError(f"serve: expected one unit per node id, found node ids {[n.unit.node for n in nodes]}")
+    if filters and hasattr(bus, "set_filters"):
+        bus.set_filters(id_filters(fr.SYNC_ID, *by_id))
+    active = list(nodes)
+    while active and not stop.is_set():
+        for n in active:
+            n.poll()
+        try:
+            msg = bus.recv(max(0.0, min(POLL_S, min(n.due() for n in active) - clock())))
+        except (can.CanError, OSError):
+            for n in active:
+                n.unit.count(Fault.BUS_ERROR)
+            continue
+        if msg is not None:
+            tell(listeners, msg)
+            own = by_id.get(msg.arbitration_id) if not (msg.is_error_frame or msg.is_extended_id) else None
+            for n in ((own,) if own is not None else active):
+                if own is None or own in active:
+                    n.take(msg)
+        if max_samples is not None:
+            active = [n for n in active if n.samples < max_samples]
+    return nodes

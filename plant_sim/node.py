@@ -25,7 +25,7 @@ from contract.errors import FrameError
 from fieldbus.can_bus import id_filters, tell
 
 POLL_S = 0.05
-STAT_KINDS = ("samples", "missing", "late", "bad_frame", "send_error", "bus_error")
+STAT_KINDS = ("samples", "missing", "late", "bad_frame", "send_error", "bus_error", "slipped")
 
 
 class PlantNode:
@@ -161,16 +161,26 @@ class PlantNode:
             self.close()
         return self.stats
 
-    def realtime(self, steps: int, period_s: float, *, stop=None, first: int = 0) -> dict:
-        """SYNC every ``period_s`` (by ``clock``); DAC(l) counts only if it comes before SYNC(l+1)."""
+    def realtime(self, steps: int, period_s: float, *, stop=None, first: int = 0, slip: bool = False) -> dict:
+        """SYNC every ``period_s`` (by ``clock``); DAC(l) counts only if it comes before SYNC(l+1).
+
+        ``slip`` False: the SYNCs keep to the grid ``t0 + k * period_s``; after the node was held
+        up (a stall of the host), it sends the SYNCs it owes back to back, and each of those
+        samples gets no time for its DAC frames. ``slip`` True: a sample opened more than half a
+        period behind its slot moves the grid to now (counted ``slipped``), so that sample and
+        the ones after it get a full period; the SYNC period then shows the stall once.
+        """
         if not period_s > 0:
             raise ValueError(f"period: expected seconds > 0, found {period_s!r}")
-        t0 = self.clock()
+        t0, k0 = self.clock(), 0
         for k in range(steps):
             if stop is not None and stop.is_set():
                 break
+            if slip and self.clock() - (t0 + (k - k0) * period_s) > period_s / 2:
+                t0, k0 = self.clock(), k
+                self.stats["slipped"] += 1
             self.open(first + k)
-            end = t0 + (k + 1) * period_s
+            end = t0 + (k - k0 + 1) * period_s
             self._collect(end, stop)
             while (left := end - self.clock()) > 0 and not (stop is not None and stop.is_set()):
                 msg = self._recv(min(left, POLL_S))     # the rest of the period: late frames land here
