@@ -112,6 +112,12 @@ class RigConfig:
         Bus bit rate for the load figure (:mod:`supervisor.busload`).
     rt_priority : int or None
         SCHED_FIFO priority (1..99) for the loop threads or processes, where the OS allows it.
+    slip : bool
+        Real time: after a stall the plant node moves its SYNC grid instead of sending the SYNCs
+        it owes back to back (:meth:`plant_sim.node.PlantNode.realtime`; in-process runs).
+    dispatcher : bool
+        In-process runs: one thread serves every unit (:func:`local_unit.node.serve`) instead of
+        one thread per unit (fewer hand-offs of the interpreter lock per sample).
     """
 
     steps: int
@@ -130,6 +136,8 @@ class RigConfig:
     response_deadline_s: float | None = None
     bitrate: int = busload.DEFAULT_BITRATE
     rt_priority: int | None = None
+    slip: bool = False
+    dispatcher: bool = False
 
     def __post_init__(self):
         if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:

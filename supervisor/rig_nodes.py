@@ -23,6 +23,7 @@ from contract.errors import FrameError
 from fieldbus.can_bus import log_listeners, open_bus
 from fieldbus.keyfile import read_key_file
 from local_unit.node import run as run_unit
+from local_unit.node import serve as serve_units
 from local_unit.unit import Unit
 from local_unit.zenoh_link import open_link
 from plant_sim.node import PlantNode
@@ -142,20 +143,28 @@ class RigRun:
     hot_path: dict = field(default_factory=dict)
 
 
+def _collections() -> int:
+    return sum(s["collections"] for s in gc.get_stats())
+
+
 @contextlib.contextmanager
-def quiet_gc():
+def quiet_gc(counts: dict | None = None):
     """Collect, freeze what survives start-up, and pause the cycle collector for the block.
 
     Reference counting still frees the loops' garbage (frames, tuples: no cycles); the collector
-    runs again, as it was, after the block.
+    runs again, as it was, after the block. ``counts["gc_collections"]``: the collections made
+    during the block (0 unless some code called ``gc.collect()``).
     """
     was = gc.isenabled()
     gc.collect()
     gc.freeze()
     gc.disable()
+    before = _collections()
     try:
         yield
     finally:
+        if counts is not None:
+            counts["gc_collections"] = _collections() - before
         if was:
             gc.enable()
         gc.unfreeze()
@@ -188,7 +197,7 @@ def run_inprocess(gainsets: dict, plants: dict, cfg: RigConfig, *, before_plant=
     the loops end (:func:`quiet_gc`): the frames the recorder keeps would otherwise make each
     full collection longer as the run goes on, a pause in every thread of this process.
     """
-    stop, policy = threading.Event(), []
+    stop, policy, hot = threading.Event(), [], {}
     with contextlib.ExitStack() as stack:
         if cfg.rt_priority:                       # the recorder (this thread) too, back to its policy after
             stack.callback(os.sched_setscheduler, 0, os.sched_getscheduler(0), os.sched_getparam(0))
@@ -199,11 +208,14 @@ def run_inprocess(gainsets: dict, plants: dict, cfg: RigConfig, *, before_plant=
             key = read_key_file(cfg.key_file) if cfg.key_file else None
             for u in units.values():
                 stack.enter_context(open_link(u, config_path=cfg.zenoh[0], port=cfg.zenoh[1], key=key))
-        unit_buses = {n: stack.enter_context(open_bus(*cfg.bus)) for n in units}
+        if cfg.dispatcher:                        # one thread serves every unit: fewer lock hand-offs per sample
+            threads = [_thread(serve_units, policy, cfg.rt_priority, stack.enter_context(open_bus(*cfg.bus)),
+                               list(units.values()), stop=stop, max_samples=cfg.steps)]
+        else:
+            threads = [_thread(run_unit, policy, cfg.rt_priority, stack.enter_context(open_bus(*cfg.bus)), u,
+                               stop=stop, max_samples=cfg.steps) for u in units.values()]
         pnode = PlantNode(stack.enter_context(open_bus(*cfg.bus)), plants)
-        threads = [_thread(run_unit, policy, cfg.rt_priority, unit_buses[n], u, stop=stop, max_samples=cfg.steps)
-                   for n, u in units.items()]
-        drive = (lambda: pnode.realtime(cfg.steps, cfg.period_s, stop=stop)) if cfg.period_s else \
+        drive = (lambda: pnode.realtime(cfg.steps, cfg.period_s, stop=stop, slip=cfg.slip)) if cfg.period_s else \
             (lambda: pnode.lockstep(cfg.steps, stop=stop))
         threads.append(_thread(drive, policy, cfg.rt_priority))
         try:
@@ -211,7 +223,7 @@ def run_inprocess(gainsets: dict, plants: dict, cfg: RigConfig, *, before_plant=
                 t.start()
             if before_plant is not None:
                 before_plant()
-            stack.enter_context(quiet_gc())
+            stack.enter_context(quiet_gc(hot))
             threads[-1].start()
             rec.until(lambda: rec.done() or not threads[-1].is_alive(), time.monotonic() + cfg.deadline_s)
             threads[-1].join(cfg.deadline_s)
@@ -220,7 +232,7 @@ def run_inprocess(gainsets: dict, plants: dict, cfg: RigConfig, *, before_plant=
             stop.set()
             for t in threads:
                 t.join(STOP_TIMEOUT_S)
-    hot = {"threads": len(threads), "gc_frozen": True, "policy": sorted(set(policy))}
+    hot.update(threads=len(threads), gc_frozen=True, policy=sorted(set(policy)), dispatcher=cfg.dispatcher)
     return RigRun(rec, {n: dict(u.faults) for n, u in units.items()}, pnode.stats, hot)
 
 
@@ -268,7 +280,7 @@ def _commands(paths: dict, cfg: RigConfig) -> tuple[dict, list]:
 def run_processes(paths: dict, cfg: RigConfig, *, before_plant=None, progress=None) -> RigRun:
     """A local-unit process per node of ``paths`` (node -> gain-set file) and one plant-sim; this process records."""
     unit_cmds, plant_cmd = _commands(paths, cfg)
-    procs, grace_s, policy = {}, 0.0, []
+    procs, grace_s, policy, hot = {}, 0.0, [], {}
     with contextlib.ExitStack() as stack:
         rec = Recorder.open(stack, cfg.bus, list(paths), cfg.steps, cfg.log, progress)
         try:
@@ -283,7 +295,7 @@ def run_processes(paths: dict, cfg: RigConfig, *, before_plant=None, progress=No
                 before_plant()
             procs["plant"] = subprocess.Popen(plant_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             policy = sorted({realtime_policy(cfg.rt_priority, p.pid) for p in procs.values()})
-            stack.enter_context(quiet_gc())               # the recorder's own pauses
+            stack.enter_context(quiet_gc(hot))            # the recorder's own pauses
             rec.until(lambda: rec.done() or procs["plant"].poll() is not None, time.monotonic() + cfg.deadline_s)
             rec.until(rec.done, time.monotonic() + 1.0)   # frames still queued after the plant ended
             rec.drain()
@@ -295,6 +307,6 @@ def run_processes(paths: dict, cfg: RigConfig, *, before_plant=None, progress=No
             who = "plant-sim" if name == "plant" else f"local-unit node {name}"
             print(f"rig: {who} exited {procs[name].returncode}: {err.strip()[-300:]}", file=sys.stderr)
     faults = {n: _last_json(outs.get(n, ("", ""))[0], "local_unit").get("faults", {}) for n in paths}
-    hot = {"processes": len(procs), "gc_frozen": True, "policy": policy}
+    hot.update(processes=len(procs), gc_frozen=True, policy=policy)
     return RigRun(rec, faults, _last_json(outs.get("plant", ("", ""))[0], "plant_sim").get("stats", {}), hot)
 
