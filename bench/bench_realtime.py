@@ -2,6 +2,7 @@
 
     python -m bench.bench_realtime [--samples N] [--loops 1,4,16] [--rt-priority P] [-i IFACE -c CHANNEL]
     python -m bench.bench_realtime --compare MS [--loops 16] [--samples N] [--rounds R]
+    python -m bench.bench_realtime --grid MS,MS,... [--loops 1,4,16] [--samples N] [-i IFACE -c CHANNEL]
 
 Each try is a real-time run of the rig (:func:`supervisor.rig.run`: the paper's r = 1 design,
 one plant I/O node, N units, no Zenoh) of ``--samples`` samples; a deadline miss is a DAC frame
@@ -21,7 +22,11 @@ took meanwhile (``steal``, ``/proc/stat``) and the load average.
 
 ``--compare MS`` runs, at that one period and interleaved (``--rounds`` times), the rig's
 default arrangement, then with the dispatcher, then with the dispatcher and slip, and prints
-the misses and the p99 response of each: what each change buys, in one run.
+the misses and the p99 response of each: what each change buys, in one run. ``--grid`` tries
+only the periods given, shortest first, one run of ``--samples`` each, and stops at the first
+miss-free one (for the VM, where every try starts its processes again and Python is ~20 times
+slower: coarse periods, fewer samples). With SocketCAN the units and the plant run as
+processes: the dispatcher and slip are in-process knobs and do not apply there.
 
 :func:`rows` gives, for ``python -m bench``, the 1-loop shortest period over the 1-loop lockstep
 sample time, and the 4- and 16-loop ones over the 1-loop one, all measured in the same run.
@@ -158,6 +163,21 @@ def measure(samples: int = 10_000, loops=LOOPS, bus=(None, None), rt_priority=RT
             "steal_s": None if steal0 is None or steal1 is None else steal1 - steal0}
 
 
+def grid(periods_s, loops=LOOPS, samples: int = 1000, bus=(None, None), rt_priority=RT_PRIORITY,
+         knobs=None, log=sys.stderr) -> dict:
+    """For each of ``loops``: the first of ``periods_s`` (tried shortest first) with no miss in ``samples``."""
+    res, out = _design(), {}
+    for n in loops:
+        tries, found = [], None
+        for p in sorted(periods_s):
+            if _try(res, n, samples, p, bus, rt_priority, tries, log, knobs) == 0:
+                found = p
+                break
+        out[n] = {"loops": n, "samples": samples, "period_s": found, "tries": tries,
+                  "policy": sorted({q for t in tries for q in t["policy"]})}
+    return out
+
+
 def compare(period_s: float, loops: int = 16, samples: int = 3000, rounds: int = 2, bus=(None, None),
             rt_priority=RT_PRIORITY, variants=VARIANTS, log=sys.stderr) -> list[dict]:
     """Each of ``variants`` (name, RigConfig knobs) at one period, interleaved ``rounds`` times.
@@ -202,7 +222,7 @@ def rows(samples: int = 10_000, max_tries: int = 8, lockstep_samples: int = 2000
                              confirm_budget_s=confirm_budget_s))
 
 
-__all__ = ["FAST", "VARIANTS", "compare", "measure", "rows", "rows_from", "run_once", "shortest_period"]
+__all__ = ["FAST", "VARIANTS", "compare", "grid", "measure", "rows", "rows_from", "run_once", "shortest_period"]
 
 
 def _print_search(m: dict, samples: int) -> None:
@@ -233,6 +253,14 @@ def _print_compare(runs: list) -> None:
                   f"{_joined((None if r['steal_s'] is None else r['steal_s'] * 1e3 for r in mine), '.0f'):>18}")
 
 
+def _print_grid(out: dict) -> None:
+    print(f"{'loops':>5}  {'samples':>7}  {'first miss-free':>15}  tries (period: misses)")
+    for n, r in out.items():
+        ok = f"{r['period_s'] * 1e3:.4g} ms" if r["period_s"] else "none"
+        tries = ", ".join(f"{t['period_s'] * 1e3:.4g} ms: {t['misses']}" for t in r["tries"])
+        print(f"{n:>5}  {r['samples']:>7}  {ok:>15}  {tries}; {', '.join(r['policy'])}")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="bench_realtime", description=__doc__.splitlines()[0])
     p.add_argument("--samples", type=int, default=None, help="samples per real-time try (default 10000; "
@@ -248,6 +276,8 @@ def main(argv=None) -> int:
     p.add_argument("--compare", type=float, default=None, metavar="MS",
                    help="compare the arrangements at this period instead of searching")
     p.add_argument("--rounds", type=int, default=2, help="--compare: rounds of interleaved runs (default 2)")
+    p.add_argument("--grid", default=None, metavar="MS,MS,...",
+                   help="try only these periods, shortest first, one run each (default --samples 1000)")
     p.add_argument("-i", "--interface", default=None)
     p.add_argument("-c", "--channel", default=None)
     args = p.parse_args(argv)
@@ -256,6 +286,10 @@ def main(argv=None) -> int:
         _print_compare(compare(args.compare / 1e3, int(args.loops or 16), args.samples or 3000, args.rounds, bus, prio))
         return 0
     knobs = {"dispatcher": not args.thread_per_unit, "slip": not args.catch_up}
+    if args.grid is not None:
+        _print_grid(grid([float(x) / 1e3 for x in args.grid.split(",")], [int(x) for x in (args.loops or "1,4,16")
+                         .split(",")], args.samples or 1000, bus, prio, knobs))
+        return 0
     samples = args.samples or 10_000
     m = measure(samples, [int(x) for x in (args.loops or "1,4,16").split(",")], bus, prio,
                 max_tries=args.max_tries, confirm_budget_s=args.budget, knobs=knobs)

@@ -31,7 +31,7 @@ from plant_sim.node import PlantNode
 if TYPE_CHECKING:                     # the rig's config, imported only for the annotations
     from .rig import RigConfig
 
-START_TIMEOUT_S = 120.0     # a child's start-up (python ~20x slower inside the test VM)
+START_TIMEOUT_S = 120.0     # the children's start-up, per 4 units (python ~20x slower inside the test VM)
 STOP_TIMEOUT_S = 10.0
 RECORDER_BUS_KW = {"vbus": {"rx_queue_size": 1 << 22}}   # the recorder must hold a whole run if it falls behind
 
@@ -287,7 +287,7 @@ def run_processes(paths: dict, cfg: RigConfig, *, before_plant=None, progress=No
             for n, cmd in unit_cmds.items():
                 procs[n] = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             rec.until(lambda: rec.heartbeats >= set(paths) or any(procs[n].poll() is not None for n in paths),
-                      time.monotonic() + START_TIMEOUT_S)
+                      time.monotonic() + START_TIMEOUT_S * max(1.0, len(paths) / 4))
             for n in paths:
                 if n not in rec.heartbeats or procs[n].poll() is not None:
                     raise RuntimeError(f"local-unit did not start (node {n}): {_stop(procs.pop(n))[1].strip()[-300:]}")
