@@ -5,8 +5,9 @@
     python -m bench.bench_realtime --grid MS,MS,... [--loops 1,4,16] [--samples N] [-i IFACE -c CHANNEL]
 
 Each try is a real-time run of the rig (:func:`supervisor.rig.run`: the paper's r = 1 design,
-one plant I/O node, N units, no Zenoh) of ``--samples`` samples; a deadline miss is a DAC frame
-after the next SYNC, or none, by the bus timestamps (``timing.deadline_misses``). The search
+one plant I/O node, N units, no Zenoh) of ``--samples`` samples; it fails on a deadline miss (a
+DAC frame after the next SYNC, or none, by the bus timestamps: ``timing.deadline_misses``) or a
+slip (a SYNC a whole period late, the plant node itself held up: ``plant.slipped``). The search
 starts at twice the lockstep sample time of the same loops and halves the period while a run
 is miss-free, doubles it after a miss, then bisects (geometrically) until the last miss-free
 period is within 25 % of the last missed one, in runs of 1,000 samples; the period found is then
@@ -106,14 +107,16 @@ def _describe(got: dict) -> str:
 
 
 def _try(res, loops, samples, p, bus, rt_priority, tries, log, knobs=None) -> int:
+    """One try, noted in ``tries``; returns its failures: deadline misses plus slips."""
     got = run_once(res, loops, samples, p, bus, rt_priority, knobs)
     sync = got["timing"]["sync_period_s"]
-    tries.append({"period_s": p, "samples": samples, "misses": got["misses"], "policy": got["timing"]["policy"],
+    tries.append({"period_s": p, "samples": samples, "misses": got["misses"], "slipped": got["slipped"],
+                  "policy": got["timing"]["policy"],
                   "sync_period_max_s": sync["max"], "response_p99_s": got["timing"]["response_s"]["p99"],
                   "steal_s": got["steal_s"], "load": got["load"]})
     print(f"bench_realtime: {loops} loop(s) at {p * 1e3:.3g} ms, {samples} samples: {_describe(got)}",
           file=log, flush=True)
-    return got["misses"]
+    return got["misses"] + got["slipped"]
 
 
 def shortest_period(res, loops: int, samples: int, start_s: float, bus, rt_priority=None, max_tries: int = 8,
@@ -189,7 +192,8 @@ def compare(period_s: float, loops: int = 16, samples: int = 3000, rounds: int =
         for name, knobs in variants:
             got = run_once(res, loops, samples, period_s, bus, rt_priority, knobs)
             resp = got["timing"]["response_s"]
-            out.append({"variant": name, "round": r, "misses": got["misses"], "response_p50_s": resp["p50"],
+            out.append({"variant": name, "round": r, "misses": got["misses"], "slipped": got["slipped"],
+                        "response_p50_s": resp["p50"],
                         "response_p99_s": resp["p99"], "steal_s": got["steal_s"], "load": got["load"]})
             print(f"bench_realtime: {name}, {loops} loop(s) at {period_s * 1e3:.3g} ms, {samples} samples: "
                   f"{_describe(got)}", file=log, flush=True)
@@ -244,11 +248,12 @@ def _joined(values, fmt: str) -> str:
 
 
 def _print_compare(runs: list) -> None:
-    print(f"{'arrangement':<28} {'misses':>14} {'response p99, ms':>24} {'host steal, ms':>18}")
+    print(f"{'arrangement':<28} {'misses':>14} {'slips':>8} {'response p99, ms':>24} {'host steal, ms':>18}")
     for name, _ in VARIANTS:
         mine = [r for r in runs if r["variant"] == name]
         if mine:
             print(f"{name:<28} {_joined((r['misses'] for r in mine), 'd'):>14} "
+                  f"{_joined((r['slipped'] for r in mine), 'd'):>8} "
                   f"{_joined((r['response_p99_s'] * 1e3 for r in mine), '.2f'):>24} "
                   f"{_joined((None if r['steal_s'] is None else r['steal_s'] * 1e3 for r in mine), '.0f'):>18}")
 
@@ -257,7 +262,8 @@ def _print_grid(out: dict) -> None:
     print(f"{'loops':>5}  {'samples':>7}  {'first miss-free':>15}  tries (period: misses)")
     for n, r in out.items():
         ok = f"{r['period_s'] * 1e3:.4g} ms" if r["period_s"] else "none"
-        tries = ", ".join(f"{t['period_s'] * 1e3:.4g} ms: {t['misses']}" for t in r["tries"])
+        tries = ", ".join(f"{t['period_s'] * 1e3:.4g} ms: {t['misses']}" + (f"+{t['slipped']} slips" if t["slipped"]
+                          else "") for t in r["tries"])
         print(f"{n:>5}  {r['samples']:>7}  {ok:>15}  {tries}; {', '.join(r['policy'])}")
 
 

@@ -165,10 +165,11 @@ class PlantNode:
         """SYNC every ``period_s`` (by ``clock``); DAC(l) counts only if it comes before SYNC(l+1).
 
         ``slip`` False: the SYNCs keep to the grid ``t0 + k * period_s``; after the node was held
-        up (a stall of the host), it sends the SYNCs it owes back to back, and each of those
-        samples gets no time for its DAC frames. ``slip`` True: a sample opened more than half a
-        period behind its slot moves the grid to now (counted ``slipped``), so that sample and
-        the ones after it get a full period; the SYNC period then shows the stall once.
+        up past a whole slot (a stall of the host), it sends the SYNCs it owes back to back, and
+        each of those samples gets no time for its DAC frames. ``slip`` True: a sample opened a
+        whole period or more behind its slot (one that would get no time) moves the grid to now
+        instead (counted ``slipped``: the schedule failed there once), so it and the samples
+        after it get a full period. Later by less than a period, the grid stays in both modes.
         """
         if not period_s > 0:
             raise ValueError(f"period: expected seconds > 0, found {period_s!r}")
@@ -176,7 +177,7 @@ class PlantNode:
         for k in range(steps):
             if stop is not None and stop.is_set():
                 break
-            if slip and self.clock() - (t0 + (k - k0) * period_s) > period_s / 2:
+            if slip and self.clock() - (t0 + (k - k0) * period_s) >= period_s:
                 t0, k0 = self.clock(), k
                 self.stats["slipped"] += 1
             self.open(first + k)

@@ -6,12 +6,13 @@ import pytest
 from bench import bench_realtime as br
 
 
-def _fake(misses_at, calls):
+def _fake(misses_at, calls, slips_at=lambda p, n: 0):
     """A run_once giving ``misses_at(period_s, samples)`` misses, noting (loops, samples, period, knobs)."""
     def run_once(res, loops, samples, period_s, bus, rt_priority=None, knobs=None):
         calls.append((loops, samples, period_s, knobs))
         spread = {"p50": 0.001, "p99": 0.002, "max": 0.003}
-        return {"misses": misses_at(period_s, samples), "steal_s": 0.0, "load": 0.0, "slipped": 0,
+        return {"misses": misses_at(period_s, samples), "steal_s": 0.0, "load": 0.0,
+                "slipped": slips_at(period_s, samples),
                 "loop_samples_per_s": 1000.0 * loops, "exact": True,
                 "timing": {"sync_period_s": spread, "response_s": spread, "policy": ["SCHED_OTHER"]}}
     return run_once
@@ -29,6 +30,12 @@ def test_grid_tries_the_periods_shortest_first_and_stops_at_the_first_without_a_
     out = br.grid([0.4, 0.05, 0.1, 0.2], loops=[4], samples=500, log=io.StringIO())
     assert [c[2] for c in calls] == [0.05, 0.1] and all(c[1] == 500 for c in calls)
     assert out[4]["period_s"] == 0.1 and [t["misses"] for t in out[4]["tries"]] == [3, 0]
+
+
+def test_a_try_with_a_slip_and_no_miss_is_not_miss_free(monkeypatch, calls):
+    monkeypatch.setattr(br, "run_once", _fake(lambda p, n: 0, calls, slips_at=lambda p, n: 1 if p < 0.2 else 0))
+    out = br.grid([0.05, 0.1, 0.2], loops=[16], log=io.StringIO())
+    assert out[16]["period_s"] == 0.2 and [t["slipped"] for t in out[16]["tries"]] == [1, 1, 0]
 
 
 def test_grid_reports_none_when_every_period_missed(monkeypatch, calls):

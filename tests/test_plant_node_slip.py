@@ -55,7 +55,8 @@ def test_with_slip_a_stall_moves_the_grid_once_and_every_later_sample_gets_a_ful
     assert stats["slipped"] == 1 and stats["samples"] == 8
 
 
-def test_with_slip_a_sample_opened_less_than_half_a_period_late_keeps_the_grid():
-    syncs, stats = _run(1.2, slip=True)     # sample 3 opens at 3.45, 0.45 of a period late
-    assert syncs == pytest.approx([0, 1, 2, 3.45, 4, 5, 6, 7])
+@pytest.mark.parametrize("slip", [False, True])
+def test_a_sample_opened_less_than_a_period_late_keeps_the_grid(slip):
+    syncs, stats = _run(1.7, slip=slip)     # sample 3 opens at 3.95, 0.95 of a period late
+    assert syncs == pytest.approx([0, 1, 2, 3.95, 4, 5, 6, 7])
     assert stats["slipped"] == 0
