@@ -138,7 +138,7 @@ def shortest_period(res, loops: int, samples: int, start_s: float, bus, rt_prior
         if ok is not None and bad is not None and ok / bad <= CLOSE:
             break
         p = math.sqrt(ok * bad) if ok is not None and bad is not None else (p / 2 if bad is None else p * 2)
-    spent, confirmed = 0.0, samples <= short
+    bracket, spent, confirmed = ok, 0.0, samples <= short
     while ok is not None and not confirmed and spent + samples * ok <= confirm_budget_s:
         spent += samples * ok
         if _try(res, loops, samples, ok, bus, rt_priority, tries, log, knobs) == 0:
@@ -147,6 +147,7 @@ def shortest_period(res, loops: int, samples: int, start_s: float, bus, rt_prior
             bad, ok = ok, ok * CLOSE
     ok = ok if confirmed else None
     return {"loops": loops, "samples": samples, "period_s": ok, "missed_at_s": bad, "tries": tries,
+            "bracket_samples": short, "bracket_period_s": bracket,
             "policy": sorted({q for t in tries for q in t["policy"]})}
 
 
@@ -200,22 +201,34 @@ def compare(period_s: float, loops: int = 16, samples: int = 3000, rounds: int =
     return out
 
 
+def _level(r: dict, full: bool) -> tuple:
+    """(period, samples) of a search result: the confirmed one if ``full``, else the bracketing one."""
+    return (r["period_s"], r["samples"]) if full else (r.get("bracket_period_s"), r.get("bracket_samples"))
+
+
 def rows_from(m: dict) -> list[dict]:
-    """1 loop against its lockstep sample time; 4 and 16 loops against 1 loop (same run)."""
-    sh, n = m["shortest"], m["samples"]
+    """1 loop against its lockstep sample time; 4 and 16 loops against 1 loop (same run).
+
+    Where some loop count has no period miss-free over all the samples, every row gives the
+    bracketing figures (1,000 samples) instead, and says so: the ratios compare like with like.
+    """
+    sh = m["shortest"]
+    full = all(r["period_s"] is not None for r in sh.values())
     out = []
-    one = sh.get(1, {}).get("period_s")
+    one = _level(sh[1], full)[0] if 1 in sh else None
     for loops, r in sh.items():
-        if r["period_s"] is None:
+        period, n = _level(r, full)
+        if period is None:
             print(f"warning: bench_realtime: no miss-free period found for {loops} loop(s) in {len(r['tries'])} tries",
                   file=sys.stderr)
             continue
         name = f"shortest miss-free real-time period, {loops} loop{'s' if loops > 1 else ''} on one bus"
-        how = f"{n} samples, {m['bus']}, {'/'.join(r['policy'])}"
+        short = "" if full else f"; none over {m['samples']} samples for some loop count"
+        how = f"{n} samples{short}, {m['bus']}, {'/'.join(r['policy'])}"
         if loops == 1:
-            out.append(row(name, r["period_s"], m["lockstep_sample_s"], f"lockstep sample time, 1 loop ({how})"))
+            out.append(row(name, period, m["lockstep_sample_s"], f"lockstep sample time, 1 loop ({how})"))
         elif one:
-            out.append(row(name, r["period_s"], one, f"the same with 1 loop ({how})"))
+            out.append(row(name, period, one, f"the same with 1 loop ({how})"))
     return out
 
 

@@ -75,3 +75,25 @@ def test_a_try_runs_the_rig_with_the_dispatcher_and_slip_unless_told_otherwise(m
     br.run_once(None, 4, 10, 0.01, (None, None), knobs={})
     assert (seen[0].dispatcher, seen[0].slip, seen[1].dispatcher, seen[1].slip) == (True, True, False, False)
     assert seen[0].bus[0] == "vbus" and seen[0].loops == 4 and seen[0].period_s == 0.01
+
+
+def _result(loops, period, bracket, samples=10_000):
+    return {"loops": loops, "samples": samples, "period_s": period, "bracket_period_s": bracket,
+            "bracket_samples": 1000, "tries": [], "policy": ["SCHED_FIFO 10"]}
+
+
+def test_rows_give_the_confirmed_periods_when_every_loop_count_has_one():
+    m = {"samples": 10_000, "bus": "vbus", "lockstep_sample_s": 0.0002,
+         "shortest": {1: _result(1, 0.004, 0.002), 16: _result(16, 0.012, 0.003)}}
+    rows = br.rows_from(m)
+    assert [r["value"] for r in rows] == [0.004, 0.012]
+    assert rows[0]["ratio"] == pytest.approx(20) and rows[1]["ratio"] == pytest.approx(3)
+    assert "10000 samples" in rows[1]["baseline_name"]
+
+
+def test_rows_fall_back_to_the_bracketing_periods_for_all_when_one_loop_count_has_none(capsys):
+    m = {"samples": 10_000, "bus": "vbus", "lockstep_sample_s": 0.0002,
+         "shortest": {1: _result(1, 0.004, 0.002), 16: _result(16, None, 0.003)}}
+    rows = br.rows_from(m)
+    assert [r["value"] for r in rows] == [0.002, 0.003] and rows[1]["ratio"] == pytest.approx(1.5)
+    assert all("1000 samples; none over 10000 samples for some loop count" in r["baseline_name"] for r in rows)
