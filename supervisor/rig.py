@@ -120,6 +120,12 @@ class RigConfig:
         A model file (``supervisor.model_file.load_toml``, any dead time) the plant node simulates
         instead of the design's model: a model-mismatch bench. Its dt must be the design's. The
         exactness check simulates the design on this plant.
+    slip : bool
+        Real time: after a stall the plant node moves its SYNC grid instead of sending the SYNCs
+        it owes back to back (:meth:`plant_sim.node.PlantNode.realtime`; in-process runs).
+    dispatcher : bool
+        In-process runs: one thread serves every unit (:func:`local_unit.node.serve`) instead of
+        one thread per unit (fewer hand-offs of the interpreter lock per sample).
     """
 
     steps: int
@@ -140,6 +146,8 @@ class RigConfig:
     rt_priority: int | None = None
     firmware: str | None = None
     plant: str | None = None
+    slip: bool = False
+    dispatcher: bool = False
 
     def __post_init__(self):
         if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
