@@ -26,7 +26,7 @@ from numbers import Real
 import numpy as np
 import scipy.linalg
 
-__all__ = ["sopdt_matrices", "check_sopdt", "delay_split", "DELAY_SNAP"]
+__all__ = ["sopdt_matrices", "check_sopdt", "delay_split", "lag", "with_delay_registers", "DELAY_SNAP"]
 
 #: A dead time within this fraction of a sample of a whole number of samples is rounded to it.
 DELAY_SNAP = 1e-9
@@ -68,14 +68,14 @@ def delay_split(delay_s: float, dt_s: float) -> tuple[int, float]:
     return d, theta
 
 
-def _lag(gain: float, T1_s: float, T2_s: float) -> tuple:
+def lag(gain: float, T1_s: float, T2_s: float) -> tuple:
     """(Ac, Bc) of the continuous lag: second order with y = x1 if T2 > 0, else first order."""
     if T2_s > 0:   # x1' = (-x1 + x2)/T1, x2' = (-x2 + K u)/T2, y = x1
         return np.array([[-1.0 / T1_s, 1.0 / T1_s], [0.0, -1.0 / T2_s]]), np.array([[0.0], [gain / T2_s]])
     return np.array([[-1.0 / T1_s]]), np.array([[gain / T1_s]])   # x1' = (-x1 + K u)/T1
 
 
-def _with_delay_registers(Ac, Bc, dt_s: float, d: int, theta: float) -> tuple:
+def with_delay_registers(Ac, Bc, dt_s: float, d: int, theta: float) -> tuple:
     """(A, B): the ZOH lag fed by u(l-d) and u(l-d-1), plus the shift register of delayed inputs."""
     nc = Ac.shape[0]
     Phi, _ = _zoh_integral(Ac, Bc, dt_s)
@@ -106,8 +106,8 @@ def sopdt_matrices(gain: float, delay_s: float, T1_s: float, T2_s: float = 0.0,
         A value out of range (:func:`check_sopdt`) or an overflow in the matrix exponential.
     """
     check_sopdt(gain, delay_s, T1_s, T2_s, dt_s)
-    Ac, Bc = _lag(gain, T1_s, T2_s)
-    A, B = _with_delay_registers(Ac, Bc, dt_s, *delay_split(delay_s, dt_s))
+    Ac, Bc = lag(gain, T1_s, T2_s)
+    A, B = with_delay_registers(Ac, Bc, dt_s, *delay_split(delay_s, dt_s))
     C = np.zeros((1, A.shape[0]))
     C[0, 0] = 1.0
     return A, B, C

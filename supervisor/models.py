@@ -13,16 +13,16 @@ from dataclasses import dataclass, field
 from numbers import Real
 
 import numpy as np
-import scipy.linalg
 
 from contract.gainset import N_MAX
+from plant_sim import zoh
 
 from .errors import ModelError
 
 __all__ = ["Model", "check_model", "paper_model", "is_paper_model", "sopdt_model", "dc_gain"]
 
 #: A dead time within this fraction of a sample of a whole number of samples is rounded to it.
-DELAY_SNAP = 1e-9
+DELAY_SNAP = zoh.DELAY_SNAP
 
 
 def _as_matrix(value, key: str, source: str) -> np.ndarray:
@@ -153,19 +153,6 @@ def is_paper_model(model: Model) -> bool:
             and np.allclose(model.A, ref.A, rtol=0, atol=1e-12) and np.allclose(model.C, ref.C, rtol=0, atol=1e-12))
 
 
-def _zoh_integral(Ac: np.ndarray, Bc: np.ndarray, t_s: float):
-    """(e^(Ac t), int_0^t e^(Ac s) ds Bc) from one block matrix exponential."""
-    n = Ac.shape[0]
-    M = np.zeros((n + 1, n + 1))
-    M[:n, :n], M[:n, n:] = Ac, Bc
-    with np.errstate(all="ignore"):
-        E = scipy.linalg.expm(M * t_s)
-    if not np.all(np.isfinite(E)):
-        raise ModelError(f"sopdt: expected a finite discretisation, found overflow in e^(Ac t) for t = {t_s:g} s "
-                         f"(time constants or gain too extreme: max |Ac t| = {np.max(np.abs(M)) * t_s:.3g})")
-    return E[:n, :n], E[:n, n:]
-
-
 def _delay_samples(delay_s: float, dt_s: float, m_max: int) -> tuple[int, float]:
     """tau = d dt + theta (0 <= theta < dt), refused before anything is built if d + [theta > 0] > m_max."""
     samples = delay_s / dt_s
@@ -217,9 +204,12 @@ def sopdt_model(gain: float, delay_s: float, T1_s: float, T2_s: float = 0.0, dt_
         the local unit's n <= N_MAX states can hold (checked before any matrix is built).
     """
     _check_sopdt(gain, delay_s, T1_s, T2_s, dt_s)
-    Ac, Bc = _lag(gain, T1_s, T2_s)
+    Ac, Bc = zoh.lag(gain, T1_s, T2_s)
     d, theta = _delay_samples(delay_s, dt_s, N_MAX - Ac.shape[0])
-    A, B = _with_delay_registers(Ac, Bc, dt_s, d, theta)
+    try:                                   # the plant's own discretisation: one source for both
+        A, B = zoh.with_delay_registers(Ac, Bc, dt_s, d, theta)
+    except ValueError as exc:              # e^(Ac t) overflowed
+        raise ModelError(str(exc)) from None
     C = np.zeros((1, A.shape[0]))
     C[0, 0] = 1.0
     order = "second" if T2_s > 0 else "first"
@@ -239,30 +229,3 @@ def _check_sopdt(gain, delay_s, T1_s, T2_s, dt_s) -> None:
         raise ModelError(f"sopdt: expected delay_s >= 0, T1_s > 0, T2_s >= 0, dt_s > 0, "
                          f"found {delay_s}, {T1_s}, {T2_s}, {dt_s}")
 
-
-def _lag(gain: float, T1_s: float, T2_s: float) -> tuple:
-    """(Ac, Bc) of the continuous lag: second order with y = x1 if T2 > 0, else first order."""
-    if T2_s > 0:   # x1' = (-x1 + x2)/T1, x2' = (-x2 + K u)/T2, y = x1
-        return np.array([[-1.0 / T1_s, 1.0 / T1_s], [0.0, -1.0 / T2_s]]), np.array([[0.0], [gain / T2_s]])
-    return np.array([[-1.0 / T1_s]]), np.array([[gain / T1_s]])   # x1' = (-x1 + K u)/T1
-
-
-def _with_delay_registers(Ac, Bc, dt_s: float, d: int, theta: float) -> tuple:
-    """(A, B): the ZOH lag fed by u(l-d) and u(l-d-1), plus the shift register of delayed inputs."""
-    nc = Ac.shape[0]
-    Phi, _ = _zoh_integral(Ac, Bc, dt_s)
-    Phi_rest, Gamma0 = _zoh_integral(Ac, Bc, dt_s - theta)
-    m = d + (1 if theta > 0 else 0)
-    A, B = np.zeros((nc + m, nc + m)), np.zeros((nc + m, 1))
-    A[:nc, :nc] = Phi
-    if d == 0:
-        B[:nc] = Gamma0
-    else:
-        A[:nc, nc + d - 1:nc + d] = Gamma0           # u(l-d) is register d
-    if theta > 0:
-        A[:nc, nc + d:nc + d + 1] += Phi_rest @ _zoh_integral(Ac, Bc, theta)[1]   # u(l-d-1): register d+1
-    if m:
-        B[nc, 0] = 1.0                               # register 1 <- u(l)
-        for i in range(1, m):
-            A[nc + i, nc + i - 1] = 1.0              # register i+1 <- register i
-    return A, B

@@ -145,11 +145,11 @@ def test_dc_gain_reports_pole_at_one():
                                                     (1e300, 1e-300, "inf")])
 def test_sopdt_refuses_more_delay_states_than_the_unit_holds_before_building_anything(monkeypatch, delay_s, dt_s,
                                                                                      samples):
-    import supervisor.models as models
+    import plant_sim.zoh as zoh
 
     def no_discretisation(*args):
         raise AssertionError("the size must be checked before any matrix is built")
-    monkeypatch.setattr(models, "_zoh_integral", no_discretisation)
+    monkeypatch.setattr(zoh, "_zoh_integral", no_discretisation)
     with pytest.raises(ModelError, match=f"delay_s: expected a dead time of at most 6 samples .* "
                                          f"n <= 8 states\\), found .* = {samples} samples"):
         sopdt_model(1.0, delay_s, 1.5, 1.2, dt_s)
