@@ -203,10 +203,13 @@ def sopdt_model(gain: float, delay_s: float, T1_s: float, T2_s: float = 0.0, dt_
         A value that is not finite or out of range, or a dead time of more samples than
         the local unit's n <= N_MAX states can hold (checked before any matrix is built).
     """
-    _check_sopdt(gain, delay_s, T1_s, T2_s, dt_s)
+    try:                                   # the plant's own checks and discretisation: one source for both
+        zoh.check_sopdt(gain, delay_s, T1_s, T2_s, dt_s)
+    except ValueError as exc:
+        raise ModelError(str(exc)) from None
     Ac, Bc = zoh.lag(gain, T1_s, T2_s)
     d, theta = _delay_samples(delay_s, dt_s, N_MAX - Ac.shape[0])
-    try:                                   # the plant's own discretisation: one source for both
+    try:
         A, B = zoh.with_delay_registers(Ac, Bc, dt_s, d, theta)
     except ValueError as exc:              # e^(Ac t) overflowed
         raise ModelError(str(exc)) from None
@@ -217,15 +220,3 @@ def sopdt_model(gain: float, delay_s: float, T1_s: float, T2_s: float = 0.0, dt_
                  name=f"sopdt K={gain:g} tau={delay_s:g}s T1={T1_s:g}s T2={T2_s:g}s dt={dt_s:g}s",
                  note=f"exact ZOH discretisation of a {order}-order lag with {delay_s:g} s dead time "
                       f"({d} whole samples + {theta:g} s fractional, {A.shape[0] - Ac.shape[0]} delayed-input states)")
-
-
-def _check_sopdt(gain, delay_s, T1_s, T2_s, dt_s) -> None:
-    for key, v in (("gain", gain), ("delay_s", delay_s), ("T1_s", T1_s), ("T2_s", T2_s), ("dt_s", dt_s)):
-        if isinstance(v, bool) or not isinstance(v, Real) or not math.isfinite(v):
-            raise ModelError(f"sopdt: {key}: expected a finite number, found {v!r}")
-    if gain == 0:
-        raise ModelError("sopdt: gain: expected K != 0, found 0")
-    if delay_s < 0 or T1_s <= 0 or T2_s < 0 or dt_s <= 0:
-        raise ModelError(f"sopdt: expected delay_s >= 0, T1_s > 0, T2_s >= 0, dt_s > 0, "
-                         f"found {delay_s}, {T1_s}, {T2_s}, {dt_s}")
-
