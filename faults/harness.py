@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 import os
 import random
+import threading
 import socket
 import uuid
 
@@ -22,6 +23,27 @@ from .judge import fault_delta
 
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+class Background:
+    """A context manager running ``self._loop()`` on a daemon thread until ``self.stop`` is set at exit."""
+
+    join_s = 2.0            # how long the exit waits for the loop to notice the stop
+
+    def __init__(self):
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._loop, daemon=True)
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop.set()
+        self.thread.join(self.join_s)
+
+    def _loop(self) -> None:
+        raise NotImplementedError
 
 
 def child_env() -> dict:

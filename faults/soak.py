@@ -30,7 +30,7 @@ from local_unit.node import run as run_unit
 from local_unit.unit import Unit
 from plant_sim.node import PlantNode
 
-from .harness import design, plant_io
+from .harness import Background, design, plant_io
 from .record import Result, Tally
 
 NODES = (1, 2, 3, 4)
@@ -51,21 +51,12 @@ class SoakPlant(PlantNode):
         super().close()
 
 
-class Canary:
+class Canary(Background):
     """A thread waking every 5 ms; ``stalls`` [(wall time, seconds)] when the host did not run the process."""
 
     def __init__(self):
         self.stalls: list = []
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._loop, daemon=True)
-
-    def __enter__(self):
-        self.thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self.stop.set()
-        self.thread.join(2.0)
+        super().__init__()
 
     def _loop(self) -> None:
         wall, cpu = time.time(), time.process_time()

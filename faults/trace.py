@@ -14,27 +14,21 @@ import time
 from contract import frames as fr
 from contract.errors import FrameError
 
+from .harness import Background
 from .model import FloatLoop
 from .oracle import HOLD, NORMAL, SAFE
 
 
-class BusTrace:
+class BusTrace(Background):
     """Frames of ``node`` on ``bus``: ``events`` [(t, 'sync'|'adc'|'dac'|'emcy', frame)] in arrival order."""
+
+    join_s = 5.0
 
     def __init__(self, bus, node: int):
         self.bus, self.node = bus, node
         self.events: list = []
         self.lock = threading.Lock()
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._loop, daemon=True)
-
-    def __enter__(self):
-        self.thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self.stop.set()
-        self.thread.join(5.0)
+        super().__init__()
 
     def _loop(self) -> None:
         while not self.stop.is_set():
