@@ -121,3 +121,15 @@ class CanSource:
                 self._y.popitem(last=False)
             for old in [k for k in self._dac if k < l - HISTORY]:
                 del self._dac[old]
+
+
+def tune_over(session, bus, node: int, key, spec, wrap=None) -> tuple:
+    """:func:`supervisor.tuner.tune_design` on a unit reached over ``session`` (modes and the push, signed with
+    ``key``) whose samples are read off ``bus``; ``wrap(link)``, when given, is the link used (a benchmark
+    times its push). Returns (report, :class:`supervisor.tuning.Tuned`)."""
+    from .tuner import tune_design, unit_base
+    mlink = ZenohModeLink(session, node, key, spec.timeout_s)
+    state = mlink.state()
+    _, adc, dac, _ = unit_base(state, spec)
+    source = CanSource(bus, node, adc, dac, near=state.get("sample"))
+    return tune_design(wrap(mlink) if wrap else mlink, source, spec, key=key)

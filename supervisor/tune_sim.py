@@ -118,13 +118,8 @@ def tune_on(rig: SimRig, spec, wrap=None) -> tuple:
     """:func:`supervisor.tuner.tune_design` on ``rig``: the samples from its bus, the modes and the push over its
     Zenoh session signed with its key (``wrap(link)``, when given, is the link used: a benchmark times its
     push). Returns (report, :class:`supervisor.tuning.Tuned`)."""
-    from .experiment_io import CanSource, ZenohModeLink
-    from .tuner import tune_design, unit_base
-    mlink = ZenohModeLink(rig.session, rig.node, rig.key, spec.timeout_s)
-    state = mlink.state()
-    _, adc, dac, _ = unit_base(state, spec)
-    source = CanSource(rig.bus, rig.node, adc, dac, near=state.get("sample"))
-    return tune_design(wrap(mlink) if wrap else mlink, source, spec, key=rig.key)
+    from .experiment_io import tune_over
+    return tune_over(rig.session, rig.bus, rig.node, rig.key, spec, wrap)
 
 
 def write_state_space_toml(path, model) -> None:

@@ -121,13 +121,8 @@ def spec_of(args):
 
 
 def _run_on(session, bus, node: int, key, spec) -> dict:
-    from ..experiment_io import CanSource, ZenohModeLink
-    from ..tuner import tune, unit_base
-    mlink = ZenohModeLink(session, node, key, spec.timeout_s)
-    state = mlink.state()
-    _, adc, dac, _ = unit_base(state, spec)
-    source = CanSource(bus, node, adc, dac, near=state.get("sample"))
-    return tune(mlink, source, spec, key=key)
+    from ..experiment_io import tune_over
+    return tune_over(session, bus, node, key, spec)[0]
 
 
 def tune_sim(args, spec) -> dict:
