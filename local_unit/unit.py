@@ -36,9 +36,9 @@ from contract.e2e import E2EReceiver, E2EStatus
 from contract.errors import FrameError
 from contract.gainset import GainSet
 from contract.reasons import Reason
-from contract.scaling import Converter, setpoint_q, setpoint_value
+from contract.scaling import setpoint_q, setpoint_value
 
-from . import loop
+from . import loop, payloads
 from .faults import FAULT_KINDS, Fault, FaultCounts, bump, new_counters
 from .fixed import INT32_MAX
 from .manual import Manual
@@ -141,8 +141,7 @@ class Unit:
             y0 = float(item.value)
             item = dataclasses.replace(item, value=y0, q16=setpoint_q(y0, self.gs.y_lsb))
         elif item.kind is StageKind.MODE and item.value is not None:
-            gs = self.gs
-            item = dataclasses.replace(item, dac=Converter(gs.dac_bits, gs.u_lsb, gs.dac_zero).to_counts(item.value))
+            item = dataclasses.replace(item, dac=payloads.dac(self.gs).to_counts(item.value))
         if not self.inbox.put(item):
             if item.kind is StageKind.GAINSET:
                 self.count_rejected()
