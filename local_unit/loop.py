@@ -105,9 +105,13 @@ def reset(s: LoopQ31, dac: int | None = None) -> None:
 
 def hold(s: LoopQ31, dac: int) -> None:
     """Make ``dac`` (absolute counts) the current output; velocity form resumes from it (bumpless)."""
-    rel = dac - s.dac_zero
-    s.u_q = clamp(rel << s.sU, s.u_min_q, s.u_max_q)
+    s.u_q = _held_q(s, dac)
     s.dac_prev = rshift_round(s.u_q, s.sU)
+
+
+def _held_q(s: LoopQ31, dac: int) -> int:
+    """``dac`` (absolute counts) as the output state u in Q sU, clamped to the limits."""
+    return clamp((dac - s.dac_zero) << s.sU, s.u_min_q, s.u_max_q)
 
 
 def set_setpoint(s: LoopQ31, y0_q: int) -> None:
@@ -201,8 +205,8 @@ def step(s: LoopQ31, adc: int) -> int:
 
 
 def limit(s: LoopQ31, dac: int) -> int:
-    """``dac`` (absolute counts) clamped to the output limits, as :func:`hold` would apply it."""
-    return clamp(dac - s.dac_zero, s.u_min_q >> s.sU, s.u_max_q >> s.sU) + s.dac_zero
+    """``dac`` (absolute counts) clamped to the output limits: the count :func:`hold` would apply."""
+    return rshift_round(_held_q(s, dac), s.sU) + s.dac_zero
 
 
 def track(s: LoopQ31, adc: int, dac: int) -> int:
