@@ -40,8 +40,6 @@ def no_key(kind: str) -> str:
             "(supervisor keygen, then --key-file or the default key file) or start it with --allow-unsigned")
 
 
-NO_KEY = no_key("mode")
-
 
 def check(env: dict, kind: str = "mode", *, node: int, key: bytes | None, allow_unsigned: bool, floor_ms: int,
           now_ms: int) -> None:
