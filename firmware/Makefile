@@ -33,12 +33,19 @@ SDO := src/sdo.c
 
 HOST_CFLAGS := $(WARN) $(DEFS) -O2 -g
 ASAN_FLAGS := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
-# -Os tuned for size (each measured on core.elf, see docs/firmware.md: -56 B together); no -flto: with the
-# link and the built-in gain set opaque it saves nothing, and it would hide the per-object stack usage
-M0_SIZE_FLAGS := -fno-thread-jumps -fno-tree-forwprop -fno-inline-small-functions
-M0_CFLAGS := $(WARN) $(DEFS) -mcpu=cortex-m0 -mthumb -mfloat-abi=soft -Os $(M0_SIZE_FLAGS) -g -ffreestanding \
-             -ffunction-sections -fdata-sections -fstack-usage -fcallgraph-info=su
-M0_LDFLAGS := -mcpu=cortex-m0 -mthumb -mfloat-abi=soft -nostartfiles -nostdlib -T m0/nrf51.ld \
+# -Os tuned for size, each flag measured on core.elf (docs/firmware.md, Footprint). -flto: the images are
+# linked as one unit (inlining and constant propagation across files); the stack is then measured at the
+# link, where the code is made (-fstack-usage -fcallgraph-info=su with one partition: <image>.ltrans0.ltrans.ci)
+M0_SIZE_FLAGS := -fno-thread-jumps -fno-tree-forwprop -fno-inline-small-functions -fipa-pta -fno-ipa-cp -fno-ipa-sra \
+                 -fno-tree-dominator-opts -fno-tree-tail-merge -fno-ipa-modref \
+                 -fno-strict-aliasing -fno-expensive-optimizations
+M0_ARCH := -mcpu=cortex-m0 -mthumb -mfloat-abi=soft
+M0_BASE := $(WARN) $(DEFS) $(M0_ARCH) -Os $(M0_SIZE_FLAGS) -g -ffreestanding -ffunction-sections -fdata-sections
+M0_LTO := -flto -flto-partition=one
+M0_CFLAGS := $(M0_BASE) $(M0_LTO)
+# memcpy/memset: outside LTO (GCC may emit calls to them after the link-time symbols are resolved)
+M0_CFLAGS_NOLTO := $(M0_BASE) -fno-lto -fstack-usage -fcallgraph-info=su
+M0_LDFLAGS := $(M0_BASE) $(M0_LTO) -fstack-usage -fcallgraph-info=su -nostartfiles -nostdlib -T m0/nrf51.ld \
               -Wl,--gc-sections -Wl,--no-warn-rwx-segments
 M0_PLATFORM := m0/startup.c m0/libc_min.c
 
@@ -66,6 +73,9 @@ $(BUILD)/asan/selftest: $(CORE) $(APP) $(SELFTEST) host/io_host.c $(wildcard inc
 $(BUILD)/m0/obj/%.o: %.c $(wildcard include/*.h) | $(BUILD)/m0/obj/src/ $(BUILD)/m0/obj/m0/
 	$(ARM_CC) $(M0_CFLAGS) -c -o $@ $<
 
+$(BUILD)/m0/obj/m0/libc_min.o: m0/libc_min.c | $(BUILD)/m0/obj/m0/
+	$(ARM_CC) $(M0_CFLAGS_NOLTO) -c -o $@ $<
+
 $(BUILD)/m0/obj/gainset_default.o: $(BUILD)/m0/gainset_default.c include/gainset.h
 	$(ARM_CC) $(M0_CFLAGS) -c -o $@ $<
 
@@ -81,10 +91,13 @@ CORE_OBJS := $(call m0obj,$(CORE) $(APP) $(SDO) $(M0_PLATFORM) m0/main_unit.c m0
              $(BUILD)/m0/obj/gainset_default.o
 
 $(BUILD)/m0/selftest.elf: $(SELFTEST_OBJS) m0/nrf51.ld
+	rm -f $@.ltrans*
 	$(ARM_CC) $(M0_LDFLAGS) -Wl,-Map=$(@:.elf=.map) -o $@ $(SELFTEST_OBJS) -lgcc
 $(BUILD)/m0/unit.elf: $(UNIT_OBJS) m0/nrf51.ld
+	rm -f $@.ltrans*
 	$(ARM_CC) $(M0_LDFLAGS) -Wl,-Map=$(@:.elf=.map) -o $@ $(UNIT_OBJS) -lgcc
 $(BUILD)/m0/core.elf: $(CORE_OBJS) m0/nrf51.ld
+	rm -f $@.ltrans*
 	$(ARM_CC) $(M0_LDFLAGS) -Wl,-Map=$(@:.elf=.map) -o $@ $(CORE_OBJS) -lgcc
 
 # the budget (the paper's chip: 4 KiB flash, 1 KiB RAM) applies to the unit core at N_MAX = 4

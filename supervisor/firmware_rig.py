@@ -70,6 +70,7 @@ def footprint(elf) -> dict:
     def measure(image: Path) -> dict:
         objs = [Path(line[5:]) for line in image.with_suffix(".map").read_text().splitlines()
                 if line.startswith("LOAD ") and line.endswith(".o")]       # relative: to make's -C firmware
+        objs = [o for o in objs if not o.is_absolute() or o.is_file()]     # not the link's -flto temporaries
         return size.measure(image, [str(o if o.is_absolute() else TOOLS.parent / o) for o in objs],
                             "arm-none-eabi-size", "arm-none-eabi-objdump")
 

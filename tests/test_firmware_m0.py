@@ -150,7 +150,10 @@ def test_make_size_counts_the_stack_in_ram_and_lists_the_slcan_link_apart(m0):
     rep = _size(4, BUDGET="")
     core, unit = rep["core"], rep["unit"]
     assert core["ram"] == core["static_ram"] + core["stack"] and core["stack"] > 100
-    assert core["stack_path"][0].startswith("Reset_Handler") and any(f.startswith("loop_") for f in core["stack_path"])
+    path = [f.split()[0] for f in core["stack_path"]]
+    symbols = subprocess.run(["arm-none-eabi-nm", str(m0 / "core.elf")], capture_output=True, text=True,
+                             check=True).stdout.split()
+    assert path[0] == "Reset_Handler" and len(path) >= 3 and all(f in symbols for f in path), path
     assert rep["slcan_link"]["flash"] == unit["flash"] - core["flash"] > 0       # the link is listed apart
 
 

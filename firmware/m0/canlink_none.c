@@ -1,10 +1,19 @@
 /*
  * canlink_none.c - an empty CAN link: the slot a CAN controller driver fills on a real part.
  * Linked into core.elf so that `make size` weighs the unit without any link at all.
+ *
+ * Its receive mailbox and event are volatile and never written by the code, as a CAN
+ * controller's registers would be: with -flto the compiler cannot know any field of a
+ * received frame (id, length, data) or the event, so no path of the unit is folded away.
  */
 #include "canlink.h"
 
-static volatile uint32_t rx_id;     /* never written: keeps the receive path alive for the linker */
+/* A controller's mailbox registers, in the peripheral region (not RAM, as on a part with a CAN
+ * controller); 0x4001F000 is a page no nRF51 peripheral uses. core.elf is weighed, never run. */
+#define MAILBOX 0x4001F000u
+#define rx (*(volatile can_frame_t *)MAILBOX)               /* receive mailbox */
+#define tx (*(volatile can_frame_t *)(MAILBOX + 0x10u))     /* transmit mailbox */
+#define rx_event (*(volatile int *)(MAILBOX + 0x20u))       /* CAN_LINK_* */
 
 void can_link_init(void)
 {
@@ -12,16 +21,27 @@ void can_link_init(void)
 
 int can_link_recv(can_frame_t *f, int *event)
 {
-    *event = CAN_LINK_NONE;
-    f->id = rx_id;
-    f->len = 0;
-    return rx_id != 0;
+    unsigned i;
+
+    *event = rx_event;
+    f->id = rx.id;
+    f->len = rx.len;
+    for (i = 0; i < 8u; i++) {
+        f->data[i] = rx.data[i];
+    }
+    return *event == CAN_LINK_NONE && f->id != 0;
 }
 
 int can_link_send(const can_frame_t *f)
 {
-    rx_id = f->id;
-    return 0;
+    unsigned i;
+
+    tx.id = f->id;
+    tx.len = f->len;
+    for (i = 0; i < 8u; i++) {
+        tx.data[i] = f->data[i];
+    }
+    return rx_event < 0 ? -1 : 0;   /* a controller's error flag: a send error the unit counts */
 }
 
 void can_link_wait(void)

@@ -16,12 +16,12 @@ static gainset_t slots[2];
 static volatile int32_t bench_sink;
 static int last_char;            /* the byte that ended the last number */
 
-__attribute__((noinline)) void bench_begin(void)
+__attribute__((noinline, noipa)) void bench_begin(void)      /* noipa: -flto must not fold the two markers into one */
 {
     __asm__ volatile("" ::: "memory");
 }
 
-__attribute__((noinline)) void bench_end(void)
+__attribute__((noinline, noipa)) void bench_end(void)
 {
     __asm__ volatile("" ::: "memory");
 }
@@ -172,7 +172,8 @@ static void run_steps(void)
     }
 }
 
-static void run_bench(int64_t count, int64_t adc)
+/* the driver functions stay out of line: tools/icount.py leaves their instructions out by name */
+__attribute__((noinline)) static void run_bench(int64_t count, int64_t adc)
 {
     int64_t i;
 
@@ -187,7 +188,7 @@ static void run_bench(int64_t count, int64_t adc)
 #define BENCH_FRAMES 32     /* the most A samples: one prebuilt frame each, sample numbers moving forward */
 
 /* count ADC frames (samples 1..count, counters in turn) through app_on_frame: the whole per-sample work */
-static int run_frames(int64_t count, int64_t adc)
+__attribute__((noinline)) static int run_frames(int64_t count, int64_t adc)
 {
     static can_frame_t in[BENCH_FRAMES + 1];
     can_frame_t out[APP_OUT_MAX];
@@ -218,7 +219,7 @@ static int run_frames(int64_t count, int64_t adc)
 }
 
 /* One command whose letter is cmd; returns 0, or 1 to stop (status in *status). */
-static int command(int cmd, int *status)
+__attribute__((noinline)) static int command(int cmd, int *status)
 {
     int64_t a[2];
 
@@ -243,7 +244,7 @@ static int command(int cmd, int *status)
     return 0;
 }
 
-int selftest_run(void)
+__attribute__((noinline)) int selftest_run(void)
 {
     int status = 0;
 

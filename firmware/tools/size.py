@@ -6,7 +6,7 @@
 flash = .text (vectors, code, constants) + .ARM.exidx + .data (its initial values);
 RAM = .data + .bss + the worst-case stack. The stack bound: every function of ours has its
 frame from ``-fstack-usage`` and its callees from ``-fcallgraph-info=su`` (the ``.ci`` files
-beside the objects); a function without them (libgcc's ``__aeabi_lmul`` and shifts) has its
+beside the objects, or for ``-flto`` objects the link's, ``<image>.ltrans0.ltrans.ci``); a function without them (libgcc's ``__aeabi_lmul`` and shifts) has its
 frame read off the image's disassembly (the bytes its ``push``/``sub sp`` instructions take)
 and its callees from its ``bl``/``b`` targets. The bound is the deepest path from
 ``Reset_Handler``, plus one exception entry (8 words) and the deepest handler. A dynamic or
@@ -42,20 +42,45 @@ def _run(argv) -> str:
         raise SizeError(f"{argv[0]}: {exc}") from None
 
 
-def read_callgraph(objs) -> tuple[dict, dict]:
-    """Frames (name -> bytes) and callees (name -> set) from the ``.ci`` files beside the objects."""
-    frames, calls = {}, {}
+def is_lto(obj) -> bool:
+    """An object holding GCC's link-time IR (``-flto``): its code, and its stack usage, are made at the link."""
+    try:
+        return b".gnu.lto_" in Path(obj).read_bytes()
+    except OSError as exc:
+        raise SizeError(f"{obj}: cannot read ({exc.strerror})") from None
+
+
+def callgraph_files(elf: Path, objs) -> list:
+    """The ``.ci`` files behind an image: beside each object compiled to code, and, when objects were
+    compiled with ``-flto``, the link's own (``<image>.ltrans<k>.ltrans.ci``, ``-fcallgraph-info`` at the link)."""
+    files, lto = [], False
     for obj in objs:
-        ci = Path(obj).with_suffix(".ci")
+        if is_lto(obj):
+            lto = True
+        else:
+            files.append(Path(obj).with_suffix(".ci"))
+    if lto:
+        ltrans = sorted(elf.parent.glob(elf.name + ".ltrans*.ltrans.ci"))
+        if not ltrans:
+            raise SizeError(f"{elf}: linked from -flto objects but no {elf.name}.ltrans*.ltrans.ci beside it: "
+                            "link with -fstack-usage -fcallgraph-info=su")
+        files += ltrans
+    return files
+
+
+def read_callgraph(files) -> tuple[dict, dict]:
+    """Frames (name -> bytes) and callees (name -> set) from ``.ci`` files (``-fcallgraph-info=su``)."""
+    frames, calls = {}, {}
+    for ci in files:
         try:
-            text = ci.read_text()
+            text = Path(ci).read_text()
         except OSError as exc:
             raise SizeError(f"{ci}: no call graph ({exc.strerror}): build with -fcallgraph-info=su") from None
         for title, label in _NODE.findall(text):
             m = _FRAME.search(label)
             if m:
                 if m.group(2) != "static":
-                    raise SizeError(f"{title}: stack frame is {m.group(2)} ({ci.name}): expected static")
+                    raise SizeError(f"{title}: stack frame is {m.group(2)} ({Path(ci).name}): expected static")
                 frames[title] = int(m.group(1))
         for src, dst in _EDGE.findall(text):
             calls.setdefault(src, set()).add(dst)
@@ -127,7 +152,7 @@ def sections(size_tool: str, elf: Path) -> dict:
 def measure(elf: Path, objs, size_tool: str, objdump: str) -> dict:
     """flash, static RAM, stack bound and its path for one image linked from objs."""
     sec = sections(size_tool, elf)
-    frames, calls = read_callgraph(objs)
+    frames, calls = read_callgraph(callgraph_files(elf, objs))
     dis = disassembly(objdump, elf)
     stack, path = worst_path("Reset_Handler", frames, calls, dis)
     handlers = [worst_path(h, frames, calls, dis) for h in ("Default_Handler",) if h in dis or h in frames]
