@@ -39,16 +39,22 @@ while True:
 """
 
 
-def _kill_while_saving(base: str, path: pathlib.Path, start: int, delay_s: float) -> list:
-    """Run the saver from version ``start`` + 1, SIGKILL it ``delay_s`` after it is ready; its stdout lines."""
+def _kill_while_saving(base: str, path: pathlib.Path, start: int, saves: int, delay_s: float) -> list:
+    """Run the saver from version ``start`` + 1 and SIGKILL it ``delay_s`` after it says it begins its
+    ``saves``-th save (so that every run completes ``saves`` - 1 saves, however slow the machine, and the
+    kill lands in or near a save); its stdout lines."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     p = subprocess.Popen([sys.executable, "-c", CHILD, base, str(path), str(start)], stdout=subprocess.PIPE,
                          env=env, text=True)
     try:
         assert p.stdout.readline().strip() == "ready"
+        out = []
+        while sum(line.startswith("saving ") for line in out) < saves:
+            out.append(p.stdout.readline().strip())
+            assert out[-1], "the saver stopped before it was killed"
         time.sleep(delay_s)
         os.kill(p.pid, signal.SIGKILL)
-        out = p.stdout.read().split("\n")
+        out += p.stdout.read().split("\n")
     finally:
         p.kill()
         p.wait()
@@ -71,7 +77,7 @@ def test_kill_9_during_saves_leaves_the_old_or_the_new_set_and_no_temp_file(tmp_
     stored, floor, begun = 1, 1, 1                # the set in the store, its floor, the highest version begun
     mid_write = 0                                 # kills that caught a temp file
     for _ in range(TRIES):
-        lines = _kill_while_saving(str(base), path, begun, rng.uniform(0.0, 0.03))
+        lines = _kill_while_saving(str(base), path, begun, rng.randint(2, 4), rng.uniform(0.0, 0.01))
         done, begun = _last(lines, "saved", stored), _last(lines, "saving", begun)
         mid_write += any(p.name.endswith(".tmp") for p in tmp_path.iterdir())
         log = io.StringIO()
