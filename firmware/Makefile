@@ -43,7 +43,7 @@ M0_ARCH := -mcpu=cortex-m0 -mthumb -mfloat-abi=soft
 M0_BASE := $(WARN) $(DEFS) $(M0_ARCH) -Os $(M0_SIZE_FLAGS) -g -ffreestanding -ffunction-sections -fdata-sections
 M0_LTO := -flto -flto-partition=one
 M0_CFLAGS := $(M0_BASE) $(M0_LTO)
-# memcpy/memset: outside LTO (GCC may emit calls to them after the link-time symbols are resolved)
+# memcpy/memset outside LTO (GCC may emit calls to them after the link-time symbols are resolved)
 M0_CFLAGS_NOLTO := $(M0_BASE) -fno-lto -fstack-usage -fcallgraph-info=su
 M0_LDFLAGS := $(M0_BASE) $(M0_LTO) -fstack-usage -fcallgraph-info=su -nostartfiles -nostdlib -T m0/nrf51.ld \
               -Wl,--gc-sections -Wl,--no-warn-rwx-segments
@@ -76,8 +76,10 @@ $(BUILD)/m0/obj/%.o: %.c $(wildcard include/*.h) | $(BUILD)/m0/obj/src/ $(BUILD)
 $(BUILD)/m0/obj/m0/libc_min.o: m0/libc_min.c | $(BUILD)/m0/obj/m0/
 	$(ARM_CC) $(M0_CFLAGS_NOLTO) -c -o $@ $<
 
+# the built-in gain set outside LTO too, as a configuration block linked apart: the code weighed is the
+# same with or without one (with -flto a NULL set would fold the boot path away: 88 B)
 $(BUILD)/m0/obj/gainset_default.o: $(BUILD)/m0/gainset_default.c include/gainset.h
-	$(ARM_CC) $(M0_CFLAGS) -c -o $@ $<
+	$(ARM_CC) $(M0_CFLAGS_NOLTO) -c -o $@ $<
 
 # regenerated on every run, rewritten only when GAINSET or SETPOINT_Q changed what it holds
 $(BUILD)/m0/gainset_default.c: FORCE | $(BUILD)/m0/
