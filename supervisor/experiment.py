@@ -12,7 +12,9 @@ the last ``baseline_samples`` are steady (their line's drift within 10 noise sta
 their std within ``STEADY_SPREAD`` noise sigmas plus one ADC count, the noise sigma taken from
 first differences, :func:`noise_sigma`; the record keeps those as its baseline), then
 
-- **step**: manual at ``u_prior + step_size`` until y has settled or ``max_time_s``;
+- **step**: manual at ``u_prior + step_size`` until y has settled or ``max_time_s``; with no
+  ``step_size`` (``None``), :func:`default_step`: ``DEFAULT_STEP_FRACTION`` of the unit's output
+  limits ``u_limits``, toward the limit farther from ``u_prior``;
 - **relay**: manual at ``u_prior +- relay_amplitude``, switched when y crosses the baseline
   ``+- relay_hysteresis`` (down above it, up below it), for ``relay_cycles`` full cycles after
   the first switch, or ``max_time_s``.
@@ -75,16 +77,29 @@ def _positive(name, v, integer=False):
         raise ValueError(f"experiment: {name}: expected {'an integer' if integer else 'a number'} > 0, found {v!r}")
 
 
+DEFAULT_STEP_FRACTION = 0.2   # the default step: a fifth of the output limits' span
+
+
+def default_step(u_prior: float, u_limits: tuple) -> float:
+    """The step when none is asked: ``DEFAULT_STEP_FRACTION`` of ``u_max - u_min``, up when ``u_prior`` is
+    at or below the middle of the limits, else down (toward the limit with more room), and no farther
+    than that limit."""
+    lo, hi = u_limits
+    du = DEFAULT_STEP_FRACTION * (hi - lo)
+    return min(du, hi - u_prior) if u_prior <= (lo + hi) / 2.0 else -min(du, u_prior - lo)
+
+
 @dataclass(frozen=True)
 class Settings:
     """One experiment (engineering units; ``dt`` the unit's sample period, s)."""
     dt: float
     method: str = "step"
-    step_size: float = 0.0
+    step_size: float | None = 0.0      # None: default_step(u_prior, u_limits)
     relay_amplitude: float = 0.0
     relay_hysteresis: float = 0.0
     y_limits: tuple | None = None
     max_time_s: float = 300.0
+    u_limits: tuple | None = None      # the unit's output limits (engineering units): the default step
     baseline_samples: int = 20
     relay_cycles: int = 4
     lease_s: float = 10.0
@@ -98,7 +113,11 @@ class Settings:
             _positive(name, getattr(self, name))
         for name in ("baseline_samples", "relay_cycles"):
             _positive(name, getattr(self, name), integer=True)
-        if self.method == "step" and not (math.isfinite(self.step_size) and self.step_size != 0):
+        if self.method == "step" and self.step_size is None:
+            if not (self.u_limits is not None and len(self.u_limits) == 2 and self.u_limits[0] < self.u_limits[1]):
+                raise ValueError(f"experiment: step size: expected one, or the unit's output limits LO < HI for the "
+                                 f"default, found {self.u_limits!r}")
+        elif self.method == "step" and not (math.isfinite(self.step_size) and self.step_size != 0):
             raise ValueError(f"experiment: step size: expected a finite number other than 0, found {self.step_size!r}")
         if self.method == "relay":
             _positive("relay amplitude", self.relay_amplitude)
@@ -236,7 +255,8 @@ class _Run:
                               f"{self.s.max_time_s:g} s", "unsteady", self.trace)
 
     def step(self) -> None:
-        self.take_until(self.push("manual", self.trace.u_prior + self.s.step_size))
+        du = self.s.step_size if self.s.step_size is not None else default_step(self.trace.u_prior, self.s.u_limits)
+        self.take_until(self.push("manual", self.trace.u_prior + du))
         start = len(self.trace.samples)
         while len(self.trace.samples) - start < self.s.max_samples:
             self.take()

@@ -42,7 +42,7 @@ class TuneError(SupervisorError, RuntimeError):
 class TuneSpec:
     """What ``supervisor tune`` was asked (engineering units, seconds)."""
     method: str = "step"
-    step_size: float = 0.0
+    step_size: float | None = 0.0      # None: the experiment's default step (experiment.default_step)
     relay_amplitude: float = 0.0
     relay_hysteresis: float = 0.0
     y_limits: tuple | None = None
@@ -79,10 +79,10 @@ def unit_base(state: dict, spec: TuneSpec) -> tuple:
     return base, adc, dac, dt
 
 
-def settings(spec: TuneSpec, dt: float, adc: Converter) -> ex.Settings:
+def settings(spec: TuneSpec, dt: float, adc: Converter, u_limits: tuple | None = None) -> ex.Settings:
     return ex.Settings(dt=dt, method=spec.method, step_size=spec.step_size, relay_amplitude=spec.relay_amplitude,
                        relay_hysteresis=spec.relay_hysteresis, y_limits=spec.y_limits, max_time_s=spec.max_time_s,
-                       lease_s=spec.lease_s, y_resolution=adc.lsb, sample_timeout_s=spec.timeout_s)
+                       u_limits=u_limits, lease_s=spec.lease_s, y_resolution=adc.lsb, sample_timeout_s=spec.timeout_s)
 
 
 def write_trace(path, trace: ex.Trace, y0=None) -> None:
@@ -130,7 +130,7 @@ def tune_design(link, source, spec: TuneSpec, key: bytes | None = None) -> tuple
     base, adc, dac, dt = unit_base(state, spec)
     if spec.settling_s is not None and spec.overshoot_pct is not None:
         disk_from_spec(spec.settling_s, spec.overshoot_pct, dt)    # a spec this period cannot meet: before the experiment
-    trace = ex.run(link, source, settings(spec, dt, adc), back_to_auto=spec.dry_run)
+    trace = ex.run(link, source, settings(spec, dt, adc, base.u_limits), back_to_auto=spec.dry_run)
     if spec.trace_path:
         write_trace(spec.trace_path, trace, state.get("y0"))
     report = {"node": base.node, "experiment": {"method": spec.method, "samples": len(trace.samples),

@@ -29,6 +29,22 @@ def plant(tmp_path, name="plant.toml", **over) -> str:
     return str(p)
 
 
+def test_the_done_when_command_needs_no_step_size_and_meets_the_spec(tmp_path, capsys):
+    """``supervisor tune --sim --plant that.toml --settling S --overshoot P``, as the issue writes it:
+    the step is then a fifth of the unit's output limits (here the --u-range, -1..2), up from 0."""
+    S, P = 4.0, 5.0
+    trace = tmp_path / "trace.csv"
+    code = main(["tune", "--sim", "--plant", plant(tmp_path), "--settling", str(S), "--overshoot", str(P),
+                 "--json", "--trace", str(trace), *SIM])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    rep = json.loads(out)
+    assert rep["pushed"] is True and rep["robust"]["ok"] is True
+    assert rep["measured"]["overshoot_pct"] <= P + 1.0 and rep["measured"]["settling_time_s"] <= 1.2 * S
+    u = sorted({float(line.split(",")[3]) for line in trace.read_text().splitlines()[1:]})
+    assert u == pytest.approx([rep["experiment"]["u_prior"], rep["experiment"]["u_prior"] + 0.2 * 3.0])
+
+
 def dead_plant(tmp_path) -> str:
     """A plant whose output no input reaches (B = 0), in the state-space form."""
     p = tmp_path / "dead.toml"
@@ -108,7 +124,8 @@ def test_dry_run_designs_and_reports_but_pushes_nothing(tmp_path):
 
 @pytest.mark.parametrize("argv, found", [
     (["--step-size", "0.5"], "--node: expected a node id 1..127 (or --sim), found none"),
-    (["--node", "1"], "--step-size: expected a finite number other than 0 for --method step, found None"),
+    (["--node", "1", "--step-size", "0"], "--step-size: expected a finite number other than 0 for --method step, found 0"),
+    (["--node", "1", "--step-size", "nan"], "--step-size: expected a finite number other than 0 for --method step, found nan"),
     (["--node", "1", "--method", "relay"], "--relay-amplitude: expected a number > 0"),
     (["--sim", "--step-size", "1"], "--plant: expected a PATH.toml with --sim, found none"),
     (["--node", "1", "--step-size", "1", "--plant", "x.toml"], "--plant: expected with --sim only"),

@@ -72,6 +72,24 @@ def test_a_step_experiment_records_a_flat_baseline_then_the_step_until_y_settles
     assert (unit.control, unit.u) == ("auto", 0.5)            # back at the prior output, in auto
 
 
+@pytest.mark.parametrize("u0, limits, du", [(0.5, (0.0, 2.0), 0.4),      # below the middle: up, a fifth of 2
+                                             (1.5, (0.0, 2.0), -0.4),    # above it: down
+                                             (1.9, (-2.0, 2.0), -0.8),
+                                             (0.1, (0.0, 0.4), 0.08)])
+def test_with_no_step_size_the_step_is_a_fifth_of_the_output_limits_toward_the_farther_one(u0, limits, du):
+    unit = FakeUnit(u0=u0)
+    trace = run(unit, unit, settings(step_size=None, u_limits=limits))
+    steps = [u for _, mode, u in unit.log if mode == "manual" and u != u0]
+    assert trace.u_prior == u0 and steps and steps[0] == pytest.approx(u0 + du)
+
+
+def test_the_default_step_stops_at_the_limit_when_the_prior_output_sits_near_it():
+    assert ex.default_step(0.95, (0.0, 1.0)) == pytest.approx(-0.2)
+    assert ex.default_step(0.45, (0.0, 1.0)) == pytest.approx(0.2)
+    assert ex.default_step(-1.0, (-1.0, 1.0)) == pytest.approx(0.4)
+    assert ex.default_step(0.9, (0.0, 1.0)) < 0 and ex.default_step(0.5, (0.0, 1.0)) > 0
+
+
 def test_the_trace_rows_carry_the_bench_columns_and_a_uniform_time():
     unit = FakeUnit()
     trace = run(unit, unit, settings())
@@ -156,6 +174,8 @@ def test_settled_needs_a_significant_response_and_a_flat_window():
 
 @pytest.mark.parametrize("kw, found", [({"method": "ramp"}, "method: expected one of step, relay"),
                                        ({"step_size": 0.0}, "step size: expected a finite number other than 0"),
+                                       ({"step_size": None}, "step size: expected one, or the unit's output limits"),
+                                       ({"step_size": None, "u_limits": (1.0, 1.0)}, "output limits LO < HI"),
                                        ({"method": "relay"}, "relay amplitude: expected a number > 0"),
                                        ({"y_limits": (2.0, 1.0)}, "y limits: expected LO < HI"),
                                        ({"dt": 0.0}, "dt: expected a number > 0")])

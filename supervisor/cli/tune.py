@@ -41,7 +41,9 @@ def add_subparser(sub) -> argparse.ArgumentParser:
     g = p.add_argument_group("experiment")
     g.add_argument("--method", choices=METHODS, default="step",
                    help="open-loop step (default), or a relay for plants that must stay near their operating point")
-    g.add_argument("--step-size", type=float, default=None, metavar="DU", help="step of u, engineering units")
+    g.add_argument("--step-size", type=float, default=None, metavar="DU",
+                   help="step of u, engineering units (default: 20 %% of the unit's output limits, toward the "
+                        "farther one)")
     g.add_argument("--relay-amplitude", type=float, default=None, metavar="A", help="relay: u_prior +- A")
     g.add_argument("--relay-hysteresis", type=float, default=0.0, metavar="H",
                    help="relay: switch when y crosses its baseline +- H (default 0)")
@@ -91,7 +93,8 @@ def check(args) -> str | None:
     """The first bad flag's one-line error, or None."""
     if args.node is None and not args.sim:
         return "--node: expected a node id 1..127 (or --sim), found none"
-    if args.method == "step" and (args.step_size is None or not math.isfinite(args.step_size) or args.step_size == 0):
+    if args.method == "step" and args.step_size is not None and (not math.isfinite(args.step_size)
+                                                                 or args.step_size == 0):
         return f"--step-size: expected a finite number other than 0 for --method step, found {args.step_size}"
     if args.method == "relay" and not (args.relay_amplitude or 0) > 0:
         return f"--relay-amplitude: expected a number > 0 for --method relay, found {args.relay_amplitude}"
@@ -111,7 +114,7 @@ def check(args) -> str | None:
 
 def spec_of(args):
     from ..tuner import TuneSpec
-    return TuneSpec(method=args.method, step_size=args.step_size or 0.0, relay_amplitude=args.relay_amplitude or 0.0,
+    return TuneSpec(method=args.method, step_size=args.step_size, relay_amplitude=args.relay_amplitude or 0.0,
                     relay_hysteresis=args.relay_hysteresis,
                     y_limits=tuple(args.y_limits) if args.y_limits else None, max_time_s=args.max_time,
                     settling_s=args.settling, overshoot_pct=args.overshoot, r=args.r, alpha=args.alpha,
