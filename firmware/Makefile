@@ -4,7 +4,8 @@
 #   make host       build/libunit.so (ctypes harness) and build/host/selftest
 #   make host-asan  build/asan/selftest and build/asan/libunit.so with -fsanitize=address,undefined
 #                   (abort on any finding; the library needs libasan preloaded, see tools/fwharness.py)
-#   make m0         Cortex-M0 images for QEMU's microbit (nRF51): selftest.elf, unit.elf, core.elf
+#   make m0         Cortex-M0 images for QEMU's microbit (nRF51): m0/selftest.elf, m0/unit.elf, m0/core.elf,
+#                   and build/unit-m0.elf, build/core-m0.elf linking to the last two
 #   make size       flash and RAM of the M0 unit (stack measured), the SLCAN link listed apart
 #   make clean
 #
@@ -55,7 +56,13 @@ all: host m0
 
 host: $(BUILD)/libunit.so $(BUILD)/host/selftest
 host-asan: $(BUILD)/asan/selftest $(BUILD)/asan/libunit.so
-m0: $(BUILD)/m0/selftest.elf $(BUILD)/m0/unit.elf $(BUILD)/m0/core.elf
+m0: $(BUILD)/m0/selftest.elf $(BUILD)/m0/unit.elf $(BUILD)/m0/core.elf $(BUILD)/unit-m0.elf $(BUILD)/core-m0.elf
+
+# the unit image and its core by the names the docs give (supervisor bench --firmware build/unit-m0.elf)
+$(BUILD)/unit-m0.elf: $(BUILD)/m0/unit.elf
+	ln -sfn m0/unit.elf $@
+$(BUILD)/core-m0.elf: $(BUILD)/m0/core.elf
+	ln -sfn m0/core.elf $@
 
 $(BUILD)/libunit.so: $(CORE) $(APP) $(SLCAN) $(SDO) host/abi.c $(wildcard include/*.h) | $(BUILD)/
 	$(HOST_CC) $(HOST_CFLAGS) -ffreestanding -fPIC -shared -Wl,-Bsymbolic -o $@ $(CORE) $(APP) $(SLCAN) $(SDO) host/abi.c

@@ -50,7 +50,7 @@ def check_elf(path) -> Path:
     fwharness, _ = _tools()
     p = Path(path)
     if not p.is_file():
-        raise FirmwareError(f"--firmware: expected an M0 image (make -C firmware m0: firmware/build/m0/unit.elf), "
+        raise FirmwareError(f"--firmware: expected an M0 image (make -C firmware: firmware/build/unit-m0.elf), "
                             f"found no file {path}")
     gone = fwharness.missing(("qemu-system-arm",))
     if gone:
@@ -61,11 +61,11 @@ def check_elf(path) -> Path:
 def footprint(elf) -> dict:
     """``{elf, flash_bytes, ram_bytes, ...}``: the unit core's flash and RAM (``make size``: no CAN link).
 
-    The core is ``core.elf`` beside ``elf`` (the same build); without it, the image itself
-    is measured (with its SLCAN link). ``with_link`` holds the image's own figures.
+    The core is ``core.elf`` beside ``elf`` (the same build; a symbolic link such as
+    ``build/unit-m0.elf`` is followed first); without it, the image itself is measured (with its SLCAN link). ``with_link`` holds the image's own figures.
     """
     _, size = _tools()
-    elf = Path(elf)
+    given, elf = str(elf), Path(elf).resolve()   # build/unit-m0.elf links to build/m0/unit.elf, beside its map, core
 
     def measure(image: Path) -> dict:
         objs = [Path(line[5:]) for line in image.with_suffix(".map").read_text().splitlines()
@@ -74,7 +74,7 @@ def footprint(elf) -> dict:
         return size.measure(image, [str(o if o.is_absolute() else TOOLS.parent / o) for o in objs],
                             "arm-none-eabi-size", "arm-none-eabi-objdump")
 
-    out = {"elf": str(elf)}
+    out = {"elf": given}
     try:
         unit = measure(elf)
         core_elf = elf.with_name("core.elf")

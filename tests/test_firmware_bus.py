@@ -41,6 +41,8 @@ def _run(argv, capsys) -> tuple[int, str]:
 
 
 def test_bench_on_the_firmware_is_exact_and_reports_the_footprint_make_size_gives(elf, capsys):
+    elf = fw.build_dir() / "unit-m0.elf"                # the path: a link to m0/unit.elf
+    assert elf.is_symlink() and elf.resolve() == (fw.build_dir() / "m0" / "unit.elf").resolve()
     rc, out = _run(["bench", "--firmware", str(elf), "--json", "--no-zenoh", "--steps", "40",
                     "--timeout", str(TIMEOUT_S)], capsys)
     report = json.loads(out)

@@ -48,7 +48,7 @@ def add_subparser(subparsers) -> None:
     g.add_argument("--log", metavar="FILE", default=None, help="log every frame on the bus (can.Logger)")
     g.add_argument("--inprocess", action="store_true", help="run plant, unit and recorder in this one process")
     g.add_argument("--firmware", metavar="ELF", default=None,
-                   help="run the unit as this M0 image (firmware/build/m0/unit.elf) in QEMU, bridged over SLCAN")
+                   help="run the unit as this M0 image (firmware/build/unit-m0.elf) in QEMU, bridged over SLCAN")
     g.add_argument("--timeout", type=float, default=None, metavar="S", help="give up after S seconds")
     g.add_argument("--plant", metavar="PATH.toml", default=None,
                    help="simulate this plant instead of the design model (a model-mismatch bench): A, B, C, dt or "

@@ -48,7 +48,7 @@ def add_subparser(sub) -> argparse.ArgumentParser:
     g.add_argument("--period", type=float, default=0.05, metavar="S", help="real-time sample period (default 0.05)")
     add_rig_bus_args(g)
     g.add_argument("--firmware", metavar="ELF", default=None,
-                   help="run the unit as this M0 image (firmware/build/m0/unit.elf) in QEMU, bridged over SLCAN")
+                   help="run the unit as this M0 image (firmware/build/unit-m0.elf) in QEMU, bridged over SLCAN")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
     demo_tune.add_args(g)
     add_zenoh_args(g, no_zenoh=True)
