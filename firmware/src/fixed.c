@@ -49,10 +49,10 @@ int64_t fx_mul(int32_t a, int32_t b)
     uint32_t ua = a < 0 ? 0u - (uint32_t)a : (uint32_t)a;        /* |a| <= 2^31 */
     uint32_t ub = b < 0 ? 0u - (uint32_t)b : (uint32_t)b;
     uint32_t al = ua & 0xFFFFu, ah = ua >> 16, bl = ub & 0xFFFFu, bh = ub >> 16;
-    uint32_t ll = al * bl, lh = al * bh, hl = ah * bl;
-    uint32_t mid = (ll >> 16) + (lh & 0xFFFFu) + (hl & 0xFFFFu);  /* < 3 * 2^16 */
-    uint32_t hi = ah * bh + (lh >> 16) + (hl >> 16) + (mid >> 16);
-    uint64_t m = ((uint64_t)hi << 32) | ((mid << 16) | (ll & 0xFFFFu));   /* |a b| <= 2^62 */
+    uint32_t mid = al * bh + ah * bl;            /* ah, bh <= 2^15: each < 2^31, the sum fits */
+    uint32_t lo = al * bl + (mid << 16);
+    uint32_t hi = ah * bh + (mid >> 16) + (lo < (mid << 16));      /* the carry out of lo */
+    uint64_t m = ((uint64_t)hi << 32) | lo;                         /* |a b| <= 2^62 */
 
     return (a < 0) != (b < 0) ? -(int64_t)m : (int64_t)m;
 }
