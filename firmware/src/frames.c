@@ -17,6 +17,13 @@ static uint16_t get16(const uint8_t *p)
     return (uint16_t)(p[0] | (p[1] << 8));
 }
 
+/* By kind (FRAME_SYNC .. FRAME_HEARTBEAT): the id base >> 7 (every base is a multiple of 0x80) in the
+ * high nibble, the DLC in the low one; an id is base + node, node 1..127 (SYNC: node 0, id 0x080). */
+static const uint8_t layout[5] = {
+    (FRAME_SYNC_ID >> 7) << 4 | 2, (FRAME_EMCY_BASE >> 7) << 4 | 8, (FRAME_ADC_BASE >> 7) << 4 | 8,
+    (FRAME_DAC_BASE >> 7) << 4 | 8, (FRAME_HEARTBEAT_BASE >> 7) << 4 | 1,
+};
+
 uint16_t frames_data_id(uint32_t cob_id)
 {
     return (uint16_t)(FRAME_DATA_ID_BASE | (cob_id & 0x0FFFu));
@@ -24,17 +31,14 @@ uint16_t frames_data_id(uint32_t cob_id)
 
 int frames_kind_of(uint32_t id, uint8_t *node)
 {
-    static const uint16_t base[4] = {FRAME_EMCY_BASE, FRAME_ADC_BASE, FRAME_DAC_BASE, FRAME_HEARTBEAT_BASE};
-    int i;
+    uint32_t low = id & 0x7Fu;
+    int kind;
 
-    if (id == FRAME_SYNC_ID) {
-        *node = 0;
-        return FRAME_SYNC;
-    }
-    for (i = 0; i < 4; i++) {
-        if (id >= base[i] + FRAME_NODE_MIN && id <= base[i] + FRAME_NODE_MAX) {
-            *node = (uint8_t)(id - base[i]);
-            return FRAME_EMCY + i;      /* EMCY, ADC, DAC, HEARTBEAT in base[] order */
+    for (kind = FRAME_HEARTBEAT; kind >= FRAME_SYNC; kind--) {
+        /* SYNC is the one id with node 0; EMCY has the same base with nodes 1..127 */
+        if (id >> 7 == layout[kind] >> 4u && (low == 0) == (kind == FRAME_SYNC)) {
+            *node = (uint8_t)low;
+            return kind;
         }
     }
     return FRAME_ERR_ID;
@@ -110,33 +114,37 @@ int frames_encode(const frame_t *f, can_frame_t *out)
     }
 }
 
-/* kind_of and the length check every decoder starts with; the kind or an error */
-static int head(uint32_t id, size_t len, frame_t *out)
+/* The start of every decoder, in contract.frames.decode's order: out zeroed, kind_of (the node into out),
+ * the length, then the kind (kinds: a bit per kind the decoder takes). The kind, or the error. */
+static int head(uint32_t id, size_t len, unsigned kinds, frame_t *out)
 {
-    static const uint8_t dlc_of[5] = {2, 8, 8, 8, 1};
-    uint8_t node;
-    int kind = frames_kind_of(id, &node);
+    uint8_t *p = (uint8_t *)out;
+    size_t i;
+    int kind;
 
+    for (i = 0; i < sizeof *out; i++) {
+        p[i] = 0;
+    }
+    kind = frames_kind_of(id, &out->node);
     if (kind < 0) {
         return FRAME_ERR_ID;
     }
-    if (len != dlc_of[kind]) {
+    if (len != (layout[kind] & 0x0Fu)) {
         return FRAME_ERR_LENGTH;
     }
+    if (!(kinds >> kind & 1u)) {
+        return FRAME_ERR_ID;
+    }
     out->kind = (uint8_t)kind;
-    out->node = node;
-    out->faults = 0;
-    out->sample = out->value = out->version = out->code = 0;
-    out->counter = out->status = out->state = out->reg = out->mode = 0;
     return kind;
 }
 
 int frames_decode_sync(uint32_t id, const uint8_t *data, size_t len, frame_t *out)
 {
-    int kind = head(id, len, out);
+    int kind = head(id, len, 1u << FRAME_SYNC, out);
 
-    if (kind < 0 || kind != FRAME_SYNC) {
-        return kind < 0 ? kind : FRAME_ERR_ID;
+    if (kind < 0) {
+        return kind;
     }
     out->sample = get16(data);
     return FRAME_OK;
@@ -144,10 +152,10 @@ int frames_decode_sync(uint32_t id, const uint8_t *data, size_t len, frame_t *ou
 
 int frames_decode_heartbeat(uint32_t id, const uint8_t *data, size_t len, frame_t *out)
 {
-    int kind = head(id, len, out);
+    int kind = head(id, len, 1u << FRAME_HEARTBEAT, out);
 
-    if (kind < 0 || kind != FRAME_HEARTBEAT) {
-        return kind < 0 ? kind : FRAME_ERR_ID;
+    if (kind < 0) {
+        return kind;
     }
     out->state = data[0];
     return FRAME_OK;
@@ -155,10 +163,10 @@ int frames_decode_heartbeat(uint32_t id, const uint8_t *data, size_t len, frame_
 
 int frames_decode_emcy(uint32_t id, const uint8_t *data, size_t len, frame_t *out)
 {
-    int kind = head(id, len, out);
+    int kind = head(id, len, 1u << FRAME_EMCY, out);
 
-    if (kind < 0 || kind != FRAME_EMCY) {
-        return kind < 0 ? kind : FRAME_ERR_ID;
+    if (kind < 0) {
+        return kind;
     }
     out->code = get16(&data[0]);
     out->reg = data[2];
@@ -170,11 +178,11 @@ int frames_decode_emcy(uint32_t id, const uint8_t *data, size_t len, frame_t *ou
 
 int frames_decode_pdo(uint32_t id, const uint8_t *data, size_t len, int check_crc, frame_t *out)
 {
-    int kind = head(id, len, out);
+    int kind = head(id, len, 1u << FRAME_ADC | 1u << FRAME_DAC, out);
     uint8_t status;
 
-    if (kind < 0 || (kind != FRAME_ADC && kind != FRAME_DAC)) {
-        return kind < 0 ? kind : FRAME_ERR_ID;
+    if (kind < 0) {
+        return kind;
     }
     if (check_crc && data[0] != e2e_frame_crc(frames_data_id(id), data, 8)) {
         return FRAME_ERR_CRC;
