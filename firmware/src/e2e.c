@@ -7,32 +7,28 @@
  */
 #include "e2e.h"
 
-static const uint8_t nibble[16] = {
-    0x00, 0x1D, 0x3A, 0x27, 0x74, 0x69, 0x4E, 0x53, 0xE8, 0xF5, 0xD2, 0xCF, 0x9C, 0x81, 0xA6, 0xBB,
-};
-
-static uint8_t crc_byte(uint8_t crc, uint8_t b)
-{
-    crc ^= b;
-    crc = (uint8_t)((crc << 4) ^ nibble[crc >> 4]);
-    return (uint8_t)((crc << 4) ^ nibble[crc >> 4]);
-}
-
 uint8_t e2e_crc8(const uint8_t *data, size_t len, uint8_t crc)
 {
+    static const uint8_t nibble[16] = {
+        0x00, 0x1D, 0x3A, 0x27, 0x74, 0x69, 0x4E, 0x53, 0xE8, 0xF5, 0xD2, 0xCF, 0x9C, 0x81, 0xA6, 0xBB,
+    };
     size_t i;
+    int half;
 
     for (i = 0; i < len; i++) {
-        crc = crc_byte(crc, data[i]);
+        crc ^= data[i];
+        for (half = 0; half < 2; half++) {
+            crc = (uint8_t)((crc << 4) ^ nibble[crc >> 4]);
+        }
     }
     return (uint8_t)(crc ^ 0xFFu);
 }
 
 uint8_t e2e_frame_crc(uint16_t data_id, const uint8_t *data, size_t len)
 {
-    uint8_t crc = crc_byte(crc_byte(0xFFu, (uint8_t)(data_id & 0xFFu)), (uint8_t)(data_id >> 8));
+    const uint8_t id[2] = {(uint8_t)(data_id & 0xFFu), (uint8_t)(data_id >> 8)};
 
-    return e2e_crc8(data + 1, len - 1, crc);
+    return e2e_crc8(data + 1, len - 1, (uint8_t)(e2e_crc8(id, 2, 0xFFu) ^ 0xFFu));    /* the id, then the data */
 }
 
 void e2e_protect(uint16_t data_id, uint8_t *data, size_t len, uint8_t counter)
