@@ -9,18 +9,25 @@
 
 #include "fixed.h"
 
-/* A DAC count (absolute) in Q sU of gs, relative to its dac_zero. */
-static __attribute__((noinline)) int64_t dac_q(const gainset_t *gs, int32_t dac)
+/* sat32(rshift_round(v, s)): v re-expressed s bits down (up for s < 0) and saturated to int32. */
+static __attribute__((noinline)) int32_t q32(int64_t v, int s)
 {
-    return fx_rshift_round((int64_t)dac - gs->dac_zero, -(int)gs->sU);       /* fx_align(.., 0, sU) */
+    return fx_sat32(fx_rshift_round(v, s));
+}
+
+/* A DAC count (absolute) in Q sU of gs, relative to its dac_zero, saturated to int32 (a limit of a checked
+ * gain set fits; a held count is clamped to the limits next, which are int32, so saturating first agrees). */
+static __attribute__((noinline)) int32_t dac_q(const gainset_t *gs, int32_t dac)
+{
+    return q32((int64_t)dac - gs->dac_zero, -(int)gs->sU);                    /* fx_align(.., 0, sU) */
 }
 
 /* The output limits of gs in Q sU; (u - dac_zero) << sU fits int32 in a checked gain set. */
-static void load_limits(loop_q31_t *S, const gainset_t *gs)
+static __attribute__((noinline)) void load_limits(loop_q31_t *S, const gainset_t *gs)
 {
     S->gs = gs;
-    S->u_min_q = fx_sat32(dac_q(gs, gs->u_min));
-    S->u_max_q = fx_sat32(dac_q(gs, gs->u_max));
+    S->u_min_q = dac_q(gs, gs->u_min);
+    S->u_max_q = dac_q(gs, gs->u_max);
 }
 
 static void zero_estimate(loop_q31_t *S)
@@ -34,12 +41,10 @@ static void zero_estimate(loop_q31_t *S)
 
 /* u_q <- clamp(u_rel), and the DAC count it rounds to. The limits are int32, so clamping the int32
  * saturation of u_rel gives what fx_clamp(u_rel, ...) does, in the same order (lo first). */
-static void set_output(loop_q31_t *S, int64_t u_rel)
+static void set_output(loop_q31_t *S, int32_t v)
 {
-    int32_t v = fx_sat32(u_rel);
-
     S->u_q = v < S->u_min_q ? S->u_min_q : v > S->u_max_q ? S->u_max_q : v;
-    S->dac_prev = (int32_t)fx_rshift_round(S->u_q, S->gs->sU);
+    S->dac_prev = q32(S->u_q, S->gs->sU);                  /* rshift_round of an int32 by sU >= 0: an int32 */
 }
 
 int loop_init(loop_q31_t *S, const gainset_t *gs, int reset_state)
@@ -68,14 +73,21 @@ void loop_hold(loop_q31_t *S, int32_t dac)
 
 void loop_set_setpoint(loop_q31_t *S, int64_t y0_q)
 {
-    S->y0_q = fx_sat32(y0_q);
+    S->y0_q = q32(y0_q, 0);
 }
 
-/* v, a Q s0 value relative to z0 (a count), as a Q s1 value relative to z1: through the absolute value. */
-static int64_t rebase(int64_t v, int32_t z0, int s0, int32_t z1, int s1)
+/*
+ * v, a Q s0 value relative to the count z0, as a Q s1 value relative to z1: local_unit.loop.switch takes
+ * it through the absolute value, align(v + (z0 << s0), s0, s1) - (z1 << s1), exactly. That equals
+ * align(v + ((z0 - z1) << s0), s0, s1): z1 << s1 is a whole multiple of 2^(s0 - s1) when s1 < s0, so it
+ * passes through the rounding shift. In a checked gain set (contract.gainset.parse, sdo_check: zeros in
+ * 0..2^bits - 1 and 2^bits << s <= 2^30 for s = sX, sU of each set) |v + ((z0 - z1) << s0)| < 2^31 + 2^46
+ * and, when s1 > s0, < 2^31 + 2^31 (then z1 << s0 < z1 << s1 <= 2^30), so no step saturates at int64
+ * on either side and the two agree; the result is saturated to int32 as the callers need.
+ */
+static int32_t rebase(int32_t v, int32_t z0, int32_t z1, int s0, int s1)
 {
-    v = fx_align(fx_add64(v, fx_align(z0, 0, s0)), s0, s1);
-    return fx_sub64(v, fx_align(z1, 0, s1));
+    return q32(fx_add64(v, fx_rshift_round((int64_t)z0 - z1, -s0)), s0 - s1);
 }
 
 int loop_switch(loop_q31_t *S, const gainset_t *gs)
@@ -88,33 +100,41 @@ int loop_switch(loop_q31_t *S, const gainset_t *gs)
     }
     if (gs->n == old->n) {
         for (i = 0; i < gs->n; i++) {
-            S->xhat[i] = fx_sat32(fx_align(S->xhat[i], old->sX, gs->sX));
+            S->xhat[i] = q32(S->xhat[i], old->sX - gs->sX);
         }
     } else {
         zero_estimate(S);
     }
-    S->y0_q = fx_sat32(rebase(S->y0_q, old->adc_zero, old->sX, gs->adc_zero, gs->sX));
+    S->y0_q = rebase(S->y0_q, old->adc_zero, gs->adc_zero, old->sX, gs->sX);
     load_limits(S, gs);
-    set_output(S, rebase(S->u_q, old->dac_zero, old->sU, gs->dac_zero, gs->sU));
+    set_output(S, rebase(S->u_q, old->dac_zero, gs->dac_zero, old->sU, gs->sU));
     return LOOP_OK;
+}
+
+/* sum_j a[j] x[j], j < n, saturated at int64 after each product (fx_mac): a row of A (or C) times x. */
+static __attribute__((noinline)) int64_t dot(const int32_t *a, const int32_t *x, int n)
+{
+    int64_t acc = 0;
+    int j;
+
+    for (j = 0; j < n; j++) {
+        acc = fx_mac(acc, a[j], x[j]);
+    }
+    return acc;
 }
 
 /* x0 = A xhat + B u(l-1), in Q sX (the prediction half of (3.4)). */
 static void predict(loop_q31_t *S)
 {
     const gainset_t *gs = S->gs;
-    int n = gs->n, sA = gs->sA;
-    int i, j;
+    int n = gs->n;
+    int i;
 
     for (i = 0; i < n; i++) {
-        const int32_t *row = &gs->A[i * n];
-        int64_t acc = 0;
+        int64_t acc = dot(&gs->A[i * n], S->xhat, n);                       /* Q(sA + sX) */
 
-        for (j = 0; j < n; j++) {
-            acc = fx_mac(acc, row[j], S->xhat[j]);                          /* Q(sA + sX) */
-        }
-        acc = fx_add64(acc, fx_align(fx_mul(gs->B[i], S->dac_prev), gs->sB, sA + gs->sX));
-        S->x0[i] = fx_sat32(fx_rshift_round(acc, sA));                      /* Q sX */
+        acc = fx_add64(acc, fx_align(fx_mul(gs->B[i], S->dac_prev), gs->sB, gs->sA + gs->sX));
+        S->x0[i] = q32(acc, gs->sA);                                        /* Q sX */
     }
 }
 
@@ -147,16 +167,12 @@ static __attribute__((noinline)) int64_t correct(loop_q31_t *S, int32_t innov, i
 int32_t loop_step(loop_q31_t *S, int32_t adc)
 {
     const gainset_t *gs = S->gs;
-    int32_t yq = fx_sat32(fx_align((int64_t)adc - gs->adc_zero, 0, gs->sX));   /* Q sX */
-    int64_t acc = 0, du;
-    int i;
+    int32_t yq = q32((int64_t)adc - gs->adc_zero, -(int)gs->sX);           /* Q sX: fx_align(.., 0, sX) */
+    int64_t du;
 
     predict(S);
-    for (i = 0; i < gs->n; i++) {
-        acc = fx_mac(acc, gs->C[i], S->x0[i]);                              /* Q(sC + sX) */
-    }
     du = fx_mul(gs->K[0], fx_sat32((int64_t)S->y0_q - yq));                 /* Q(sK + sX): 0 + a product */
-    du = correct(S, fx_sat32(fx_sub64(yq, fx_rshift_round(acc, gs->sC))), du);   /* the innovation, Q sX */
-    set_output(S, fx_add64(S->u_q, fx_rshift_round(du, gs->sK + gs->sX - gs->sU)));  /* Q sU */
-    return fx_sat32((int64_t)S->dac_prev + gs->dac_zero);
+    du = correct(S, fx_sat32(fx_sub64(yq, fx_rshift_round(dot(gs->C, S->x0, gs->n), gs->sC))), du);
+    set_output(S, fx_sat32(fx_add64(S->u_q, fx_rshift_round(du, gs->sK + gs->sX - gs->sU))));  /* Q sU */
+    return q32((int64_t)S->dac_prev + gs->dac_zero, 0);
 }
