@@ -67,36 +67,35 @@ int64_t fx_msub(int64_t acc, int32_t a, int32_t b)
     return fx_add64(acc, -fx_mul(a, b));           /* |a*b| <= 2^62: the negation fits */
 }
 
-/* v * 2^k saturated to int64, for k > 0: in range iff ~lim <= v <= lim, lim = 2^(63-k) - 1. A k past 63
- * saturates as 63 does (only 0 and -1 are in range: -1 * 2^63 is INT64_MIN itself, -2^k saturates to it). */
-static int64_t lsl_sat64(int64_t v, int k)
-{
-    int64_t lim;
-
-    k = k > 63 ? 63 : k;
-    lim = (int64_t)((uint64_t)FX_INT64_MAX >> k);
-    if (v > lim) {
-        return FX_INT64_MAX;
-    }
-    if (v < ~lim) {
-        return FX_INT64_MIN;
-    }
-    return s64((uint64_t)v << k);                        /* in range: exact */
-}
-
+/*
+ * s > 0: floor((v + 2^(s-1)) / 2^s) with the sum saturated (fx_add64), the floor of a negative sum
+ * written on its complement. s <= 0: v * 2^k, k = -s, saturated: in range iff the k + 1 top bits of v
+ * are all equal, i.e. iff v ^ (its sign spread) has no bit at 63 - k or above. A k past 63 saturates as
+ * 63 does (only 0 and -1 are in range: -1 * 2^63 is INT64_MIN itself, -2^k saturates to it).
+ */
 int64_t fx_rshift_round(int64_t v, int s)
 {
-    uint64_t u, neg;
+    uint64_t u = (uint64_t)v, neg, w;
+    int k = s < -63 ? 63 : -s, sh;                      /* no -s for s = INT_MIN */
 
-    if (s <= 0) {
-        return s ? lsl_sat64(v, -s) : v;
+    if (s > 0) {
+        if (s >= 64) {
+            return 0; /* v + 2^(s-1) saturates (v >= 0) or stays in [0, 2^63): floor is 0 */
+        }
+        u = (uint64_t)fx_add64(v, s64((uint64_t)1 << (s - 1)));
+        sh = s;
+    } else {
+        sh = 63 - k;
     }
-    if (s >= 64) {
-        return 0;     /* v + 2^(s-1) saturates (v >= 0) or stays in [0, 2^63): floor is 0 */
+    neg = 0u - (u >> 63);                                /* all ones for a negative u */
+    w = (u ^ neg) >> sh;                                 /* no shift of a negative value */
+    if (s > 0) {
+        return s64(w ^ neg);                             /* floor(sum / 2^s) */
     }
-    u = (uint64_t)fx_add64(v, s64((uint64_t)1 << (s - 1)));
-    neg = 0u - (u >> 63);                                /* all ones for a negative sum */
-    return s64(((u ^ neg) >> s) ^ neg);                  /* floor(sum / 2^s): no shift of a negative value */
+    if (w) {
+        return s64(neg ^ (uint64_t)FX_INT64_MAX);        /* INT64_MAX, or INT64_MIN for a negative v */
+    }
+    return s64(u << k);                                  /* in range: exact (k = 0: v itself) */
 }
 
 int64_t fx_align(int64_t v, int from_shift, int to_shift)
