@@ -9,10 +9,17 @@
 
 #include "fixed.h"
 
+/* sat32(a + rshift_round(v, s)), the sum saturated at int64 first (the same int32, see fixed.c): a term
+ * re-expressed s bits down (up for s < 0) and added to an int32, as (3.4) and (2.13) add theirs. */
+static __attribute__((noinline)) int32_t add_q32(int64_t v, int s, int32_t a)
+{
+    return fx_sat32(fx_add64(a, fx_rshift_round(v, s)));
+}
+
 /* sat32(rshift_round(v, s)): v re-expressed s bits down (up for s < 0) and saturated to int32. */
 static __attribute__((noinline)) int32_t q32(int64_t v, int s)
 {
-    return fx_sat32(fx_rshift_round(v, s));
+    return add_q32(v, s, 0);
 }
 
 /* A DAC count (absolute) in Q sU of gs, relative to its dac_zero, saturated to int32 (a limit of a checked
@@ -155,11 +162,11 @@ static __attribute__((noinline)) int64_t correct(loop_q31_t *S, int32_t innov, i
     int i;
 
     for (i = 0; i < gs->n; i++) {    /* x0 read after the products: fewer int64 live across the calls */
-        int32_t x_new = fx_sat32(fx_add64(fx_rshift_round(fx_mul(gs->F[i], innov), gs->sF), S->x0[i]));
+        int32_t x_new = add_q32(fx_mul(gs->F[i], innov), gs->sF, S->x0[i]);
         int64_t p = fx_mul(gs->K[i + 1], fx_sat32((int64_t)x_new - S->xhat[i]));
 
         S->xhat[i] = x_new;
-        du = fx_sub64(du, p);                                               /* fx_msub */
+        du = fx_add64(du, -p);                        /* fx_msub: |p| <= 2^62, the negation fits */
     }
     return du;
 }
@@ -168,11 +175,12 @@ int32_t loop_step(loop_q31_t *S, int32_t adc)
 {
     const gainset_t *gs = S->gs;
     int32_t yq = q32((int64_t)adc - gs->adc_zero, -(int)gs->sX);           /* Q sX: fx_align(.., 0, sX) */
-    int64_t du;
+    int64_t cx, du;
 
     predict(S);
     du = fx_mul(gs->K[0], fx_sat32((int64_t)S->y0_q - yq));                 /* Q(sK + sX): 0 + a product */
-    du = correct(S, fx_sat32(fx_sub64(yq, fx_rshift_round(dot(gs->C, S->x0, gs->n), gs->sC))), du);
-    set_output(S, fx_sat32(fx_add64(S->u_q, fx_rshift_round(du, gs->sK + gs->sX - gs->sU))));  /* Q sU */
+    cx = fx_rshift_round(dot(gs->C, S->x0, gs->n), gs->sC);                  /* C x0, Q sX */
+    du = correct(S, fx_sat32(fx_add64((int64_t)yq + 1, ~cx)), du);  /* sat64(yq - cx): ~cx = -cx - 1 always fits */
+    set_output(S, add_q32(du, gs->sK + gs->sX - gs->sU, S->u_q));                     /* Q sU */
     return q32((int64_t)S->dac_prev + gs->dac_zero, 0);
 }
