@@ -16,32 +16,39 @@ static int64_t s64(uint64_t u)
 
 int32_t fx_sat32(int64_t v)
 {
-    uint32_t u = (uint32_t)((uint64_t)v & 0xFFFFFFFFu);
+    uint32_t lo = (uint32_t)((uint64_t)v & 0xFFFFFFFFu), hi = (uint32_t)((uint64_t)v >> 32);
 
-    if (((uint64_t)v + 0x80000000u) >> 32) {          /* v outside [-2^31, 2^31) */
-        u = 0x7FFFFFFFu + (uint32_t)((uint64_t)v >> 63); /* INT32_MAX, or INT32_MIN for a negative v */
+    if (hi != 0u - (lo >> 31)) {                        /* v is in int32 iff hi is lo's sign spread */
+        lo = 0x7FFFFFFFu + (hi >> 31);                  /* INT32_MAX, or INT32_MIN for a negative v */
     }
-    return u >> 31 ? -(int32_t)~u - 1 : (int32_t)u;   /* as int32 without an implementation-defined conversion */
+    return lo >> 31 ? -(int32_t)~lo - 1 : (int32_t)lo;  /* as int32 without an implementation-defined conversion */
 }
 
-/* r = a + b or a - b modulo 2^64; it overflowed iff bit 63 of (a ^ r) & same is set, where same
- * has bit 63 set when the signs of the operands allow an overflow (one routine for both). */
-static int64_t sat_wrap(uint64_t a, uint64_t r, uint64_t same)
+/* r = a + b or a - b modulo 2^64; it overflowed iff bit 31 of (ah ^ rh) & same is set (ah, rh: the high
+ * words of a and r), where same has bit 31 set when the signs of the operands allow an overflow. */
+static int64_t sat_wrap(uint64_t r, uint32_t ah, uint32_t same)
 {
-    if (((a ^ r) & same) >> 63) {
-        r = (uint64_t)FX_INT64_MAX + (a >> 63);          /* INT64_MAX, or INT64_MIN for a negative a */
+    if (((ah ^ (uint32_t)(r >> 32)) & same) >> 31) {
+        uint32_t neg = ah >> 31;
+
+        r = (uint64_t)(0x7FFFFFFFu + neg) << 32 | (neg - 1u);      /* INT64_MAX, or INT64_MIN for a negative a */
     }
     return s64(r);
 }
 
+static uint32_t high(int64_t v)
+{
+    return (uint32_t)((uint64_t)v >> 32);
+}
+
 int64_t fx_add64(int64_t a, int64_t b)
 {
-    return sat_wrap((uint64_t)a, (uint64_t)a + (uint64_t)b, ~((uint64_t)a ^ (uint64_t)b));
+    return sat_wrap((uint64_t)a + (uint64_t)b, high(a), ~(high(a) ^ high(b)));
 }
 
 int64_t fx_sub64(int64_t a, int64_t b)
 {
-    return sat_wrap((uint64_t)a, (uint64_t)a - (uint64_t)b, (uint64_t)a ^ (uint64_t)b);
+    return sat_wrap((uint64_t)a - (uint64_t)b, high(a), high(a) ^ high(b));
 }
 
 int64_t fx_mul(int32_t a, int32_t b)
