@@ -155,32 +155,37 @@ void loop_coast(loop_q31_t *S)
     }
 }
 
-/* xhat(l) = x0(l) + F innov (3.4), and du of (2.12) less its K1 term (given as du), Q(sK + sX). */
-static __attribute__((noinline)) int64_t correct(loop_q31_t *S, int32_t innov, int64_t du)
+/* sat32(a - b) */
+static __attribute__((noinline)) int32_t diff32(int32_t a, int32_t b)
+{
+    return fx_sat32((int64_t)a - b);
+}
+
+/* xhat(l) = x0(l) + F innov (3.4), then du of (2.12) with K1 (y0 - y) first (yq: y in Q sX) and u of (2.13). */
+static __attribute__((noinline)) void correct(loop_q31_t *S, int32_t innov, int32_t yq)
 {
     const gainset_t *gs = S->gs;
+    int64_t du = fx_mul(gs->K[0], diff32(S->y0_q, yq));              /* Q(sK + sX): 0 + a product */
     int i;
 
     for (i = 0; i < gs->n; i++) {    /* x0 read after the products: fewer int64 live across the calls */
         int32_t x_new = add_q32(fx_mul(gs->F[i], innov), gs->sF, S->x0[i]);
-        int64_t p = fx_mul(gs->K[i + 1], fx_sat32((int64_t)x_new - S->xhat[i]));
+        int64_t p = fx_mul(gs->K[i + 1], diff32(x_new, S->xhat[i]));
 
         S->xhat[i] = x_new;
         du = fx_add64(du, -p);                        /* fx_msub: |p| <= 2^62, the negation fits */
     }
-    return du;
+    set_output(S, add_q32(du, gs->sK + gs->sX - gs->sU, S->u_q));                     /* Q sU */
 }
 
 int32_t loop_step(loop_q31_t *S, int32_t adc)
 {
     const gainset_t *gs = S->gs;
     int32_t yq = q32((int64_t)adc - gs->adc_zero, -(int)gs->sX);           /* Q sX: fx_align(.., 0, sX) */
-    int64_t cx, du;
+    int64_t cx;
 
     predict(S);
-    du = fx_mul(gs->K[0], fx_sat32((int64_t)S->y0_q - yq));                 /* Q(sK + sX): 0 + a product */
     cx = fx_rshift_round(dot(gs->C, S->x0, gs->n), gs->sC);                  /* C x0, Q sX */
-    du = correct(S, fx_sat32(fx_add64((int64_t)yq + 1, ~cx)), du);  /* sat64(yq - cx): ~cx = -cx - 1 always fits */
-    set_output(S, add_q32(du, gs->sK + gs->sX - gs->sU, S->u_q));                     /* Q sU */
+    correct(S, fx_sat32(fx_add64((int64_t)yq + 1, ~cx)), yq);  /* the innovation sat64(yq - cx): ~cx = -cx - 1 fits */
     return q32((int64_t)S->dac_prev + gs->dac_zero, 0);
 }
