@@ -24,11 +24,16 @@ int32_t fx_sat32(int64_t v)
     return lo >> 31 ? -(int32_t)~lo - 1 : (int32_t)lo;  /* as int32 without an implementation-defined conversion */
 }
 
+static uint32_t high(uint64_t v)
+{
+    return (uint32_t)(v >> 32);
+}
+
 /* r = a + b or a - b modulo 2^64; it overflowed iff bit 31 of (ah ^ rh) & same is set (ah, rh: the high
  * words of a and r), where same has bit 31 set when the signs of the operands allow an overflow. */
-static int64_t sat_wrap(uint64_t r, uint32_t ah, uint32_t same)
+static inline __attribute__((always_inline)) int64_t sat_wrap(uint64_t r, uint32_t ah, uint32_t same)
 {
-    if (((ah ^ (uint32_t)(r >> 32)) & same) >> 31) {
+    if (((ah ^ high(r)) & same) >> 31) {
         uint32_t neg = ah >> 31;
 
         r = (uint64_t)(0x7FFFFFFFu + neg) << 32 | (neg - 1u);      /* INT64_MAX, or INT64_MIN for a negative a */
@@ -36,19 +41,17 @@ static int64_t sat_wrap(uint64_t r, uint32_t ah, uint32_t same)
     return s64(r);
 }
 
-static uint32_t high(int64_t v)
-{
-    return (uint32_t)((uint64_t)v >> 32);
-}
-
 int64_t fx_add64(int64_t a, int64_t b)
 {
-    return sat_wrap((uint64_t)a + (uint64_t)b, high(a), ~(high(a) ^ high(b)));
+    uint32_t lo = (uint32_t)(uint64_t)a + (uint32_t)(uint64_t)b;
+    uint32_t hi = high((uint64_t)a) + high((uint64_t)b) + (lo < (uint32_t)(uint64_t)b);     /* the carry */
+
+    return sat_wrap((uint64_t)hi << 32 | lo, high((uint64_t)a), ~(high((uint64_t)a) ^ high((uint64_t)b)));
 }
 
 int64_t fx_sub64(int64_t a, int64_t b)
 {
-    return sat_wrap((uint64_t)a - (uint64_t)b, high(a), high(a) ^ high(b));
+    return sat_wrap((uint64_t)a - (uint64_t)b, high((uint64_t)a), high((uint64_t)a) ^ high((uint64_t)b));
 }
 
 int64_t fx_mul(int32_t a, int32_t b)
@@ -74,35 +77,34 @@ int64_t fx_msub(int64_t acc, int32_t a, int32_t b)
     return fx_add64(acc, -fx_mul(a, b));           /* |a*b| <= 2^62: the negation fits */
 }
 
-/*
- * s > 0: floor((v + 2^(s-1)) / 2^s) with the sum saturated (fx_add64), the floor of a negative sum
- * written on its complement. s <= 0: v * 2^k, k = -s, saturated: in range iff the k + 1 top bits of v
- * are all equal, i.e. iff v ^ (its sign spread) has no bit at 63 - k or above. A k past 63 saturates as
- * 63 does (only 0 and -1 are in range: -1 * 2^63 is INT64_MIN itself, -2^k saturates to it).
- */
+/* v * 2^k saturated to int64, 0 <= k <= 63: in range iff the k + 1 top bits of v are all equal, i.e. iff
+ * t = v ^ (its sign spread) is below 2^(63 - k), read on t's two words (k = 0: always, v itself). A k past
+ * 63 saturates as 63 does (only 0 and -1 are in range: -1 * 2^63 is INT64_MIN itself, -2^k saturates to it). */
+static int64_t lsl_sat64(uint64_t u, int k)
+{
+    uint32_t neg = 0u - (uint32_t)(u >> 63);             /* all ones for a negative v */
+    uint32_t th = high(u) ^ neg, tl = (uint32_t)u ^ neg;
+    int sh = 63 - k;
+
+    if (sh >= 32 ? th >> (sh - 32) : th | tl >> sh) {
+        return s64((uint64_t)(0x7FFFFFFFu - neg) << 32 | ~neg);  /* INT64_MAX, or INT64_MIN for a negative v */
+    }
+    return s64(u << k);                                  /* in range: exact */
+}
+
 int64_t fx_rshift_round(int64_t v, int s)
 {
-    uint64_t u = (uint64_t)v, neg, w;
-    int k = s < -63 ? 63 : -s, sh;                      /* no -s for s = INT_MIN */
+    uint64_t u, neg;
 
-    if (s > 0) {
-        if (s >= 64) {
-            return 0; /* v + 2^(s-1) saturates (v >= 0) or stays in [0, 2^63): floor is 0 */
-        }
-        u = (uint64_t)fx_add64(v, s64((uint64_t)1 << (s - 1)));
-        sh = s;
-    } else {
-        sh = 63 - k;
+    if (s <= 0) {
+        return lsl_sat64((uint64_t)v, s < -63 ? 63 : -s);   /* no -s for s = INT_MIN */
     }
-    neg = 0u - (u >> 63);                                /* all ones for a negative u */
-    w = (u ^ neg) >> sh;                                 /* no shift of a negative value */
-    if (s > 0) {
-        return s64(w ^ neg);                             /* floor(sum / 2^s) */
+    if (s >= 64) {
+        return 0;     /* v + 2^(s-1) saturates (v >= 0) or stays in [0, 2^63): floor is 0 */
     }
-    if (w) {
-        return s64(neg ^ (uint64_t)FX_INT64_MAX);        /* INT64_MAX, or INT64_MIN for a negative v */
-    }
-    return s64(u << k);                                  /* in range: exact (k = 0: v itself) */
+    u = (uint64_t)fx_add64(v, s64((uint64_t)1 << (s - 1)));
+    neg = 0u - (u >> 63);                                /* all ones for a negative sum */
+    return s64(((u ^ neg) >> s) ^ neg);                  /* floor(sum / 2^s): no shift of a negative value */
 }
 
 int64_t fx_align(int64_t v, int from_shift, int to_shift)

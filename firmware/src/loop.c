@@ -19,7 +19,7 @@ static __attribute__((noinline)) int32_t add_q32(int64_t v, int s, int32_t a)
 /* sat32(rshift_round(v, s)): v re-expressed s bits down (up for s < 0) and saturated to int32. */
 static __attribute__((noinline)) int32_t q32(int64_t v, int s)
 {
-    return add_q32(v, s, 0);
+    return fx_sat32(fx_rshift_round(v, s));
 }
 
 /* A DAC count (absolute) in Q sU of gs, relative to its dac_zero, saturated to int32 (a limit of a checked
