@@ -1,24 +1,20 @@
 /*
  * e2e.c - CRC-8 SAE J1850 and the E2E receiver, byte-exact with contract/e2e.py.
  *
- * The CRC runs a nibble at a time: a 16-byte table (four steps of the bitwise CRC,
- * poly 0x1D, from each high nibble) instead of the usual 256 bytes, about six times
- * faster than bit by bit (two 9-byte CRCs per sample) for 16 B of flash.
+ * The CRC runs bit by bit (poly 0x1D): the smallest code (20 B less than a nibble table and its loop),
+ * for about 1,000 more instructions per sample (two 9-byte CRCs).
  */
 #include "e2e.h"
 
 uint8_t e2e_crc8(const uint8_t *data, size_t len, uint8_t crc)
 {
-    static const uint8_t nibble[16] = {
-        0x00, 0x1D, 0x3A, 0x27, 0x74, 0x69, 0x4E, 0x53, 0xE8, 0xF5, 0xD2, 0xCF, 0x9C, 0x81, 0xA6, 0xBB,
-    };
     size_t i;
-    int half;
+    int bit;
 
     for (i = 0; i < len; i++) {
         crc ^= data[i];
-        for (half = 0; half < 2; half++) {
-            crc = (uint8_t)((crc << 4) ^ nibble[crc >> 4]);
+        for (bit = 0; bit < 8; bit++) {
+            crc = (uint8_t)((crc << 1) ^ (crc & 0x80u ? 0x1Du : 0u));
         }
     }
     return (uint8_t)(crc ^ 0xFFu);
