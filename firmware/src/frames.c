@@ -67,12 +67,11 @@ int frames_encode_pdo(const frame_t *f, can_frame_t *out)
     cob = (f->kind == FRAME_ADC ? FRAME_ADC_BASE : FRAME_DAC_BASE) + f->node;
     out->id = cob;
     out->len = 8;
-    out->data[0] = 0;
-    out->data[1] = f->status & 0x70u;
+    out->data[1] = (uint8_t)((f->status & 0x70u) | (f->counter & 0x0Fu));   /* status | alive counter */
     put16(&out->data[2], f->value);
     put16(&out->data[4], f->sample);
     put16(&out->data[6], (f->kind == FRAME_DAC || (f->status & 0x40u)) ? f->version : 0u);
-    e2e_protect(frames_data_id(cob), out->data, 8, f->counter);
+    out->data[0] = e2e_frame_crc(frames_data_id(cob), out->data, 8);            /* e2e_protect, in place */
     return FRAME_OK;
 }
 
