@@ -44,6 +44,12 @@ int frames_kind_of(uint32_t id, uint8_t *node)
     return FRAME_ERR_ID;
 }
 
+/* The E2E CRC of an 8-byte PDO with identifier cob (its data id 0xD000 | cob). */
+static __attribute__((noinline)) uint8_t pdo_crc(uint32_t cob, const uint8_t *data)
+{
+    return e2e_frame_crc(frames_data_id(cob), data, 8);
+}
+
 static int bad_node(const frame_t *f)
 {
     return f->node < FRAME_NODE_MIN || f->node > FRAME_NODE_MAX;
@@ -71,7 +77,7 @@ int frames_encode_pdo(const frame_t *f, can_frame_t *out)
     put16(&out->data[2], f->value);
     put16(&out->data[4], f->sample);
     put16(&out->data[6], (f->kind == FRAME_DAC || (f->status & 0x40u)) ? f->version : 0u);
-    out->data[0] = e2e_frame_crc(frames_data_id(cob), out->data, 8);            /* e2e_protect, in place */
+    out->data[0] = pdo_crc(cob, out->data);                                     /* e2e_protect, in place */
     return FRAME_OK;
 }
 
@@ -183,7 +189,7 @@ int frames_decode_pdo(uint32_t id, const uint8_t *data, size_t len, int check_cr
     if (kind < 0) {
         return kind;
     }
-    if (check_crc && data[0] != e2e_frame_crc(frames_data_id(id), data, 8)) {
+    if (check_crc && data[0] != pdo_crc(id, data)) {
         return FRAME_ERR_CRC;
     }
     status = data[1] & 0xF0u;
