@@ -70,7 +70,7 @@ int frames_encode_pdo(const frame_t *f, can_frame_t *out)
     if (bad_node(f) || (f->kind != FRAME_ADC && f->kind != FRAME_DAC)) {
         return FRAME_ERR_FIELD;
     }
-    cob = (f->kind == FRAME_ADC ? FRAME_ADC_BASE : FRAME_DAC_BASE) + f->node;
+    cob = FRAME_ADC_BASE + (uint32_t)(f->kind - FRAME_ADC) * (FRAME_DAC_BASE - FRAME_ADC_BASE) + f->node;  /* ADC or DAC */
     out->id = cob;
     out->len = 8;
     out->data[1] = (uint8_t)((f->status & 0x70u) | (f->counter & 0x0Fu));   /* status | alive counter */

@@ -80,17 +80,19 @@ void loop_hold(loop_q31_t *S, int32_t dac)
 
 void loop_set_setpoint(loop_q31_t *S, int64_t y0_q)
 {
-    S->y0_q = q32(y0_q, 0);
+    S->y0_q = fx_sat32(y0_q);
 }
 
 /*
- * v, a Q s0 value relative to the count z0, as a Q s1 value relative to z1: local_unit.loop.switch takes
- * it through the absolute value, align(v + (z0 << s0), s0, s1) - (z1 << s1), exactly. That equals
- * align(v + ((z0 - z1) << s0), s0, s1): z1 << s1 is a whole multiple of 2^(s0 - s1) when s1 < s0, so it
- * passes through the rounding shift. In a checked gain set (contract.gainset.parse, sdo_check: zeros in
- * 0..2^bits - 1 and 2^bits << s <= 2^30 for s = sX, sU of each set) |v + ((z0 - z1) << s0)| < 2^31 + 2^46
- * and, when s1 > s0, < 2^31 + 2^31 (then z1 << s0 < z1 << s1 <= 2^30), so no step saturates at int64
- * on either side and the two agree; the result is saturated to int32 as the callers need.
+ * v, a Q s0 value relative to the count z0, as a Q s1 value relative to z1. local_unit.loop.switch takes
+ * it through the absolute value, align(v + (z0 << s0), s0, s1) - (z1 << s1), in exact integers. That
+ * equals align(v + ((z0 - z1) << s0), s0, s1): for s1 >= s0 the shift is exact, and for s1 < s0
+ * z1 << s1 = (z1 << s0) / 2^(s0 - s1) is whole, so it passes through the rounding shift. Range: in a
+ * checked gain set (contract.gainset.parse and sdo_check: q_format 0..24, zeros in 0..2^bits - 1,
+ * 2^bits << s <= 2^30 for each set's own sX and sU) |v + ((z0 - z1) << s0)| < 2^31 + 2^40, and when
+ * s1 > s0 it is < 2^31 + 2^31 (z1 << s0 < z1 << s1 <= 2^30) and moves up by at most 24 bits; Python's
+ * intermediates are below 2^56 as well. No step saturates at int64 on either side, so the two agree,
+ * and the result is saturated to int32 as the callers need.
  */
 static int32_t rebase(int32_t v, int32_t z0, int32_t z1, int s0, int s1)
 {
@@ -125,7 +127,7 @@ static __attribute__((noinline)) int64_t dot(const int32_t *a, const int32_t *x,
     int j;
 
     for (j = 0; j < n; j++) {
-        acc = fx_mac(acc, a[j], x[j]);
+        acc = fx_add64(acc, fx_mul(a[j], x[j]));                            /* fx_mac */
     }
     return acc;
 }
@@ -162,7 +164,7 @@ static __attribute__((noinline)) int32_t diff32(int32_t a, int32_t b)
 }
 
 /* xhat(l) = x0(l) + F innov (3.4), then du of (2.12) with K1 (y0 - y) first (yq: y in Q sX) and u of (2.13). */
-static __attribute__((noinline)) void correct(loop_q31_t *S, int32_t innov, int32_t yq)
+static void correct(loop_q31_t *S, int32_t innov, int32_t yq)
 {
     const gainset_t *gs = S->gs;
     int64_t du = fx_mul(gs->K[0], diff32(S->y0_q, yq));              /* Q(sK + sX): 0 + a product */
@@ -170,9 +172,11 @@ static __attribute__((noinline)) void correct(loop_q31_t *S, int32_t innov, int3
 
     for (i = 0; i < gs->n; i++) {    /* x0 read after the products: fewer int64 live across the calls */
         int32_t x_new = add_q32(fx_mul(gs->F[i], innov), gs->sF, S->x0[i]);
-        int64_t p = fx_mul(gs->K[i + 1], diff32(x_new, S->xhat[i]));
+        int32_t dx = diff32(x_new, S->xhat[i]);
+        int64_t p;
 
         S->xhat[i] = x_new;
+        p = fx_mul(gs->K[i + 1], dx);                 /* K read after the calls: fewer values live across them */
         du = fx_add64(du, -p);                        /* fx_msub: |p| <= 2^62, the negation fits */
     }
     set_output(S, add_q32(du, gs->sK + gs->sX - gs->sU, S->u_q));                     /* Q sU */
@@ -187,5 +191,5 @@ int32_t loop_step(loop_q31_t *S, int32_t adc)
     predict(S);
     cx = fx_rshift_round(dot(gs->C, S->x0, gs->n), gs->sC);                  /* C x0, Q sX */
     correct(S, fx_sat32(fx_add64((int64_t)yq + 1, ~cx)), yq);  /* the innovation sat64(yq - cx): ~cx = -cx - 1 fits */
-    return q32((int64_t)S->dac_prev + gs->dac_zero, 0);
+    return fx_sat32((int64_t)S->dac_prev + gs->dac_zero);
 }
