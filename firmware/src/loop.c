@@ -107,12 +107,8 @@ int loop_switch(loop_q31_t *S, const gainset_t *gs)
     if (gs->n < 1 || gs->n > N_MAX) {
         return LOOP_ERR_N;
     }
-    if (gs->n == old->n) {
-        for (i = 0; i < gs->n; i++) {
-            S->xhat[i] = q32(S->xhat[i], old->sX - gs->sX);
-        }
-    } else {
-        zero_estimate(S);
+    for (i = 0; i < N_MAX; i++) {   /* the same order: re-expressed (the first n), else zeroed */
+        S->xhat[i] = gs->n != old->n ? 0 : i < gs->n ? q32(S->xhat[i], old->sX - gs->sX) : S->xhat[i];
     }
     S->y0_q = rebase(S->y0_q, old->adc_zero, gs->adc_zero, old->sX, gs->sX);
     load_limits(S, gs);
