@@ -86,7 +86,7 @@ static int64_t lsl_sat64(uint64_t u, int k)
     uint32_t th = high(u) ^ neg, tl = (uint32_t)u ^ neg;
     int sh = 63 - k;
 
-    if (sh >= 32 ? th >> (sh - 32) : th | tl >> sh) {
+    if (sh < 32 ? th | tl >> sh : th >> (sh - 32)) {
         return s64((uint64_t)(0x7FFFFFFFu - neg) << 32 | ~neg);  /* INT64_MAX, or INT64_MIN for a negative v */
     }
     return s64(u << k);                                  /* in range: exact */
