@@ -192,13 +192,13 @@ int frames_decode_pdo(uint32_t id, const uint8_t *data, size_t len, int check_cr
     if (check_crc && data[0] != pdo_crc(id, data)) {
         return FRAME_ERR_CRC;
     }
-    status = data[1] & 0xF0u;
+    status = data[1];                                   /* status bits | alive counter */
     out->version = get16(&data[6]);
     if ((status & 0x80u) || (kind == FRAME_ADC && out->version && !(status & 0x40u))) {
         return FRAME_ERR_FIELD;
     }
-    out->counter = data[1] & 0x0Fu;
-    out->status = status;
+    out->counter = status & 0x0Fu;
+    out->status = status & 0xF0u;
     out->value = get16(&data[2]);
     out->sample = get16(&data[4]);
     return FRAME_OK;

@@ -159,10 +159,10 @@ static __attribute__((noinline)) int32_t diff32(int32_t a, int32_t b)
     return fx_sat32((int64_t)a - b);
 }
 
-/* xhat(l) = x0(l) + F innov (3.4), then du of (2.12) with K1 (y0 - y) first (yq: y in Q sX) and u of (2.13). */
-static void correct(loop_q31_t *S, int32_t innov, int32_t yq)
+/* xhat(l) = x0(l) + F innov (3.4), then du of (2.12) with K1 (y0 - y) first (yq: y in Q sX) and u of (2.13);
+ * gs is S->gs, passed in so that it is not read again after the calls. */
+static void correct(loop_q31_t *S, const gainset_t *gs, int32_t innov, int32_t yq)
 {
-    const gainset_t *gs = S->gs;
     int64_t du = fx_mul(gs->K[0], diff32(S->y0_q, yq));              /* Q(sK + sX): 0 + a product */
     int i;
 
@@ -186,6 +186,6 @@ int32_t loop_step(loop_q31_t *S, int32_t adc)
 
     predict(S);
     cx = fx_rshift_round(dot(gs->C, S->x0, gs->n), gs->sC);                  /* C x0, Q sX */
-    correct(S, fx_sat32(fx_add64((int64_t)yq + 1, ~cx)), yq);  /* the innovation sat64(yq - cx): ~cx = -cx - 1 fits */
+    correct(S, gs, fx_sat32(fx_add64((int64_t)yq + 1, ~cx)), yq);  /* the innovation sat64(yq - cx): ~cx = -cx - 1 fits */
     return fx_sat32((int64_t)S->dac_prev + gs->dac_zero);
 }
