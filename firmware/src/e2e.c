@@ -2,7 +2,7 @@
  * e2e.c - CRC-8 SAE J1850 and the E2E receiver, byte-exact with contract/e2e.py.
  *
  * The CRC runs bit by bit (poly 0x1D): the smallest code (20 B less than a nibble table and its loop),
- * for about 1,000 more instructions per sample (two 9-byte CRCs).
+ * for about 1,200 more instructions per sample (two 9-byte CRCs, measured with tools/icount.py).
  */
 #include "e2e.h"
 

@@ -46,8 +46,9 @@ static void zero_estimate(loop_q31_t *S)
     }
 }
 
-/* u_q <- clamp(u_rel), and the DAC count it rounds to. The limits are int32, so clamping the int32
- * saturation of u_rel gives what fx_clamp(u_rel, ...) does, in the same order (lo first). */
+/* u_q <- clamp(u_rel), and the DAC count it rounds to; v is the int32 saturation of u_rel (the callers
+ * saturate). The limits are int32, so clamping v gives what fx_clamp(u_rel, ...) does, in the same order
+ * (lo first). */
 static void set_output(loop_q31_t *S, int32_t v)
 {
     S->u_q = v < S->u_min_q ? S->u_min_q : v > S->u_max_q ? S->u_max_q : v;
