@@ -16,32 +16,42 @@ static int64_t s64(uint64_t u)
 
 int32_t fx_sat32(int64_t v)
 {
-    uint32_t u = (uint32_t)((uint64_t)v & 0xFFFFFFFFu);
+    uint32_t lo = (uint32_t)((uint64_t)v & 0xFFFFFFFFu), hi = (uint32_t)((uint64_t)v >> 32);
 
-    if (((uint64_t)v + 0x80000000u) >> 32) {          /* v outside [-2^31, 2^31) */
-        u = 0x7FFFFFFFu + (uint32_t)((uint64_t)v >> 63); /* INT32_MAX, or INT32_MIN for a negative v */
+    if (hi != 0u - (lo >> 31)) {                        /* v is in int32 iff hi is lo's sign spread */
+        lo = 0x7FFFFFFFu + (hi >> 31);                  /* INT32_MAX, or INT32_MIN for a negative v */
     }
-    return u >> 31 ? -(int32_t)~u - 1 : (int32_t)u;   /* as int32 without an implementation-defined conversion */
+    return lo >> 31 ? -(int32_t)~lo - 1 : (int32_t)lo;  /* as int32 without an implementation-defined conversion */
 }
 
-/* r = a + b or a - b modulo 2^64; it overflowed iff bit 63 of (a ^ r) & same is set, where same
- * has bit 63 set when the signs of the operands allow an overflow (one routine for both). */
-static int64_t sat_wrap(uint64_t a, uint64_t r, uint64_t same)
+static uint32_t high(uint64_t v)
 {
-    if (((a ^ r) & same) >> 63) {
-        r = (uint64_t)FX_INT64_MAX + (a >> 63);          /* INT64_MAX, or INT64_MIN for a negative a */
+    return (uint32_t)(v >> 32);
+}
+
+/* r = a + b or a - b modulo 2^64; it overflowed iff bit 31 of (ah ^ rh) & same is set (ah, rh: the high
+ * words of a and r), where same has bit 31 set when the signs of the operands allow an overflow. */
+static inline __attribute__((always_inline)) int64_t sat_wrap(uint64_t r, uint32_t ah, uint32_t same)
+{
+    if (((ah ^ high(r)) & same) >> 31) {
+        uint32_t neg = ah >> 31;
+
+        r = (uint64_t)(0x7FFFFFFFu + neg) << 32 | (neg - 1u);      /* INT64_MAX, or INT64_MIN for a negative a */
     }
     return s64(r);
 }
 
 int64_t fx_add64(int64_t a, int64_t b)
 {
-    return sat_wrap((uint64_t)a, (uint64_t)a + (uint64_t)b, ~((uint64_t)a ^ (uint64_t)b));
+    uint32_t lo = (uint32_t)(uint64_t)a + (uint32_t)(uint64_t)b;
+    uint32_t hi = high((uint64_t)a) + high((uint64_t)b) + (lo < (uint32_t)(uint64_t)b);     /* the carry */
+
+    return sat_wrap((uint64_t)hi << 32 | lo, high((uint64_t)a), ~(high((uint64_t)a) ^ high((uint64_t)b)));
 }
 
 int64_t fx_sub64(int64_t a, int64_t b)
 {
-    return sat_wrap((uint64_t)a, (uint64_t)a - (uint64_t)b, (uint64_t)a ^ (uint64_t)b);
+    return sat_wrap((uint64_t)a - (uint64_t)b, high((uint64_t)a), high((uint64_t)a) ^ high((uint64_t)b));
 }
 
 int64_t fx_mul(int32_t a, int32_t b)
@@ -49,10 +59,10 @@ int64_t fx_mul(int32_t a, int32_t b)
     uint32_t ua = a < 0 ? 0u - (uint32_t)a : (uint32_t)a;        /* |a| <= 2^31 */
     uint32_t ub = b < 0 ? 0u - (uint32_t)b : (uint32_t)b;
     uint32_t al = ua & 0xFFFFu, ah = ua >> 16, bl = ub & 0xFFFFu, bh = ub >> 16;
-    uint32_t ll = al * bl, lh = al * bh, hl = ah * bl;
-    uint32_t mid = (ll >> 16) + (lh & 0xFFFFu) + (hl & 0xFFFFu);  /* < 3 * 2^16 */
-    uint32_t hi = ah * bh + (lh >> 16) + (hl >> 16) + (mid >> 16);
-    uint64_t m = ((uint64_t)hi << 32) | ((mid << 16) | (ll & 0xFFFFu));   /* |a b| <= 2^62 */
+    uint32_t mid = al * bh + ah * bl;            /* ah, bh <= 2^15: each < 2^31, the sum fits */
+    uint32_t lo = al * bl + (mid << 16);
+    uint32_t hi = ah * bh + (mid >> 16) + (lo < (mid << 16));      /* the carry out of lo */
+    uint64_t m = ((uint64_t)hi << 32) | lo;                         /* |a b| <= 2^62 */
 
     return (a < 0) != (b < 0) ? -(int64_t)m : (int64_t)m;
 }
@@ -67,21 +77,19 @@ int64_t fx_msub(int64_t acc, int32_t a, int32_t b)
     return fx_add64(acc, -fx_mul(a, b));           /* |a*b| <= 2^62: the negation fits */
 }
 
-/* v * 2^k saturated to int64, for k > 0: in range iff ~lim <= v <= lim, lim = 2^(63-k) - 1. A k past 63
- * saturates as 63 does (only 0 and -1 are in range: -1 * 2^63 is INT64_MIN itself, -2^k saturates to it). */
-static int64_t lsl_sat64(int64_t v, int k)
+/* v * 2^k saturated to int64, 0 <= k <= 63: in range iff the k + 1 top bits of v are all equal, i.e. iff
+ * t = v ^ (its sign spread) is below 2^(63 - k), read on t's two words (k = 0: always, v itself). A k past
+ * 63 saturates as 63 does (only 0 and -1 are in range: -1 * 2^63 is INT64_MIN itself, -2^k saturates to it). */
+static int64_t lsl_sat64(uint64_t u, int k)
 {
-    int64_t lim;
+    uint32_t neg = 0u - (uint32_t)(u >> 63);             /* all ones for a negative v */
+    uint32_t th = high(u) ^ neg, tl = (uint32_t)u ^ neg;
+    int sh = 63 - k;
 
-    k = k > 63 ? 63 : k;
-    lim = (int64_t)((uint64_t)FX_INT64_MAX >> k);
-    if (v > lim) {
-        return FX_INT64_MAX;
+    if (sh < 32 ? th | tl >> sh : th >> (sh - 32)) {
+        return s64((uint64_t)(0x7FFFFFFFu - neg) << 32 | ~neg);  /* INT64_MAX, or INT64_MIN for a negative v */
     }
-    if (v < ~lim) {
-        return FX_INT64_MIN;
-    }
-    return s64((uint64_t)v << k);                        /* in range: exact */
+    return s64(u << k);                                  /* in range: exact */
 }
 
 int64_t fx_rshift_round(int64_t v, int s)
@@ -89,7 +97,7 @@ int64_t fx_rshift_round(int64_t v, int s)
     uint64_t u, neg;
 
     if (s <= 0) {
-        return s ? lsl_sat64(v, -s) : v;
+        return lsl_sat64((uint64_t)v, s < -63 ? 63 : -s);   /* no -s for s = INT_MIN */
     }
     if (s >= 64) {
         return 0;     /* v + 2^(s-1) saturates (v >= 0) or stays in [0, 2^63): floor is 0 */
