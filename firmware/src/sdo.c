@@ -21,7 +21,11 @@
 
 #define CRC32_RESIDUE 0xDEBB20E3u              /* the register after a message and its own CRC-32 */
 #define LIM64 0x7FFFFFFFFFFFFFFFull
-#define W32 0x80000000ull                   /* 2^31 bounds every int32 in magnitude */
+
+/* the object of a transfer is SDO_INDEX + s->setpoint; a set-point image's y0 follows the receiver's head */
+typedef char sdo_setpoint_index[SDO_SETPOINT_INDEX == SDO_INDEX + 1u ? 1 : -1];
+typedef char sdo_setpoint_y0[GSIMAGE_SETPOINT_AT_Y0 == GSIMAGE_RECEIVER_HEAD ? 1 : -1];
+typedef char sdo_flags[GSIMAGE_FLAG_APPLY_AT == 1u ? 1 : -1];
 
 size_t sdo_sizeof(void)
 {
@@ -59,7 +63,8 @@ uint32_t sdo_crc32(uint32_t crc, const uint8_t *p, uint32_t n)
 /* -- the int64 bounds of contract/bounds.py ------------------------------------------------------
  *
  * For a set whose ranges sdo_check has passed (shifts 0..30, sX and sU 0..24, converters 2..16
- * bits, sK + sX >= sU), these terms of bounds.loop_terms can leave int64 (W = 2^31; U, Y < 2^16):
+ * bits, zeros inside their converters, bits + sX and bits + sU below 30, sK + sX >= sU), these
+ * terms of bounds.loop_terms can leave int64 (W = 2^31; U < 2^16):
  *
  *   predict, row i:  a = sum_j |A_ij| W,  b = B_i u aligned (|B_i| U << (sA+sX-sB), or >> with
  *                    its +1),  a + b,  a + b + 2^(sA-1)
@@ -70,57 +75,63 @@ uint32_t sdo_crc32(uint32_t crc, const uint8_t *p, uint32_t n)
  * and no other can once these fit: Y 2^sX < 2^40; |B_i| U < 2^47 with its rounding term; for sC > 0,
  * W + (c >> sC) + 1 <= W + 2^62 + 1; for s > 0, U 2^sU + (d >> s) + 1 < 2^40 + 2^62 + 1;
  * |F_i| W <= 2^62, its rounding term and x0 + F innov <= W + 2^62 + 1; the differences 2 W; the
- * hold and switch terms < 2^56. A term leaves int64 iff its bound has bit 63 set: the bounds are
- * ORed into m (a shift saturates at 2^64 - 1; a sum of bounds below 2^63 cannot wrap, and one of a
- * bound at or above 2^63 already put bit 63 in m).
+ * hold and switch terms < 2^56.
+ *
+ * Each chain is S W + t with S = sum |v| and t >= 0, its last sum the largest: the chain fits iff
+ * S W + t <= 2^63 - 1. With q = floor(t / W) and t = q W + r (0 <= r < W), 2^63 - 1 - t =
+ * (2^32 - q - 1) W + (W - 1 - r), so the chain fits iff S + q <= 2^32 - 1: a 32-bit sum that must
+ * not carry (over). q: 2^(sC-1) < W gives 0 and W gives 1; for du, 2^(s-1) gives 2^(s-32) when
+ * s >= 32 (s <= 30 + 24: q < 2^23) else 0, and U 2^sU < 2^(dac_bits + sU) <= 2^29 gives 0; for
+ * predict q is formed in 64 bits from t = b + 2^(sA-1), after b < 2^63 is checked.
  */
 
-__attribute__((noinline)) static uint64_t shl(uint64_t v, unsigned s)       /* v * 2^s, saturating at 2^64 - 1 */
+/* S + q > 2^32 - 1, S = sum |v_i| over k values: the chain S W + t (q = floor(t / W)) leaves int64 */
+static int over(const int32_t *v, unsigned k, uint32_t q)
 {
-    return v > (~0ull >> s) ? ~0ull : v << s;
-}
+    uint32_t x;
 
-static uint64_t sum_mag(const int32_t *v, unsigned n)   /* sum |v_i| * 2^31 */
-{
-    uint64_t s = 0;
-
-    while (n--) {
-        s += *v < 0 ? (uint64_t)0 - (uint64_t)(int64_t)*v : (uint64_t)*v;
+    while (k--) {
+        x = *v < 0 ? 0u - (uint32_t)*v : (uint32_t)*v;    /* |v| <= 2^31: exact in uint32 */
         v++;
+        q += x;
+        if (q < x) {                                      /* carried: the sum reached 2^32 */
+            return 1;
+        }
     }
-    return shl(s, 31);
-}
-
-__attribute__((noinline)) static uint64_t half(int s)                       /* 2^(s-1), the rounding term of a right shift by s > 0 */
-{
-    return s > 0 ? 1ull << (s - 1) : 0u;
+    return 0;
 }
 
 static int bounds_fit(const gainset_t *g)
 {
-    uint64_t m = 0, a, b, U;
     unsigned i, n = g->n;
     int32_t top = (int32_t)(1u << g->dac_bits) - 1 - g->dac_zero;
-    int s;
+    int32_t U = g->dac_zero > top ? g->dac_zero : top;            /* < 2^16 */
+    int s = g->sB - g->sA - g->sX, d = g->sK + g->sX - g->sU;    /* -54..30, 0..54 */
+    uint64_t t;
 
-    U = (uint64_t)(g->dac_zero > top ? g->dac_zero : top);
     for (i = 0; i < n; i++) {                                      /* predict (3.4): A xhat + B u */
-        a = sum_mag(&g->A[i * n], n);
-        b = (uint64_t)fx_mul(g->B[i], (int32_t)U);                  /* B_i U, exact; then its magnitude */
-        b = g->B[i] < 0 ? (uint64_t)0 - b : b;
-        s = g->sB - g->sA - g->sX;
-        b = s > 0 ? (b >> s) + 1u : shl(b, (unsigned)-s);
-        m |= a | b | (a + b) | (a + b + half(g->sA));
+        t = (uint64_t)fx_mul(g->B[i], g->B[i] < 0 ? -U : U);      /* |B_i| U < 2^47 */
+        if (s > 0) {
+            t = (t >> s) + 1u;
+        } else if (t > LIM64 >> -s) {                             /* b = |B_i| U 2^-s > 2^63 - 1 */
+            return 0;
+        } else {
+            t <<= -s;
+        }
+        t += (1u << g->sA) >> 1;                                  /* 2^(sA-1), or 0; t < 2^63 + 2^29 */
+        if ((t >> 63) || over(&g->A[i * n], n, (uint32_t)(t >> 31))) {
+            return 0;
+        }
     }
-    a = sum_mag(g->C, n);                                          /* the innovation */
-    m |= a | (a + (g->sC ? half(g->sC) : W32));
+    if (over(g->C, n, g->sC == 0)) {                              /* the innovation */
+        return 0;
+    }
     for (i = 1; i <= n; i++) {                                     /* -K[i] */
-        m |= g->K[i] == INT32_MIN ? ~0ull : 0u;
+        if (g->K[i] == INT32_MIN) {
+            return 0;
+        }
     }
-    a = sum_mag(g->K, n + 1u);                                     /* du (2.12), u_q + du (2.13) */
-    s = g->sK + g->sX - g->sU;
-    m |= a | (a + (s ? half(s) : (U << g->sU)));
-    return !(m >> 63);
+    return !over(g->K, n + 1u, d >= 32 ? 1u << (d - 32) : 0u);    /* du (2.12), u_q + du (2.13) */
 }
 
 /* -- contract.gainset.parse's checks on the integers, in its order ----------------------------- */
@@ -170,33 +181,19 @@ int sdo_check(const gainset_t *g, uint8_t node)
 
 /* -- the transfer ------------------------------------------------------------------------------ */
 
-static void put32(uint8_t *p, uint32_t v)
+/* A response of a's node: lo little-endian in bytes 0..3 (command, then index and subindex, or reason
+ * and sample), hi in bytes 4..7: one routine for every answer. */
+__attribute__((noinline)) static int reply(can_frame_t *out, const app_t *a, uint32_t lo, uint32_t hi)
 {
-    p[0] = (uint8_t)v;
-    p[1] = (uint8_t)(v >> 8);
-    p[2] = (uint8_t)(v >> 16);
-    p[3] = (uint8_t)(v >> 24);
-}
+    unsigned i;
 
-/* A response of node: command, then bytes 1..3 (index and subindex, or reason and sample), then a u32
- * (out of line: -Os inlined its four calls, 90 B more). */
-__attribute__((noinline)) static int reply(can_frame_t *out, uint8_t node, uint8_t cmd, uint32_t b123, uint32_t tail)
-{
-    out->id = SDO_RESPONSE_BASE + node;
+    out->id = SDO_RESPONSE_BASE + a->node;
     out->len = 8;
-    out->data[0] = cmd;
-    out->data[1] = (uint8_t)b123;
-    out->data[2] = (uint8_t)(b123 >> 8);
-    out->data[3] = (uint8_t)(b123 >> 16);
-    put32(&out->data[4], tail);
+    for (i = 0; i < 8u; i++) {
+        out->data[i] = (uint8_t)lo;
+        lo = i == 3u ? hi : lo >> 8;
+    }
     return 1;
-}
-
-static int abort_transfer(sdo_t *s, const app_t *a, can_frame_t *out, uint32_t code)
-{
-    s->busy = 0;
-    return reply(out, a->node, CMD_ABORT, (s->setpoint ? SDO_SETPOINT_INDEX : SDO_INDEX)
-                 | (uint32_t)SDO_SUBINDEX << 16, code);
 }
 
 static uint32_t count(uint8_t kind, uint32_t n)
@@ -204,103 +201,89 @@ static uint32_t count(uint8_t kind, uint32_t n)
     return kind == GSIMAGE_ONE ? 1u : kind == GSIMAGE_N ? n : kind == GSIMAGE_NN ? n * n : n + 1u;
 }
 
-/* Image byte s->pos (into the CRC, the image's own CRC-32 included): the receiver's head, the set-point, or its place in the staging
- * gainset_t (little-endian, as the image, on either target; arrays only for an n this build holds). */
-__attribute__((noinline)) static void put(sdo_t *s, gainset_t *g, uint8_t b)
+/* Where image byte pos goes (pos below the trailer): the receiver's head, the set-point, or its place in
+ * the staging gainset_t (little-endian, as the image, on either target; arrays only for an n this build
+ * holds); NULL: nowhere. */
+static uint8_t *place(sdo_t *s, gainset_t *g, uint32_t pos)
 {
     static const gsimage_run_t runs[GSIMAGE_RUNS] = GSIMAGE_RUN_TABLE;
-    uint32_t at = GSIMAGE_RECEIVER_HEAD, len, pos = s->pos++, n;
-    unsigned i;
+    const gsimage_run_t *r;
+    uint32_t n, len;
 
-    s->crc = crc_step(s->crc, b);                    /* the trailer too: then the CRC-32 residue */
-    if (pos >= s->size - GSIMAGE_TRAILER) {
-        return;
-    }
     if (pos < GSIMAGE_RECEIVER_HEAD) {
-        s->head[pos] = b;
-        return;
+        return &s->head[pos];
     }
+    pos -= GSIMAGE_RECEIVER_HEAD;
     if (s->setpoint) {
-        ((uint8_t *)&s->y0_q16)[pos - GSIMAGE_SETPOINT_AT_Y0] = b;
-        return;
+        return (uint8_t *)&s->y0_q16 + pos;
     }
     n = g->n;
-    for (i = 0; i < GSIMAGE_RUNS; i++) {
-        len = runs[i].width * count(runs[i].count, n);
-        if (pos < at + len) {
-            if (runs[i].count == GSIMAGE_ONE || n <= N_MAX) {
-                ((uint8_t *)g)[runs[i].offset + pos - at] = b;
-            }
-            return;
+    for (r = runs; r < runs + GSIMAGE_RUNS; r++) {
+        len = r->width * count(r->count, n);
+        if (pos < len) {
+            return r->count == GSIMAGE_ONE || n <= N_MAX ? (uint8_t *)g + r->offset + pos : 0;
         }
-        at += len;
+        pos -= len;
     }
+    return 0;
 }
 
-/* apply_at mod 65536 as the sample nearest the unit's next (one past is due at once, as in local_unit). */
-__attribute__((noinline)) static uint32_t apply_at(const sdo_t *s, const app_t *a)
+/* The k bytes of a segment at s->pos: into the CRC (the image's own CRC-32 included: then the
+ * register is the CRC-32 residue) and, before the trailer, into their place. */
+static void put(sdo_t *s, gainset_t *g, const uint8_t *d, uint32_t k)
 {
-    uint32_t next = a->started ? a->last_sample + 1u : 0u;
-    uint16_t d = (uint16_t)((s->head[GSIMAGE_AT_APPLY_AT] | s->head[GSIMAGE_AT_APPLY_AT + 1] << 8) - next);
+    uint8_t *p;
 
-    return d < 0x8000u ? next + d : next - (0x10000u - d);
+    while (k--) {
+        s->crc = crc_step(s->crc, *d);
+        if (s->pos < s->size - GSIMAGE_TRAILER && (p = place(s, g, s->pos)) != 0) {
+            *p = *d;
+        }
+        d++;
+        s->pos++;
+    }
 }
 
 /* The whole image is in: check it and stage it; a refusal of the image is acked at once (boundary 0).
  * app_stage's own refusal (a full box) comes as an ack of app_take_ack, as local_unit's does. A
  * set-point before any gain set runs is the one app_init would have been given: taken and acked at
- * once (sample -1: none yet), so it takes no place in the stage box while the start set goes down. */
+ * once (sample -1: none yet), so it takes no place in the stage box while the start set goes down.
+ * apply_at travels mod 65536 and is taken as the sample nearest the unit's next (one past is due at
+ * once, as in local_unit). */
 __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, can_frame_t *out)
 {
     gainset_t *g = app_staging(a);
-    uint32_t value = (uint32_t)s->y0_q16;
-    int has = s->head[GSIMAGE_AT_FLAGS] & GSIMAGE_FLAG_APPLY_AT, r = SDO_R_NONE;
+    uint32_t flags = s->head[GSIMAGE_AT_FLAGS], value = (uint32_t)s->y0_q16, cmd = CMD_ACK | s->setpoint << 1;
+    uint32_t next = a->started ? a->last_sample + 1u : 0u, r = SDO_R_CHECKSUM;
+    uint32_t d = (s->head[GSIMAGE_AT_APPLY_AT] | s->head[GSIMAGE_AT_APPLY_AT + 1] << 8) - next;
+    uint32_t at = next + (((d & 0xFFFFu) ^ 0x8000u) - 0x8000u);    /* next + d as -32768..32767 */
 
-    if (s->crc != CRC32_RESIDUE) {
-        r = SDO_R_CHECKSUM;
-    } else if (s->head[GSIMAGE_AT_FORMAT] != GSIMAGE_FORMAT || (s->head[GSIMAGE_AT_FLAGS] & ~GSIMAGE_FLAG_APPLY_AT)
-               || (!s->setpoint && s->size != GSIMAGE_SIZE(g->n))) {
+    if (s->crc == CRC32_RESIDUE) {
         r = SDO_R_MALFORMED;
-    } else if (s->setpoint && !a->loop.gs) {       /* pre-operational: the start set-point, as app_init's */
-        a->y0_q16 = s->y0_q16;
-        return reply(out, a->node, CMD_ACK | 3u, 0xFFFFu << 8, value);     /* no sample yet: -1 */
-    } else if (s->setpoint) {
-        (void)app_stage_setpoint(a, s->y0_q16, apply_at(s, a), has);
-        return 0;
-    } else if ((r = sdo_check(g, a->node)) == SDO_R_NONE) {
-        (void)app_stage(a, g, apply_at(s, a), has);
-        return 0;
+        if (s->head[GSIMAGE_AT_FORMAT] == GSIMAGE_FORMAT && flags <= GSIMAGE_FLAG_APPLY_AT
+            && (s->setpoint || s->size == GSIMAGE_SIZE(g->n))) {
+            if (s->setpoint && a->loop.gs) {
+                (void)app_stage_setpoint(a, s->y0_q16, at, (int)flags);
+                return 0;
+            }
+            if (s->setpoint) {                    /* pre-operational: the start set-point, as app_init's */
+                a->y0_q16 = s->y0_q16;
+                cmd |= 1u;
+                r = 0xFFFF00u;                    /* reason 0, sample -1: none yet */
+            } else if ((r = (uint32_t)sdo_check(g, a->node)) == SDO_R_NONE) {
+                (void)app_stage(a, g, at, (int)flags);
+                return 0;
+            }
+        }
     }
     if (!s->setpoint) {
         value = (uint32_t)g->version;
     }
-    return reply(out, a->node, (uint8_t)(CMD_ACK | s->setpoint << 1), (uint32_t)r, value);
+    return reply(out, a, cmd | r << 8, value);
 }
 
-static int segment(sdo_t *s, app_t *a, const uint8_t *d, can_frame_t out[SDO_OUT_MAX])
-{
-    uint32_t k = 7u - (d[0] >> 1 & 7u), i;
-    gainset_t *g = app_staging(a);
-
-    if ((d[0] >> 4 & 1u) != s->toggle) {
-        return abort_transfer(s, a, out, ABORT_TOGGLE);
-    }
-    if (s->pos + k > s->size || ((d[0] & 1u) && s->pos + k != s->size)) {
-        return abort_transfer(s, a, out, ABORT_LENGTH);
-    }
-    for (i = 0; i < k; i++) {
-        put(s, g, d[1 + i]);
-    }
-    reply(out, a->node, (uint8_t)(CMD_SEGMENT_OK | s->toggle << 4), 0, 0);
-    s->toggle ^= 1u;
-    if (!(d[0] & 1u)) {
-        return 1;
-    }
-    s->busy = 0;
-    return 1 + finish(s, a, &out[1]);
-}
-
-static int initiate(sdo_t *s, app_t *a, const uint8_t *d, can_frame_t *out)
+/* An initiate: the transfer set up, or the abort code (s->setpoint names the object either way). */
+static uint32_t initiate(sdo_t *s, app_t *a, const uint8_t *d)
 {
     uint32_t size = d[4] | (uint32_t)d[5] << 8 | (uint32_t)d[6] << 16 | (uint32_t)d[7] << 24;
     uint32_t index = d[1] | (uint32_t)d[2] << 8;
@@ -309,46 +292,74 @@ static int initiate(sdo_t *s, app_t *a, const uint8_t *d, can_frame_t *out)
     s->setpoint = index == SDO_SETPOINT_INDEX;
     if ((index != SDO_INDEX && !s->setpoint) || d[3] != SDO_SUBINDEX) {
         s->setpoint = 0;
-        return abort_transfer(s, a, out, ABORT_NO_OBJECT);
+        return ABORT_NO_OBJECT;
     }
     if (s->setpoint) {
         lo = hi = GSIMAGE_SETPOINT_SIZE;
     }
-    if (size < lo || size > hi) {
-        return abort_transfer(s, a, out, size < lo ? ABORT_TOO_LOW : ABORT_TOO_HIGH);
+    if (size < lo) {
+        return ABORT_TOO_LOW;
+    }
+    if (size > hi) {
+        return ABORT_TOO_HIGH;
     }
     if (!s->setpoint && !app_staging(a)) {
-        return abort_transfer(s, a, out, ABORT_STATE);
+        return ABORT_STATE;
     }
     s->busy = 1;
     s->toggle = 0;
     s->pos = 0;
     s->size = (uint16_t)size;
     s->crc = ~0u;
-    return reply(out, a->node, CMD_INITIATE_OK, index | (uint32_t)SDO_SUBINDEX << 16, 0);
+    return 0;
+}
+
+/* A segment of the transfer under way (command c): its bytes put, or the abort code. */
+static uint32_t segment(sdo_t *s, app_t *a, uint32_t c, const uint8_t *d)
+{
+    uint32_t k = 7u - (c >> 1 & 7u);
+
+    if ((c >> 4 & 1u) != s->toggle) {
+        return ABORT_TOGGLE;
+    }
+    if (s->pos + k > s->size || ((c & 1u) && s->pos + k != s->size)) {
+        return ABORT_LENGTH;
+    }
+    put(s, app_staging(a), d + 1, k);
+    return 0;
 }
 
 int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_OUT_MAX])
 {
     const uint8_t *d = in->data;
+    uint32_t c = d[0], code = ABORT_COMMAND, cmd = CMD_ABORT;
 
     if (in->id != SDO_REQUEST_BASE + a->node) {
         return 0;
     }
-    if (in->len != 8u) {
-        return abort_transfer(s, a, out, ABORT_COMMAND);
+    if (in->len == 8u) {
+        if (c == CMD_ABORT) {
+            s->busy = 0;
+            return 0;
+        }
+        if (c == CMD_INITIATE) {
+            if ((code = initiate(s, a, d)) == 0) {
+                cmd = CMD_INITIATE_OK;
+            }
+        } else if ((c & 0xE0u) == 0 && s->busy && (code = segment(s, a, c, d)) == 0) {
+            reply(out, a, CMD_SEGMENT_OK | (uint32_t)s->toggle << 4, 0);
+            s->toggle ^= 1u;
+            if (!(c & 1u)) {
+                return 1;
+            }
+            s->busy = 0;
+            return 1 + finish(s, a, &out[1]);
+        }
     }
-    if (d[0] == CMD_ABORT) {
+    if (code) {
         s->busy = 0;
-        return 0;
     }
-    if (d[0] == CMD_INITIATE) {
-        return initiate(s, a, d, out);
-    }
-    if ((d[0] & 0xE0u) == 0 && s->busy) {
-        return segment(s, a, d, out);
-    }
-    return abort_transfer(s, a, out, ABORT_COMMAND);
+    return reply(out, a, cmd | ((SDO_INDEX + s->setpoint) | (uint32_t)SDO_SUBINDEX << 16) << 8, code);
 }
 
 int sdo_poll_ack(app_t *a, can_frame_t *out)
@@ -358,6 +369,6 @@ int sdo_poll_ack(app_t *a, can_frame_t *out)
     if (!app_take_ack(a, &k)) {
         return 0;
     }
-    return reply(out, a->node, (uint8_t)(CMD_ACK | (k.kind == APP_STAGE_SETPOINT) << 1 | 1u),
-                 k.reason | (k.sample & 0xFFFFu) << 8, (uint32_t)k.value);
+    return reply(out, a, CMD_ACK | (uint32_t)(k.kind == APP_STAGE_SETPOINT) << 1 | 1u | (uint32_t)k.reason << 8
+                 | k.sample << 16, (uint32_t)k.value);
 }
