@@ -85,11 +85,15 @@ uint32_t sdo_crc32(uint32_t crc, const uint8_t *p, uint32_t n)
  * predict q is formed in 64 bits from t = b + 2^(sA-1), after b < 2^63 is checked.
  */
 
-/* S + q > 2^32 - 1, S = sum |v_i| over k values: the chain S W + t (q = floor(t / W)) leaves int64 */
-static int over(const int32_t *v, unsigned k, uint32_t q)
+/* S W + t > 2^63 - 1, S = sum |v_i| over k values: the chain leaves int64. Only floor(t / W) counts when
+ * t < 2^63 - 1 (a t at or past it is refused as it stands: see bounds_fit). */
+static int over(const int32_t *v, unsigned k, uint64_t t)
 {
-    uint32_t x;
+    uint32_t q = (uint32_t)(t >> 31), x;                  /* q < 2^32 when t < 2^63 */
 
+    if (t >= LIM64) {
+        return 1;
+    }
     while (k--) {
         x = *v < 0 ? 0u - (uint32_t)*v : (uint32_t)*v;    /* |v| <= 2^31: exact in uint32 */
         v++;
@@ -101,29 +105,27 @@ static int over(const int32_t *v, unsigned k, uint32_t q)
     return 0;
 }
 
-static int bounds_fit(const gainset_t *g)
+__attribute__((noinline)) static int bounds_fit(const gainset_t *g)
 {
     unsigned i, n = g->n;
     int32_t top = (int32_t)(1u << g->dac_bits) - 1 - g->dac_zero;
     int32_t U = g->dac_zero > top ? g->dac_zero : top;            /* < 2^16 */
     int s = g->sB - g->sA - g->sX, d = g->sK + g->sX - g->sU;    /* -54..30, 0..54 */
-    uint64_t t;
+    int64_t hs = (int32_t)((1u << (s > 0 ? s : 0)) >> 1);
+    int64_t h = (1u << g->sA) >> 1;                             /* 2^(sA-1), or 0 */
+    const int32_t *row = g->A;
 
-    for (i = 0; i < n; i++) {                                      /* predict (3.4): A xhat + B u */
-        t = (uint64_t)fx_mul(g->B[i], g->B[i] < 0 ? -U : U);      /* |B_i| U < 2^47 */
-        if (s > 0) {
-            t = (t >> s) + 1u;
-        } else if (t > LIM64 >> -s) {                             /* b = |B_i| U 2^-s > 2^63 - 1 */
-            return 0;
-        } else {
-            t <<= -s;
-        }
-        t += (1u << g->sA) >> 1;                                  /* 2^(sA-1), or 0; t < 2^63 + 2^29 */
-        if ((t >> 63) || over(&g->A[i * n], n, (uint32_t)(t >> 31))) {
+    for (i = 0; i < n; i++, row += n) {                            /* predict (3.4): A xhat + B u */
+        /* b: |B_i| U (< 2^47) << -s exactly, saturated to 2^63 - 1 past int64 (s <= 0), or
+         * floor((|B_i| U + 2^(s-1) + 2^(s-1)) / 2^s) = (|B_i| U >> s) + 1 (s > 0); then t = b + 2^(sA-1).
+         * t >= 2^63 - 1 iff b + 2^(sA-1) leaves int64: the exact b + 2^(sA-1) is never 2^63 - 1 (for s > 0
+         * it is below 2^48; for s <= 0, b = |B_i| U 2^-s is below 2^47 or even, and it would take an odd
+         * 2^(sA-1), 1, with b = 2^63 - 2, |B_i| U = 2^62 - 1 > 2^47), so the saturated b lands there too */
+        if (over(row, n, (uint64_t)fx_add64(fx_rshift_round(fx_mac(hs, g->B[i], g->B[i] < 0 ? -U : U), s), h))) {
             return 0;
         }
     }
-    if (over(g->C, n, g->sC == 0)) {                              /* the innovation */
+    if (over(g->C, n, g->sC ? 0u : 0x80000000u)) {              /* the innovation: 2^(sC-1) < W, or W */
         return 0;
     }
     for (i = 1; i <= n; i++) {                                     /* -K[i] */
@@ -131,7 +133,8 @@ static int bounds_fit(const gainset_t *g)
             return 0;
         }
     }
-    return !over(g->K, n + 1u, d >= 32 ? 1u << (d - 32) : 0u);    /* du (2.12), u_q + du (2.13) */
+    /* du (2.12), u_q + du (2.13): 2^(d-1) as q W (d >= 32), or below W (U 2^sU < 2^29 when d = 0) */
+    return !over(g->K, n + 1u, (uint64_t)(d >= 32 ? 1u << (d - 32) : 0u) << 31);
 }
 
 /* -- contract.gainset.parse's checks on the integers, in its order ----------------------------- */
@@ -196,19 +199,14 @@ __attribute__((noinline)) static int reply(can_frame_t *out, const app_t *a, uin
     return 1;
 }
 
-static uint32_t count(uint8_t kind, uint32_t n)
-{
-    return kind == GSIMAGE_ONE ? 1u : kind == GSIMAGE_N ? n : kind == GSIMAGE_NN ? n * n : n + 1u;
-}
-
-/* Where image byte pos goes (pos below the trailer): the receiver's head, the set-point, or its place in
- * the staging gainset_t (little-endian, as the image, on either target; arrays only for an n this build
+/* Where image byte pos goes (pos below the trailer): the receiver's head, the set-point, or its place in the
+ * staging gainset_t (little-endian, as the image, on either target; arrays only for an n this build
  * holds); NULL: nowhere. */
-static uint8_t *place(sdo_t *s, gainset_t *g, uint32_t pos)
+__attribute__((noinline)) static uint8_t *place(sdo_t *s, gainset_t *g, uint32_t pos)
 {
     static const gsimage_run_t runs[GSIMAGE_RUNS] = GSIMAGE_RUN_TABLE;
     const gsimage_run_t *r;
-    uint32_t n, len;
+    uint32_t n, len, c[4];
 
     if (pos < GSIMAGE_RECEIVER_HEAD) {
         return &s->head[pos];
@@ -218,8 +216,12 @@ static uint8_t *place(sdo_t *s, gainset_t *g, uint32_t pos)
         return (uint8_t *)&s->y0_q16 + pos;
     }
     n = g->n;
+    c[GSIMAGE_ONE] = 1u;
+    c[GSIMAGE_N] = n;
+    c[GSIMAGE_NN] = n * n;
+    c[GSIMAGE_N1] = n + 1u;
     for (r = runs; r < runs + GSIMAGE_RUNS; r++) {
-        len = r->width * count(r->count, n);
+        len = r->width * c[r->count];
         if (pos < len) {
             return r->count == GSIMAGE_ONE || n <= N_MAX ? (uint8_t *)g + r->offset + pos : 0;
         }
@@ -228,31 +230,14 @@ static uint8_t *place(sdo_t *s, gainset_t *g, uint32_t pos)
     return 0;
 }
 
-/* The k bytes of a segment at s->pos: into the CRC (the image's own CRC-32 included: then the
- * register is the CRC-32 residue) and, before the trailer, into their place. */
-static void put(sdo_t *s, gainset_t *g, const uint8_t *d, uint32_t k)
-{
-    uint8_t *p;
-
-    while (k--) {
-        s->crc = crc_step(s->crc, *d);
-        if (s->pos < s->size - GSIMAGE_TRAILER && (p = place(s, g, s->pos)) != 0) {
-            *p = *d;
-        }
-        d++;
-        s->pos++;
-    }
-}
-
 /* The whole image is in: check it and stage it; a refusal of the image is acked at once (boundary 0).
  * app_stage's own refusal (a full box) comes as an ack of app_take_ack, as local_unit's does. A
  * set-point before any gain set runs is the one app_init would have been given: taken and acked at
  * once (sample -1: none yet), so it takes no place in the stage box while the start set goes down.
  * apply_at travels mod 65536 and is taken as the sample nearest the unit's next (one past is due at
  * once, as in local_unit). */
-__attribute__((noinline)) static int finish(sdo_t *s, app_t *a, can_frame_t *out)
+__attribute__((noinline)) static int finish(sdo_t *s, app_t *a, gainset_t *g, can_frame_t *out)
 {
-    gainset_t *g = app_staging(a);
     uint32_t flags = s->head[GSIMAGE_AT_FLAGS], value = (uint32_t)s->y0_q16, cmd = CMD_ACK | s->setpoint << 1;
     uint32_t next = a->started ? a->last_sample + 1u : 0u, r = SDO_R_CHECKSUM;
     uint32_t d = (s->head[GSIMAGE_AT_APPLY_AT] | s->head[GSIMAGE_AT_APPLY_AT + 1] << 8) - next;
@@ -282,31 +267,27 @@ __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, can_frame_t *out
     return reply(out, a, cmd | r << 8, value);
 }
 
-/* An initiate: the transfer set up, or the abort code (s->setpoint names the object either way). */
-static uint32_t initiate(sdo_t *s, app_t *a, const uint8_t *d)
+/* An initiate into g (app_staging's): the transfer set up, or the abort code (s->setpoint names the
+ * object either way). */
+static uint32_t initiate(sdo_t *s, const gainset_t *g, const uint8_t *d)
 {
-    uint32_t size = d[4] | (uint32_t)d[5] << 8 | (uint32_t)d[6] << 16 | (uint32_t)d[7] << 24;
-    uint32_t index = d[1] | (uint32_t)d[2] << 8;
-    uint32_t lo = GSIMAGE_SIZE_MIN, hi = GSIMAGE_SIZE_MAX;
+    uint32_t size = d[4] | (uint32_t)d[5] << 8 | (d[6] | d[7] ? 0x10000u : 0u);   /* past 65535: too high */
+    uint32_t sp = (d[1] | (uint32_t)d[2] << 8) - SDO_INDEX;
 
-    s->setpoint = index == SDO_SETPOINT_INDEX;
-    if ((index != SDO_INDEX && !s->setpoint) || d[3] != SDO_SUBINDEX) {
-        s->setpoint = 0;
+    s->setpoint = 0;
+    if (sp > 1u || d[3] != SDO_SUBINDEX) {
         return ABORT_NO_OBJECT;
     }
-    if (s->setpoint) {
-        lo = hi = GSIMAGE_SETPOINT_SIZE;
-    }
-    if (size < lo) {
+    s->setpoint = (uint8_t)sp;
+    if (size < (sp ? GSIMAGE_SETPOINT_SIZE : GSIMAGE_SIZE_MIN)) {
         return ABORT_TOO_LOW;
     }
-    if (size > hi) {
+    if (size > (sp ? GSIMAGE_SETPOINT_SIZE : GSIMAGE_SIZE_MAX)) {
         return ABORT_TOO_HIGH;
     }
-    if (!s->setpoint && !app_staging(a)) {
+    if (!sp && !g) {
         return ABORT_STATE;
     }
-    s->busy = 1;
     s->toggle = 0;
     s->pos = 0;
     s->size = (uint16_t)size;
@@ -314,51 +295,47 @@ static uint32_t initiate(sdo_t *s, app_t *a, const uint8_t *d)
     return 0;
 }
 
-/* A segment of the transfer under way (command c): its bytes put, or the abort code. */
-static uint32_t segment(sdo_t *s, app_t *a, uint32_t c, const uint8_t *d)
-{
-    uint32_t k = 7u - (c >> 1 & 7u);
-
-    if ((c >> 4 & 1u) != s->toggle) {
-        return ABORT_TOGGLE;
-    }
-    if (s->pos + k > s->size || ((c & 1u) && s->pos + k != s->size)) {
-        return ABORT_LENGTH;
-    }
-    put(s, app_staging(a), d + 1, k);
-    return 0;
-}
-
 int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_OUT_MAX])
 {
     const uint8_t *d = in->data;
-    uint32_t c = d[0], code = ABORT_COMMAND, cmd = CMD_ABORT;
+    gainset_t *g = app_staging(a);
+    uint32_t c = d[0], code = ABORT_COMMAND, cmd = CMD_ABORT, end = s->pos + (7u - (c >> 1 & 7u));
+    uint8_t *p;
 
     if (in->id != SDO_REQUEST_BASE + a->node) {
         return 0;
     }
-    if (in->len == 8u) {
-        if (c == CMD_ABORT) {
-            s->busy = 0;
-            return 0;
-        }
-        if (c == CMD_INITIATE) {
-            if ((code = initiate(s, a, d)) == 0) {
-                cmd = CMD_INITIATE_OK;
-            }
-        } else if ((c & 0xE0u) == 0 && s->busy && (code = segment(s, a, c, d)) == 0) {
-            reply(out, a, CMD_SEGMENT_OK | (uint32_t)s->toggle << 4, 0);
-            s->toggle ^= 1u;
-            if (!(c & 1u)) {
-                return 1;
-            }
-            s->busy = 0;
-            return 1 + finish(s, a, &out[1]);
-        }
-    }
-    if (code) {
+    if (in->len == 8u && c == CMD_ABORT) {
         s->busy = 0;
+        return 0;
     }
+    if (in->len == 8u && c == CMD_INITIATE) {
+        if ((code = initiate(s, g, d)) == 0) {
+            cmd = CMD_INITIATE_OK;
+        }
+    } else if (in->len == 8u && (c & 0xE0u) == 0 && s->busy) {
+        code = ABORT_TOGGLE;
+        if ((c >> 4 & 1u) == s->toggle) {
+            code = ABORT_LENGTH;
+            if ((c & 1u) ? end == s->size : end <= s->size) {
+                while (s->pos < end) {          /* into the CRC (its own CRC-32 too: then the residue) */
+                    s->crc = crc_step(s->crc, *++d);
+                    if (s->pos < s->size - GSIMAGE_TRAILER && (p = place(s, g, s->pos)) != 0) {
+                        *p = *d;
+                    }
+                    s->pos++;
+                }
+                reply(out, a, CMD_SEGMENT_OK | (uint32_t)s->toggle << 4, 0);
+                s->toggle ^= 1u;
+                if (!(c & 1u)) {
+                    return 1;
+                }
+                s->busy = 0;
+                return 1 + finish(s, a, g, &out[1]);
+            }
+        }
+    }
+    s->busy = code == 0;
     return reply(out, a, cmd | ((SDO_INDEX + s->setpoint) | (uint32_t)SDO_SUBINDEX << 16) << 8, code);
 }
 
