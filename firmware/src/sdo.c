@@ -105,7 +105,7 @@ static int over(const int32_t *v, unsigned k, uint64_t t)
     return 0;
 }
 
-__attribute__((noinline)) static int bounds_fit(const gainset_t *g)
+static int bounds_fit(const gainset_t *g)
 {
     unsigned i, n = g->n;
     int32_t top = (int32_t)(1u << g->dac_bits) - 1 - g->dac_zero;
@@ -238,33 +238,28 @@ __attribute__((noinline)) static uint8_t *place(sdo_t *s, gainset_t *g, uint32_t
  * once, as in local_unit). */
 __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, gainset_t *g, can_frame_t *out)
 {
-    uint32_t flags = s->head[GSIMAGE_AT_FLAGS], value = (uint32_t)s->y0_q16, cmd = CMD_ACK | s->setpoint << 1;
-    uint32_t next = a->started ? a->last_sample + 1u : 0u, r = SDO_R_CHECKSUM;
-    uint32_t d = (s->head[GSIMAGE_AT_APPLY_AT] | s->head[GSIMAGE_AT_APPLY_AT + 1] << 8) - next;
-    uint32_t at = next + (((d & 0xFFFFu) ^ 0x8000u) - 0x8000u);    /* next + d as -32768..32767 */
+    const uint8_t *h = s->head;
+    uint32_t sp = s->setpoint, r = SDO_R_CHECKSUM, next, d, at;
 
     if (s->crc == CRC32_RESIDUE) {
         r = SDO_R_MALFORMED;
-        if (s->head[GSIMAGE_AT_FORMAT] == GSIMAGE_FORMAT && flags <= GSIMAGE_FLAG_APPLY_AT
-            && (s->setpoint || s->size == GSIMAGE_SIZE(g->n))) {
-            if (s->setpoint && a->loop.gs) {
-                (void)app_stage_setpoint(a, s->y0_q16, at, (int)flags);
-                return 0;
+        if (h[GSIMAGE_AT_FORMAT] == GSIMAGE_FORMAT && h[GSIMAGE_AT_FLAGS] <= GSIMAGE_FLAG_APPLY_AT
+            && (sp || s->size == GSIMAGE_SIZE(g->n)) && (sp || (r = (uint32_t)sdo_check(g, a->node)) == SDO_R_NONE)) {
+            next = a->started ? a->last_sample + 1u : 0u;
+            d = (h[GSIMAGE_AT_APPLY_AT] | h[GSIMAGE_AT_APPLY_AT + 1] << 8) - next;
+            at = next + (((d & 0xFFFFu) ^ 0x8000u) - 0x8000u);    /* next + d as -32768..32767 */
+            if (!sp) {
+                (void)app_stage(a, g, at, h[GSIMAGE_AT_FLAGS]);
+            } else if (a->loop.gs) {
+                (void)app_stage_setpoint(a, s->y0_q16, at, h[GSIMAGE_AT_FLAGS]);
+            } else {                              /* pre-operational: the start set-point, as app_init's */
+                a->y0_q16 = s->y0_q16;            /* acked at once: reason 0, sample -1 (none yet) */
+                return reply(out, a, CMD_ACK | 3u | 0xFFFF0000u, (uint32_t)s->y0_q16);
             }
-            if (s->setpoint) {                    /* pre-operational: the start set-point, as app_init's */
-                a->y0_q16 = s->y0_q16;
-                cmd |= 1u;
-                r = 0xFFFF00u;                    /* reason 0, sample -1: none yet */
-            } else if ((r = (uint32_t)sdo_check(g, a->node)) == SDO_R_NONE) {
-                (void)app_stage(a, g, at, (int)flags);
-                return 0;
-            }
+            return 0;
         }
     }
-    if (!s->setpoint) {
-        value = (uint32_t)g->version;
-    }
-    return reply(out, a, cmd | r << 8, value);
+    return reply(out, a, CMD_ACK | sp << 1 | r << 8, sp ? (uint32_t)s->y0_q16 : (uint32_t)g->version);
 }
 
 /* An initiate into g (app_staging's): the transfer set up, or the abort code (s->setpoint names the
