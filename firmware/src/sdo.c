@@ -82,18 +82,15 @@ uint32_t sdo_crc32(uint32_t crc, const uint8_t *p, uint32_t n)
  * (2^32 - q - 1) W + (W - 1 - r), so the chain fits iff S + q <= 2^32 - 1: a 32-bit sum that must
  * not carry (over). q: 2^(sC-1) < W gives 0 and W gives 1; for du, 2^(s-1) gives 2^(s-32) when
  * s >= 32 (s <= 30 + 24: q < 2^23) else 0, and U 2^sU < 2^(dac_bits + sU) <= 2^29 gives 0; for
- * predict q is formed in 64 bits from t = b + 2^(sA-1), after b < 2^63 is checked.
+ * predict q is formed in 64 bits from t = b + 2^(sA-1), once t < 2^63 - 1 is checked.
  */
 
-/* S W + t > 2^63 - 1, S = sum |v_i| over k values: the chain leaves int64. Only floor(t / W) counts when
- * t < 2^63 - 1 (a t at or past it is refused as it stands: see bounds_fit). */
-static int over(const int32_t *v, unsigned k, uint64_t t)
+/* S + q > 2^32 - 1, S = sum |v_i| over k values: the chain S W + t (q = floor(t / W), t < 2^63 - 1)
+ * leaves int64 */
+static int over(const int32_t *v, unsigned k, uint32_t q)
 {
-    uint32_t q = (uint32_t)(t >> 31), x;                  /* q < 2^32 when t < 2^63 */
+    uint32_t x;
 
-    if (t >= LIM64) {
-        return 1;
-    }
     while (k--) {
         x = *v < 0 ? 0u - (uint32_t)*v : (uint32_t)*v;    /* |v| <= 2^31: exact in uint32 */
         v++;
@@ -110,22 +107,24 @@ static int bounds_fit(const gainset_t *g)
     unsigned i, n = g->n;
     int32_t top = (int32_t)(1u << g->dac_bits) - 1 - g->dac_zero;
     int32_t U = g->dac_zero > top ? g->dac_zero : top;            /* < 2^16 */
-    int s = g->sB - g->sA - g->sX, d = g->sK + g->sX - g->sU;    /* -54..30, 0..54 */
-    int64_t hs = (int32_t)((1u << (s > 0 ? s : 0)) >> 1);
+    int s = g->sB - g->sA - g->sX, d = g->sK + g->sX - g->sU;    /* -54..30, 0..54 (du's s above) */
+    int64_t hs = (int32_t)((1u << (s > 0 ? s : 0)) >> 1);       /* 2^(s-1), or 0 */
     int64_t h = (1u << g->sA) >> 1;                             /* 2^(sA-1), or 0 */
     const int32_t *row = g->A;
+    uint64_t t;
 
     for (i = 0; i < n; i++, row += n) {                            /* predict (3.4): A xhat + B u */
-        /* b: |B_i| U (< 2^47) << -s exactly, saturated to 2^63 - 1 past int64 (s <= 0), or
-         * floor((|B_i| U + 2^(s-1) + 2^(s-1)) / 2^s) = (|B_i| U >> s) + 1 (s > 0); then t = b + 2^(sA-1).
-         * t >= 2^63 - 1 iff b + 2^(sA-1) leaves int64: the exact b + 2^(sA-1) is never 2^63 - 1 (for s > 0
-         * it is below 2^48; for s <= 0, b = |B_i| U 2^-s is below 2^47 or even, and it would take an odd
-         * 2^(sA-1), 1, with b = 2^63 - 2, |B_i| U = 2^62 - 1 > 2^47), so the saturated b lands there too */
-        if (over(row, n, (uint64_t)fx_add64(fx_rshift_round(fx_mac(hs, g->B[i], g->B[i] < 0 ? -U : U), s), h))) {
+        /* b = |B_i| U (< 2^47, fx_mac with hs) aligned by fx_rshift_round: << -s, exact or saturated to
+         * 2^63 - 1 past int64 (s <= 0), or floor((|B_i| U + 2^(s-1) + 2^(s-1)) / 2^s) = (|B_i| U >> s) + 1
+         * (s > 0); t = b + 2^(sA-1), saturated too. t >= 2^63 - 1 iff the exact b + 2^(sA-1) leaves int64:
+         * it is never 2^63 - 1 itself (for s > 0 it is below 2^48; for s <= 0, b is below 2^47 or even,
+         * and an odd sum would take 2^(sA-1) = 1 and b = 2^63 - 2, |B_i| U = 2^62 - 1 > 2^47) */
+        t = (uint64_t)fx_add64(fx_rshift_round(fx_mac(hs, g->B[i], g->B[i] < 0 ? -U : U), s), h);
+        if (t >= LIM64 || over(row, n, (uint32_t)(t >> 31))) {
             return 0;
         }
     }
-    if (over(g->C, n, g->sC ? 0u : 0x80000000u)) {              /* the innovation: 2^(sC-1) < W, or W */
+    if (over(g->C, n, g->sC == 0)) {              /* the innovation: 2^(sC-1) < W, or W */
         return 0;
     }
     for (i = 1; i <= n; i++) {                                     /* -K[i] */
@@ -133,8 +132,8 @@ static int bounds_fit(const gainset_t *g)
             return 0;
         }
     }
-    /* du (2.12), u_q + du (2.13): 2^(d-1) as q W (d >= 32), or below W (U 2^sU < 2^29 when d = 0) */
-    return !over(g->K, n + 1u, (uint64_t)(d >= 32 ? 1u << (d - 32) : 0u) << 31);
+    /* du (2.12), u_q + du (2.13): q of 2^(d-1) (d > 0), or of U 2^sU < 2^29 (d = 0) */
+    return !over(g->K, n + 1u, d >= 32 ? 1u << (d - 32) : 0u);
 }
 
 /* -- contract.gainset.parse's checks on the integers, in its order ----------------------------- */
@@ -267,6 +266,7 @@ __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, gainset_t *g, ca
 static uint32_t initiate(sdo_t *s, const gainset_t *g, const uint8_t *d)
 {
     uint32_t size = d[4] | (uint32_t)d[5] << 8 | (d[6] | d[7] ? 0x10000u : 0u);   /* past 65535: too high */
+    static const uint16_t lim[2][2] = {{GSIMAGE_SIZE_MIN, GSIMAGE_SIZE_MAX}, {GSIMAGE_SETPOINT_SIZE, GSIMAGE_SETPOINT_SIZE}};
     uint32_t sp = (d[1] | (uint32_t)d[2] << 8) - SDO_INDEX;
 
     s->setpoint = 0;
@@ -274,11 +274,8 @@ static uint32_t initiate(sdo_t *s, const gainset_t *g, const uint8_t *d)
         return ABORT_NO_OBJECT;
     }
     s->setpoint = (uint8_t)sp;
-    if (size < (sp ? GSIMAGE_SETPOINT_SIZE : GSIMAGE_SIZE_MIN)) {
-        return ABORT_TOO_LOW;
-    }
-    if (size > (sp ? GSIMAGE_SETPOINT_SIZE : GSIMAGE_SIZE_MAX)) {
-        return ABORT_TOO_HIGH;
+    if (size < lim[sp][0] || size > lim[sp][1]) {
+        return ABORT_TOO_HIGH + (size < lim[sp][0]);        /* ABORT_TOO_LOW is ABORT_TOO_HIGH + 1 */
     }
     if (!sp && !g) {
         return ABORT_STATE;
