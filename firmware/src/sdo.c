@@ -85,7 +85,7 @@ uint32_t sdo_crc32(uint32_t crc, const uint8_t *p, uint32_t n)
  * predict q is formed in 64 bits from t = b + 2^(sA-1), once t < 2^63 - 1 is checked.
  */
 
-/* S + q > 2^32 - 1, S = sum |v_i| over k values: the chain S W + t (q = floor(t / W), t < 2^63 - 1)
+/* S + q > 2^32 - 1, S = sum |v_i| over k values: the chain S W + t (q = floor(t / W), t < 2^63)
  * leaves int64 */
 static int over(const int32_t *v, unsigned k, uint32_t q)
 {
@@ -111,16 +111,16 @@ static int bounds_fit(const gainset_t *g)
     int64_t hs = (int32_t)((1u << (s > 0 ? s : 0)) >> 1);       /* 2^(s-1), or 0 */
     int64_t h = (1u << g->sA) >> 1;                             /* 2^(sA-1), or 0 */
     const int32_t *row = g->A;
-    uint64_t t;
+    int64_t t;
 
     for (i = 0; i < n; i++, row += n) {                            /* predict (3.4): A xhat + B u */
         /* b = |B_i| U (< 2^47, fx_mac with hs) aligned by fx_rshift_round: << -s, exact or saturated to
          * 2^63 - 1 past int64 (s <= 0), or floor((|B_i| U + 2^(s-1) + 2^(s-1)) / 2^s) = (|B_i| U >> s) + 1
-         * (s > 0); t = b + 2^(sA-1), saturated too. t >= 2^63 - 1 iff the exact b + 2^(sA-1) leaves int64:
+         * (s > 0); t = b + 2^(sA-1), saturated too. t = 2^63 - 1 iff the exact b + 2^(sA-1) leaves int64:
          * it is never 2^63 - 1 itself (for s > 0 it is below 2^48; for s <= 0, b is below 2^47 or even,
          * and an odd sum would take 2^(sA-1) = 1 and b = 2^63 - 2, |B_i| U = 2^62 - 1 > 2^47) */
-        t = (uint64_t)fx_add64(fx_rshift_round(fx_mac(hs, g->B[i], g->B[i] < 0 ? -U : U), s), h);
-        if (t >= LIM64 || over(row, n, (uint32_t)(t >> 31))) {
+        t = fx_add64(fx_rshift_round(fx_mac(hs, g->B[i], g->B[i] < 0 ? -U : U), s), h);     /* >= 0 */
+        if (t == FX_INT64_MAX || over(row, n, (uint32_t)((uint64_t)t >> 31))) {
             return 0;
         }
     }
@@ -145,7 +145,7 @@ static int outside(int32_t v, int32_t lo, int32_t hi)     /* v not in lo..hi (hi
 
 int sdo_check(const gainset_t *g, uint8_t node)
 {
-    static const uint8_t shift_max[7] = {30, 30, 30, 30, 30, 24, 24};    /* sA sB sC sF sK, sX sU */
+    static const uint8_t top[9] = {30, 30, 30, 30, 30, 24, 24, 16, 16};   /* sA sB sC sF sK, sX sU, bits */
     const uint8_t *shift = &g->sA;          /* sA .. dac_bits are consecutive (gsimage.h checks it) */
     int32_t adc_max, dac_max;
     unsigned i;
@@ -162,12 +162,12 @@ int sdo_check(const gainset_t *g, uint8_t node)
     if (outside(g->n, 1, N_MAX)) {
         return SDO_R_DIMENSIONS;
     }
-    for (i = 0; i < 7u; i++) {
-        if (shift[i] > shift_max[i]) {
+    for (i = 0; i < 9u; i++) {
+        if (shift[i] > top[i]) {
             return SDO_R_OVERFLOW;
         }
     }
-    if (outside(g->adc_bits, 2, 16) || outside(g->dac_bits, 2, 16)) {
+    if (g->adc_bits < 2u || g->dac_bits < 2u) {
         return SDO_R_OVERFLOW;
     }
     adc_max = (int32_t)(1u << g->adc_bits) - 1;
