@@ -245,8 +245,8 @@ __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, gainset_t *g, ca
         if (h[GSIMAGE_AT_FORMAT] == GSIMAGE_FORMAT && h[GSIMAGE_AT_FLAGS] <= GSIMAGE_FLAG_APPLY_AT
             && (sp || s->size == GSIMAGE_SIZE(g->n)) && (sp || (r = (uint32_t)sdo_check(g, a->node)) == SDO_R_NONE)) {
             next = a->started ? a->last_sample + 1u : 0u;
-            d = (h[GSIMAGE_AT_APPLY_AT] | h[GSIMAGE_AT_APPLY_AT + 1] << 8) - next;
-            at = next + (((d & 0xFFFFu) ^ 0x8000u) - 0x8000u);    /* next + d as -32768..32767 */
+            d = ((h[GSIMAGE_AT_APPLY_AT] | h[GSIMAGE_AT_APPLY_AT + 1] << 8) - next) & 0xFFFFu;
+            at = next + d - ((d & 0x8000u) << 1);                 /* next + d as -32768..32767 */
             if (!sp) {
                 (void)app_stage(a, g, at, h[GSIMAGE_AT_FLAGS]);
             } else if (a->loop.gs) {
@@ -309,7 +309,7 @@ int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_
         code = ABORT_TOGGLE;
         if ((c >> 4 & 1u) == s->toggle) {
             code = ABORT_LENGTH;
-            if ((c & 1u) ? end == s->size : end <= s->size) {
+            if (end <= s->size && (!(c & 1u) || end == s->size)) {   /* the last one ends the image */
                 while (s->pos < end) {          /* into the CRC (its own CRC-32 too: then the residue) */
                     s->crc = crc_step(s->crc, *++d);
                     if (s->pos < s->size - GSIMAGE_TRAILER && (p = place(s, g, s->pos)) != 0) {
