@@ -173,7 +173,7 @@ int sdo_check(const gainset_t *g, uint8_t node)
     adc_max = (int32_t)(1u << g->adc_bits) - 1;
     dac_max = (int32_t)(1u << g->dac_bits) - 1;
     if (outside(g->adc_zero, 0, adc_max) || outside(g->dac_zero, 0, dac_max) || outside(g->u_min, 0, dac_max)
-        || outside(g->u_max, g->u_min, dac_max) || outside(g->u_safe, g->u_min, g->u_max)
+        || g->u_safe < g->u_min || g->u_max < g->u_safe || g->u_max > dac_max     /* u_min <= u_safe <= u_max */
         || g->adc_bits + g->sX >= 30 || g->dac_bits + g->sU >= 30            /* 2^(bits+s) > 2^30 - 1 */
         || g->sK + g->sX < g->sU || !bounds_fit(g)) {
         return SDO_R_OVERFLOW;
