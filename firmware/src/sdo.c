@@ -124,10 +124,10 @@ static int bounds_fit(const gainset_t *g)
             return 0;
         }
     }
-    if (over(g->C, n, g->sC == 0)) {              /* the innovation: 2^(sC-1) < W, or W */
+    if (over(g->C, n, g->sC == 0)) {                              /* the innovation: q of 2^(sC-1) or W */
         return 0;
     }
-    for (i = 1; i <= n; i++) {                                     /* -K[i] */
+    for (i = n; i; i--) {                                          /* -K[i], i >= 1 */
         if (g->K[i] == INT32_MIN) {
             return 0;
         }
@@ -191,9 +191,11 @@ __attribute__((noinline)) static int reply(can_frame_t *out, const app_t *a, uin
 
     out->id = SDO_RESPONSE_BASE + a->node;
     out->len = 8;
-    for (i = 0; i < 8u; i++) {
+    for (i = 0; i < 8u; i++, lo >>= 8) {
+        if (i == 4u) {
+            lo = hi;
+        }
         out->data[i] = (uint8_t)lo;
-        lo = i == 3u ? hi : lo >> 8;
     }
     return 1;
 }
@@ -265,9 +267,10 @@ __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, gainset_t *g, ca
  * object either way). */
 static uint32_t initiate(sdo_t *s, const gainset_t *g, const uint8_t *d)
 {
+    static const uint16_t lim[2][2] = {{GSIMAGE_SIZE_MIN, GSIMAGE_SIZE_MAX},          /* sizes of each object */
+                                       {GSIMAGE_SETPOINT_SIZE, GSIMAGE_SETPOINT_SIZE}};
     uint32_t size = d[4] | (uint32_t)d[5] << 8 | (d[6] | d[7] ? 0x10000u : 0u);   /* past 65535: too high */
-    static const uint16_t lim[2][2] = {{GSIMAGE_SIZE_MIN, GSIMAGE_SIZE_MAX}, {GSIMAGE_SETPOINT_SIZE, GSIMAGE_SETPOINT_SIZE}};
-    uint32_t sp = (d[1] | (uint32_t)d[2] << 8) - SDO_INDEX;
+    uint32_t sp = (d[1] | (uint32_t)d[2] << 8) - SDO_INDEX;    /* 0: the gain set, 1: the set-point */
 
     s->setpoint = 0;
     if (sp > 1u || d[3] != SDO_SUBINDEX) {
