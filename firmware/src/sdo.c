@@ -207,7 +207,7 @@ __attribute__((noinline)) static uint8_t *place(sdo_t *s, gainset_t *g, uint32_t
 {
     static const gsimage_run_t runs[GSIMAGE_RUNS] = GSIMAGE_RUN_TABLE;
     const gsimage_run_t *r;
-    uint32_t n, len, c[4];
+    uint32_t n, len, m, c[4];
 
     if (pos < GSIMAGE_RECEIVER_HEAD) {
         return &s->head[pos];
@@ -217,14 +217,15 @@ __attribute__((noinline)) static uint8_t *place(sdo_t *s, gainset_t *g, uint32_t
         return (uint8_t *)&s->y0_q16 + pos;
     }
     n = g->n;
+    m = n <= N_MAX;                 /* arrays only for an n this build holds: else they take no bytes */
     c[GSIMAGE_ONE] = 1u;
-    c[GSIMAGE_N] = n;
-    c[GSIMAGE_NN] = n * n;
-    c[GSIMAGE_N1] = n + 1u;
+    c[GSIMAGE_N] = n * m;
+    c[GSIMAGE_NN] = n * n * m;
+    c[GSIMAGE_N1] = (n + 1u) * m;
     for (r = runs; r < runs + GSIMAGE_RUNS; r++) {
         len = r->width * c[r->count];
         if (pos < len) {
-            return r->count == GSIMAGE_ONE || n <= N_MAX ? (uint8_t *)g + r->offset + pos : 0;
+            return (uint8_t *)g + r->offset + pos;
         }
         pos -= len;
     }
