@@ -46,8 +46,9 @@ from typing import NamedTuple
 import numpy as np
 
 from .errors import SupervisorError
-from .experiment_rules import (DETECTABLE, MIN_WINDOW, SETTLE_BAND, SETTLE_FRACTION, SETTLE_T63, SIGNIFICANT,
-                               STEADY_SPREAD, Relay, drift, noise_sigma, settled)
+from .experiment_rules import (DEFAULT_STEP_FRACTION, DETECTABLE, MIN_WINDOW, SETTLE_BAND, SETTLE_FRACTION,  # noqa: F401
+                               SETTLE_T63, SIGNIFICANT, STEADY_SPREAD, Relay, default_step, drift, noise_sigma,
+                               settled)
 
 __all__ = ["METHODS", "ExperimentError", "Sample", "Settings", "Trace", "HEADER", "Relay", "run", "settled",
            "noise_sigma", "drift", "response_check", "DETECTABLE", "MIN_WINDOW", "SETTLE_BAND", "SETTLE_FRACTION",
@@ -75,18 +76,6 @@ def _positive(name, v, integer=False):
     ok = not isinstance(v, bool) and isinstance(v, (int,) if integer else (int, float)) and math.isfinite(v) and v > 0
     if not ok:
         raise ValueError(f"experiment: {name}: expected {'an integer' if integer else 'a number'} > 0, found {v!r}")
-
-
-DEFAULT_STEP_FRACTION = 0.2   # the default step: a fifth of the output limits' span
-
-
-def default_step(u_prior: float, u_limits: tuple) -> float:
-    """The step when none is asked: ``DEFAULT_STEP_FRACTION`` of ``u_max - u_min``, up when ``u_prior`` is
-    at or below the middle of the limits, else down (toward the limit with more room), and no farther
-    than that limit."""
-    lo, hi = u_limits
-    du = DEFAULT_STEP_FRACTION * (hi - lo)
-    return min(du, hi - u_prior) if u_prior <= (lo + hi) / 2.0 else -min(du, u_prior - lo)
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,8 @@ SIGNIFICANT = 10.0         #: a response of this many noise sigmas is identifiab
 DETECTABLE = 3.0           #: below this many sigmas there is no response
 STEADY_SPREAD = 1.5        #: a steady baseline's std is at most this many noise sigmas (plus one ADC count)
 
+DEFAULT_STEP_FRACTION = 0.2   #: the default step: a fifth of the output limits' span
+
 
 def noise_sigma(y, resolution: float = 0.0) -> float:
     """The measurement noise in ``y``: std(first differences) / sqrt(2), which a slow trend hardly
@@ -61,3 +63,12 @@ class Relay:
         elif self.u == self.lo and y < self.ref - self.h:
             self.u, self.switches = self.hi, self.switches + 1
         return self.u
+
+
+def default_step(u_prior: float, u_limits: tuple) -> float:
+    """The step when none is asked: ``DEFAULT_STEP_FRACTION`` of ``u_max - u_min``, up when ``u_prior`` is
+    at or below the middle of the limits, else down (toward the limit with more room), and no farther
+    than that limit."""
+    lo, hi = u_limits
+    du = DEFAULT_STEP_FRACTION * (hi - lo)
+    return min(du, hi - u_prior) if u_prior <= (lo + hi) / 2.0 else -min(du, u_prior - lo)
