@@ -25,38 +25,22 @@ extern const int64_t setpoint_default;           /* Q16 ADC counts from adc_zero
 
 static app_t app;
 static sdo_t sdo;
-static uint32_t deadline_for;                    /* the open sample the deadline runs for */
-static uint8_t deadline_armed;
+static uint32_t deadline_for;                    /* ~(the sample the deadline was started for); 0: none */
 
-static void send_one(const can_frame_t *f)
-{
-    if (can_link_send(f)) {
-        app_count(&app, APP_F_SEND_ERROR);
-    }
-}
-
-/* n frames of out, then the acks of staged items applied or refused since (sdo_poll_ack). */
-static void send_all(can_frame_t *out, int n)
-{
-    int i;
-
-    for (i = 0; i < n; i++) {
-        send_one(&out[i]);
-    }
-    while (sdo_poll_ack(&app, &out[0])) {
-        send_one(&out[0]);
-    }
-}
-
-/* Node._track_deadline: a newly opened sample starts the deadline, none open stops it. */
+/*
+ * Node._track_deadline: a newly opened sample starts the deadline, none open stops it. A sample
+ * opens only forward of every sample before it (app.h), so a number other than the one the
+ * deadline was started for is a newly opened sample; the first one opened is below 2^16 (no
+ * history), never 2^32 - 1, the sample deadline_for's 0 names. Only app_on_frame and app_expire
+ * open or close a sample, and each is followed by this: the deadline runs exactly while
+ * app.is_open (main tests that, not a flag of its own).
+ */
 static void track_deadline(void)
 {
     if (!app.is_open) {
-        deadline_armed = 0;
         deadline_stop();
-    } else if (!deadline_armed || deadline_for != app.open_sample) {
-        deadline_armed = 1;
-        deadline_for = app.open_sample;
+    } else if (deadline_for != ~app.open_sample) {
+        deadline_for = ~app.open_sample;
         deadline_start(UNIT_ADC_TIMEOUT_US);
     }
 }
@@ -64,7 +48,7 @@ static void track_deadline(void)
 int main(void)
 {
     can_frame_t in, out[APP_OUT_MAX > SDO_OUT_MAX ? APP_OUT_MAX : SDO_OUT_MAX];
-    int event;
+    int event, n, i;
 
     (void)app_init(&app, UNIT_NODE, gainset_default, setpoint_default, UNIT_FAULT_LIMIT);
     sdo_init(&sdo);
@@ -72,20 +56,26 @@ int main(void)
     can_link_init();
     for (;;) {
         if (can_link_recv(&in, &event)) {
-            send_all(out, in.id - SDO_REQUEST_BASE < 0x80u ? sdo_on_frame(&sdo, &app, &in, out)
-                                                          : app_on_frame(&app, &in, out));
-            track_deadline();
+            n = in.id - SDO_REQUEST_BASE < 0x80u ? sdo_on_frame(&sdo, &app, &in, out) : app_on_frame(&app, &in, out);
         } else if (event == CAN_LINK_OPENED) {
             app_heartbeat(&app, 1, &out[0]);
             app_heartbeat(&app, 0, &out[1]);
-            send_all(out, 2);
+            n = 2;
         } else if (event != CAN_LINK_NONE) {
             app_count(&app, event == CAN_LINK_REMOTE ? APP_F_REMOTE : APP_F_UNKNOWN_ID);
-        } else if (deadline_armed && deadline_passed()) {
-            send_all(out, app_expire(&app, out));
-            track_deadline();
+            continue;
+        } else if (app.is_open && deadline_passed()) {
+            n = app_expire(&app, out);
         } else {
             can_link_wait();
+            continue;
         }
+        /* the n frames of out, then the acks of staged items applied or refused since (sdo_poll_ack) */
+        for (i = 0; i < n || (i = 0, n = sdo_poll_ack(&app, &out[0])); i++) {
+            if (can_link_send(&out[i])) {
+                app_count(&app, APP_F_SEND_ERROR);
+            }
+        }
+        track_deadline();
     }
 }
