@@ -81,7 +81,7 @@ static int apply_gainset(app_t *a, const gainset_t *gs, unsigned at)
 
 /* StageBox.put: the new item's slot; NULL when the box is full: refused at once (an ack, and a gain
  * set is counted), as Unit.stage does. */
-static app_item_t *put(app_t *a, uint8_t kind, uint32_t apply_at, int has_apply_at)
+static __attribute__((noinline)) app_item_t *put(app_t *a, uint8_t kind, uint32_t apply_at, int has_apply_at)
 {
     app_item_t *item = &a->stage[a->n_stage];
 
@@ -146,49 +146,59 @@ gainset_t *app_staging(app_t *a)
     return holds(a, g) ? 0 : g;
 }
 
-/* StageBox.take_due: the index of the oldest item due at l, or -1 if none is. */
-static int due(const app_t *a, uint32_t l)
-{
-    int i;
+#define EMIT_EMCY 0x10000u              /* emit's v: EMIT_EMCY | an EMCY code, else a DAC count */
 
-    for (i = 0; i < a->n_stage; i++) {
-        if (!a->stage[i].has_apply_at || l - a->stage[i].apply_at < SERIAL_HALF) {
-            return i;
-        }
-    }
-    return -1;
-}
-
-/* Unit._emcy: an EMCY frame with the fault total (sent saturated) and the open sample. */
-static int emcy(app_t *a, uint16_t code, uint8_t mode, can_frame_t *out)
+/*
+ * Unit._dac and Unit._emcy: the frame of v for the open sample in mode a->mode, the EMCY with the
+ * fault total (sent saturated); the next slot of out.
+ */
+static __attribute__((noinline)) can_frame_t *emit(app_t *a, uint32_t v, can_frame_t *out)
 {
+    static const uint8_t mode_bits[3] = {0, FRAME_DAC_HELD, FRAME_DAC_SAFE};    /* by APP_MODE_* */
+    const loop_q31_t *S = &a->loop;
     frame_t f;
     uint32_t sum = 0;
     int i;
 
-    for (i = 0; i < APP_FAULTS; i++) {
-        sum += (uint32_t)a->faults[i];
-        sum = sum > 0xFFFFu ? 0xFFFFu : sum;
-    }
-    f.kind = FRAME_EMCY;
     f.node = a->node;
-    f.code = code;
-    f.reg = code ? 0x11u : 0u;
-    f.faults = sum;
     f.sample = (uint16_t)a->open_sample;
-    f.mode = mode;
-    (void)frames_encode_emcy(&f, out);
-    return 1;
+    if (v & EMIT_EMCY) {
+        for (i = 0; i < APP_FAULTS; i++) {
+            sum += (uint32_t)a->faults[i];
+            sum = sum > 0xFFFFu ? 0xFFFFu : sum;
+        }
+        f.kind = FRAME_EMCY;
+        f.code = (uint16_t)v;
+        f.reg = f.code ? 0x11u : 0u;
+        f.faults = sum;
+        f.mode = a->mode;
+        (void)frames_encode_emcy(&f, out);
+    } else {
+        f.kind = FRAME_DAC;
+        f.value = (uint16_t)v;
+        f.counter = a->dac_counter;
+        f.status = (uint8_t)(mode_bits[a->mode]
+                             | (S->u_q == S->u_min_q || S->u_q == S->u_max_q ? FRAME_DAC_SATURATED : 0u));
+        f.version = (uint16_t)S->gs->version;
+        a->dac_counter = (uint8_t)((a->dac_counter + 1u) & 0x0Fu);
+        (void)frames_encode_pdo(&f, out);
+    }
+    return out + 1;
 }
 
-/* Unit._boundary: apply what is due at l; an EMCY 0xFF20 if a gain set was refused since the last one. */
-static int boundary(app_t *a, uint32_t l, can_frame_t *out)
+/* Unit._boundary: apply what is due at l; an EMCY 0xFF20 if a gain set was refused since the last one.
+ * The next slot of out. */
+static can_frame_t *boundary(app_t *a, uint32_t l, can_frame_t *out)
 {
-    int i, j;
+    unsigned i = 0, j;
 
-    while ((i = due(a, l)) >= 0) {
+    while (i < a->n_stage) {            /* StageBox.take_due, the oldest first */
         const app_item_t *item = &a->stage[i];
 
+        if (item->has_apply_at && l - item->apply_at >= SERIAL_HALF) {
+            i++;                        /* not due at l; applying the others does not change that */
+            continue;
+        }
         if (item->kind == APP_STAGE_GAINSET) {
             apply_gainset(a, item->v.gs, 0);
         } else {
@@ -196,51 +206,35 @@ static int boundary(app_t *a, uint32_t l, can_frame_t *out)
             unit_load_setpoint(a);
             push_ack(a, ACK(APP_STAGE_SETPOINT, APP_R_NONE), a->y0_q16);
         }
-        for (j = i + 1; j < a->n_stage; j++) {
-            a->stage[j - 1] = a->stage[j];
-        }
         a->n_stage--;
+        for (j = i; j < a->n_stage; j++) {
+            a->stage[j] = a->stage[j + 1];
+        }
     }
     if (a->faults[APP_F_REJECTED_GAINSET] == a->rejected_seen) {
-        return 0;
+        return out;
     }
     a->rejected_seen = a->faults[APP_F_REJECTED_GAINSET];
-    return emcy(a, APP_EMCY_GAINSET_REJECTED, a->mode, out);
+    return emit(a, EMIT_EMCY | APP_EMCY_GAINSET_REJECTED, out);
 }
 
-/* Unit._dac: the sample's one DAC frame (a frame of its own, off the boundary's stack path). */
-static __attribute__((noinline)) void dac_frame(app_t *a, int32_t dac, can_frame_t *out)
-{
-    static const uint8_t mode_bits[3] = {0, FRAME_DAC_HELD, FRAME_DAC_SAFE};    /* by APP_MODE_* */
-    const loop_q31_t *S = &a->loop;
-    frame_t f;
-
-    f.kind = FRAME_DAC;
-    f.node = a->node;
-    f.value = (uint16_t)dac;
-    f.sample = (uint16_t)a->open_sample;
-    f.counter = a->dac_counter;
-    f.status = (uint8_t)(mode_bits[a->mode]
-                         | (S->u_q == S->u_min_q || S->u_q == S->u_max_q ? FRAME_DAC_SATURATED : 0u));
-    f.version = (uint16_t)S->gs->version;
-    a->dac_counter = (uint8_t)((a->dac_counter + 1u) & 0x0Fu);
-    (void)frames_encode_pdo(&f, out);
-}
-
-/* Unit._step and _faulty, then _dac and _close: the sample's one DAC frame, and the sample closed. */
+/* Unit._step and _faulty, then _dac and _close: the sample's one DAC frame, and the sample closed.
+ * The mode is set before an EMCY, which tells the mode it leaves the unit in. */
 int unit_close(app_t *a, int fault, int32_t adc, can_frame_t *out)
 {
     loop_q31_t *S = &a->loop;
     uint32_t l = a->open_sample;
-    int n = boundary(a, l, out);
+    can_frame_t *o = boundary(a, l, out);
     int32_t dac;
 
     if (fault < 0) {
-        if (a->mode == APP_MODE_SAFE) {
-            n += emcy(a, APP_EMCY_NO_ERROR, APP_MODE_NORMAL, &out[n]);
-        }
+        unsigned was = a->mode;
+
         a->mode = APP_MODE_NORMAL;
         a->consecutive = 0;
+        if (was == APP_MODE_SAFE) {
+            o = emit(a, EMIT_EMCY | APP_EMCY_NO_ERROR, o);
+        }
         dac = loop_step(S, adc);
     } else {
         app_count(a, fault);
@@ -250,14 +244,14 @@ int unit_close(app_t *a, int fault, int32_t adc, can_frame_t *out)
             a->mode = APP_MODE_HOLD;
         } else if (a->mode != APP_MODE_SAFE) {
             loop_hold(S, S->gs->u_safe);
-            n += emcy(a, APP_EMCY_SAFE_OUTPUT, APP_MODE_SAFE, &out[n]);
             a->mode = APP_MODE_SAFE;
+            o = emit(a, EMIT_EMCY | APP_EMCY_SAFE_OUTPUT, o);
         }
         dac = S->dac_prev + S->gs->dac_zero;
     }
-    dac_frame(a, dac, &out[n]);
+    o = emit(a, (uint16_t)dac, o);
     a->last_sample = l;
     a->started = 1;
     a->is_open = 0;
-    return n + 1;
+    return (int)(o - out);
 }
