@@ -64,22 +64,25 @@ static int past(const app_t *a, uint32_t ref, uint16_t s16, uint32_t *l)
 /*
  * contract.e2e.E2EReceiver classify, then accept (or resync) at once, for span due frames (the CRC
  * is checked): 0 when accepted, counting the frames lost; else the fault (REPEATED or WRONG_SEQUENCE).
+ * The window max(max_delta, span) is under 16 exactly when span is (max_delta is APP_MAX_DELTA, 3),
+ * and then an accepted delta is 1..15: _lost's "delta == span" gives delta - 1 = span - 1 as well.
  */
 static int rx_take(e2e_rx_t *rx, uint8_t ctr, uint32_t span)
 {
     uint32_t delta = (uint32_t)(ctr - rx->last) & 0x0Fu;
-    uint32_t window = span > rx->max_delta ? span : rx->max_delta;
-    uint32_t lost;
+    uint32_t lost = span - 1u;
 
     if (rx->last != E2E_NONE) {
-        if (window < 16u && (!delta || delta > window)) {
+        if (span < 16u) {
             if (!delta) {
                 return APP_F_REPEATED;
             }
-            rx->last = ctr;             /* resync: the next in-sequence frame is OK */
-            return APP_F_WRONG_SEQUENCE;
+            if (delta > (span > APP_MAX_DELTA ? span : APP_MAX_DELTA)) {
+                rx->last = ctr;         /* resync: the next in-sequence frame is OK */
+                return APP_F_WRONG_SEQUENCE;
+            }
+            lost = delta - 1u;
         }
-        lost = span >= 16u || delta == span ? span - 1u : delta - 1u;   /* the counter agrees, or cannot tell */
         rx->lost = lost > (uint32_t)FX_INT32_MAX - rx->lost ? (uint32_t)FX_INT32_MAX : rx->lost + lost;
     }
     rx->last = ctr;
@@ -122,27 +125,27 @@ static int on_sync(app_t *a, uint16_t s16, can_frame_t *out)
     return n;
 }
 
-/* Unit._take_over: no sample history yet, start from the DAC count the I/O node applies. */
+/* Unit._take_over: no sample history yet, start from the DAC count the I/O node applies. None (status
+ * bit 6 clear) or the zero count: from rest. */
 static __attribute__((noinline)) void take_over(app_t *a, const frame_t *f, int good)
 {
     loop_q31_t *S = &a->loop;
     int i;
 
-    if (!(f->status & ADC_APPLIED) || f->version == S->gs->dac_zero) {
-        a->fresh = 0;
-    } else if (good) {              /* local_unit.loop.resume: the observer run on (adc, dac) with u held */
+    if ((f->status & ADC_APPLIED) && f->version != S->gs->dac_zero) {
         loop_hold(S, f->version);
-        for (i = 0; i < RESUME_ITERATIONS; i++) {
+        if (!good) {
+            return;                 /* the output only, until a valid measurement */
+        }
+        for (i = 0; i < RESUME_ITERATIONS; i++) {   /* local_unit.loop.resume: the observer run on (adc, dac) */
             int32_t u_q = S->u_q, dac_prev = S->dac_prev;
 
             (void)loop_step(S, f->value);
-            S->u_q = u_q;
+            S->u_q = u_q;           /* with u held */
             S->dac_prev = dac_prev;
         }
-        a->fresh = 0;
-    } else {
-        loop_hold(S, f->version);
     }
+    a->fresh = 0;
 }
 
 /* Unit._on_adc: an ADC frame of this node with a good CRC: sample number, E2E counter, then step or
@@ -166,8 +169,8 @@ static int on_adc(app_t *a, const frame_t *f, can_frame_t *out)
     a->adc_sample = a->open_sample = l;
     a->adc_seen = a->is_open = 1;
     a->resync_run = 0;
-    good = !(f->status & (FRAME_ADC_OVERRANGE | FRAME_ADC_SENSOR_FAULT))
-           && f->value <= (1u << a->loop.gs->adc_bits) - 1u;
+    /* value > 2^adc_bits - 1 exactly when value >> adc_bits is not 0 */
+    good = !((f->status & (FRAME_ADC_OVERRANGE | FRAME_ADC_SENSOR_FAULT)) | f->value >> a->loop.gs->adc_bits);
     if (a->fresh) {
         take_over(a, f, good);
     }

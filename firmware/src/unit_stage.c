@@ -125,25 +125,22 @@ int app_stage_setpoint(app_t *a, int64_t y0_q16, uint32_t apply_at, int has_appl
     return APP_R_NONE;
 }
 
-/* 1 if g is the running gain set or a staged one. */
-static __attribute__((noinline)) int holds(const app_t *a, const gainset_t *g)
-{
-    int used = a->loop.gs == g, i;
-
-    for (i = 0; i < a->n_stage; i++) {
-        used |= a->stage[i].kind == APP_STAGE_GAINSET && a->stage[i].v.gs == g;
-    }
-    return used;
-}
-
 gainset_t *app_staging(app_t *a)
 {
-    gainset_t *g = &a->buf[0];
+    gainset_t *g;
+    int i;
 
-    if (holds(a, g)) {
-        g = &a->buf[1];
+    for (g = a->buf; g < a->buf + 2; g++) {
+        int used = a->loop.gs == g;     /* the running set, or a staged one */
+
+        for (i = 0; i < a->n_stage; i++) {
+            used |= a->stage[i].kind == APP_STAGE_GAINSET && a->stage[i].v.gs == g;
+        }
+        if (!used) {
+            return g;
+        }
     }
-    return holds(a, g) ? 0 : g;
+    return 0;
 }
 
 #define EMIT_EMCY 0x10000u              /* emit's v: EMIT_EMCY | an EMCY code, else a DAC count */
