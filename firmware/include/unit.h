@@ -10,10 +10,10 @@
 void unit_load_setpoint(app_t *a);
 
 /*
- * Close the open sample (Unit._step with fault < 0 and the ADC count adc; Unit._faulty with no
- * valid measurement, counted once as fault): the boundary, hold or the safe output, the DAC frame.
- * Frames written to out.
+ * Close the open sample: with adc >= 0 on that valid ADC count (Unit._step), with adc = ~fault
+ * (< 0) with no valid measurement (Unit._faulty, counted once as fault): the boundary, hold or
+ * the safe output, the DAC frame. Frames written to out.
  */
-int unit_close(app_t *a, int fault, int32_t adc, can_frame_t *out);
+int unit_close(app_t *a, int32_t adc, can_frame_t *out);
 
 #endif

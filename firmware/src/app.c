@@ -67,7 +67,7 @@ static int past(const app_t *a, uint32_t ref, uint16_t s16, uint32_t *l)
  * The window max(max_delta, span) is under 16 exactly when span is (max_delta is APP_MAX_DELTA, 3),
  * and then an accepted delta is 1..15: _lost's "delta == span" gives delta - 1 = span - 1 as well.
  */
-static int rx_take(e2e_rx_t *rx, uint8_t ctr, uint32_t span)
+static __attribute__((noinline)) int rx_take(e2e_rx_t *rx, uint8_t ctr, uint32_t span)
 {
     uint32_t delta = (uint32_t)(ctr - rx->last) & 0x0Fu;
     uint32_t lost = span - 1u;
@@ -118,7 +118,7 @@ static int on_sync(app_t *a, uint16_t s16, can_frame_t *out)
     }
     a->resync_run = 0;
     if (a->is_open) {
-        n = unit_close(a, APP_F_TIMEOUT, 0, out);
+        n = unit_close(a, ~APP_F_TIMEOUT, out);
     }
     a->open_sample = l;
     a->is_open = 1;
@@ -174,7 +174,7 @@ static int on_adc(app_t *a, const frame_t *f, can_frame_t *out)
     if (a->fresh) {
         take_over(a, f, good);
     }
-    return unit_close(a, good ? -1 : APP_F_SENSOR, f->value, out);
+    return unit_close(a, good ? f->value : ~APP_F_SENSOR, out);
 }
 
 int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
@@ -182,35 +182,34 @@ int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
     static const uint8_t fault_of[4] = {APP_F_UNKNOWN_ID, APP_F_LENGTH, APP_F_CRC, APP_F_FIELD};
     frame_t f;
     uint8_t node;
-    int kind = frames_kind_of(in->id, &node), rc;
+    int rc = frames_kind_of(in->id, &node), fault;
 
-    if (kind < 0) {
-        app_count(a, APP_F_UNKNOWN_ID);
-        return 0;
+    if (rc >= 0) {
+        if (rc != FRAME_SYNC && (rc != FRAME_ADC || node != a->node)) {
+            return 0;                   /* another node's or another kind of traffic: not ours */
+        }
+        rc = rc == FRAME_SYNC ? frames_decode_sync(in->id, in->data, in->len, &f)
+                              : frames_decode_pdo(in->id, in->data, in->len, 1, &f);    /* CRC before fields */
     }
-    if (kind != FRAME_SYNC && (kind != FRAME_ADC || node != a->node)) {
-        return 0;                       /* another node's or another kind of traffic: not ours */
-    }
-    rc = kind == FRAME_SYNC ? frames_decode_sync(in->id, in->data, in->len, &f)
-                            : frames_decode_pdo(in->id, in->data, in->len, 1, &f);   /* CRC before fields */
-    if (rc != FRAME_OK) {
-        app_count(a, fault_of[-1 - rc]);
-        return 0;
-    }
-    if (!a->loop.gs) {
+    if (rc < 0) {
+        fault = fault_of[-1 - rc];      /* FRAME_ERR_ID from kind_of: unknown_id */
+    } else if (!a->loop.gs) {
         return 0;                       /* pre-operational: no loop to run */
+    } else {
+        rc = f.kind == FRAME_SYNC ? on_sync(a, f.sample, out) : on_adc(a, &f, out);
+        if (rc >= 0) {
+            return rc;
+        }
+        fault = -rc;                    /* dropped */
     }
-    rc = kind == FRAME_SYNC ? on_sync(a, f.sample, out) : on_adc(a, &f, out);
-    if (rc < 0) {                       /* dropped, counted as -rc */
-        app_count(a, -rc);
-        return 0;
-    }
-    return rc;
+    app_count(a, fault);
+    return 0;
 }
 
 int app_expire(app_t *a, can_frame_t out[APP_OUT_MAX])
 {
-    return a->loop.gs && a->is_open ? unit_close(a, APP_F_TIMEOUT, 0, out) : 0;
+    /* a sample opens only with a running set (app_on_frame), which is never taken away */
+    return a->is_open ? unit_close(a, ~APP_F_TIMEOUT, out) : 0;
 }
 
 void app_heartbeat(const app_t *a, int boot, can_frame_t *out)

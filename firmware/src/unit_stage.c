@@ -183,31 +183,29 @@ static __attribute__((noinline)) can_frame_t *emit(app_t *a, uint32_t v, can_fra
     return out + 1;
 }
 
-/* Unit._boundary: apply what is due at l; an EMCY 0xFF20 if a gain set was refused since the last one.
- * The next slot of out. */
+/* Unit._boundary: apply what is due at l, the oldest first (StageBox.take_due), and keep the others in
+ * their order; an EMCY 0xFF20 if a gain set was refused since the last one. The next slot of out. */
 static can_frame_t *boundary(app_t *a, uint32_t l, can_frame_t *out)
 {
-    unsigned i = 0, j;
+    unsigned i, kept = 0;
 
-    while (i < a->n_stage) {            /* StageBox.take_due, the oldest first */
+    for (i = 0; i < a->n_stage; i++) {
         const app_item_t *item = &a->stage[i];
 
         if (item->has_apply_at && l - item->apply_at >= SERIAL_HALF) {
-            i++;                        /* not due at l; applying the others does not change that */
-            continue;
-        }
-        if (item->kind == APP_STAGE_GAINSET) {
+            if (kept != i) {
+                a->stage[kept] = *item;
+            }
+            kept++;
+        } else if (item->kind == APP_STAGE_GAINSET) {
             apply_gainset(a, item->v.gs, 0);
         } else {
             a->y0_q16 = item->v.y0_q16;
             unit_load_setpoint(a);
             push_ack(a, ACK(APP_STAGE_SETPOINT, APP_R_NONE), a->y0_q16);
         }
-        a->n_stage--;
-        for (j = i; j < a->n_stage; j++) {
-            a->stage[j] = a->stage[j + 1];
-        }
     }
+    a->n_stage = (uint8_t)kept;
     if (a->faults[APP_F_REJECTED_GAINSET] == a->rejected_seen) {
         return out;
     }
@@ -217,14 +215,13 @@ static can_frame_t *boundary(app_t *a, uint32_t l, can_frame_t *out)
 
 /* Unit._step and _faulty, then _dac and _close: the sample's one DAC frame, and the sample closed.
  * The mode is set before an EMCY, which tells the mode it leaves the unit in. */
-int unit_close(app_t *a, int fault, int32_t adc, can_frame_t *out)
+int unit_close(app_t *a, int32_t adc, can_frame_t *out)
 {
     loop_q31_t *S = &a->loop;
-    uint32_t l = a->open_sample;
-    can_frame_t *o = boundary(a, l, out);
+    can_frame_t *o = boundary(a, a->open_sample, out);
     int32_t dac;
 
-    if (fault < 0) {
+    if (adc >= 0) {
         unsigned was = a->mode;
 
         a->mode = APP_MODE_NORMAL;
@@ -234,7 +231,7 @@ int unit_close(app_t *a, int fault, int32_t adc, can_frame_t *out)
         }
         dac = loop_step(S, adc);
     } else {
-        app_count(a, fault);
+        app_count(a, ~adc);
         loop_coast(S);      /* x(l) from u(l-1), the output the plant had, before any safe output */
         a->consecutive = (uint8_t)(a->consecutive + (a->consecutive < a->fault_limit));
         if (a->consecutive < a->fault_limit) {
@@ -247,7 +244,7 @@ int unit_close(app_t *a, int fault, int32_t adc, can_frame_t *out)
         dac = S->dac_prev + S->gs->dac_zero;
     }
     o = emit(a, (uint16_t)dac, o);
-    a->last_sample = l;
+    a->last_sample = a->open_sample;   /* l, the sample closed */
     a->started = 1;
     a->is_open = 0;
     return (int)(o - out);
