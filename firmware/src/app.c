@@ -51,12 +51,15 @@ void app_count(app_t *a, int fault)
 }
 
 /*
- * contract.frames.extend_sample / sample_ahead: *l = the first number after ref whose low 16 bits
- * are s16; 1 if it is a past sample (not ahead of ref by less than SAMPLE_WINDOW; with no
- * sample yet, every number is ahead).
+ * contract.frames.extend_sample / sample_ahead from the open sample, else the last one closed:
+ * *l = the first number after it whose low 16 bits are s16; 1 if that is a past sample (not ahead
+ * by less than SAMPLE_WINDOW; with no sample yet, every number is ahead). The open sample's own
+ * number is past (its extension is 2^16 ahead).
  */
-static int past(const app_t *a, uint32_t ref, uint16_t s16, uint32_t *l)
+static int past(const app_t *a, uint16_t s16, uint32_t *l)
 {
+    uint32_t ref = a->is_open ? a->open_sample : a->last_sample;
+
     *l = ref + 1u + ((s16 - ref - 1u) & 0xFFFFu);
     return (a->is_open || a->started) && *l - ref >= SAMPLE_WINDOW;
 }
@@ -101,15 +104,14 @@ static int producer_restarted(app_t *a, uint16_t s16)
 
 /* Unit.on_sync: close a sample still open (its ADC never came) and open this one, forward only;
  * frames written, or -fault for a frame dropped (counted by the caller). */
-static int on_sync(app_t *a, uint16_t s16, can_frame_t *out)
+static int on_sync(app_t *a, uint16_t s16, uint32_t l, int is_past, can_frame_t *out)
 {
-    uint32_t l;
     int n = 0;
 
     if (a->is_open && s16 == (uint16_t)a->open_sample) {
         return 0;
     }
-    if (past(a, a->is_open ? a->open_sample : a->last_sample, s16, &l)) {
+    if (is_past) {
         if (!producer_restarted(a, s16)) {
             return -APP_F_LATE;
         }
@@ -150,13 +152,16 @@ static __attribute__((noinline)) void take_over(app_t *a, const frame_t *f, int 
 
 /* Unit._on_adc: an ADC frame of this node with a good CRC: sample number, E2E counter, then step or
  * hold; frames written, or -fault. */
-static int on_adc(app_t *a, const frame_t *f, can_frame_t *out)
+static int on_adc(app_t *a, const frame_t *f, uint32_t l, int is_past, can_frame_t *out)
 {
     e2e_rx_t *rx = &a->adc_rx;
-    uint32_t l = a->open_sample;
     int fault, good;
 
-    if (a->is_open ? f->sample != (uint16_t)l : past(a, a->last_sample, f->sample, &l)) {
+    if (a->is_open) {                   /* only the open sample's frame closes it (the SYNC came) */
+        is_past = f->sample != (uint16_t)a->open_sample;
+        l = a->open_sample;
+    }
+    if (is_past) {
         /* a past sample's: late; a copy of the last frame taken (its sample and counter): repeated */
         return a->adc_seen && f->sample == (uint16_t)a->adc_sample && f->counter == rx->last
             ? -APP_F_REPEATED : -APP_F_LATE;
@@ -181,8 +186,9 @@ int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
 {
     static const uint8_t fault_of[4] = {APP_F_UNKNOWN_ID, APP_F_LENGTH, APP_F_CRC, APP_F_FIELD};
     frame_t f;
+    uint32_t l;
     uint8_t node;
-    int rc = frames_kind_of(in->id, &node), fault;
+    int rc = frames_kind_of(in->id, &node), fault, is_past;
 
     if (rc >= 0) {
         if (rc != FRAME_SYNC && (rc != FRAME_ADC || node != a->node)) {
@@ -196,7 +202,8 @@ int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
     } else if (!a->loop.gs) {
         return 0;                       /* pre-operational: no loop to run */
     } else {
-        rc = f.kind == FRAME_SYNC ? on_sync(a, f.sample, out) : on_adc(a, &f, out);
+        is_past = past(a, f.sample, &l);
+        rc = f.kind == FRAME_SYNC ? on_sync(a, f.sample, l, is_past, out) : on_adc(a, &f, l, is_past, out);
         if (rc >= 0) {
             return rc;
         }
