@@ -144,6 +144,7 @@ gainset_t *app_staging(app_t *a)
 }
 
 #define EMIT_EMCY 0x10000u              /* emit's v: EMIT_EMCY | an EMCY code, else a DAC count */
+#define MODE_BITS (FRAME_DAC_SAFE << 16 | FRAME_DAC_HELD << 8)  /* a DAC's status bits, byte APP_MODE_* */
 
 /*
  * Unit._dac and Unit._emcy: the frame of v for the open sample in mode a->mode, the EMCY with the
@@ -151,7 +152,6 @@ gainset_t *app_staging(app_t *a)
  */
 static __attribute__((noinline)) can_frame_t *emit(app_t *a, uint32_t v, can_frame_t *out)
 {
-    static const uint8_t mode_bits[3] = {0, FRAME_DAC_HELD, FRAME_DAC_SAFE};    /* by APP_MODE_* */
     const loop_q31_t *S = &a->loop;
     frame_t f;
     uint32_t sum = 0;
@@ -174,7 +174,7 @@ static __attribute__((noinline)) can_frame_t *emit(app_t *a, uint32_t v, can_fra
         f.kind = FRAME_DAC;
         f.value = (uint16_t)v;
         f.counter = a->dac_counter;
-        f.status = (uint8_t)(mode_bits[a->mode]
+        f.status = (uint8_t)(MODE_BITS >> 8 * a->mode
                              | (S->u_q == S->u_min_q || S->u_q == S->u_max_q ? FRAME_DAC_SATURATED : 0u));
         f.version = (uint16_t)S->gs->version;
         a->dac_counter = (uint8_t)((a->dac_counter + 1u) & 0x0Fu);
