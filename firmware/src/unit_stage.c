@@ -193,7 +193,10 @@ static can_frame_t *boundary(app_t *a, uint32_t l, can_frame_t *out)
         const app_item_t *item = &a->stage[i];
 
         if (item->has_apply_at && l - item->apply_at >= SERIAL_HALF) {
-            a->stage[kept++] = *item;  /* an earlier slot, or the same (exact overlap: C99 6.5.16.1) */
+            if (kept != i) {
+                a->stage[kept] = *item;
+            }
+            kept++;
         } else if (item->kind == APP_STAGE_GAINSET) {
             apply_gainset(a, item->v.gs, 0);
         } else {
