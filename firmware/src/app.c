@@ -150,8 +150,12 @@ static __attribute__((noinline)) void take_over(app_t *a, const frame_t *f, int 
     a->fresh = 0;
 }
 
-/* Unit._on_adc: an ADC frame of this node with a good CRC: sample number, E2E counter, then step or
- * hold; frames written, or -fault. */
+/*
+ * Unit._on_adc: an ADC frame of this node with a good CRC: sample number, E2E counter, then step or
+ * hold; frames written, or -fault. adc_seen is 0 exactly when rx->last is E2E_NONE (both start so,
+ * a restarted producer resets both, an accepted frame sets both, a resync needs a counter already):
+ * with no ADC frame taken, the counter (0..15) never equals rx->last and rx_take ignores the span.
+ */
 static int on_adc(app_t *a, const frame_t *f, uint32_t l, int is_past, can_frame_t *out)
 {
     e2e_rx_t *rx = &a->adc_rx;
@@ -163,10 +167,9 @@ static int on_adc(app_t *a, const frame_t *f, uint32_t l, int is_past, can_frame
     }
     if (is_past) {
         /* a past sample's: late; a copy of the last frame taken (its sample and counter): repeated */
-        return a->adc_seen && f->sample == (uint16_t)a->adc_sample && f->counter == rx->last
-            ? -APP_F_REPEATED : -APP_F_LATE;
+        return f->sample == (uint16_t)a->adc_sample && f->counter == rx->last ? -APP_F_REPEATED : -APP_F_LATE;
     }
-    fault = rx_take(rx, f->counter, a->adc_seen ? l - a->adc_sample : 1u);
+    fault = rx_take(rx, f->counter, l - a->adc_sample);
     if (fault) {
         return -fault;
     }
