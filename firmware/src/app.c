@@ -92,10 +92,11 @@ static __attribute__((noinline)) int rx_take(e2e_rx_t *rx, uint8_t ctr, uint32_t
     return 0;
 }
 
-/* Unit._producer_restarted: count a past SYNC; 1 once APP_RESYNC_SYNCS came in sequence. */
+/* Unit._producer_restarted: count a past SYNC; 1 once APP_RESYNC_SYNCS came in sequence. With no run
+ * (resync_run 0) a run of one starts either way, so "in sequence" needs no test of the run. */
 static int producer_restarted(app_t *a, uint16_t s16)
 {
-    int in_sequence = a->resync_run > 0 && s16 == (uint16_t)(a->resync_s16 + 1u);
+    int in_sequence = s16 == (uint16_t)(a->resync_s16 + 1u);
 
     a->resync_run = in_sequence ? (uint8_t)(a->resync_run + 1u) : 1u;
     a->resync_s16 = s16;

@@ -213,8 +213,12 @@ static can_frame_t *boundary(app_t *a, uint32_t l, can_frame_t *out)
     return emit(a, EMIT_EMCY | APP_EMCY_GAINSET_REJECTED, out);
 }
 
-/* Unit._step and _faulty, then _dac and _close: the sample's one DAC frame, and the sample closed.
- * The mode is set before an EMCY, which tells the mode it leaves the unit in. */
+/*
+ * Unit._step and _faulty, then _dac and _close: the sample's one DAC frame, and the sample closed.
+ * The mode is set before an EMCY, which tells the mode it leaves the unit in. consecutive reaches
+ * fault_limit only where the mode goes safe and leaves it only on a good sample (mode normal), so
+ * the mode is safe exactly when consecutive == fault_limit (app_init: 0 < fault_limit, normal).
+ */
 int unit_close(app_t *a, int32_t adc, can_frame_t *out)
 {
     loop_q31_t *S = &a->loop;
@@ -233,13 +237,14 @@ int unit_close(app_t *a, int32_t adc, can_frame_t *out)
     } else {
         app_count(a, ~adc);
         loop_coast(S);      /* x(l) from u(l-1), the output the plant had, before any safe output */
-        a->consecutive = (uint8_t)(a->consecutive + (a->consecutive < a->fault_limit));
-        if (a->consecutive < a->fault_limit) {
+        if (a->consecutive < a->fault_limit) {     /* else safe already */
+            a->consecutive++;
             a->mode = APP_MODE_HOLD;
-        } else if (a->mode != APP_MODE_SAFE) {
-            loop_hold(S, S->gs->u_safe);
-            a->mode = APP_MODE_SAFE;
-            o = emit(a, EMIT_EMCY | APP_EMCY_SAFE_OUTPUT, o);
+            if (a->consecutive == a->fault_limit) {
+                loop_hold(S, S->gs->u_safe);
+                a->mode = APP_MODE_SAFE;
+                o = emit(a, EMIT_EMCY | APP_EMCY_SAFE_OUTPUT, o);
+            }
         }
         dac = S->dac_prev + S->gs->dac_zero;
     }
