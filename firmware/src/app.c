@@ -176,7 +176,7 @@ static int on_adc(app_t *a, const frame_t *f, uint32_t l, int is_past, can_frame
     }
     a->faults[APP_F_LOST] = (int32_t)rx->lost;
     a->adc_sample = a->open_sample = l;
-    a->adc_seen = a->is_open = 1;
+    a->adc_seen = a->is_open = 1;     /* open until unit_close: its boundary acks at the open sample */
     a->resync_run = 0;
     /* value > 2^adc_bits - 1 exactly when value >> adc_bits is not 0 */
     good = !((f->status & (FRAME_ADC_OVERRANGE | FRAME_ADC_SENSOR_FAULT)) | f->value >> a->loop.gs->adc_bits);

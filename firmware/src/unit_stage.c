@@ -16,9 +16,10 @@ void unit_load_setpoint(app_t *a)
 }
 
 #define ACK(kind, reason) ((unsigned)(kind) << 8 | (reason))
-#define ACK_AT_LAST 0x10000u            /* the ack's sample is last_sample, not the open one */
+#define ACK_AT_LAST 0x10000u            /* the ack's sample is last_sample, even with one open */
 
-/* AckQueue.push of ACK(kind, reason) [| ACK_AT_LAST]: a full ring drops the new ack and counts it. */
+/* AckQueue.push of ACK(kind, reason) [| ACK_AT_LAST]: a full ring drops the new ack and counts it. The
+ * sample: the open one (a boundary), else the last one closed. */
 static void push_ack(app_t *a, unsigned how, int64_t value)
 {
     app_ack_t *k;
@@ -30,7 +31,7 @@ static void push_ack(app_t *a, unsigned how, int64_t value)
     }
     k = &a->ack[i >= APP_ACK_MAX ? i - APP_ACK_MAX : i];
     k->value = value;
-    k->sample = how & ACK_AT_LAST ? a->last_sample : a->open_sample;
+    k->sample = (how & ACK_AT_LAST) || !a->is_open ? a->last_sample : a->open_sample;
     k->kind = (uint8_t)(how >> 8);
     k->reason = (uint8_t)how;
     k->ok = k->reason == APP_R_NONE;
@@ -50,7 +51,7 @@ int app_take_ack(app_t *a, app_ack_t *ack)
 
 /* Unit._apply_gainset with staged.refusal (and the order this build holds): switch bumplessly, or
  * refuse (counted); the reason. */
-static int apply_gainset(app_t *a, const gainset_t *gs, unsigned at)
+static int apply_gainset(app_t *a, const gainset_t *gs)
 {
     const gainset_t *run = a->loop.gs;
     int64_t value = (int64_t)gs->version;     /* applied, or refused as a replay */
@@ -75,7 +76,7 @@ static int apply_gainset(app_t *a, const gainset_t *gs, unsigned at)
         (void)(run ? loop_switch(&a->loop, gs) : loop_init(&a->loop, gs, 1));
         unit_load_setpoint(a);
     }
-    push_ack(a, ACK(APP_STAGE_GAINSET, reason) | at, value);
+    push_ack(a, ACK(APP_STAGE_GAINSET, reason), value);
     return reason;
 }
 
@@ -104,7 +105,7 @@ int app_stage(app_t *a, const gainset_t *gs, uint32_t apply_at, int has_apply_at
     app_item_t *item;
 
     if (!a->loop.gs) {                  /* pre-operational: no sample boundary to wait for */
-        return apply_gainset(a, gs, ACK_AT_LAST);
+        return apply_gainset(a, gs);    /* no sample yet, none open: acked at last_sample */
     }
     item = put(a, APP_STAGE_GAINSET, apply_at, has_apply_at);
     if (!item) {
@@ -198,7 +199,7 @@ static can_frame_t *boundary(app_t *a, uint32_t l, can_frame_t *out)
             }
             kept++;
         } else if (item->kind == APP_STAGE_GAINSET) {
-            apply_gainset(a, item->v.gs, 0);
+            apply_gainset(a, item->v.gs);
         } else {
             a->y0_q16 = item->v.y0_q16;
             unit_load_setpoint(a);
