@@ -160,7 +160,8 @@ static __attribute__((noinline)) void take_over(app_t *a, const frame_t *f, int 
 static int on_adc(app_t *a, const frame_t *f, uint32_t l, int is_past, can_frame_t *out)
 {
     e2e_rx_t *rx = &a->adc_rx;
-    int fault, good;
+    int32_t adc = f->value;             /* the count, or ~APP_F_SENSOR for no valid measurement */
+    int fault;
 
     if (a->is_open) {                   /* only the open sample's frame closes it (the SYNC came) */
         is_past = f->sample != (uint16_t)a->open_sample;
@@ -179,11 +180,13 @@ static int on_adc(app_t *a, const frame_t *f, uint32_t l, int is_past, can_frame
     a->adc_seen = a->is_open = 1;     /* open until unit_close: its boundary acks at the open sample */
     a->resync_run = 0;
     /* value > 2^adc_bits - 1 exactly when value >> adc_bits is not 0 */
-    good = !((f->status & (FRAME_ADC_OVERRANGE | FRAME_ADC_SENSOR_FAULT)) | f->value >> a->loop.gs->adc_bits);
-    if (a->fresh) {
-        take_over(a, f, good);
+    if ((f->status & (FRAME_ADC_OVERRANGE | FRAME_ADC_SENSOR_FAULT)) | f->value >> a->loop.gs->adc_bits) {
+        adc = ~APP_F_SENSOR;
     }
-    return unit_close(a, good ? f->value : ~APP_F_SENSOR, out);
+    if (a->fresh) {
+        take_over(a, f, adc >= 0);
+    }
+    return unit_close(a, adc, out);
 }
 
 int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
