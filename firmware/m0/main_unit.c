@@ -33,7 +33,7 @@ static uint32_t deadline_for;                    /* ~(the sample the deadline wa
  * deadline was started for is a newly opened sample; the first one opened is below 2^16 (no
  * history), never 2^32 - 1, the sample deadline_for's 0 names. Only app_on_frame and app_expire
  * open or close a sample, and each is followed by this: the deadline runs exactly while
- * app.is_open (main tests that, not a flag of its own).
+ * app.is_open (no flag of its own; app_expire itself closes only an open sample).
  */
 static void track_deadline(void)
 {
@@ -64,7 +64,7 @@ int main(void)
         } else if (event != CAN_LINK_NONE) {
             app_count(&app, event == CAN_LINK_REMOTE ? APP_F_REMOTE : APP_F_UNKNOWN_ID);
             continue;
-        } else if (app.is_open && deadline_passed()) {
+        } else if (deadline_passed()) {             /* it runs only while a sample is open */
             n = app_expire(&app, out);
         } else {
             can_link_wait();

@@ -163,7 +163,7 @@ static __attribute__((noinline)) can_frame_t *emit(app_t *a, uint32_t v, can_fra
     if (v & EMIT_EMCY) {
         for (i = 0; i < APP_FAULTS; i++) {
             sum += (uint32_t)a->faults[i];
-            sum = sum > 0xFFFFu ? 0xFFFFu : sum;
+            sum = sum >> 16 ? 0xFFFFu : sum;   /* > 0xFFFF; counters below 2^31: the sum never wraps */
         }
         f.kind = FRAME_EMCY;
         f.code = (uint16_t)v;
