@@ -56,7 +56,8 @@ int main(void)
     can_link_init();
     for (;;) {
         if (can_link_recv(&in, &event)) {
-            n = in.id - SDO_REQUEST_BASE < 0x80u ? sdo_on_frame(&sdo, &app, &in, out) : app_on_frame(&app, &in, out);
+            n = in.id >> 7 == SDO_REQUEST_BASE >> 7     /* 0x600..0x67F: a gain-set download */
+                ? sdo_on_frame(&sdo, &app, &in, out) : app_on_frame(&app, &in, out);
         } else if (event == CAN_LINK_OPENED) {
             app_heartbeat(&app, 1, &out[0]);
             app_heartbeat(&app, 0, &out[1]);

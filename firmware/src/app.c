@@ -45,8 +45,12 @@ int app_init(app_t *a, uint8_t node, const gainset_t *gs, int64_t y0_q16, uint8_
 
 void app_count(app_t *a, int fault)
 {
-    if (fault >= 0 && fault < APP_FAULTS && a->faults[fault] < FX_INT32_MAX) {
-        a->faults[fault]++;
+    if (fault >= 0 && fault < APP_FAULTS) {
+        uint32_t v = (uint32_t)a->faults[fault] + 1u;  /* a counter is 0..INT32_MAX */
+
+        if (!(v >> 31)) {               /* v <= INT32_MAX: not saturated yet */
+            a->faults[fault] = (int32_t)v;
+        }
     }
 }
 

@@ -26,7 +26,11 @@ static void push_ack(app_t *a, unsigned how, int64_t value)
     unsigned i = a->ack_head + a->n_ack;
 
     if (a->n_ack == APP_ACK_MAX) {
-        a->ack_dropped += a->ack_dropped < FX_INT32_MAX;
+        uint32_t dropped = (uint32_t)a->ack_dropped + 1u;     /* a count 0..INT32_MAX, plus one */
+
+        if (!(dropped >> 31)) {
+            a->ack_dropped = (int32_t)dropped;  /* saturates at INT32_MAX */
+        }
         return;
     }
     k = &a->ack[i >= APP_ACK_MAX ? i - APP_ACK_MAX : i];
