@@ -145,11 +145,8 @@ static __attribute__((noinline)) void take_over(app_t *a, const frame_t *f, int 
             return;                 /* the output only, until a valid measurement */
         }
         for (i = 0; i < RESUME_ITERATIONS; i++) {   /* local_unit.loop.resume: the observer run on (adc, dac) */
-            int32_t u_q = S->u_q, dac_prev = S->dac_prev;
-
             (void)loop_step(S, f->value);
-            S->u_q = u_q;           /* with u held */
-            S->dac_prev = dac_prev;
+            loop_hold(S, f->version);   /* with u held: the same u_q and dac_prev again */
         }
     }
     a->fresh = 0;
