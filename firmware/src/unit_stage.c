@@ -192,14 +192,12 @@ static __attribute__((noinline)) can_frame_t *emit(app_t *a, uint32_t v, can_fra
  * their order; an EMCY 0xFF20 if a gain set was refused since the last one. The next slot of out. */
 static can_frame_t *boundary(app_t *a, uint32_t l, can_frame_t *out)
 {
-    unsigned i, kept = 0;
+    app_item_t *item, *kept = a->stage;
 
-    for (i = 0; i < a->n_stage; i++) {
-        const app_item_t *item = &a->stage[i];
-
+    for (item = a->stage; item < a->stage + a->n_stage; item++) {
         if (item->has_apply_at && l - item->apply_at >= SERIAL_HALF) {
-            if (kept != i) {
-                a->stage[kept] = *item;
+            if (kept != item) {
+                *kept = *item;
             }
             kept++;
         } else if (item->kind == APP_STAGE_GAINSET) {
@@ -210,7 +208,7 @@ static can_frame_t *boundary(app_t *a, uint32_t l, can_frame_t *out)
             push_ack(a, ACK(APP_STAGE_SETPOINT, APP_R_NONE), a->y0_q16);
         }
     }
-    a->n_stage = (uint8_t)kept;
+    a->n_stage = (uint8_t)(kept - a->stage);
     if (a->faults[APP_F_REJECTED_GAINSET] == a->rejected_seen) {
         return out;
     }
