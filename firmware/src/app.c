@@ -84,7 +84,7 @@ static __attribute__((noinline)) int rx_take(e2e_rx_t *rx, uint8_t ctr, uint32_t
             if (!delta) {
                 return APP_F_REPEATED;
             }
-            if (delta > (span > APP_MAX_DELTA ? span : APP_MAX_DELTA)) {
+            if (delta > span && delta > APP_MAX_DELTA) {        /* beyond max(max_delta, span) */
                 rx->last = ctr;         /* resync: the next in-sequence frame is OK */
                 return APP_F_WRONG_SEQUENCE;
             }
