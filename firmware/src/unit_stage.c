@@ -64,13 +64,16 @@ static int apply_gainset(app_t *a, const gainset_t *gs)
     if (gs->node != a->node) {
         reason = APP_R_NODE;
         value = gs->node;
-    } else if (run && gs->version <= run->version) {
-        reason = APP_R_REPLAY;
-    } else if (run && (gs->adc_bits != run->adc_bits || gs->adc_zero != run->adc_zero
-                       || gs->dac_bits != run->dac_bits || gs->dac_zero != run->dac_zero)) {
-        reason = APP_R_IO;
-        value = 0;
-    } else if (gs->n < 1 || gs->n > N_MAX) {
+    } else if (run) {                   /* pre-operational: nothing to compare the first set with */
+        if (gs->version <= run->version) {
+            reason = APP_R_REPLAY;
+        } else if (gs->adc_bits != run->adc_bits || gs->adc_zero != run->adc_zero
+                   || gs->dac_bits != run->dac_bits || gs->dac_zero != run->dac_zero) {
+            reason = APP_R_IO;
+            value = 0;
+        }
+    }
+    if (reason == APP_R_NONE && (gs->n < 1 || gs->n > N_MAX)) {
         reason = APP_R_DIMENSIONS;
         value = gs->n;
     }
