@@ -191,14 +191,14 @@ static __attribute__((noinline)) can_frame_t *emit(app_t *a, uint32_t v, can_fra
     return out + 1;
 }
 
-/* Unit._boundary: apply what is due at l, the oldest first (StageBox.take_due), and keep the others in
+/* Unit._boundary: apply what is due at l, the open sample, the oldest first (StageBox.take_due), and keep the others in
  * their order; an EMCY 0xFF20 if a gain set was refused since the last one. The next slot of out. */
-static can_frame_t *boundary(app_t *a, uint32_t l, can_frame_t *out)
+static can_frame_t *boundary(app_t *a, can_frame_t *out)
 {
     app_item_t *item, *kept = a->stage;
 
     for (item = a->stage; item < a->stage + a->n_stage; item++) {
-        if (item->has_apply_at && l - item->apply_at >= SERIAL_HALF) {
+        if (item->has_apply_at && a->open_sample - item->apply_at >= SERIAL_HALF) {     /* not due at l */
             if (kept != item) {
                 *kept = *item;
             }
@@ -228,7 +228,7 @@ static can_frame_t *boundary(app_t *a, uint32_t l, can_frame_t *out)
 int unit_close(app_t *a, int32_t adc, can_frame_t *out)
 {
     loop_q31_t *S = &a->loop;
-    can_frame_t *o = boundary(a, a->open_sample, out);
+    can_frame_t *o = boundary(a, out);
     int32_t dac;
 
     if (adc >= 0) {
