@@ -191,8 +191,9 @@ static __attribute__((noinline)) can_frame_t *emit(app_t *a, uint32_t v, can_fra
     return out + 1;
 }
 
-/* Unit._boundary: apply what is due at l, the open sample, the oldest first (StageBox.take_due), and keep the others in
- * their order; an EMCY 0xFF20 if a gain set was refused since the last one. The next slot of out. */
+/* Unit._boundary: apply what is due at l, the open sample, the oldest first (StageBox.take_due), and
+ * keep the others in their order; an EMCY 0xFF20 if a gain set was refused since the last one. The
+ * next slot of out. */
 static can_frame_t *boundary(app_t *a, can_frame_t *out)
 {
     app_item_t *item, *kept = a->stage;
