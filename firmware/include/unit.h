@@ -12,7 +12,7 @@ void unit_load_setpoint(app_t *a);
 /*
  * Close the open sample: with adc >= 0 on that valid ADC count (Unit._step), with adc = ~fault
  * (< 0) with no valid measurement (Unit._faulty, counted once as fault): the boundary, hold or
- * the safe output, the DAC frame. Frames written to out.
+ * the safe output, the DAC frame. Frames written to out; none with no sample open.
  */
 int unit_close(app_t *a, int32_t adc, can_frame_t *out);
 

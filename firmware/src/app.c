@@ -111,7 +111,7 @@ static int producer_restarted(app_t *a, uint16_t s16)
  * frames written, or -fault for a frame dropped (counted by the caller). */
 static int on_sync(app_t *a, uint16_t s16, uint32_t l, int is_past, can_frame_t *out)
 {
-    int n = 0;
+    int n;
 
     if (a->is_open && s16 == (uint16_t)a->open_sample) {
         return 0;
@@ -124,9 +124,7 @@ static int on_sync(app_t *a, uint16_t s16, uint32_t l, int is_past, can_frame_t 
         a->adc_seen = 0;
     }
     a->resync_run = 0;
-    if (a->is_open) {
-        n = unit_close(a, ~APP_F_TIMEOUT, out);
-    }
+    n = unit_close(a, ~APP_F_TIMEOUT, out);     /* a sample still open: its ADC frame never came */
     a->open_sample = l;
     a->is_open = 1;
     return n;
@@ -223,8 +221,7 @@ int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
 
 int app_expire(app_t *a, can_frame_t out[APP_OUT_MAX])
 {
-    /* a sample opens only with a running set (app_on_frame), which is never taken away */
-    return a->is_open ? unit_close(a, ~APP_F_TIMEOUT, out) : 0;
+    return unit_close(a, ~APP_F_TIMEOUT, out);
 }
 
 void app_heartbeat(const app_t *a, int boot, can_frame_t *out)

@@ -229,9 +229,13 @@ static can_frame_t *boundary(app_t *a, can_frame_t *out)
 int unit_close(app_t *a, int32_t adc, can_frame_t *out)
 {
     loop_q31_t *S = &a->loop;
-    can_frame_t *o = boundary(a, out);
+    can_frame_t *o;
     int32_t dac;
 
+    if (!a->is_open) {
+        return 0;                       /* none open (a sample opens only with a running set) */
+    }
+    o = boundary(a, out);
     if (adc >= 0) {
         unsigned was = a->mode;
 
