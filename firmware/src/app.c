@@ -132,7 +132,7 @@ static int on_sync(app_t *a, uint16_t s16, uint32_t l, int is_past, can_frame_t 
 
 /* Unit._take_over: no sample history yet, start from the DAC count the I/O node applies. None (status
  * bit 6 clear) or the zero count: from rest. */
-static __attribute__((noinline)) void take_over(app_t *a, const frame_t *f, int good)
+static void take_over(app_t *a, const frame_t *f, int good)
 {
     loop_q31_t *S = &a->loop;
     int i;
