@@ -193,11 +193,10 @@ int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
     static const uint8_t fault_of[4] = {APP_F_UNKNOWN_ID, APP_F_LENGTH, APP_F_CRC, APP_F_FIELD};
     frame_t f;
     uint32_t l;
-    uint8_t node;
-    int rc = frames_kind_of(in->id, &node), fault, is_past;
+    int rc = frames_kind_of(in->id, &f.node), fault, is_past;     /* the node, as the decoder sets it */
 
     if (rc >= 0) {
-        if (rc != FRAME_SYNC && (rc != FRAME_ADC || node != a->node)) {
+        if (rc != FRAME_SYNC && (rc != FRAME_ADC || f.node != a->node)) {
             return 0;                   /* another node's or another kind of traffic: not ours */
         }
         rc = rc == FRAME_SYNC ? frames_decode_sync(in->id, in->data, in->len, &f)
