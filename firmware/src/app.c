@@ -142,7 +142,7 @@ static void take_over(app_t *a, const frame_t *f, int good)
         if (!good) {
             return;                 /* the output only, until a valid measurement */
         }
-        for (i = 0; i < RESUME_ITERATIONS; i++) {   /* local_unit.loop.resume: the observer run on (adc, dac) */
+        for (i = 0; i < RESUME_ITERATIONS; i++) {   /* loop.resume: the observer run on (adc, dac) */
             (void)loop_step(S, f->value);
             loop_hold(S, f->version);   /* with u held: the same u_q and dac_prev again */
         }
