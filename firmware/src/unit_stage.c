@@ -208,8 +208,8 @@ static can_frame_t *boundary(app_t *a, can_frame_t *out)
             apply_gainset(a, item->v.gs);
         } else {
             a->y0_q16 = item->v.y0_q16;
+            push_ack(a, ACK(APP_STAGE_SETPOINT, APP_R_NONE), item->v.y0_q16);
             unit_load_setpoint(a);
-            push_ack(a, ACK(APP_STAGE_SETPOINT, APP_R_NONE), a->y0_q16);
         }
     }
     a->n_stage = (uint8_t)(kept - a->stage);
