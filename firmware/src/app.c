@@ -45,18 +45,25 @@ int app_init(app_t *a, uint8_t node, const gainset_t *gs, int64_t y0_q16, uint8_
 
 void app_count(app_t *a, int fault)
 {
-    if (fault >= 0 && fault < APP_FAULTS && a->faults[fault] < FX_INT32_MAX) {
-        a->faults[fault]++;
+    if (fault >= 0 && fault < APP_FAULTS) {
+        uint32_t v = (uint32_t)a->faults[fault] + 1u;  /* a counter is 0..INT32_MAX */
+
+        if (!(v >> 31)) {               /* v <= INT32_MAX: not saturated yet */
+            a->faults[fault] = (int32_t)v;
+        }
     }
 }
 
 /*
- * contract.frames.extend_sample / sample_ahead: *l = the first number after ref whose low 16 bits
- * are s16; 1 if it is a past sample (not ahead of ref by less than SAMPLE_WINDOW; with no
- * sample yet, every number is ahead).
+ * contract.frames.extend_sample / sample_ahead from the open sample, else the last one closed:
+ * *l = the first number after it whose low 16 bits are s16; 1 if that is a past sample (not ahead
+ * by less than SAMPLE_WINDOW; with no sample yet, every number is ahead). The open sample's own
+ * number is past (its extension is 2^16 ahead).
  */
-static int past(const app_t *a, uint32_t ref, uint16_t s16, uint32_t *l)
+static int past(const app_t *a, uint16_t s16, uint32_t *l)
 {
+    uint32_t ref = a->is_open ? a->open_sample : a->last_sample;
+
     *l = ref + 1u + ((s16 - ref - 1u) & 0xFFFFu);
     return (a->is_open || a->started) && *l - ref >= SAMPLE_WINDOW;
 }
@@ -64,32 +71,36 @@ static int past(const app_t *a, uint32_t ref, uint16_t s16, uint32_t *l)
 /*
  * contract.e2e.E2EReceiver classify, then accept (or resync) at once, for span due frames (the CRC
  * is checked): 0 when accepted, counting the frames lost; else the fault (REPEATED or WRONG_SEQUENCE).
+ * The window max(max_delta, span) is under 16 exactly when span is (max_delta is APP_MAX_DELTA, 3),
+ * and then an accepted delta is 1..15: _lost's "delta == span" gives delta - 1 = span - 1 as well.
  */
-static int rx_take(e2e_rx_t *rx, uint8_t ctr, uint32_t span)
+static __attribute__((noinline)) int rx_take(e2e_rx_t *rx, uint8_t ctr, uint32_t span)
 {
     uint32_t delta = (uint32_t)(ctr - rx->last) & 0x0Fu;
-    uint32_t window = span > rx->max_delta ? span : rx->max_delta;
-    uint32_t lost;
+    uint32_t lost = span - 1u;
 
     if (rx->last != E2E_NONE) {
-        if (window < 16u && (!delta || delta > window)) {
+        if (span < 16u) {
             if (!delta) {
                 return APP_F_REPEATED;
             }
-            rx->last = ctr;             /* resync: the next in-sequence frame is OK */
-            return APP_F_WRONG_SEQUENCE;
+            if (delta > span && delta > APP_MAX_DELTA) {        /* beyond max(max_delta, span) */
+                rx->last = ctr;         /* resync: the next in-sequence frame is OK */
+                return APP_F_WRONG_SEQUENCE;
+            }
+            lost = delta - 1u;
         }
-        lost = span >= 16u || delta == span ? span - 1u : delta - 1u;   /* the counter agrees, or cannot tell */
         rx->lost = lost > (uint32_t)FX_INT32_MAX - rx->lost ? (uint32_t)FX_INT32_MAX : rx->lost + lost;
     }
     rx->last = ctr;
     return 0;
 }
 
-/* Unit._producer_restarted: count a past SYNC; 1 once APP_RESYNC_SYNCS came in sequence. */
+/* Unit._producer_restarted: count a past SYNC; 1 once APP_RESYNC_SYNCS came in sequence. With no run
+ * (resync_run 0) a run of one starts either way, so "in sequence" needs no test of the run. */
 static int producer_restarted(app_t *a, uint16_t s16)
 {
-    int in_sequence = a->resync_run > 0 && s16 == (uint16_t)(a->resync_s16 + 1u);
+    int in_sequence = s16 == (uint16_t)(a->resync_s16 + 1u);
 
     a->resync_run = in_sequence ? (uint8_t)(a->resync_run + 1u) : 1u;
     a->resync_s16 = s16;
@@ -98,15 +109,14 @@ static int producer_restarted(app_t *a, uint16_t s16)
 
 /* Unit.on_sync: close a sample still open (its ADC never came) and open this one, forward only;
  * frames written, or -fault for a frame dropped (counted by the caller). */
-static int on_sync(app_t *a, uint16_t s16, can_frame_t *out)
+static int on_sync(app_t *a, uint16_t s16, uint32_t l, int is_past, can_frame_t *out)
 {
-    uint32_t l;
-    int n = 0;
+    int n;
 
     if (a->is_open && s16 == (uint16_t)a->open_sample) {
         return 0;
     }
-    if (past(a, a->is_open ? a->open_sample : a->last_sample, s16, &l)) {
+    if (is_past) {
         if (!producer_restarted(a, s16)) {
             return -APP_F_LATE;
         }
@@ -114,100 +124,103 @@ static int on_sync(app_t *a, uint16_t s16, can_frame_t *out)
         a->adc_seen = 0;
     }
     a->resync_run = 0;
-    if (a->is_open) {
-        n = unit_close(a, APP_F_TIMEOUT, 0, out);
-    }
+    n = unit_close(a, ~APP_F_TIMEOUT, out);     /* a sample still open: its ADC frame never came */
     a->open_sample = l;
     a->is_open = 1;
     return n;
 }
 
-/* Unit._take_over: no sample history yet, start from the DAC count the I/O node applies. */
-static __attribute__((noinline)) void take_over(app_t *a, const frame_t *f, int good)
+/* Unit._take_over: no sample history yet, start from the DAC count the I/O node applies. None (status
+ * bit 6 clear) or the zero count: from rest. */
+static void take_over(app_t *a, const frame_t *f, int good)
 {
     loop_q31_t *S = &a->loop;
     int i;
 
-    if (!(f->status & ADC_APPLIED) || f->version == S->gs->dac_zero) {
-        a->fresh = 0;
-    } else if (good) {              /* local_unit.loop.resume: the observer run on (adc, dac) with u held */
+    if ((f->status & ADC_APPLIED) && f->version != S->gs->dac_zero) {
         loop_hold(S, f->version);
-        for (i = 0; i < RESUME_ITERATIONS; i++) {
-            int32_t u_q = S->u_q, dac_prev = S->dac_prev;
-
-            (void)loop_step(S, f->value);
-            S->u_q = u_q;
-            S->dac_prev = dac_prev;
+        if (!good) {
+            return;                 /* the output only, until a valid measurement */
         }
-        a->fresh = 0;
-    } else {
-        loop_hold(S, f->version);
+        for (i = 0; i < RESUME_ITERATIONS; i++) {   /* loop.resume: the observer run on (adc, dac) */
+            (void)loop_step(S, f->value);
+            loop_hold(S, f->version);   /* with u held: the same u_q and dac_prev again */
+        }
     }
+    a->fresh = 0;
 }
 
-/* Unit._on_adc: an ADC frame of this node with a good CRC: sample number, E2E counter, then step or
- * hold; frames written, or -fault. */
-static int on_adc(app_t *a, const frame_t *f, can_frame_t *out)
+/*
+ * Unit._on_adc: an ADC frame of this node with a good CRC: sample number, E2E counter, then step or
+ * hold; frames written, or -fault. adc_seen is 0 exactly when rx->last is E2E_NONE (both start so,
+ * a restarted producer resets both, an accepted frame sets both, a resync needs a counter already):
+ * with no ADC frame taken, the counter (0..15) never equals rx->last and rx_take ignores the span.
+ */
+static int on_adc(app_t *a, const frame_t *f, uint32_t l, int is_past, can_frame_t *out)
 {
     e2e_rx_t *rx = &a->adc_rx;
-    uint32_t l = a->open_sample;
-    int fault, good;
+    int32_t adc = f->value;             /* the count, or ~APP_F_SENSOR for no valid measurement */
+    int fault;
 
-    if (a->is_open ? f->sample != (uint16_t)l : past(a, a->last_sample, f->sample, &l)) {
-        /* a past sample's: late; a copy of the last frame taken (its sample and counter): repeated */
-        return a->adc_seen && f->sample == (uint16_t)a->adc_sample && f->counter == rx->last
-            ? -APP_F_REPEATED : -APP_F_LATE;
+    if (a->is_open) {                   /* only the open sample's frame closes it (the SYNC came) */
+        is_past = f->sample != (uint16_t)a->open_sample;
+        l = a->open_sample;
     }
-    fault = rx_take(rx, f->counter, a->adc_seen ? l - a->adc_sample : 1u);
+    if (is_past) {
+        /* a past sample's: late; a copy of the last frame taken (its sample and counter): repeated */
+        return f->sample == (uint16_t)a->adc_sample && f->counter == rx->last ? -APP_F_REPEATED : -APP_F_LATE;
+    }
+    fault = rx_take(rx, f->counter, l - a->adc_sample);
     if (fault) {
         return -fault;
     }
     a->faults[APP_F_LOST] = (int32_t)rx->lost;
     a->adc_sample = a->open_sample = l;
-    a->adc_seen = a->is_open = 1;
+    a->adc_seen = a->is_open = 1;     /* open until unit_close: its boundary acks at the open sample */
     a->resync_run = 0;
-    good = !(f->status & (FRAME_ADC_OVERRANGE | FRAME_ADC_SENSOR_FAULT))
-           && f->value <= (1u << a->loop.gs->adc_bits) - 1u;
-    if (a->fresh) {
-        take_over(a, f, good);
+    /* value > 2^adc_bits - 1 exactly when value >> adc_bits is not 0 */
+    if ((f->status & (FRAME_ADC_OVERRANGE | FRAME_ADC_SENSOR_FAULT)) | f->value >> a->loop.gs->adc_bits) {
+        adc = ~APP_F_SENSOR;
     }
-    return unit_close(a, good ? -1 : APP_F_SENSOR, f->value, out);
+    if (a->fresh) {
+        take_over(a, f, adc >= 0);
+    }
+    return unit_close(a, adc, out);
 }
 
 int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
 {
     static const uint8_t fault_of[4] = {APP_F_UNKNOWN_ID, APP_F_LENGTH, APP_F_CRC, APP_F_FIELD};
     frame_t f;
-    uint8_t node;
-    int kind = frames_kind_of(in->id, &node), rc;
+    uint32_t l;
+    int rc = frames_kind_of(in->id, &f.node), fault, is_past;     /* the node, as the decoder sets it */
 
-    if (kind < 0) {
-        app_count(a, APP_F_UNKNOWN_ID);
-        return 0;
+    if (rc >= 0) {
+        if (rc != FRAME_SYNC && (rc != FRAME_ADC || f.node != a->node)) {
+            return 0;                   /* another node's or another kind of traffic: not ours */
+        }
+        rc = rc == FRAME_SYNC ? frames_decode_sync(in->id, in->data, in->len, &f)
+                              : frames_decode_pdo(in->id, in->data, in->len, 1, &f);    /* CRC before fields */
     }
-    if (kind != FRAME_SYNC && (kind != FRAME_ADC || node != a->node)) {
-        return 0;                       /* another node's or another kind of traffic: not ours */
-    }
-    rc = kind == FRAME_SYNC ? frames_decode_sync(in->id, in->data, in->len, &f)
-                            : frames_decode_pdo(in->id, in->data, in->len, 1, &f);   /* CRC before fields */
-    if (rc != FRAME_OK) {
-        app_count(a, fault_of[-1 - rc]);
-        return 0;
-    }
-    if (!a->loop.gs) {
+    if (rc < 0) {
+        fault = fault_of[-1 - rc];      /* FRAME_ERR_ID from kind_of: unknown_id */
+    } else if (!a->loop.gs) {
         return 0;                       /* pre-operational: no loop to run */
+    } else {
+        is_past = past(a, f.sample, &l);
+        rc = f.kind == FRAME_SYNC ? on_sync(a, f.sample, l, is_past, out) : on_adc(a, &f, l, is_past, out);
+        if (rc >= 0) {
+            return rc;
+        }
+        fault = -rc;                    /* dropped */
     }
-    rc = kind == FRAME_SYNC ? on_sync(a, f.sample, out) : on_adc(a, &f, out);
-    if (rc < 0) {                       /* dropped, counted as -rc */
-        app_count(a, -rc);
-        return 0;
-    }
-    return rc;
+    app_count(a, fault);
+    return 0;
 }
 
 int app_expire(app_t *a, can_frame_t out[APP_OUT_MAX])
 {
-    return a->loop.gs && a->is_open ? unit_close(a, APP_F_TIMEOUT, 0, out) : 0;
+    return unit_close(a, ~APP_F_TIMEOUT, out);
 }
 
 void app_heartbeat(const app_t *a, int boot, can_frame_t *out)

@@ -16,21 +16,26 @@ void unit_load_setpoint(app_t *a)
 }
 
 #define ACK(kind, reason) ((unsigned)(kind) << 8 | (reason))
-#define ACK_AT_LAST 0x10000u            /* the ack's sample is last_sample, not the open one */
+#define ACK_AT_LAST 0x10000u            /* the ack's sample is last_sample, even with one open */
 
-/* AckQueue.push of ACK(kind, reason) [| ACK_AT_LAST]: a full ring drops the new ack and counts it. */
+/* AckQueue.push of ACK(kind, reason) [| ACK_AT_LAST]: a full ring drops the new ack and counts it. The
+ * sample: the open one (a boundary), else the last one closed. */
 static void push_ack(app_t *a, unsigned how, int64_t value)
 {
     app_ack_t *k;
     unsigned i = a->ack_head + a->n_ack;
 
     if (a->n_ack == APP_ACK_MAX) {
-        a->ack_dropped += a->ack_dropped < FX_INT32_MAX;
+        uint32_t dropped = (uint32_t)a->ack_dropped + 1u;     /* a count 0..INT32_MAX, plus one */
+
+        if (!(dropped >> 31)) {
+            a->ack_dropped = (int32_t)dropped;  /* saturates at INT32_MAX */
+        }
         return;
     }
     k = &a->ack[i >= APP_ACK_MAX ? i - APP_ACK_MAX : i];
     k->value = value;
-    k->sample = how & ACK_AT_LAST ? a->last_sample : a->open_sample;
+    k->sample = (how & ACK_AT_LAST) || !a->is_open ? a->last_sample : a->open_sample;
     k->kind = (uint8_t)(how >> 8);
     k->reason = (uint8_t)how;
     k->ok = k->reason == APP_R_NONE;
@@ -50,7 +55,7 @@ int app_take_ack(app_t *a, app_ack_t *ack)
 
 /* Unit._apply_gainset with staged.refusal (and the order this build holds): switch bumplessly, or
  * refuse (counted); the reason. */
-static int apply_gainset(app_t *a, const gainset_t *gs, unsigned at)
+static int apply_gainset(app_t *a, const gainset_t *gs)
 {
     const gainset_t *run = a->loop.gs;
     int64_t value = (int64_t)gs->version;     /* applied, or refused as a replay */
@@ -59,13 +64,16 @@ static int apply_gainset(app_t *a, const gainset_t *gs, unsigned at)
     if (gs->node != a->node) {
         reason = APP_R_NODE;
         value = gs->node;
-    } else if (run && gs->version <= run->version) {
-        reason = APP_R_REPLAY;
-    } else if (run && (gs->adc_bits != run->adc_bits || gs->adc_zero != run->adc_zero
-                       || gs->dac_bits != run->dac_bits || gs->dac_zero != run->dac_zero)) {
-        reason = APP_R_IO;
-        value = 0;
-    } else if (gs->n < 1 || gs->n > N_MAX) {
+    } else if (run) {                   /* pre-operational: nothing to compare the first set with */
+        if (gs->version <= run->version) {
+            reason = APP_R_REPLAY;
+        } else if (gs->adc_bits != run->adc_bits || gs->adc_zero != run->adc_zero
+                   || gs->dac_bits != run->dac_bits || gs->dac_zero != run->dac_zero) {
+            reason = APP_R_IO;
+            value = 0;
+        }
+    }
+    if (reason == APP_R_NONE && (gs->n < 1 || gs->n > N_MAX)) {
         reason = APP_R_DIMENSIONS;
         value = gs->n;
     }
@@ -75,13 +83,13 @@ static int apply_gainset(app_t *a, const gainset_t *gs, unsigned at)
         (void)(run ? loop_switch(&a->loop, gs) : loop_init(&a->loop, gs, 1));
         unit_load_setpoint(a);
     }
-    push_ack(a, ACK(APP_STAGE_GAINSET, reason) | at, value);
+    push_ack(a, ACK(APP_STAGE_GAINSET, reason), value);
     return reason;
 }
 
 /* StageBox.put: the new item's slot; NULL when the box is full: refused at once (an ack, and a gain
  * set is counted), as Unit.stage does. */
-static app_item_t *put(app_t *a, uint8_t kind, uint32_t apply_at, int has_apply_at)
+static __attribute__((noinline)) app_item_t *put(app_t *a, uint8_t kind, uint32_t apply_at, int has_apply_at)
 {
     app_item_t *item = &a->stage[a->n_stage];
 
@@ -104,7 +112,7 @@ int app_stage(app_t *a, const gainset_t *gs, uint32_t apply_at, int has_apply_at
     app_item_t *item;
 
     if (!a->loop.gs) {                  /* pre-operational: no sample boundary to wait for */
-        return apply_gainset(a, gs, ACK_AT_LAST);
+        return apply_gainset(a, gs);    /* no sample yet, none open: acked at last_sample */
     }
     item = put(a, APP_STAGE_GAINSET, apply_at, has_apply_at);
     if (!item) {
@@ -125,139 +133,135 @@ int app_stage_setpoint(app_t *a, int64_t y0_q16, uint32_t apply_at, int has_appl
     return APP_R_NONE;
 }
 
-/* 1 if g is the running gain set or a staged one. */
-static __attribute__((noinline)) int holds(const app_t *a, const gainset_t *g)
-{
-    int used = a->loop.gs == g, i;
-
-    for (i = 0; i < a->n_stage; i++) {
-        used |= a->stage[i].kind == APP_STAGE_GAINSET && a->stage[i].v.gs == g;
-    }
-    return used;
-}
-
 gainset_t *app_staging(app_t *a)
 {
-    gainset_t *g = &a->buf[0];
-
-    if (holds(a, g)) {
-        g = &a->buf[1];
-    }
-    return holds(a, g) ? 0 : g;
-}
-
-/* StageBox.take_due: the index of the oldest item due at l, or -1 if none is. */
-static int due(const app_t *a, uint32_t l)
-{
+    gainset_t *g;
     int i;
 
-    for (i = 0; i < a->n_stage; i++) {
-        if (!a->stage[i].has_apply_at || l - a->stage[i].apply_at < SERIAL_HALF) {
-            return i;
+    for (g = a->buf; g < a->buf + 2; g++) {
+        int used = a->loop.gs == g;     /* the running set, or a staged one */
+
+        for (i = 0; i < a->n_stage; i++) {
+            used |= a->stage[i].kind == APP_STAGE_GAINSET && a->stage[i].v.gs == g;
+        }
+        if (!used) {
+            return g;
         }
     }
-    return -1;
+    return 0;
 }
 
-/* Unit._emcy: an EMCY frame with the fault total (sent saturated) and the open sample. */
-static int emcy(app_t *a, uint16_t code, uint8_t mode, can_frame_t *out)
+#define EMIT_EMCY 0x10000u              /* emit's v: EMIT_EMCY | an EMCY code, else a DAC count */
+#define MODE_BITS (FRAME_DAC_SAFE << 16 | FRAME_DAC_HELD << 8)  /* a DAC's status bits, byte APP_MODE_* */
+
+/*
+ * Unit._dac and Unit._emcy: the frame of v for the open sample in mode a->mode, the EMCY with the
+ * fault total (sent saturated); the next slot of out.
+ */
+static __attribute__((noinline)) can_frame_t *emit(app_t *a, uint32_t v, can_frame_t *out)
 {
+    const loop_q31_t *S = &a->loop;
     frame_t f;
     uint32_t sum = 0;
     int i;
 
-    for (i = 0; i < APP_FAULTS; i++) {
-        sum += (uint32_t)a->faults[i];
-        sum = sum > 0xFFFFu ? 0xFFFFu : sum;
-    }
-    f.kind = FRAME_EMCY;
     f.node = a->node;
-    f.code = code;
-    f.reg = code ? 0x11u : 0u;
-    f.faults = sum;
     f.sample = (uint16_t)a->open_sample;
-    f.mode = mode;
-    (void)frames_encode_emcy(&f, out);
-    return 1;
+    if (v & EMIT_EMCY) {
+        for (i = 0; i < APP_FAULTS; i++) {
+            sum += (uint32_t)a->faults[i];
+            sum = sum >> 16 ? 0xFFFFu : sum;   /* > 0xFFFF; counters below 2^31: the sum never wraps */
+        }
+        f.kind = FRAME_EMCY;
+        f.code = (uint16_t)v;
+        f.reg = f.code ? 0x11u : 0u;
+        f.faults = sum;
+        f.mode = a->mode;
+        (void)frames_encode_emcy(&f, out);
+    } else {
+        f.kind = FRAME_DAC;
+        f.value = (uint16_t)v;
+        f.counter = a->dac_counter;
+        f.status = (uint8_t)(MODE_BITS >> 8 * a->mode
+                             | (S->u_q == S->u_min_q || S->u_q == S->u_max_q ? FRAME_DAC_SATURATED : 0u));
+        f.version = (uint16_t)S->gs->version;
+        a->dac_counter = (uint8_t)((a->dac_counter + 1u) & 0x0Fu);
+        (void)frames_encode_pdo(&f, out);
+    }
+    return out + 1;
 }
 
-/* Unit._boundary: apply what is due at l; an EMCY 0xFF20 if a gain set was refused since the last one. */
-static int boundary(app_t *a, uint32_t l, can_frame_t *out)
+/* Unit._boundary: apply what is due at l, the open sample, the oldest first (StageBox.take_due), and
+ * keep the others in their order; an EMCY 0xFF20 if a gain set was refused since the last one. The
+ * next slot of out. */
+static can_frame_t *boundary(app_t *a, can_frame_t *out)
 {
-    int i, j;
+    app_item_t *item, *kept = a->stage;
 
-    while ((i = due(a, l)) >= 0) {
-        const app_item_t *item = &a->stage[i];
-
-        if (item->kind == APP_STAGE_GAINSET) {
-            apply_gainset(a, item->v.gs, 0);
+    for (item = a->stage; item < a->stage + a->n_stage; item++) {
+        if (item->has_apply_at && a->open_sample - item->apply_at >= SERIAL_HALF) {     /* not due at l */
+            if (kept != item) {
+                *kept = *item;
+            }
+            kept++;
+        } else if (item->kind == APP_STAGE_GAINSET) {
+            apply_gainset(a, item->v.gs);
         } else {
             a->y0_q16 = item->v.y0_q16;
+            push_ack(a, ACK(APP_STAGE_SETPOINT, APP_R_NONE), item->v.y0_q16);
             unit_load_setpoint(a);
-            push_ack(a, ACK(APP_STAGE_SETPOINT, APP_R_NONE), a->y0_q16);
         }
-        for (j = i + 1; j < a->n_stage; j++) {
-            a->stage[j - 1] = a->stage[j];
-        }
-        a->n_stage--;
     }
+    a->n_stage = (uint8_t)(kept - a->stage);
     if (a->faults[APP_F_REJECTED_GAINSET] == a->rejected_seen) {
-        return 0;
+        return out;
     }
     a->rejected_seen = a->faults[APP_F_REJECTED_GAINSET];
-    return emcy(a, APP_EMCY_GAINSET_REJECTED, a->mode, out);
+    return emit(a, EMIT_EMCY | APP_EMCY_GAINSET_REJECTED, out);
 }
 
-/* Unit._dac: the sample's one DAC frame (a frame of its own, off the boundary's stack path). */
-static __attribute__((noinline)) void dac_frame(app_t *a, int32_t dac, can_frame_t *out)
-{
-    static const uint8_t mode_bits[3] = {0, FRAME_DAC_HELD, FRAME_DAC_SAFE};    /* by APP_MODE_* */
-    const loop_q31_t *S = &a->loop;
-    frame_t f;
-
-    f.kind = FRAME_DAC;
-    f.node = a->node;
-    f.value = (uint16_t)dac;
-    f.sample = (uint16_t)a->open_sample;
-    f.counter = a->dac_counter;
-    f.status = (uint8_t)(mode_bits[a->mode]
-                         | (S->u_q == S->u_min_q || S->u_q == S->u_max_q ? FRAME_DAC_SATURATED : 0u));
-    f.version = (uint16_t)S->gs->version;
-    a->dac_counter = (uint8_t)((a->dac_counter + 1u) & 0x0Fu);
-    (void)frames_encode_pdo(&f, out);
-}
-
-/* Unit._step and _faulty, then _dac and _close: the sample's one DAC frame, and the sample closed. */
-int unit_close(app_t *a, int fault, int32_t adc, can_frame_t *out)
+/*
+ * Unit._step and _faulty, then _dac and _close: the sample's one DAC frame, and the sample closed.
+ * The mode is set before an EMCY, which tells the mode it leaves the unit in. consecutive reaches
+ * fault_limit only where the mode goes safe and leaves it only on a good sample (mode normal), so
+ * the mode is safe exactly when consecutive == fault_limit (app_init: 0 < fault_limit, normal).
+ */
+int unit_close(app_t *a, int32_t adc, can_frame_t *out)
 {
     loop_q31_t *S = &a->loop;
-    uint32_t l = a->open_sample;
-    int n = boundary(a, l, out);
+    can_frame_t *o;
     int32_t dac;
 
-    if (fault < 0) {
-        if (a->mode == APP_MODE_SAFE) {
-            n += emcy(a, APP_EMCY_NO_ERROR, APP_MODE_NORMAL, &out[n]);
-        }
+    if (!a->is_open) {
+        return 0;                       /* none open (a sample opens only with a running set) */
+    }
+    o = boundary(a, out);
+    if (adc >= 0) {
+        unsigned was = a->mode;
+
         a->mode = APP_MODE_NORMAL;
         a->consecutive = 0;
+        if (was == APP_MODE_SAFE) {
+            o = emit(a, EMIT_EMCY | APP_EMCY_NO_ERROR, o);
+        }
         dac = loop_step(S, adc);
     } else {
-        app_count(a, fault);
+        app_count(a, ~adc);
         loop_coast(S);      /* x(l) from u(l-1), the output the plant had, before any safe output */
-        a->consecutive = (uint8_t)(a->consecutive + (a->consecutive < a->fault_limit));
-        if (a->consecutive < a->fault_limit) {
+        if (a->consecutive < a->fault_limit) {     /* else safe already */
+            a->consecutive++;
             a->mode = APP_MODE_HOLD;
-        } else if (a->mode != APP_MODE_SAFE) {
-            loop_hold(S, S->gs->u_safe);
-            n += emcy(a, APP_EMCY_SAFE_OUTPUT, APP_MODE_SAFE, &out[n]);
-            a->mode = APP_MODE_SAFE;
+            if (a->consecutive == a->fault_limit) {
+                loop_hold(S, S->gs->u_safe);
+                a->mode = APP_MODE_SAFE;
+                o = emit(a, EMIT_EMCY | APP_EMCY_SAFE_OUTPUT, o);
+            }
         }
         dac = S->dac_prev + S->gs->dac_zero;
     }
-    dac_frame(a, dac, &out[n]);
-    a->last_sample = l;
+    o = emit(a, (uint16_t)dac, o);
+    a->last_sample = a->open_sample;   /* l, the sample closed */
     a->started = 1;
     a->is_open = 0;
-    return n + 1;
+    return (int)(o - out);
 }
