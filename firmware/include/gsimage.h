@@ -23,25 +23,34 @@
 #define GSIMAGE_SETPOINT_SIZE 16u   /* the set-point image (SETPOINT_LAYOUT) */
 #define GSIMAGE_SETPOINT_AT_Y0 4u   /* set-point, ADC counts from adc_zero in Q16 (contract.scaling.setpoint_q) */
 
-enum { GSIMAGE_ONE, GSIMAGE_N, GSIMAGE_NN, GSIMAGE_N1 };   /* count kinds: 1, n, n*n, n+1 */
-
+/* a run's length in bytes for a gain set of order n: (nn n + n1) n + one */
 typedef struct {
-    uint16_t offset;   /* offsetof(gainset_t, first member of the run) */
-    uint8_t width;     /* bytes per count */
-    uint8_t count;     /* GSIMAGE_ONE ... */
+    uint8_t word;      /* offsetof(gainset_t, first member of the run) / 4 (whole and below 256: checked) */
+    uint8_t nn;        /* bytes per n^2 */
+    uint8_t n1;        /* bytes per n */
+    uint8_t one;       /* bytes */
 } gsimage_run_t;
 
 #define GSIMAGE_RUNS 8u
 #define GSIMAGE_RUN_TABLE { \
-    {offsetof(gainset_t, node), 11u, GSIMAGE_ONE}, /* node, n, sA, sB, sC, sF, sK, sX, sU, adc_bits, dac_bits */ \
-    {offsetof(gainset_t, version), 8u, GSIMAGE_ONE}, /* version */ \
-    {offsetof(gainset_t, adc_zero), 20u, GSIMAGE_ONE}, /* adc_zero, dac_zero, u_min, u_max, u_safe */ \
-    {offsetof(gainset_t, A), 4u, GSIMAGE_NN}, /* A */ \
-    {offsetof(gainset_t, B), 4u, GSIMAGE_N}, /* B */ \
-    {offsetof(gainset_t, C), 4u, GSIMAGE_N}, /* C */ \
-    {offsetof(gainset_t, F), 4u, GSIMAGE_N}, /* F */ \
-    {offsetof(gainset_t, K), 4u, GSIMAGE_N1}, /* K */ \
+    {offsetof(gainset_t, node) / 4u, 0u, 0u, 11u}, /* node, n, sA, sB, sC, sF, sK, sX, sU, adc_bits, dac_bits */ \
+    {offsetof(gainset_t, version) / 4u, 0u, 0u, 8u}, /* version */ \
+    {offsetof(gainset_t, adc_zero) / 4u, 0u, 0u, 20u}, /* adc_zero, dac_zero, u_min, u_max, u_safe */ \
+    {offsetof(gainset_t, A) / 4u, 4u, 0u, 0u}, /* A */ \
+    {offsetof(gainset_t, B) / 4u, 0u, 4u, 0u}, /* B */ \
+    {offsetof(gainset_t, C) / 4u, 0u, 4u, 0u}, /* C */ \
+    {offsetof(gainset_t, F) / 4u, 0u, 4u, 0u}, /* F */ \
+    {offsetof(gainset_t, K) / 4u, 0u, 4u, 4u}, /* K */ \
 }
+
+typedef char gsimage_word_node[offsetof(gainset_t, node) % 4u == 0u && offsetof(gainset_t, node) < 1024u ? 1 : -1];
+typedef char gsimage_word_version[offsetof(gainset_t, version) % 4u == 0u && offsetof(gainset_t, version) < 1024u ? 1 : -1];
+typedef char gsimage_word_adc_zero[offsetof(gainset_t, adc_zero) % 4u == 0u && offsetof(gainset_t, adc_zero) < 1024u ? 1 : -1];
+typedef char gsimage_word_A[offsetof(gainset_t, A) % 4u == 0u && offsetof(gainset_t, A) < 1024u ? 1 : -1];
+typedef char gsimage_word_B[offsetof(gainset_t, B) % 4u == 0u && offsetof(gainset_t, B) < 1024u ? 1 : -1];
+typedef char gsimage_word_C[offsetof(gainset_t, C) % 4u == 0u && offsetof(gainset_t, C) < 1024u ? 1 : -1];
+typedef char gsimage_word_F[offsetof(gainset_t, F) % 4u == 0u && offsetof(gainset_t, F) < 1024u ? 1 : -1];
+typedef char gsimage_word_K[offsetof(gainset_t, K) % 4u == 0u && offsetof(gainset_t, K) < 1024u ? 1 : -1];
 
 /* the members of a run are consecutive in gainset_t, with the image's widths */
 typedef char gsimage_width_node[sizeof(((gainset_t *)0)->node) == 1u ? 1 : -1];

@@ -143,7 +143,7 @@ static int outside(int32_t v, int32_t lo, int32_t hi)     /* v not in lo..hi (hi
     return (uint32_t)v - (uint32_t)lo > (uint32_t)hi - (uint32_t)lo;
 }
 
-int sdo_check(const gainset_t *g, uint8_t node)
+__attribute__((noinline)) int sdo_check(const gainset_t *g, uint8_t node)
 {
     static const uint8_t top[9] = {30, 30, 30, 30, 30, 24, 24, 16, 16};   /* sA sB sC sF sK, sX sU, bits */
     const uint8_t *shift = &g->sA;          /* sA .. dac_bits are consecutive (gsimage.h checks it) */
@@ -201,13 +201,13 @@ __attribute__((noinline)) static int reply(can_frame_t *out, const app_t *a, uin
 }
 
 /* Where image byte pos goes (pos below the trailer): the receiver's head, the set-point, or its place in the
- * staging gainset_t (little-endian, as the image, on either target; arrays only for an n this build
- * holds); NULL: nowhere. */
+ * staging gainset_t (little-endian, as the image, on either target); NULL: nowhere. An n past N_MAX is
+ * placed as n = 0 (the scalars and K[0] only, inside gainset_t; finish refuses such an image, DIMENSIONS). */
 __attribute__((noinline)) static uint8_t *place(sdo_t *s, gainset_t *g, uint32_t pos)
 {
     static const gsimage_run_t runs[GSIMAGE_RUNS] = GSIMAGE_RUN_TABLE;
     const gsimage_run_t *r;
-    uint32_t n, len, m, c[4];
+    uint32_t n, len;
 
     if (pos < GSIMAGE_RECEIVER_HEAD) {
         return &s->head[pos];
@@ -216,16 +216,11 @@ __attribute__((noinline)) static uint8_t *place(sdo_t *s, gainset_t *g, uint32_t
     if (s->setpoint) {
         return (uint8_t *)&s->y0_q16 + pos;
     }
-    n = g->n;
-    m = n <= N_MAX;                 /* arrays only for an n this build holds: else they take no bytes */
-    c[GSIMAGE_ONE] = 1u;
-    c[GSIMAGE_N] = n * m;
-    c[GSIMAGE_NN] = n * n * m;
-    c[GSIMAGE_N1] = (n + 1u) * m;
+    n = g->n <= N_MAX ? g->n : 0u;
     for (r = runs; r < runs + GSIMAGE_RUNS; r++) {
-        len = r->width * c[r->count];
+        len = (r->nn * n + r->n1) * n + r->one;
         if (pos < len) {
-            return (uint8_t *)g + r->offset + pos;
+            return (uint8_t *)g + 4u * r->word + pos;
         }
         pos -= len;
     }

@@ -4,7 +4,8 @@
     python3 firmware/tools/gsimage_h.py --check   # exit 1 if the header differs
 
 The receiver (``src/sdo.c``) places each image byte with the table of runs this writes: a run is
-a stretch of consecutive ``gainset_t`` members (``offsetof``, bytes per count, count kind). That
+a stretch of consecutive ``gainset_t`` members (``offsetof`` in words, and its length in bytes as the
+coefficients of n^2, n and 1, so the receiver computes it without a branch per count kind). That
 the members are consecutive in the struct, with the widths of the image, is checked by the
 compiler (a negative array size otherwise), so the header cannot disagree with ``gainset.h``.
 ``tests/test_gainset_image.py`` fails when the committed header drifts from this output.
@@ -16,7 +17,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 HEADER = ROOT / "firmware" / "include" / "gsimage.h"
-KINDS = {"1": "GSIMAGE_ONE", "n": "GSIMAGE_N", "n*n": "GSIMAGE_NN", "n+1": "GSIMAGE_N1"}
+COEFFICIENTS = {"1": (0, 0, 1), "n": (0, 1, 0), "n*n": (1, 0, 0), "n+1": (0, 1, 1)}   # of n^2, n, 1 per count
 
 
 def _layout():
@@ -79,20 +80,26 @@ def render() -> str:
         f"#define GSIMAGE_SETPOINT_AT_Y0 {gi.offsets(0, gi.SETPOINT_LAYOUT)['y0_q16']}u   "
         f"/* {gi.SETPOINT_LAYOUT[len(gi.RECEIVER_HEAD)].note} */",
         "",
-        "enum { GSIMAGE_ONE, GSIMAGE_N, GSIMAGE_NN, GSIMAGE_N1 };   /* count kinds: 1, n, n*n, n+1 */",
-        "", "typedef struct {",
-        "    uint16_t offset;   /* offsetof(gainset_t, first member of the run) */",
-        "    uint8_t width;     /* bytes per count */",
-        "    uint8_t count;     /* GSIMAGE_ONE ... */",
+        "/* a run's length in bytes for a gain set of order n: (nn n + n1) n + one */",
+        "typedef struct {",
+        "    uint8_t word;      /* offsetof(gainset_t, first member of the run) / 4 (whole and below 256: checked) */",
+        "    uint8_t nn;        /* bytes per n^2 */",
+        "    uint8_t n1;        /* bytes per n */",
+        "    uint8_t one;       /* bytes */",
         "} gsimage_run_t;", "",
         f"#define GSIMAGE_RUNS {len(runs)}u",
         "#define GSIMAGE_RUN_TABLE { \\",
     ]
     for r in runs:
         names = ", ".join(f.name for f in r)
-        lines.append(f"    {{offsetof(gainset_t, {r[0].name}), {sum(f.width for f in r)}u, {KINDS[r[0].count]}}}, "
-                     f"/* {names} */ \\")
-    lines += ["}", "", "/* the members of a run are consecutive in gainset_t, with the image's widths */"]
+        width = sum(f.width for f in r)
+        nn, n1, one = (width * c for c in COEFFICIENTS[r[0].count])
+        lines.append(f"    {{offsetof(gainset_t, {r[0].name}) / 4u, {nn}u, {n1}u, {one}u}}, /* {names} */ \\")
+    lines += ["}", ""]
+    for r in runs:
+        lines.append(f"typedef char gsimage_word_{r[0].name}[offsetof(gainset_t, {r[0].name}) % 4u == 0u "
+                     f"&& offsetof(gainset_t, {r[0].name}) < 1024u ? 1 : -1];")
+    lines += ["", "/* the members of a run are consecutive in gainset_t, with the image's widths */"]
     for r in runs:
         for f in r:
             elem = f.name if f.count == "1" else f.name + "[0]"
