@@ -145,9 +145,10 @@ static int outside(int32_t v, int32_t lo, int32_t hi)     /* v not in lo..hi (hi
 
 __attribute__((noinline)) int sdo_check(const gainset_t *g, uint8_t node)
 {
-    static const uint8_t top[9] = {30, 30, 30, 30, 30, 24, 24, 16, 16};   /* sA sB sC sF sK, sX sU, bits */
-    const uint8_t *shift = &g->sA;          /* sA .. dac_bits are consecutive (gsimage.h checks it) */
-    int32_t adc_max, dac_max;
+    /* n, sA sB sC sF sK, sX sU, adc_bits dac_bits: the lowest value and the span of each (outside) */
+    static const uint8_t range[10][2] = {{1, N_MAX - 1}, {0, 30}, {0, 30}, {0, 30}, {0, 30}, {0, 30},
+                                         {0, 24}, {0, 24}, {2, 14}, {2, 14}};
+    const uint8_t *b = &g->n;               /* n .. dac_bits are consecutive (gsimage.h checks it) */
     unsigned i;
 
     if (outside(g->node, 1, 127)) {
@@ -159,21 +160,16 @@ __attribute__((noinline)) int sdo_check(const gainset_t *g, uint8_t node)
     if (g->version < 1u || g->version > LIM64) {
         return SDO_R_OVERFLOW;
     }
-    if (outside(g->n, 1, N_MAX)) {
-        return SDO_R_DIMENSIONS;
-    }
-    for (i = 0; i < 9u; i++) {
-        if (shift[i] > top[i]) {
-            return SDO_R_OVERFLOW;
+    for (i = 0; i < 10u; i++) {             /* n first: its reason is DIMENSIONS */
+        if ((unsigned)(b[i] - range[i][0]) > range[i][1]) {
+            return i ? SDO_R_OVERFLOW : SDO_R_DIMENSIONS;
         }
     }
-    if (g->adc_bits < 2u || g->dac_bits < 2u) {
-        return SDO_R_OVERFLOW;
-    }
-    adc_max = (int32_t)(1u << g->adc_bits) - 1;
-    dac_max = (int32_t)(1u << g->dac_bits) - 1;
-    if (outside(g->adc_zero, 0, adc_max) || outside(g->dac_zero, 0, dac_max) || outside(g->u_min, 0, dac_max)
-        || g->u_safe < g->u_min || g->u_max < g->u_safe || g->u_max > dac_max     /* u_min <= u_safe <= u_max */
+    /* adc_zero in 0..2^adc_bits - 1, and dac_zero, u_min, u_max in 0..2^dac_bits - 1: no bit at bits or above
+     * (the sign bit included); u_min <= u_safe <= u_max puts u_safe there too */
+    if ((uint32_t)g->adc_zero >> g->adc_bits
+        || ((uint32_t)g->dac_zero | (uint32_t)g->u_min | (uint32_t)g->u_max) >> g->dac_bits
+        || g->u_safe < g->u_min || g->u_max < g->u_safe
         || g->adc_bits + g->sX >= 30 || g->dac_bits + g->sU >= 30            /* 2^(bits+s) > 2^30 - 1 */
         || g->sK + g->sX < g->sU || !bounds_fit(g)) {
         return SDO_R_OVERFLOW;
