@@ -20,7 +20,6 @@
 #define ABORT_STATE 0x08000022ul
 
 #define CRC32_RESIDUE 0xDEBB20E3u              /* the register after a message and its own CRC-32 */
-#define LIM64 0x7FFFFFFFFFFFFFFFull
 
 /* the object of a transfer is SDO_INDEX + s->setpoint; a set-point image's y0 follows the receiver's head */
 typedef char sdo_setpoint_index[SDO_SETPOINT_INDEX == SDO_INDEX + 1u ? 1 : -1];
@@ -157,7 +156,7 @@ __attribute__((noinline)) int sdo_check(const gainset_t *g, uint8_t node)
     if (g->node != node) {
         return SDO_R_NODE;
     }
-    if (g->version < 1u || g->version > LIM64) {
+    if (((uint32_t)(g->version >> 32) | (uint32_t)g->version) == 0 || g->version >> 63) {    /* 1..2^63 - 1 */
         return SDO_R_OVERFLOW;
     }
     for (i = 0; i < 10u; i++) {             /* n first: its reason is DIMENSIONS */
