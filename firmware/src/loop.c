@@ -133,13 +133,13 @@ static __attribute__((noinline)) int64_t dot(const int32_t *a, const int32_t *x,
 static void predict(loop_q31_t *S)
 {
     const gainset_t *gs = S->gs;
-    int n = gs->n;
-    int i;
+    const int32_t *row = gs->A;
+    int n = gs->n, i;
 
-    for (i = 0; i < n; i++) {
-        int64_t acc = dot(&gs->A[i * n], S->xhat, n);                       /* Q(sA + sX) */
+    for (i = 0; i < n; i++, row += n) {
+        int64_t acc = fx_add64(fx_align(fx_mul(gs->B[i], S->dac_prev), gs->sB, gs->sA + gs->sX),
+                               dot(row, S->xhat, n));                          /* Q(sA + sX) */
 
-        acc = fx_add64(acc, fx_align(fx_mul(gs->B[i], S->dac_prev), gs->sB, gs->sA + gs->sX));
         S->x0[i] = q32(acc, gs->sA);                                        /* Q sX */
     }
 }
@@ -188,5 +188,8 @@ int32_t loop_step(loop_q31_t *S, int32_t adc)
     predict(S);
     cx = fx_rshift_round(dot(gs->C, S->x0, gs->n), gs->sC);                  /* C x0, Q sX */
     correct(S, gs, fx_sat32(fx_add64((int64_t)yq + 1, ~cx)), yq);  /* the innovation sat64(yq - cx): ~cx = -cx - 1 fits */
-    return fx_sat32((int64_t)S->dac_prev + gs->dac_zero);
+    /* u_q is clamped to the limits (u - dac_zero) << sU, whole multiples of 2^sU, so its rounding dac_prev
+     * stays in u_min - dac_zero .. u_max - dac_zero: the sum is in u_min .. u_max, inside the DAC's 16 bits
+     * for a checked gain set (sdo_check, contract.gainset.parse), and needs no 64 bits */
+    return S->dac_prev + gs->dac_zero;
 }
