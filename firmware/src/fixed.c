@@ -78,16 +78,14 @@ int64_t fx_msub(int64_t acc, int32_t a, int32_t b)
 }
 
 /* v * 2^k saturated to int64, 0 <= k <= 63: in range iff the k + 1 top bits of v are all equal, i.e. iff
- * t = v ^ (its sign spread) is below 2^(63 - k), read on t's two words (k = 0: always, v itself). A k past
- * 63 saturates as 63 does (only 0 and -1 are in range: -1 * 2^63 is INT64_MIN itself, -2^k saturates to it). */
+ * t = v ^ (its sign spread) is below 2^(63 - k) (k = 0: always, v itself). A k past 63 saturates as 63
+ * does (only 0 and -1 are in range: -1 * 2^63 is INT64_MIN itself, -2^k saturates to it). */
 static int64_t lsl_sat64(uint64_t u, int k)
 {
-    uint32_t neg = 0u - (uint32_t)(u >> 63);             /* all ones for a negative v */
-    uint32_t th = high(u) ^ neg, tl = (uint32_t)u ^ neg;
-    int sh = 63 - k;
+    uint64_t neg = 0u - (u >> 63);                       /* all ones for a negative v */
 
-    if (sh < 32 ? th | tl >> sh : th >> (sh - 32)) {
-        return s64((uint64_t)(0x7FFFFFFFu - neg) << 32 | ~neg);  /* INT64_MAX, or INT64_MIN for a negative v */
+    if ((u ^ neg) >> (63 - k)) {
+        return s64(neg ^ 0x7FFFFFFFFFFFFFFFull);         /* INT64_MAX, or INT64_MIN for a negative v */
     }
     return s64(u << k);                                  /* in range: exact */
 }
