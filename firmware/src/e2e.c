@@ -6,25 +6,37 @@
  */
 #include "e2e.h"
 
+/* One byte into the CRC-8 register (poly 0x1D, MSB first). */
+static inline __attribute__((always_inline)) uint8_t crc8_byte(uint8_t crc, uint8_t b)
+{
+    int bit;
+
+    crc ^= b;
+    for (bit = 0; bit < 8; bit++) {
+        crc = (uint8_t)((crc << 1) ^ (crc & 0x80u ? 0x1Du : 0u));
+    }
+    return crc;
+}
+
 uint8_t e2e_crc8(const uint8_t *data, size_t len, uint8_t crc)
 {
     size_t i;
-    int bit;
 
     for (i = 0; i < len; i++) {
-        crc ^= data[i];
-        for (bit = 0; bit < 8; bit++) {
-            crc = (uint8_t)((crc << 1) ^ (crc & 0x80u ? 0x1Du : 0u));
-        }
+        crc = crc8_byte(crc, data[i]);
     }
     return (uint8_t)(crc ^ 0xFFu);
 }
 
 uint8_t e2e_frame_crc(uint16_t data_id, const uint8_t *data, size_t len)
 {
-    const uint8_t id[2] = {(uint8_t)(data_id & 0xFFu), (uint8_t)(data_id >> 8)};
+    uint8_t crc = 0xFFu;
+    size_t i;
 
-    return e2e_crc8(data + 1, len - 1, (uint8_t)(e2e_crc8(id, 2, 0xFFu) ^ 0xFFu));    /* the id, then the data */
+    for (i = 0; i <= len; i++) {        /* the id's two bytes (low, high), then data[1] .. data[len-1] */
+        crc = crc8_byte(crc, i < 2u ? (uint8_t)(data_id >> (8u * i)) : data[i - 1u]);
+    }
+    return (uint8_t)(crc ^ 0xFFu);
 }
 
 void e2e_protect(uint16_t data_id, uint8_t *data, size_t len, uint8_t counter)
