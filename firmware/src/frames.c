@@ -35,8 +35,8 @@ int frames_kind_of(uint32_t id, uint8_t *node)
     int kind;
 
     for (kind = FRAME_HEARTBEAT; kind >= FRAME_SYNC; kind--) {
-        /* SYNC is the one id with node 0; EMCY has the same base with nodes 1..127 */
-        if (id >> 7 == layout[kind] >> 4u && (low == 0) == (kind == FRAME_SYNC)) {
+        /* every kind but SYNC takes nodes 1..127; SYNC, tried last, is what is left of EMCY's base: node 0 */
+        if (id >> 7 == layout[kind] >> 4u && (low || kind == FRAME_SYNC)) {
             *node = (uint8_t)low;
             return kind;
         }
