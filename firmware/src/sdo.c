@@ -186,11 +186,9 @@ __attribute__((noinline)) static int reply(can_frame_t *out, const app_t *a, uin
 
     out->id = SDO_RESPONSE_BASE + a->node;
     out->len = 8;
-    for (i = 0; i < 8u; i++, lo >>= 8) {
-        if (i == 4u) {
-            lo = hi;
-        }
+    for (i = 0; i < 4u; i++, lo >>= 8, hi >>= 8) {
         out->data[i] = (uint8_t)lo;
+        out->data[i + 4u] = (uint8_t)hi;
     }
     return 1;
 }
