@@ -22,11 +22,17 @@ static __attribute__((noinline)) int32_t q32(int64_t v, int s)
     return fx_sat32(fx_rshift_round(v, s));
 }
 
+/* A converter count (absolute) relative to zero in Q s, saturated to int32: fx_align(count - zero, 0, s). */
+static __attribute__((noinline)) int32_t count_q(int32_t count, int32_t zero, int s)
+{
+    return q32((int64_t)count - zero, -s);
+}
+
 /* A DAC count (absolute) in Q sU of gs, relative to its dac_zero, saturated to int32 (a limit of a checked
  * gain set fits; a held count is clamped to the limits next, which are int32, so saturating first agrees). */
-static __attribute__((noinline)) int32_t dac_q(const gainset_t *gs, int32_t dac)
+static int32_t dac_q(const gainset_t *gs, int32_t dac)
 {
-    return q32((int64_t)dac - gs->dac_zero, -(int)gs->sU);                    /* fx_align(.., 0, sU) */
+    return count_q(dac, gs->dac_zero, gs->sU);
 }
 
 /* The output limits of gs in Q sU; (u - dac_zero) << sU fits int32 in a checked gain set. */
@@ -182,7 +188,7 @@ static void correct(loop_q31_t *S, const gainset_t *gs, int32_t innov, int32_t y
 int32_t loop_step(loop_q31_t *S, int32_t adc)
 {
     const gainset_t *gs = S->gs;
-    int32_t yq = q32((int64_t)adc - gs->adc_zero, -(int)gs->sX);           /* Q sX: fx_align(.., 0, sX) */
+    int32_t yq = count_q(adc, gs->adc_zero, gs->sX);                         /* Q sX */
     int64_t cx;
 
     predict(S);
