@@ -132,7 +132,7 @@ static int bounds_fit(const gainset_t *g)
         }
     }
     /* du (2.12), u_q + du (2.13): q of 2^(d-1) (d > 0), or of U 2^sU < 2^29 (d = 0) */
-    return !over(g->K, n + 1u, d >= 32 ? 1u << (d - 32) : 0u);
+    return !over(g->K, n + 1u, (uint32_t)(d >> 5) << (d & 31));        /* d <= 54: 2^(d-32) or 0 */
 }
 
 /* -- contract.gainset.parse's checks on the integers, in its order ----------------------------- */
