@@ -34,7 +34,7 @@ uint8_t e2e_frame_crc(uint16_t data_id, const uint8_t *data, size_t len)
     size_t i;
 
     for (i = 0; i <= len; i++) {        /* the id's two bytes (low, high), then data[1] .. data[len-1] */
-        crc = crc8_byte(crc, i < 2u ? (uint8_t)(data_id >> (8u * i)) : data[i - 1u]);
+        crc = crc8_byte(crc, (uint8_t)(i < 2u ? data_id >> (8u * i) : data[i - 1u]));
     }
     return (uint8_t)(crc ^ 0xFFu);
 }
