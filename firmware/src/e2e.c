@@ -30,11 +30,12 @@ uint8_t e2e_crc8(const uint8_t *data, size_t len, uint8_t crc)
 
 uint8_t e2e_frame_crc(uint16_t data_id, const uint8_t *data, size_t len)
 {
+    uint32_t id = data_id;
     uint8_t crc = 0xFFu;
     size_t i;
 
-    for (i = 0; i <= len; i++) {        /* the id's two bytes (low, high), then data[1] .. data[len-1] */
-        crc = crc8_byte(crc, (uint8_t)(i < 2u ? data_id >> (8u * i) : data[i - 1u]));
+    for (i = 0; i <= len; i++, id >>= 8) {  /* the id's two bytes (low, high), then data[1] .. data[len-1] */
+        crc = crc8_byte(crc, (uint8_t)(i < 2u ? id : data[i - 1u]));
     }
     return (uint8_t)(crc ^ 0xFFu);
 }

@@ -110,6 +110,7 @@ static int bounds_fit(const gainset_t *g)
     int64_t hs = (int32_t)((1u << (s > 0 ? s : 0)) >> 1);       /* 2^(s-1), or 0 */
     int64_t h = (1u << g->sA) >> 1;                             /* 2^(sA-1), or 0 */
     const int32_t *row = g->A;
+    int32_t m;
     int64_t t;
 
     for (i = 0; i < n; i++, row += n) {                            /* predict (3.4): A xhat + B u */
@@ -118,7 +119,8 @@ static int bounds_fit(const gainset_t *g)
          * (s > 0); t = b + 2^(sA-1), saturated too. t = 2^63 - 1 iff the exact b + 2^(sA-1) leaves int64:
          * it is never 2^63 - 1 itself (for s > 0 it is below 2^48; for s <= 0, b is below 2^47 or even,
          * and an odd sum would take 2^(sA-1) = 1 and b = 2^63 - 2, |B_i| U = 2^62 - 1 > 2^47) */
-        t = fx_add64(fx_rshift_round(fx_mac(hs, g->B[i], g->B[i] < 0 ? -U : U), s), h);     /* >= 0 */
+        m = -(int32_t)((uint32_t)g->B[i] >> 31);                /* -1 for a negative B_i, else 0 */
+        t = fx_add64(fx_rshift_round(fx_mac(hs, g->B[i], (U ^ m) - m), s), h);   /* U signed as B_i: >= 0 */
         if (t == FX_INT64_MAX || over(row, n, (uint32_t)((uint64_t)t >> 31))) {
             return 0;
         }
