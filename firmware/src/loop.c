@@ -22,11 +22,17 @@ static __attribute__((noinline)) int32_t q32(int64_t v, int s)
     return fx_sat32(fx_rshift_round(v, s));
 }
 
+/* A converter count (absolute) relative to zero in Q s, saturated to int32: fx_align(count - zero, 0, s). */
+static __attribute__((noinline)) int32_t count_q(int32_t count, int32_t zero, int s)
+{
+    return q32((int64_t)count - zero, -s);
+}
+
 /* A DAC count (absolute) in Q sU of gs, relative to its dac_zero, saturated to int32 (a limit of a checked
  * gain set fits; a held count is clamped to the limits next, which are int32, so saturating first agrees). */
-static __attribute__((noinline)) int32_t dac_q(const gainset_t *gs, int32_t dac)
+static int32_t dac_q(const gainset_t *gs, int32_t dac)
 {
-    return q32((int64_t)dac - gs->dac_zero, -(int)gs->sU);                    /* fx_align(.., 0, sU) */
+    return count_q(dac, gs->dac_zero, gs->sU);
 }
 
 /* The output limits of gs in Q sU; (u - dac_zero) << sU fits int32 in a checked gain set. */
@@ -133,13 +139,13 @@ static __attribute__((noinline)) int64_t dot(const int32_t *a, const int32_t *x,
 static void predict(loop_q31_t *S)
 {
     const gainset_t *gs = S->gs;
-    int n = gs->n;
-    int i;
+    const int32_t *row = gs->A;
+    int n = gs->n, i;
 
-    for (i = 0; i < n; i++) {
-        int64_t acc = dot(&gs->A[i * n], S->xhat, n);                       /* Q(sA + sX) */
+    for (i = 0; i < n; i++, row += n) {
+        int64_t acc = fx_add64(fx_align(fx_mul(gs->B[i], S->dac_prev), gs->sB, gs->sA + gs->sX),
+                               dot(row, S->xhat, n));                          /* Q(sA + sX) */
 
-        acc = fx_add64(acc, fx_align(fx_mul(gs->B[i], S->dac_prev), gs->sB, gs->sA + gs->sX));
         S->x0[i] = q32(acc, gs->sA);                                        /* Q sX */
     }
 }
@@ -182,11 +188,14 @@ static void correct(loop_q31_t *S, const gainset_t *gs, int32_t innov, int32_t y
 int32_t loop_step(loop_q31_t *S, int32_t adc)
 {
     const gainset_t *gs = S->gs;
-    int32_t yq = q32((int64_t)adc - gs->adc_zero, -(int)gs->sX);           /* Q sX: fx_align(.., 0, sX) */
+    int32_t yq = count_q(adc, gs->adc_zero, gs->sX);                         /* Q sX */
     int64_t cx;
 
     predict(S);
     cx = fx_rshift_round(dot(gs->C, S->x0, gs->n), gs->sC);                  /* C x0, Q sX */
     correct(S, gs, fx_sat32(fx_add64((int64_t)yq + 1, ~cx)), yq);  /* the innovation sat64(yq - cx): ~cx = -cx - 1 fits */
-    return fx_sat32((int64_t)S->dac_prev + gs->dac_zero);
+    /* u_q is clamped to the limits (u - dac_zero) << sU, whole multiples of 2^sU, so its rounding dac_prev
+     * stays in u_min - dac_zero .. u_max - dac_zero: the sum is in u_min .. u_max, inside the DAC's 16 bits
+     * for a checked gain set (sdo_check, contract.gainset.parse), and needs no 64 bits */
+    return S->dac_prev + gs->dac_zero;
 }

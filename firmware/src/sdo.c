@@ -20,7 +20,6 @@
 #define ABORT_STATE 0x08000022ul
 
 #define CRC32_RESIDUE 0xDEBB20E3u              /* the register after a message and its own CRC-32 */
-#define LIM64 0x7FFFFFFFFFFFFFFFull
 
 /* the object of a transfer is SDO_INDEX + s->setpoint; a set-point image's y0 follows the receiver's head */
 typedef char sdo_setpoint_index[SDO_SETPOINT_INDEX == SDO_INDEX + 1u ? 1 : -1];
@@ -111,6 +110,7 @@ static int bounds_fit(const gainset_t *g)
     int64_t hs = (int32_t)((1u << (s > 0 ? s : 0)) >> 1);       /* 2^(s-1), or 0 */
     int64_t h = (1u << g->sA) >> 1;                             /* 2^(sA-1), or 0 */
     const int32_t *row = g->A;
+    int32_t m;
     int64_t t;
 
     for (i = 0; i < n; i++, row += n) {                            /* predict (3.4): A xhat + B u */
@@ -119,7 +119,8 @@ static int bounds_fit(const gainset_t *g)
          * (s > 0); t = b + 2^(sA-1), saturated too. t = 2^63 - 1 iff the exact b + 2^(sA-1) leaves int64:
          * it is never 2^63 - 1 itself (for s > 0 it is below 2^48; for s <= 0, b is below 2^47 or even,
          * and an odd sum would take 2^(sA-1) = 1 and b = 2^63 - 2, |B_i| U = 2^62 - 1 > 2^47) */
-        t = fx_add64(fx_rshift_round(fx_mac(hs, g->B[i], g->B[i] < 0 ? -U : U), s), h);     /* >= 0 */
+        m = -(int32_t)((uint32_t)g->B[i] >> 31);                /* -1 for a negative B_i, else 0 */
+        t = fx_add64(fx_rshift_round(fx_mac(hs, g->B[i], (U ^ m) - m), s), h);   /* U signed as B_i: >= 0 */
         if (t == FX_INT64_MAX || over(row, n, (uint32_t)((uint64_t)t >> 31))) {
             return 0;
         }
@@ -133,7 +134,7 @@ static int bounds_fit(const gainset_t *g)
         }
     }
     /* du (2.12), u_q + du (2.13): q of 2^(d-1) (d > 0), or of U 2^sU < 2^29 (d = 0) */
-    return !over(g->K, n + 1u, d >= 32 ? 1u << (d - 32) : 0u);
+    return !over(g->K, n + 1u, (uint32_t)(d >> 5) << (d & 31));        /* d <= 54: 2^(d-32) or 0 */
 }
 
 /* -- contract.gainset.parse's checks on the integers, in its order ----------------------------- */
@@ -143,11 +144,12 @@ static int outside(int32_t v, int32_t lo, int32_t hi)     /* v not in lo..hi (hi
     return (uint32_t)v - (uint32_t)lo > (uint32_t)hi - (uint32_t)lo;
 }
 
-int sdo_check(const gainset_t *g, uint8_t node)
+__attribute__((noinline)) int sdo_check(const gainset_t *g, uint8_t node)
 {
-    static const uint8_t top[9] = {30, 30, 30, 30, 30, 24, 24, 16, 16};   /* sA sB sC sF sK, sX sU, bits */
-    const uint8_t *shift = &g->sA;          /* sA .. dac_bits are consecutive (gsimage.h checks it) */
-    int32_t adc_max, dac_max;
+    /* n, sA sB sC sF sK, sX sU, adc_bits dac_bits: the lowest value and the span of each (outside) */
+    static const uint8_t range[10][2] = {{1, N_MAX - 1}, {0, 30}, {0, 30}, {0, 30}, {0, 30}, {0, 30},
+                                         {0, 24}, {0, 24}, {2, 14}, {2, 14}};
+    const uint8_t *b = &g->n;               /* n .. dac_bits are consecutive (gsimage.h checks it) */
     unsigned i;
 
     if (outside(g->node, 1, 127)) {
@@ -156,24 +158,19 @@ int sdo_check(const gainset_t *g, uint8_t node)
     if (g->node != node) {
         return SDO_R_NODE;
     }
-    if (g->version < 1u || g->version > LIM64) {
+    if (((uint32_t)(g->version >> 32) | (uint32_t)g->version) == 0 || g->version >> 63) {    /* 1..2^63 - 1 */
         return SDO_R_OVERFLOW;
     }
-    if (outside(g->n, 1, N_MAX)) {
-        return SDO_R_DIMENSIONS;
-    }
-    for (i = 0; i < 9u; i++) {
-        if (shift[i] > top[i]) {
-            return SDO_R_OVERFLOW;
+    for (i = 0; i < 10u; i++) {             /* n first: its reason is DIMENSIONS */
+        if ((unsigned)(b[i] - range[i][0]) > range[i][1]) {
+            return i ? SDO_R_OVERFLOW : SDO_R_DIMENSIONS;
         }
     }
-    if (g->adc_bits < 2u || g->dac_bits < 2u) {
-        return SDO_R_OVERFLOW;
-    }
-    adc_max = (int32_t)(1u << g->adc_bits) - 1;
-    dac_max = (int32_t)(1u << g->dac_bits) - 1;
-    if (outside(g->adc_zero, 0, adc_max) || outside(g->dac_zero, 0, dac_max) || outside(g->u_min, 0, dac_max)
-        || g->u_safe < g->u_min || g->u_max < g->u_safe || g->u_max > dac_max     /* u_min <= u_safe <= u_max */
+    /* adc_zero in 0..2^adc_bits - 1, and dac_zero, u_min, u_max in 0..2^dac_bits - 1: no bit at bits or above
+     * (the sign bit included); u_min <= u_safe <= u_max puts u_safe there too */
+    if ((uint32_t)g->adc_zero >> g->adc_bits
+        || ((uint32_t)g->dac_zero | (uint32_t)g->u_min | (uint32_t)g->u_max) >> g->dac_bits
+        || g->u_safe < g->u_min || g->u_max < g->u_safe
         || g->adc_bits + g->sX >= 30 || g->dac_bits + g->sU >= 30            /* 2^(bits+s) > 2^30 - 1 */
         || g->sK + g->sX < g->sU || !bounds_fit(g)) {
         return SDO_R_OVERFLOW;
@@ -191,23 +188,21 @@ __attribute__((noinline)) static int reply(can_frame_t *out, const app_t *a, uin
 
     out->id = SDO_RESPONSE_BASE + a->node;
     out->len = 8;
-    for (i = 0; i < 8u; i++, lo >>= 8) {
-        if (i == 4u) {
-            lo = hi;
-        }
+    for (i = 0; i < 4u; i++, lo >>= 8, hi >>= 8) {
         out->data[i] = (uint8_t)lo;
+        out->data[i + 4u] = (uint8_t)hi;
     }
     return 1;
 }
 
 /* Where image byte pos goes (pos below the trailer): the receiver's head, the set-point, or its place in the
- * staging gainset_t (little-endian, as the image, on either target; arrays only for an n this build
- * holds); NULL: nowhere. */
+ * staging gainset_t (little-endian, as the image, on either target); NULL: nowhere. An n past N_MAX is
+ * placed as n = 0 (the scalars and K[0] only, inside gainset_t; finish refuses such an image, DIMENSIONS). */
 __attribute__((noinline)) static uint8_t *place(sdo_t *s, gainset_t *g, uint32_t pos)
 {
     static const gsimage_run_t runs[GSIMAGE_RUNS] = GSIMAGE_RUN_TABLE;
     const gsimage_run_t *r;
-    uint32_t n, len, m, c[4];
+    uint32_t n, len;
 
     if (pos < GSIMAGE_RECEIVER_HEAD) {
         return &s->head[pos];
@@ -216,16 +211,11 @@ __attribute__((noinline)) static uint8_t *place(sdo_t *s, gainset_t *g, uint32_t
     if (s->setpoint) {
         return (uint8_t *)&s->y0_q16 + pos;
     }
-    n = g->n;
-    m = n <= N_MAX;                 /* arrays only for an n this build holds: else they take no bytes */
-    c[GSIMAGE_ONE] = 1u;
-    c[GSIMAGE_N] = n * m;
-    c[GSIMAGE_NN] = n * n * m;
-    c[GSIMAGE_N1] = (n + 1u) * m;
+    n = g->n <= N_MAX ? g->n : 0u;
     for (r = runs; r < runs + GSIMAGE_RUNS; r++) {
-        len = r->width * c[r->count];
+        len = (r->nn * n + r->n1) * n + r->one;
         if (pos < len) {
-            return (uint8_t *)g + r->offset + pos;
+            return (uint8_t *)g + 4u * r->word + pos;
         }
         pos -= len;
     }
