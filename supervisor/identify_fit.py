@@ -126,16 +126,24 @@ def bounds(data: TraceData, kind: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def step_start(data: TraceData) -> tuple[float, float]:
-    """(tau/dt, T/dt) by the 28 %/63 % method on the largest step of u: T = 1.5 (t63 - t28), tau = t63 - T."""
-    k = int(np.argmax(np.abs(np.diff(data.du[0])))) + 1
-    base, final = np.mean(data.y[max(0, k - 4):k + 1]), np.mean(data.y[-max(3, data.n // 10):])
+    """(tau/dt, T/dt) by the 28 %/63 % method on the largest step of u: T = 1.5 (t63 - t28), tau = t63 - T.
+
+    The response to that step is y from the step until u next moves by at least half as much (a step
+    back, as in a relay or an up-and-back test) or the record ends; its final value is the mean of
+    that segment's last tenth, not of the record's (which may be back at the baseline).
+    """
+    jumps = np.abs(np.diff(data.du[0]))
+    k = int(np.argmax(jumps)) + 1
+    later = np.flatnonzero(jumps[k:] >= 0.5 * jumps[k - 1]) + k + 1
+    end = int(later[0]) if later.size else data.n
+    base, final = np.mean(data.y[max(0, k - 4):k + 1]), np.mean(data.y[k:end][-max(3, (end - k) // 10):])
     if final == base:
-        return 0.5, max(1.0, (data.n - k) / 5.0)
-    s = (data.y[k:] - base) / (final - base)
+        return 0.5, max(1.0, (end - k) / 5.0)
+    s = (data.y[k:end] - base) / (final - base)
     t28, t63 = crossing_time(s, 0.283), crossing_time(s, 0.632)
     T = 1.5 * (t63 - t28)
     if not (math.isfinite(T) and T > 0):
-        return 0.5, max(1.0, (data.n - k) / 5.0)
+        return 0.5, max(1.0, (end - k) / 5.0)
     return max(t63 - T, 0.0), max(T, 0.5)
 
 

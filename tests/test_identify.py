@@ -40,17 +40,19 @@ def step_response(model, n: int, u=None) -> np.ndarray:
     return out
 
 
-def record(rng, plant, noise_frac: float = 0.005, quantise: bool = True):
+def record(rng, plant, noise_frac: float = 0.005, quantise: bool = True, back: bool = False):
     """(t, u, y): the true plant from steady state at u0, a step of u at a random sample moving y by
-    20..50 % of the ADC span, Gaussian noise of ``noise_frac`` of the span, quantised to ADC counts."""
+    20..50 % of the ADC span, Gaussian noise of ``noise_frac`` of the span, quantised to ADC counts.
+    ``back``: once y has settled, u steps back to u0 and the record goes on as long again."""
     gain, delay, T1, T2, dt = plant
     span = SPAN[1] - SPAN[0]
     dy = rng.choice([-1.0, 1.0]) * rng.uniform(0.2, 0.5) * span
     y_start = rng.uniform(SPAN[0] + 0.3 - min(dy, 0.0), SPAN[1] - 0.3 - max(dy, 0.0))
     u0, k0 = rng.uniform(-0.5, 0.5), int(rng.integers(3, 20))
-    n = k0 + math.ceil((delay + 6.0 * (T1 + T2)) / dt) + 5
+    settled = k0 + math.ceil((delay + 6.0 * (T1 + T2)) / dt) + 5
+    n = 2 * settled - k0 if back else settled
     u = np.full(n, u0)
-    u[k0:] += dy / gain
+    u[k0:settled] += dy / gain
     model = sopdt_model(gain, delay, T1, T2, dt)
     y = y_start + step_response(model, n, u - u0)          # from rest in deviations = steady state at u0
     y = y + rng.normal(0.0, noise_frac * span, n)
@@ -59,10 +61,10 @@ def record(rng, plant, noise_frac: float = 0.005, quantise: bool = True):
     return np.arange(n) * dt, u, y
 
 
-def _identified(kind: str, seed: int, structure: str = "auto", starts: int = 4):
+def _identified(kind: str, seed: int, structure: str = "auto", starts: int = 4, back: bool = False):
     rng = np.random.default_rng(seed)
     plant = random_plant(rng, kind)
-    t, u, y = record(rng, plant)
+    t, u, y = record(rng, plant, back=back)
     return plant, (t, u, y), identify(t, u, y, structure=structure, starts=starts)
 
 
@@ -106,6 +108,19 @@ def test_gain_step_response_and_residence_time_are_within_what_the_data_can_show
     assert np.max(np.abs(ident_step - true_step)) <= 0.03 * abs(plant[0])      # what model() (the unit) holds
     assert ident.delay + ident.T1 + ident.T2 == pytest.approx(_residence(plant), rel=0.05)
     assert ident.T1 >= ident.T2 >= 0.0 and ident.delay >= 0.0
+
+
+@pytest.mark.parametrize("kind, seed", [("fopdt", 224), ("fopdt", 242), ("sopdt", 210), ("sopdt", 285)])
+def test_a_step_and_the_step_back_are_identified_within_what_the_data_can_show(kind, seed):
+    """The starts' 28 %/63 % times are read on the response to the step, up to the step back: with the record's
+    end (the baseline again) as the final value, every start of these seeds ended in a fit of 28..42 % (refused)."""
+    plant, (t, u, y), ident = _identified(kind, seed, back=True)
+    assert np.count_nonzero(np.diff(u)) == 2 and y[-1] == pytest.approx(y[0], abs=0.2)
+    true_step = step_response(sopdt_model(*plant), len(y))
+    ident_step = ident.predict(ident.u_offset + np.ones(len(y))) - ident.y_offset
+    assert ident.gain == pytest.approx(plant[0], rel=0.03)
+    assert np.max(np.abs(ident_step - true_step)) <= 0.03 * abs(plant[0])
+    assert ident.delay + ident.T1 + ident.T2 == pytest.approx(_residence(plant), rel=0.05)
 
 
 def _covered(plant, ident) -> dict:
