@@ -19,6 +19,8 @@ from test_identify import _identified, _residence
 #: than identify()'s fits. fopdt-205 and sopdt-200 miss at the least-squares optimum of either structure
 #: (sopdt-200's best SOPDT has q = 0.044: a FOPDT); sopdt-203's SOPDT optimum would hold (1.4 %), but
 #: AIC prefers the FOPDT by 0.85 (a likelihood ratio of 1.15 < chi2(1, 0.95) = 3.84: T2 is not significant).
+#: The rate behind them (``python -m bench.identify_rates``): 9 of seeds 200..399 x 2 structures miss, and no
+#: structure rule, start set or use of the data tried does better than 9 +- 3 (docs/tuning.md, "Miss rates").
 RISE_MISSES = {("fopdt", 205), ("sopdt", 200), ("sopdt", 203)}
 CASES = [(k, s) for k in ("fopdt", "sopdt") for s in range(200, 215)]
 
