@@ -14,7 +14,9 @@ first differences, :func:`noise_sigma`; the record keeps those as its baseline),
 
 - **step**: manual at ``u_prior + step_size`` until y has settled or ``max_time_s``; with no
   ``step_size`` (``None``), :func:`default_step`: ``DEFAULT_STEP_FRACTION`` of the unit's output
-  limits ``u_limits``, toward the limit farther from ``u_prior``;
+  limits ``u_limits``, toward the limit farther from ``u_prior``; with ``step_back``, then manual
+  at ``u_prior`` again until y has settled back (from the level it had reached) or another
+  ``max_time_s``: a second step in the record, which identification fits with the first;
 - **relay**: manual at ``u_prior +- relay_amplitude``, switched when y crosses the baseline
   ``+- relay_hysteresis`` (down above it, up below it), for ``relay_cycles`` full cycles after
   the first switch, or ``max_time_s``.
@@ -89,6 +91,7 @@ class Settings:
     y_limits: tuple | None = None
     max_time_s: float = 300.0
     u_limits: tuple | None = None      # the unit's output limits (engineering units): the default step
+    step_back: bool = False            # step: then back to u_prior, recorded until settled again
     baseline_samples: int = 20
     relay_cycles: int = 4
     lease_s: float = 10.0
@@ -102,6 +105,8 @@ class Settings:
             _positive(name, getattr(self, name))
         for name in ("baseline_samples", "relay_cycles"):
             _positive(name, getattr(self, name), integer=True)
+        if self.step_back and self.method != "step":
+            raise ValueError(f"experiment: step back: expected with the step method only, found {self.method!r}")
         if self.method == "step" and self.step_size is None:
             if not (self.u_limits is not None and len(self.u_limits) == 2 and self.u_limits[0] < self.u_limits[1]):
                 raise ValueError(f"experiment: step size: expected one, or the unit's output limits LO < HI for the "
@@ -131,6 +136,7 @@ class Trace:
     settled: bool = False
     ended: str = ""
     was_auto: bool = True
+    dy: float = 0.0                 # the response: y at the step's end (before any step back) less y_base
 
     @property
     def u(self) -> list:
@@ -156,9 +162,9 @@ HEADER = ["sample", "y0", "y", "u", "faults", "t_s"]
 
 
 def response_check(trace: Trace) -> None:
-    """After a step: :class:`ExperimentError` for no response or a response lost in the noise."""
+    """After a step: ``trace.dy`` measured; :class:`ExperimentError` for no response or one lost in the noise."""
     after = [s.y for s in trace.samples[-max(MIN_WINDOW, len(trace.samples) // 5):]]
-    dy = float(np.mean(after)) - trace.y_base
+    dy = trace.dy = float(np.mean(after)) - trace.y_base
     sigma = trace.noise
     if abs(dy) < DETECTABLE * sigma:
         raise ExperimentError(f"experiment: expected y to respond to the step, found a change of {dy:.4g} "
@@ -243,15 +249,25 @@ class _Run:
                               f"{drift(ys):.4g} over the last {n} samples (at most {bound:.3g}) after "
                               f"{self.s.max_time_s:g} s", "unsteady", self.trace)
 
-    def step(self) -> None:
-        du = self.s.step_size if self.s.step_size is not None else default_step(self.trace.u_prior, self.s.u_limits)
-        self.take_until(self.push("manual", self.trace.u_prior + du))
+    def settle(self, u: float, y_from: float) -> bool:
+        """Manual at ``u``, recorded until y has settled (from the level ``y_from``) or ``max_time_s``."""
+        self.take_until(self.push("manual", u))
         start = len(self.trace.samples)
         while len(self.trace.samples) - start < self.s.max_samples:
             self.take()
-            if settled(self.trace.y[start:], self.trace.y_base, self.trace.noise):
-                self.trace.settled = True
-                return
+            if settled(self.trace.y[start:], y_from, self.trace.noise):
+                return True
+        return False
+
+    def step(self) -> None:
+        """The step (checked for a response), and with ``step_back`` the step back to ``u_prior``."""
+        t = self.trace
+        du = self.s.step_size if self.s.step_size is not None else default_step(t.u_prior, self.s.u_limits)
+        t.settled = self.settle(t.u_prior + du, t.y_base)
+        response_check(t)
+        if self.s.step_back:
+            level = float(np.mean(t.y[-max(MIN_WINDOW, len(t.samples) // 5):]))
+            t.settled = self.settle(t.u_prior, level) and t.settled
 
     def relay(self) -> None:
         t, s = self.trace, self.s
@@ -295,9 +311,12 @@ def run(link, source, s: Settings, *, back_to_auto: bool = True) -> Trace:
     r.trace.u_prior, r.trace.was_auto = r.next().u, was_auto
     try:
         r.baseline()
-        r.step() if s.method == "step" else r.relay()
+        if s.method == "step":
+            r.step()                    # checks the response itself, before any step back
+        else:
+            r.relay()
+            response_check(r.trace)
         r.trace.ended = "settled" if r.trace.settled else "max-time"
-        response_check(r.trace)
     except ExperimentError as exc:
         failed = r.restore(was_auto)
         if failed and exc.reason != "silent":

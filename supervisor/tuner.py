@@ -43,6 +43,7 @@ class TuneSpec:
     """What ``supervisor tune`` was asked (engineering units, seconds)."""
     method: str = "step"
     step_size: float | None = 0.0      # None: the experiment's default step (experiment.default_step)
+    step_back: bool = False            # record the step back to the prior output too
     relay_amplitude: float = 0.0
     relay_hysteresis: float = 0.0
     y_limits: tuple | None = None
@@ -82,7 +83,8 @@ def unit_base(state: dict, spec: TuneSpec) -> tuple:
 def settings(spec: TuneSpec, dt: float, adc: Converter, u_limits: tuple | None = None) -> ex.Settings:
     return ex.Settings(dt=dt, method=spec.method, step_size=spec.step_size, relay_amplitude=spec.relay_amplitude,
                        relay_hysteresis=spec.relay_hysteresis, y_limits=spec.y_limits, max_time_s=spec.max_time_s,
-                       u_limits=u_limits, lease_s=spec.lease_s, y_resolution=adc.lsb, sample_timeout_s=spec.timeout_s)
+                       u_limits=u_limits, step_back=spec.step_back, lease_s=spec.lease_s, y_resolution=adc.lsb,
+                       sample_timeout_s=spec.timeout_s)
 
 
 def write_trace(path, trace: ex.Trace, y0=None) -> None:
@@ -177,8 +179,7 @@ def _cl_plan(spec: TuneSpec, state, trace, predicted, dt, adc) -> tuple:
     y0 = float(state.get("y0") or 0.0)
     step = spec.cl_step
     if step is None:
-        tail = [s.y for s in trace.samples[-max(ex.MIN_WINDOW, len(trace.samples) // 5):]]
-        step = abs(float(np.mean(tail)) - trace.y_base)
+        step = abs(trace.dy)                   # the experiment's response (before any step back)
     lo, hi = spec.y_limits or (adc.lo, adc.hi)
     target = y0 + step if lo <= y0 + step <= hi else y0 - step
     settle = predicted.get("settling_time_s")

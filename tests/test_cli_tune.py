@@ -45,6 +45,27 @@ def test_the_done_when_command_needs_no_step_size_and_meets_the_spec(tmp_path, c
     assert u == pytest.approx([rep["experiment"]["u_prior"], rep["experiment"]["u_prior"] + 0.2 * 3.0])
 
 
+def test_a_step_back_is_recorded_in_the_trace_and_fitted_with_the_step(tmp_path, capsys):
+    S, P = 4.0, 5.0
+    trace = tmp_path / "trace.csv"
+    code = main(["tune", "--sim", "--plant", plant(tmp_path), "--step-size", "0.5", "--step-back", "--settling",
+                 str(S), "--overshoot", str(P), "--noise", "0.002", "--seed", "5", "--json", "--trace", str(trace),
+                 *SIM])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    rep = json.loads(out)
+    u = [float(line.split(",")[3]) for line in trace.read_text().splitlines()[1:]]
+    u0 = rep["experiment"]["u_prior"]
+    high = [v > u0 + 0.25 for v in u]               # u is the applied DAC count's value: 0.5 to one count
+    first, last = high.index(True), len(u) - 1 - high[::-1].index(True)
+    assert all(high[first:last + 1]) and not any(high[:first]) and not any(high[last + 1:])
+    assert all(abs(v - u0 - 0.5) < 0.01 for v in u[first:last + 1]) and all(v == u0 for v in u[last + 1:])
+    assert len(u) - last > 20                        # the step back, recorded until y settled again
+    model = rep["identified"]["model"]
+    assert abs(model["gain"] / TRUTH["gain"] - 1) <= 0.03
+    assert rep["pushed"] is True and rep["measured"]["overshoot_pct"] <= P + 1.0
+
+
 def dead_plant(tmp_path) -> str:
     """A plant whose output no input reaches (B = 0), in the state-space form."""
     p = tmp_path / "dead.toml"
@@ -127,6 +148,8 @@ def test_dry_run_designs_and_reports_but_pushes_nothing(tmp_path):
     (["--node", "1", "--step-size", "0"], "--step-size: expected a finite number other than 0 for --method step, found 0"),
     (["--node", "1", "--step-size", "nan"], "--step-size: expected a finite number other than 0 for --method step, found nan"),
     (["--node", "1", "--method", "relay"], "--relay-amplitude: expected a number > 0"),
+    (["--node", "1", "--method", "relay", "--relay-amplitude", "1", "--step-back"],
+     "--step-back: expected with --method step only, found --method relay"),
     (["--sim", "--step-size", "1"], "--plant: expected a PATH.toml with --sim, found none"),
     (["--node", "1", "--step-size", "1", "--plant", "x.toml"], "--plant: expected with --sim only"),
 ])

@@ -90,6 +90,25 @@ def test_the_default_step_stops_at_the_limit_when_the_prior_output_sits_near_it(
     assert ex.default_step(0.9, (0.0, 1.0)) < 0 and ex.default_step(0.5, (0.0, 1.0)) > 0
 
 
+def test_a_step_back_records_the_return_to_the_prior_output_until_y_settles_again():
+    unit = FakeUnit()
+    trace = run(unit, unit, settings(step_back=True))
+    u, y = np.array(trace.u), np.array(trace.y)
+    up = np.flatnonzero(u == 0.75)
+    assert trace.settled and trace.ended == "settled" and len(up) > 20
+    assert np.all(u[:20] == 0.5) and np.all(u[up[0]:up[-1] + 1] == 0.75) and np.all(u[up[-1] + 1:] == 0.5)
+    assert abs(y[up[-1]] - 1.5) < 0.05 * 0.5                 # the step settled before the step back
+    assert abs(y[-1] - 1.0) < 0.05 * 0.5 and len(u) - up[-1] > 20    # and y came back, recorded
+    assert (unit.control, unit.u) == ("auto", 0.5)
+
+
+def test_a_dead_plant_with_a_step_back_is_still_no_response():
+    unit = FakeUnit(gain=0.0)
+    with pytest.raises(ExperimentError, match="expected y to respond") as exc:
+        run(unit, unit, settings(step_back=True, max_time_s=5.0))
+    assert exc.value.reason == "no-response" and unit.u == 0.5
+
+
 def test_the_trace_rows_carry_the_bench_columns_and_a_uniform_time():
     unit = FakeUnit()
     trace = run(unit, unit, settings())
@@ -178,6 +197,8 @@ def test_settled_needs_a_significant_response_and_a_flat_window():
                                        ({"step_size": None, "u_limits": (1.0, 1.0)}, "output limits LO < HI"),
                                        ({"method": "relay"}, "relay amplitude: expected a number > 0"),
                                        ({"y_limits": (2.0, 1.0)}, "y limits: expected LO < HI"),
+                                       ({"method": "relay", "relay_amplitude": 0.1, "step_back": True},
+                                        "step back: expected with the step method only"),
                                        ({"dt": 0.0}, "dt: expected a number > 0")])
 def test_bad_settings_are_refused_with_one_line(kw, found):
     with pytest.raises(ValueError, match=found.replace("(", r"\(")):

@@ -44,6 +44,9 @@ def add_subparser(sub) -> argparse.ArgumentParser:
     g.add_argument("--step-size", type=float, default=None, metavar="DU",
                    help="step of u, engineering units (default: 20 %% of the unit's output limits, toward the "
                         "farther one)")
+    g.add_argument("--step-back", action="store_true",
+                   help="after the step has settled, step back to the prior output and record that too (a second "
+                        "step for the fit: about a quarter of the misses on noisy data, for twice the time)")
     g.add_argument("--relay-amplitude", type=float, default=None, metavar="A", help="relay: u_prior +- A")
     g.add_argument("--relay-hysteresis", type=float, default=0.0, metavar="H",
                    help="relay: switch when y crosses its baseline +- H (default 0)")
@@ -96,6 +99,8 @@ def check(args) -> str | None:
     if args.method == "step" and args.step_size is not None and (not math.isfinite(args.step_size)
                                                                  or args.step_size == 0):
         return f"--step-size: expected a finite number other than 0 for --method step, found {args.step_size}"
+    if args.step_back and args.method != "step":
+        return f"--step-back: expected with --method step only, found --method {args.method}"
     if args.method == "relay" and not (args.relay_amplitude or 0) > 0:
         return f"--relay-amplitude: expected a number > 0 for --method relay, found {args.relay_amplitude}"
     if not 0 < args.lease <= MAX_LEASE_S:
@@ -114,7 +119,7 @@ def check(args) -> str | None:
 
 def spec_of(args):
     from ..tuner import TuneSpec
-    return TuneSpec(method=args.method, step_size=args.step_size, relay_amplitude=args.relay_amplitude or 0.0,
+    return TuneSpec(method=args.method, step_size=args.step_size, step_back=args.step_back, relay_amplitude=args.relay_amplitude or 0.0,
                     relay_hysteresis=args.relay_hysteresis,
                     y_limits=tuple(args.y_limits) if args.y_limits else None, max_time_s=args.max_time,
                     settling_s=args.settling, overshoot_pct=args.overshoot, r=args.r, alpha=args.alpha,
