@@ -69,8 +69,8 @@ $(BUILD)/libunit.so: $(CORE) $(APP) $(SLCAN) $(SDO) host/abi.c $(wildcard includ
 $(BUILD)/host/selftest: $(CORE) $(APP) $(SELFTEST) host/io_host.c $(wildcard include/*.h) | $(BUILD)/host/
 	$(HOST_CC) $(HOST_CFLAGS) -o $@ $(CORE) $(APP) $(SELFTEST) host/io_host.c
 
-$(BUILD)/asan/libunit.so: $(CORE) $(APP) $(SLCAN) host/abi.c $(wildcard include/*.h) | $(BUILD)/asan/
-	$(HOST_CC) $(HOST_CFLAGS) $(ASAN_FLAGS) -fPIC -shared -o $@ $(CORE) $(APP) $(SLCAN) host/abi.c
+$(BUILD)/asan/libunit.so: $(CORE) $(APP) $(SLCAN) $(SDO) host/abi.c $(wildcard include/*.h) | $(BUILD)/asan/
+	$(HOST_CC) $(HOST_CFLAGS) $(ASAN_FLAGS) -fPIC -shared -o $@ $(CORE) $(APP) $(SLCAN) $(SDO) host/abi.c
 
 $(BUILD)/asan/selftest: $(CORE) $(APP) $(SELFTEST) host/io_host.c $(wildcard include/*.h) | $(BUILD)/asan/
 	$(HOST_CC) $(HOST_CFLAGS) $(ASAN_FLAGS) -o $@ $(CORE) $(APP) $(SELFTEST) host/io_host.c

@@ -1,6 +1,8 @@
 """The C gain-set download (firmware/src/sdo.c, host build) against contract.sdo and contract.gainset_image."""
+import os
 import random
 import struct
+import subprocess
 import sys
 import zlib
 from pathlib import Path
@@ -17,9 +19,17 @@ import fwharness as fw  # noqa: E402
 import fwsdo  # noqa: E402
 
 
+TOOLS = Path(__file__).resolve().parent.parent / "firmware" / "tools"
+ASAN_LIB = os.environ.get("FW_SDO_ASAN_LIB")     # set by the ASan run below: these tests on that library
+
+
 @pytest.fixture(scope="module", params=[4, 8])
 def lib(request):
     fw.need(fw.HOST_TOOLS)
+    if ASAN_LIB:
+        if request.param != 8:
+            pytest.skip("the ASan run takes the N_MAX = 8 library it was given")
+        return fwsdo.attach(fw.Lib(ASAN_LIB))
     return fwsdo.attach(fw.load(request.param))
 
 
@@ -255,3 +265,21 @@ def test_c_int64_bound_at_the_exact_edges_of_the_innovation_term():
         gs = type("G", (), dict(base, C=((1 << 31) - 1, -(1 << 31), 0), sC=sC))
         assert gi.verdict(gi.encode(gs), node=1) is want
         assert lib.sdo_check(lib.gainset(gs), 1) == want
+
+
+ASAN_TESTS = "verdict or leave_int64 or drawn_at_the_edges or aborts or another_node or apply_at or second_set or setpoint"
+
+
+@pytest.mark.slow
+def test_the_download_under_asan_and_ubsan_is_silent_on_random_and_hostile_images():
+    """This file's download tests again, in a Python that loads the ASan/UBSan library (N_MAX = 8)."""
+    if ASAN_LIB:
+        pytest.skip("already the run under ASan")
+    fw.need(fw.HOST_TOOLS)
+    fw.make("host-asan", n_max=8)
+    env = dict(fw.asan_env(TOOLS), FW_SDO_ASAN_LIB=str(fw.build_dir(8) / "asan" / "libunit.so"))
+    res = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", __file__, "-k", ASAN_TESTS],
+                         capture_output=True, text=True, timeout=900, env=env, cwd=Path(fw.FIRMWARE).parent)
+    out = res.stdout + res.stderr
+    assert res.returncode == 0 and "Sanitizer" not in out and "runtime error" not in out, out[-3000:]
+    assert " passed" in res.stdout and "failed" not in res.stdout, res.stdout[-1000:]
