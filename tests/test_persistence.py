@@ -25,17 +25,18 @@ from zenoh_helpers import make_doc
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TRIES = 60
 CHILD = r"""
-import json, sys
+import json, os, sys
 from contract import gainset
 from local_unit.store import Store
 base, store, v = json.load(open(sys.argv[1])), Store(sys.argv[2]), int(sys.argv[3])
-print("ready", flush=True)
+say = lambda line: os.write(1, (line + "\n").encode())    # one write per line: a kill cannot split it
+say("ready")
 while True:
     v += 1
     doc = gainset.seal(dict(base, version=v))
-    print("saving", v, flush=True)
+    say(f"saving {v}")
     store.save(doc)
-    print("saved", v, flush=True)
+    say(f"saved {v}")
 """
 
 
@@ -54,7 +55,8 @@ def _kill_while_saving(base: str, path: pathlib.Path, start: int, saves: int, de
             assert out[-1], "the saver stopped before it was killed"
         time.sleep(delay_s)
         os.kill(p.pid, signal.SIGKILL)
-        out += p.stdout.read().split("\n")
+        rest = p.stdout.read()
+        out += rest.split("\n")[:-1]        # whole lines only (what follows the last newline is not one)
     finally:
         p.kill()
         p.wait()
