@@ -72,6 +72,19 @@ def paper_disk():
 
 
 @pytest.fixture
+def buses():
+    """Two python-can virtual buses on one fresh channel (a unit's side and its peer's), shut down after."""
+    import uuid
+
+    import can
+    channel = f"test-{uuid.uuid4().hex}"
+    a, b = can.Bus(interface="virtual", channel=channel), can.Bus(interface="virtual", channel=channel)
+    yield a, b
+    a.shutdown()
+    b.shutdown()
+
+
+@pytest.fixture
 def env():
     """A unit (active version 5, HMAC key set) with its link, and a supervisor session; one free port.
 

@@ -1,6 +1,5 @@
 """The unit's CAN edge (local_unit.node): fake clock, python-can virtual bus, no sleeps."""
 import threading
-import uuid
 
 import can
 import pytest
@@ -31,15 +30,6 @@ class RefusingBus:
 
     def recv(self, timeout=None):
         return self.inner.recv(timeout)
-
-
-@pytest.fixture
-def buses():
-    channel = f"test-node-{uuid.uuid4().hex}"
-    a, b = can.Bus(interface="virtual", channel=channel), can.Bus(interface="virtual", channel=channel)
-    yield a, b
-    a.shutdown()
-    b.shutdown()
 
 
 def _msg(frame):

@@ -32,15 +32,6 @@ class SpyUnit(Unit):
         return super().on_frame(arbitration_id, data)
 
 
-@pytest.fixture
-def pair():
-    channel = f"test-serve-{uuid.uuid4().hex}"
-    a, b = can.Bus(interface="virtual", channel=channel), can.Bus(interface="virtual", channel=channel)
-    yield a, b
-    a.shutdown()
-    b.shutdown()
-
-
 def _units(*nodes):
     return [SpyUnit(paper_gainset("r1", node=n), setpoint=1.0) for n in nodes]
 
@@ -63,8 +54,8 @@ def _clock():
     return 100.0
 
 
-def test_sync_goes_to_every_unit_and_an_adc_only_to_its_own_node(pair):
-    units_bus, peer = pair
+def test_sync_goes_to_every_unit_and_an_adc_only_to_its_own_node(buses):
+    units_bus, peer = buses
     u1, u2 = _units(1, 2)
     _send(peer, fr.Sync(sample=0), fr.Adc(node=2, value=2000, sample=0), fr.Adc(node=1, value=2000, sample=0))
     nodes = serve(units_bus, [u1, u2], clock=_clock, stop=threading.Event(), max_samples=1, filters=False)
@@ -73,8 +64,8 @@ def test_sync_goes_to_every_unit_and_an_adc_only_to_its_own_node(pair):
     assert [n.samples for n in nodes] == [1, 1] and u1.fault_counts() == u2.fault_counts() == {}
 
 
-def test_a_unit_that_closed_its_samples_takes_no_more_frames(pair):
-    units_bus, peer = pair
+def test_a_unit_that_closed_its_samples_takes_no_more_frames(buses):
+    units_bus, peer = buses
     u1, u2 = _units(1, 2)
     repeat = fr.Adc(node=1, value=2000, sample=0)        # a repeat: a unit still taking frames counts it
     _send(peer, fr.Sync(sample=0), fr.Adc(node=1, value=2000, sample=0), repeat, fr.Adc(node=2, value=2000, sample=0))
@@ -83,8 +74,8 @@ def test_a_unit_that_closed_its_samples_takes_no_more_frames(pair):
     assert _dacs(peer) == [(1, 0), (2, 0)]
 
 
-def test_an_error_frame_is_counted_by_every_served_unit(pair):
-    units_bus, peer = pair
+def test_an_error_frame_is_counted_by_every_served_unit(buses):
+    units_bus, peer = buses
     u1, u2 = _units(1, 2)
     peer.send(can.Message(is_error_frame=True, arbitration_id=0, data=b""))
     _send(peer, fr.Sync(sample=0), fr.Adc(node=1, value=2000, sample=0), fr.Adc(node=2, value=2000, sample=0))
@@ -92,16 +83,16 @@ def test_an_error_frame_is_counted_by_every_served_unit(pair):
     assert u1.fault_counts() == u2.fault_counts() == {"bus_error": 1}
 
 
-def test_the_bus_gets_sync_and_the_adc_id_of_every_served_unit_as_filters(pair):
-    units_bus, peer = pair
+def test_the_bus_gets_sync_and_the_adc_id_of_every_served_unit_as_filters(buses):
+    units_bus, peer = buses
     _send(peer, fr.Sync(sample=0), fr.Adc(node=1, value=2000, sample=0), fr.Adc(node=3, value=2000, sample=0))
     serve(units_bus, _units(1, 3), clock=_clock, stop=threading.Event(), max_samples=1)
     assert sorted(f["can_id"] for f in units_bus.filters) == [fr.SYNC_ID, fr.ADC_BASE + 1, fr.ADC_BASE + 3]
 
 
-def test_two_units_of_one_node_id_are_refused(pair):
+def test_two_units_of_one_node_id_are_refused(buses):
     with pytest.raises(ValueError, match=r"serve: expected one unit per node id, found node ids \[2, 2\]"):
-        serve(pair[0], _units(2, 2), clock=_clock, stop=threading.Event())
+        serve(buses[0], _units(2, 2), clock=_clock, stop=threading.Event())
 
 
 def test_three_loops_served_by_one_thread_each_equal_their_own_integer_simulation():
