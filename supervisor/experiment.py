@@ -48,9 +48,8 @@ from typing import NamedTuple
 import numpy as np
 
 from .errors import SupervisorError
-from .experiment_rules import (DEFAULT_STEP_FRACTION, DETECTABLE, MIN_WINDOW, SETTLE_BAND, SETTLE_FRACTION,  # noqa: F401
-                               SETTLE_T63, SIGNIFICANT, STEADY_SPREAD, Relay, default_step, drift, noise_sigma,
-                               settled)
+from .experiment_rules import (DETECTABLE, MIN_WINDOW, SETTLE_BAND, SETTLE_FRACTION, SETTLE_T63, SIGNIFICANT,
+                               STEADY_SPREAD, Relay, default_step, drift, noise_sigma, settled)
 
 __all__ = ["METHODS", "ExperimentError", "Sample", "Settings", "Trace", "HEADER", "Relay", "run", "settled",
            "noise_sigma", "drift", "response_check", "DETECTABLE", "MIN_WINDOW", "SETTLE_BAND", "SETTLE_FRACTION",
@@ -265,9 +264,8 @@ class _Run:
         du = self.s.step_size if self.s.step_size is not None else default_step(t.u_prior, self.s.u_limits)
         t.settled = self.settle(t.u_prior + du, t.y_base)
         response_check(t)
-        if self.s.step_back:
-            level = float(np.mean(t.y[-max(MIN_WINDOW, len(t.samples) // 5):]))
-            t.settled = self.settle(t.u_prior, level) and t.settled
+        if self.s.step_back:                  # back from the level response_check measured
+            t.settled = self.settle(t.u_prior, t.y_base + t.dy) and t.settled
 
     def relay(self) -> None:
         t, s = self.trace, self.s

@@ -62,7 +62,8 @@ def footprint(elf) -> dict:
     """``{elf, flash_bytes, ram_bytes, ...}``: the unit core's flash and RAM (``make size``: no CAN link).
 
     The core is ``core.elf`` beside ``elf`` (the same build; a symbolic link such as
-    ``build/unit-m0.elf`` is followed first); without it, the image itself is measured (with its SLCAN link). ``with_link`` holds the image's own figures.
+    ``build/unit-m0.elf`` is followed first); without it, the image itself is measured (with its
+    SLCAN link). ``with_link`` holds the image's own figures.
     """
     _, size = _tools()
     given, elf = str(elf), Path(elf).resolve()   # build/unit-m0.elf links to build/m0/unit.elf, beside its map, core

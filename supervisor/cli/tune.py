@@ -119,8 +119,8 @@ def check(args) -> str | None:
 
 def spec_of(args):
     from ..tuner import TuneSpec
-    return TuneSpec(method=args.method, step_size=args.step_size, step_back=args.step_back, relay_amplitude=args.relay_amplitude or 0.0,
-                    relay_hysteresis=args.relay_hysteresis,
+    return TuneSpec(method=args.method, step_size=args.step_size, step_back=args.step_back,
+                    relay_amplitude=args.relay_amplitude or 0.0, relay_hysteresis=args.relay_hysteresis,
                     y_limits=tuple(args.y_limits) if args.y_limits else None, max_time_s=args.max_time,
                     settling_s=args.settling, overshoot_pct=args.overshoot, r=args.r, alpha=args.alpha,
                     n_sigma=args.n_sigma, structure=args.structure, q=args.q, h=args.h, dry_run=args.dry_run,
