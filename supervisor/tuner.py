@@ -43,7 +43,7 @@ class TuneSpec:
     """What ``supervisor tune`` was asked (engineering units, seconds)."""
     method: str = "step"
     step_size: float | None = 0.0      # None: the experiment's default step (experiment.default_step)
-    step_back: bool = False            # record the step back to the prior output too
+    step_back: bool | None = None      # record the step back to u_prior too; None: the method's default
     relay_amplitude: float = 0.0
     relay_hysteresis: float = 0.0
     y_limits: tuple | None = None
@@ -80,10 +80,16 @@ def unit_base(state: dict, spec: TuneSpec) -> tuple:
     return base, adc, dac, dt
 
 
+def step_back_of(spec: TuneSpec) -> bool:
+    """Whether the experiment records the step back: as asked, else for the step method (a second transition
+    of the same plant: about a quarter of the identification misses on noisy data, ``docs/tuning.md``)."""
+    return spec.method == "step" if spec.step_back is None else bool(spec.step_back)
+
+
 def settings(spec: TuneSpec, dt: float, adc: Converter, u_limits: tuple | None = None) -> ex.Settings:
     return ex.Settings(dt=dt, method=spec.method, step_size=spec.step_size, relay_amplitude=spec.relay_amplitude,
                        relay_hysteresis=spec.relay_hysteresis, y_limits=spec.y_limits, max_time_s=spec.max_time_s,
-                       u_limits=u_limits, step_back=spec.step_back, lease_s=spec.lease_s, y_resolution=adc.lsb,
+                       u_limits=u_limits, step_back=step_back_of(spec), lease_s=spec.lease_s, y_resolution=adc.lsb,
                        sample_timeout_s=spec.timeout_s)
 
 
@@ -137,7 +143,7 @@ def tune_design(link, source, spec: TuneSpec, key: bytes | None = None) -> tuple
         write_trace(spec.trace_path, trace, state.get("y0"))
     report = {"node": base.node, "experiment": {"method": spec.method, "samples": len(trace.samples),
                                                 "ended": trace.ended, "u_prior": trace.u_prior,
-                                                "noise_sigma": trace.noise},
+                                                "step_back": step_back_of(spec), "noise_sigma": trace.noise},
               "pushed": False, "version": None, "measured": None}
     try:
         ident = identify(dt, trace.u, trace.y, structure=spec.structure)

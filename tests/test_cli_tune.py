@@ -45,22 +45,28 @@ def test_the_done_when_command_needs_no_step_size_and_meets_the_spec(tmp_path, c
     assert u == pytest.approx([rep["experiment"]["u_prior"], rep["experiment"]["u_prior"] + 0.2 * 3.0])
 
 
-def test_a_step_back_is_recorded_in_the_trace_and_fitted_with_the_step(tmp_path, capsys):
+@pytest.mark.parametrize("flags, recorded", [([], True), (["--step-back"], True), (["--no-step-back"], False)],
+                         ids=["default", "step-back", "no-step-back"])
+def test_the_step_back_is_recorded_by_default_and_fitted_with_the_step(tmp_path, capsys, flags, recorded):
     S, P = 4.0, 5.0
     trace = tmp_path / "trace.csv"
-    code = main(["tune", "--sim", "--plant", plant(tmp_path), "--step-size", "0.5", "--step-back", "--settling",
+    code = main(["tune", "--sim", "--plant", plant(tmp_path), "--step-size", "0.5", *flags, "--settling",
                  str(S), "--overshoot", str(P), "--noise", "0.002", "--seed", "5", "--json", "--trace", str(trace),
                  *SIM])
     out = capsys.readouterr().out
     assert code == 0, out
     rep = json.loads(out)
+    assert rep["experiment"]["step_back"] is recorded
     u = [float(line.split(",")[3]) for line in trace.read_text().splitlines()[1:]]
     u0 = rep["experiment"]["u_prior"]
     high = [v > u0 + 0.25 for v in u]               # u is the applied DAC count's value: 0.5 to one count
     first, last = high.index(True), len(u) - 1 - high[::-1].index(True)
     assert all(high[first:last + 1]) and not any(high[:first]) and not any(high[last + 1:])
     assert all(abs(v - u0 - 0.5) < 0.01 for v in u[first:last + 1]) and all(v == u0 for v in u[last + 1:])
-    assert len(u) - last > 20                        # the step back, recorded until y settled again
+    if recorded:
+        assert len(u) - last > 20                    # the step back, recorded until y settled again
+    else:
+        assert last == len(u) - 1                    # the record ends with the step's response
     model = rep["identified"]["model"]
     assert abs(model["gain"] / TRUTH["gain"] - 1) <= 0.03
     assert rep["pushed"] is True and rep["measured"]["overshoot_pct"] <= P + 1.0

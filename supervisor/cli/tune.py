@@ -44,9 +44,12 @@ def add_subparser(sub) -> argparse.ArgumentParser:
     g.add_argument("--step-size", type=float, default=None, metavar="DU",
                    help="step of u, engineering units (default: 20 %% of the unit's output limits, toward the "
                         "farther one)")
-    g.add_argument("--step-back", action="store_true",
-                   help="after the step has settled, step back to the prior output and record that too (a second "
-                        "step for the fit: about a quarter of the misses on noisy data, for twice the time)")
+    g.add_argument("--step-back", dest="step_back", action="store_const", const=True, default=None,
+                   help="after the step has settled, step back to the prior output and record that too (the "
+                        "default with --method step: a second step for the fit, about a quarter of the misses "
+                        "on noisy data, for twice the time)")
+    g.add_argument("--no-step-back", dest="step_back", action="store_const", const=False,
+                   help="record the step alone (the output still goes back, unrecorded): half the experiment")
     g.add_argument("--relay-amplitude", type=float, default=None, metavar="A", help="relay: u_prior +- A")
     g.add_argument("--relay-hysteresis", type=float, default=0.0, metavar="H",
                    help="relay: switch when y crosses its baseline +- H (default 0)")
@@ -99,7 +102,7 @@ def check(args) -> str | None:
     if args.method == "step" and args.step_size is not None and (not math.isfinite(args.step_size)
                                                                  or args.step_size == 0):
         return f"--step-size: expected a finite number other than 0 for --method step, found {args.step_size}"
-    if args.step_back and args.method != "step":
+    if args.step_back is True and args.method != "step":
         return f"--step-back: expected with --method step only, found --method {args.method}"
     if args.method == "relay" and not (args.relay_amplitude or 0) > 0:
         return f"--relay-amplitude: expected a number > 0 for --method relay, found {args.relay_amplitude}"
