@@ -77,12 +77,15 @@ def _plant_thread(pnode: PlantNode, period_s: float | None, stop: threading.Even
 
 @dataclasses.dataclass
 class SimRig:
-    """What :func:`sim_rig` yields: the supervisor's session, a bus for the recorder, the key, the unit."""
+    """What :func:`sim_rig` yields: the supervisor's session, a bus for the recorder, the key, the unit, and
+    where a supervisor outside the rig reaches them (the vbus ``channel``, the Zenoh ``port``)."""
     session: object
     bus: object
     key: bytes
     unit: Unit
     node: int
+    channel: str = ""
+    port: int = 0
 
 
 @contextlib.contextmanager
@@ -111,7 +114,7 @@ def sim_rig(plant_path, base: DesignSpec, *, period_s: float | None = 0.01, nois
         for t in threads:
             t.start()
         _wait_up(session, unit, base.node)
-        yield SimRig(session, rec_bus, key, unit, base.node)
+        yield SimRig(session, rec_bus, key, unit, base.node, channel, port)
 
 
 def tune_on(rig: SimRig, spec, wrap=None) -> tuple:

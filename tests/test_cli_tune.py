@@ -14,7 +14,7 @@ from supervisor.cli import main
 from supervisor.experiment import ExperimentError
 from supervisor.experiment_io import CanSource, ZenohModeLink
 from supervisor.spec import DesignSpec
-from supervisor.tune_sim import sim_rig
+from supervisor.tune_sim import free_port, sim_rig
 from supervisor.tuner import TuneSpec, tune, unit_base
 
 SIM = ["--y-range", "-1", "4", "--u-range", "-1", "2", "--sim-period", "0.005"]
@@ -115,6 +115,30 @@ def _rig_tune(path, spec, **rig):
         except Exception as exc:                   # noqa: BLE001 - the test inspects it
             out = exc
         return r.unit, out, dac
+
+
+def test_tune_node_reaches_a_running_unit_over_its_bus_and_zenoh_port_and_pushes(tmp_path, capsys):
+    """The path without --sim: a unit already running (here the rig's threads) on a bus (-i vbus -c CHANNEL)
+    and a Zenoh port, the key from --key-file; the report comes back once the bus is shut down."""
+    key_file = tmp_path / "key"
+    with sim_rig(plant(tmp_path), BASE, period_s=0.005) as r:
+        key_file.write_text(r.key.hex())
+        code = main(["tune", "--node", str(r.node), "-i", "vbus", "-c", r.channel, "--zenoh-port", str(r.port),
+                     "--key-file", str(key_file), "--step-size", "0.5", "--settling", "4", "--overshoot", "5",
+                     "--json"])
+        out = capsys.readouterr()
+        assert code == 0, out.out + out.err
+        rep = json.loads(out.out)
+        assert rep["pushed"] is True and r.unit.gs.version == rep["version"] > 1
+        assert abs(rep["identified"]["model"]["gain"] / TRUTH["gain"] - 1) <= 0.03
+
+
+def test_tune_node_with_no_unit_answering_is_a_one_line_error_not_a_traceback(capsys):
+    code = main(["tune", "--node", "3", "-i", "vbus", "-c", "nobody-here", "--zenoh-port", str(free_port()),
+                 "--step-size", "0.5", "--settling", "4", "--overshoot", "5", "--timeout", "0.5"])
+    err = capsys.readouterr().err
+    assert code != 0 and err.startswith("error: ") and len(err.strip().splitlines()) == 1, err
+    assert "Traceback" not in err
 
 
 @pytest.mark.parametrize("dead, spec_kw, reason", [

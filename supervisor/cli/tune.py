@@ -13,7 +13,6 @@ unit back at its prior output, nothing pushed); 2 for a bad flag.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import sys
@@ -157,7 +156,7 @@ def tune_unit(args, spec) -> dict:
     from fieldbus.can_bus import open_bus
     from fieldbus.keyfile import load_key
     key = load_key(args.key_file)
-    with open_zenoh(args) as session, contextlib.closing(open_bus(args.interface, args.channel)) as bus:
+    with open_zenoh(args) as session, open_bus(args.interface, args.channel) as bus:     # a python-can bus: shutdown
         return _run_on(session, bus, args.node, key, spec)
 
 
