@@ -61,7 +61,8 @@ def zoh_comparison() -> str:
             f"(3.1) (K=1, tau=0.3, T1=1.5, T2=1.2, dt=1; --model sopdt) has {fmt(z)} and DC gain {dc_gain(z):.4f}")
 
 
-def _step_for(adc: Converter) -> float:
+def step_for(adc: Converter) -> float:
+    """The set-point step of the design check: 1, or half the ADC's top when that is below 1.5."""
     return 1.0 if adc.hi > 1.5 else 0.5 * adc.hi
 
 
@@ -141,7 +142,7 @@ def verify(gs: gainset.GainSet, model: Model, plant: Model, K, f, r: float, alph
         worst = qpoles[np.argmax(np.abs(qpoles - alpha))]
         problems.append(f"quantised gains put pole {worst:.4g} outside the disk |z - {alpha:g}| < {r:g}")
     problems += precision_problems(gs, model.A, model.B, model.C, K, f)
-    y0 = _step_for(adc)
+    y0 = step_for(adc)
     fl = simulate(model, K, f, steps, setpoint=y0, u_min=u_min, u_max=u_max, adc=adc, dac=dac, plant_model=plant)
     it = simulate_integer(gs, plant.A, plant.B, plant.C, adc, dac, steps, setpoint=y0)
     du = int(np.max(np.abs(np.array([dac.to_counts(u) for u in fl["u"]]) - it["dac"])))

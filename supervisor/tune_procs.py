@@ -169,7 +169,7 @@ def proc_rig(plant_path, base: DesignSpec, bus: tuple, *, period_s: float | None
     ``period_s``: the SYNC period, the plant's ``dt`` (None: that ``dt``; another value is refused,
     :func:`plant_sim.model_args.check_period`, ``ValueError``).
     """
-    model = load_toml(plant_path)                    # for its dt only; the matrices stay with the plant
+    model = load_toml(plant_path, any_delay=True)    # for its dt only; the matrices stay with the plant
     period_s = float(model.dt_s) if period_s is None else period_s
     try:
         check_period(period_s, model)

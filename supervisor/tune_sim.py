@@ -95,7 +95,7 @@ def sim_rig(plant_path, base: DesignSpec, *, period_s: float | None = 0.01, nois
 
     ``period_s``: wall seconds per sample, or None for lockstep (as fast as the unit answers).
     """
-    model = load_toml(plant_path)                    # the plant's model: read here, handed to the plant only
+    model = load_toml(plant_path, any_delay=True)    # the plant's model (any dead time): handed to the plant only
     gs = factory_set(base, float(model.dt_s))
     key, channel, port = secrets.token_bytes(32), f"tune-{uuid.uuid4().hex[:12]}", port or free_port()
     stop = threading.Event()

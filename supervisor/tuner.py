@@ -31,11 +31,15 @@ from .spec import DesignSpec
 
 
 class TuneError(SupervisorError, RuntimeError):
-    """A tuning step failed after the experiment (the unit back at its prior output); ``report`` so far."""
+    """A tuning step failed after the experiment (the unit back at its prior output); ``report`` so far.
 
-    def __init__(self, message: str, report: dict | None = None):
+    ``reason``: ``identify``, ``spec``, ``design`` or ``robust`` (the design was refused), ``push``
+    (not answered or refused), ``auto`` (pushed, auto refused) or ``closed-loop`` (the check could not run).
+    """
+
+    def __init__(self, message: str, report: dict | None = None, reason: str | None = None):
         super().__init__(message)
-        self.report = report or {}
+        self.report, self.reason = report or {}, reason
 
 
 @dataclass(frozen=True)
@@ -76,7 +80,8 @@ def unit_base(state: dict, spec: TuneSpec) -> tuple:
                           u_range=(dac.lo, dac.hi), u_limits=limits, u_safe=dac.to_value(io["u_safe_counts"]),
                           node=int(state["node"]))
     except (KeyError, TypeError, ValueError) as exc:
-        raise TuneError(f"tune: the unit's gain set does not say its converters and period ({exc})") from None
+        raise TuneError(f"tune: the unit's gain set does not say its converters and period ({exc})",
+                        reason="unit") from None
     return base, adc, dac, dt
 
 
@@ -105,14 +110,20 @@ def _json(v):
     return None if isinstance(v, float) and not math.isfinite(v) else v
 
 
-def _back(link, trace, report, message):
+def _back(link, trace, report, message, reason):
     """Return the unit to auto (its old set) after a failure past the experiment, and raise."""
     if trace.was_auto:
         try:
             link.auto()
         except OSError as exc:
             message += f"; and the unit could not be returned to auto ({exc})"
-    raise TuneError(message, report)
+    raise TuneError(message, report, reason)
+
+
+def _designed(report: dict, tuned) -> None:
+    """The design, its robust check, version and prediction into ``report``."""
+    report.update(design=tuned.design, robust=tuned.robust.to_dict(), version=tuned.result.gainset.version,
+                  predicted={k: _json(v) for k, v in tuned.predicted.items()})
 
 
 def tune(link, source, spec: TuneSpec, key: bytes | None = None) -> dict:
@@ -133,12 +144,17 @@ def tune_design(link, source, spec: TuneSpec, key: bytes | None = None) -> tuple
         itself was refused), or the closed-loop check could not run; ``report`` holds what was done.
     """
     from .identify import identify
-    from .tuning import design_from_fit, disk_from_spec
+    from .tuning import design_from_fit, disk_from_spec, spec_misses
     state = link.state()
     base, adc, dac, dt = unit_base(state, spec)
     if spec.settling_s is not None and spec.overshoot_pct is not None:
         disk_from_spec(spec.settling_s, spec.overshoot_pct, dt)    # a spec this period cannot meet: before the experiment
-    trace = ex.run(link, source, settings(spec, dt, adc, base.u_limits), back_to_auto=spec.dry_run)
+    try:
+        trace = ex.run(link, source, settings(spec, dt, adc, base.u_limits), back_to_auto=spec.dry_run)
+    except ex.ExperimentError as exc:            # what was recorded up to the failure, to diagnose it
+        if spec.trace_path and getattr(exc, "trace", None) is not None:
+            write_trace(spec.trace_path, exc.trace, state.get("y0"))
+        raise
     if spec.trace_path:
         write_trace(spec.trace_path, trace, state.get("y0"))
     report = {"node": base.node, "experiment": {"method": spec.method, "samples": len(trace.samples),
@@ -149,24 +165,24 @@ def tune_design(link, source, spec: TuneSpec, key: bytes | None = None) -> tuple
         ident = identify(dt, trace.u, trace.y, structure=spec.structure)
         report["identified"] = ident.to_dict()
         tuned = design_from_fit(ident, base, settling_s=spec.settling_s, overshoot_pct=spec.overshoot_pct, r=spec.r,
-                                alpha=spec.alpha, n_sigma=spec.n_sigma, key=key)
+                                alpha=spec.alpha, n_sigma=spec.n_sigma, key=key, step=spec.cl_step or abs(trace.dy))
     except SupervisorError as exc:
-        if getattr(exc, "robust", None) is not None:
-            report["robust"] = exc.robust.to_dict()
+        reason = getattr(exc, "reason", None) if "identified" in report else "identify"
+        if getattr(exc, "tuned", None) is not None:         # refused as not robust, or missing the spec
+            _designed(report, exc.tuned)
         if spec.dry_run:                        # the experiment put the unit back already
-            raise TuneError(str(exc), report) from None
-        _back(link, trace, report, str(exc))
-    report.update(design=tuned.design, robust=tuned.robust.to_dict(), version=tuned.result.gainset.version,
-                  predicted={k: _json(v) for k, v in tuned.predicted.items()})
+            raise TuneError(str(exc), report, reason) from None
+        _back(link, trace, report, str(exc), reason)
+    _designed(report, tuned)
     if spec.dry_run:
         return report, tuned
     try:
         ack = link.push(tuned.result.doc)
     except OSError as exc:
-        _back(link, trace, report, f"tune: the push was not answered: {exc}")
+        _back(link, trace, report, f"tune: the push was not answered: {exc}", "push")
     if not ack.get("ok"):
         _back(link, trace, report, f"tune: node {base.node} refused the tuned set: {ack.get('reason')} "
-                                   f"({ack.get('message')})")
+                                   f"({ack.get('message')})", "push")
     report["pushed"] = True
     if not trace.was_auto:
         report["note"] = "the unit was not in auto before: left in manual at its prior output, no closed-loop step"
@@ -174,9 +190,15 @@ def tune_design(link, source, spec: TuneSpec, key: bytes | None = None) -> tuple
     ack = link.auto()
     if not ack.get("ok"):
         raise TuneError(f"tune: pushed, but node {base.node} refused auto: {ack.get('reason')} ({ack.get('message')})",
-                        report)
+                        report, "auto")
     source.flush()
-    report["measured"] = closed_loop(link, source, spec, state, trace, tuned.predicted, dt, adc)
+    try:
+        report["measured"] = closed_loop(link, source, spec, state, trace, tuned.predicted, dt, adc)
+    except TuneError as exc:                   # pushed: the report says so
+        raise TuneError(str(exc), report, exc.reason) from None
+    if spec.settling_s is not None and spec.overshoot_pct is not None:
+        misses = spec_misses(report["measured"], spec.settling_s, spec.overshoot_pct)
+        report["spec_met"], report["spec_misses"] = not misses, misses
     return report, tuned
 
 
@@ -198,17 +220,20 @@ def closed_loop(link, source, spec: TuneSpec, state, trace, predicted, dt, adc) 
     y0, target, n = _cl_plan(spec, state, trace, predicted, dt, adc)
     for _ in range(n):                         # let the new loop settle at y0 first
         if source.next(spec.timeout_s) is None:
-            raise TuneError(f"tune: node {state.get('node')}: no sample for {spec.timeout_s:g} s after the push")
+            raise TuneError(f"tune: node {state.get('node')}: no sample for {spec.timeout_s:g} s after the push",
+                            reason="closed-loop")
     ack = link.setpoint(target)
     if not ack.get("ok"):
-        raise TuneError(f"tune: the closed-loop step was refused: {ack.get('reason')} ({ack.get('message')})")
+        raise TuneError(f"tune: the closed-loop step was refused: {ack.get('reason')} ({ack.get('message')})",
+                        reason="closed-loop")
     at = ack["sample"]
     rows = []
     while len(rows) < n + 1:
         smp = source.next(spec.timeout_s)
         if smp is None:
             link.setpoint(y0)
-            raise TuneError(f"tune: no sample for {spec.timeout_s:g} s during the closed-loop step")
+            raise TuneError(f"tune: no sample for {spec.timeout_s:g} s during the closed-loop step",
+                            reason="closed-loop")
         if smp.sample >= at - 1 and smp.y is not None:
             rows.append(smp)
     link.setpoint(y0)

@@ -17,17 +17,21 @@ import numpy as np
 from contract.errors import ContractError
 
 from .errors import SupervisorError
-from .pipeline import Result, build
+from .pipeline import FIDELITY_STEPS, Result, build, step_for
+from .simulate import metrics, simulate
 from .spec import DesignSpec, ModelSpec
 from .tuning_robust import Robust, robust_check
 
 __all__ = ["TuningError", "Tuned", "Robust", "disk_from_spec", "damping_from_overshoot", "design_from_fit",
-           "SETTLE_C", "SETTLE_MIN_SAMPLES"]
+           "predict", "spec_misses", "SETTLE_C", "SETTLE_MIN_SAMPLES", "SPEC_OVERSHOOT_PCT", "SPEC_SETTLING"]
 
 #: |z| <= exp(-SETTLE_C dt / S) at the disk's right edge: 4 (= ln 50, rounded) settles one pole within
 #: 2 % in S; 5.5 is calibrated for the n + 1 poles the design clusters in the disk (``docs/tuning.md``).
 SETTLE_C = 5.5
 SETTLE_MIN_SAMPLES = 2      #: a settling time shorter than this many periods is refused
+SPEC_OVERSHOOT_PCT = 1.0    #: a design meets (S, P) if its overshoot is at most P + this many points
+SPEC_SETTLING = 1.2         #: and its 2 % settling time at most this times S (issue 11's acceptance)
+PREDICT_SPANS = 3.0         #: the prediction runs this many settling times (at least FIDELITY_STEPS samples)
 _BISECT = 60                #: bisection steps of the largest disk (r to 2^-60 of the unit circle)
 _RIM_POINTS = 2881          #: points of the disk's upper rim checked against the damping spiral
 
@@ -36,7 +40,8 @@ class TuningError(SupervisorError, ValueError):
     """A design from an identified model is refused; ``reason`` is spec, design or robust.
 
     ``robust`` (a :class:`Robust`) and ``tuned`` (the :class:`Tuned` that failed the check) are
-    set when ``reason == "robust"``, so a caller can still report the worst corner.
+    set when ``reason == "robust"``, and when the prediction misses the spec (``"spec"``), so a
+    caller can still report the worst corner and the predicted metrics.
     """
 
     def __init__(self, message: str, reason: str = "spec", robust=None, tuned=None):
@@ -163,8 +168,36 @@ def _model_spec(identified) -> ModelSpec:
                           f"found {exc}") from None
 
 
+def predict(result: Result, settling_s=None, step=None) -> dict:
+    """The nominal design's set-point step through the unit's converters and limits: the metrics of
+    ``supervisor design --json`` over ``PREDICT_SPANS`` settling times (``settling_s``, else the disk's:
+    ln 0.02 / ln(alpha + r) periods), at least ``FIDELITY_STEPS`` samples. ``step``: the set-point step
+    (default the design check's), e.g. the one the closed-loop check will make."""
+    d, dt = result.design, result.model.dt_s
+    rho = d.alpha + d.r
+    settle = settling_s or (math.log(0.02) / math.log(rho) * dt if 0.0 < rho < 1.0 else 0.0)
+    steps = max(FIDELITY_STEPS, math.ceil(PREDICT_SPANS * settle / dt))
+    run = simulate(result.model, d.K, result.f, steps, setpoint=step or step_for(result.adc), u_min=result.u_min,
+                   u_max=result.u_max, adc=result.adc, dac=result.dac, plant_model=result.model)
+    m = metrics(run, d.q, d.h, dt)
+    return {k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in m.items()}
+
+
+def spec_misses(m: dict, settling_s: float, overshoot_pct: float) -> list[str]:
+    """What of the spec (S, P) the metrics ``m`` miss: overshoot above P + SPEC_OVERSHOOT_PCT, or a 2 %
+    settling time above SPEC_SETTLING S; a metric that is None or not finite (never settled) misses."""
+    out = []
+    for key, limit, unit in (("overshoot_pct", overshoot_pct + SPEC_OVERSHOOT_PCT, " %"),
+                             ("settling_time_s", SPEC_SETTLING * settling_s, " s")):
+        v = m.get(key)
+        if v is None or not v <= limit:
+            shown = "none within the run" if v is None or v == math.inf else f"{v:.4g}{unit}"
+            out.append(f"{key.split('_')[0]} {shown} (at most {limit:g}{unit})")
+    return out
+
+
 def design_from_fit(identified, base: DesignSpec, *, settling_s=None, overshoot_pct=None, r=None, alpha=None,
-                    n_sigma: float = 2.0, key: bytes | None = None) -> Tuned:
+                    n_sigma: float = 2.0, key: bytes | None = None, step=None) -> Tuned:
     """Design for an identified model (3.1) and check the design at the corners of its uncertainty.
 
     Parameters
@@ -182,6 +215,8 @@ def design_from_fit(identified, base: DesignSpec, *, settling_s=None, overshoot_
         Half-width of the box in sigmas (default 2).
     key : bytes, optional
         The HMAC key that signs the gain set.
+    step : float, optional
+        The set-point step of the prediction (:func:`predict`).
 
     Returns
     -------
@@ -192,7 +227,9 @@ def design_from_fit(identified, base: DesignSpec, *, settling_s=None, overshoot_
     TuningError
         ``reason="spec"``: both pairs, half a pair, or a value out of range; ``"design"``: the
         model cannot be designed for, quantised or verified (the pipeline's message); ``"robust"``:
-        a corner has a closed-loop pole on or outside the unit circle (``robust``, ``tuned`` set).
+        a corner has a closed-loop pole on or outside the unit circle (``robust``, ``tuned`` set);
+        ``"spec"`` too when the nominal design's predicted step (:func:`predict`, through the unit's
+        converters) misses (S, P) by :func:`spec_misses` (``tuned`` set): nothing worth pushing.
     """
     if isinstance(n_sigma, bool) or not isinstance(n_sigma, (int, float)) or not 0 <= n_sigma < math.inf:
         raise TuningError(f"tune: n_sigma: expected a finite number >= 0, found {n_sigma!r}")
@@ -206,7 +243,7 @@ def design_from_fit(identified, base: DesignSpec, *, settling_s=None, overshoot_
                           "design") from exc
     robust = robust_check(result, identified, n_sigma)
     d = result.design
-    tuned = Tuned(spec=spec, result=result, robust=robust, predicted=result.report()["metrics"],
+    tuned = Tuned(spec=spec, result=result, robust=robust, predicted=predict(result, settling_s, step),
                   design={"K": d.K.tolist(), "r": d.r, "alpha": d.alpha,
                           "poles": [[float(p.real), float(p.imag)] for p in d.poles]})
     if not robust.ok:
@@ -214,4 +251,9 @@ def design_from_fit(identified, base: DesignSpec, *, settling_s=None, overshoot_
         raise TuningError(f"tune: not robust: at the {n_sigma:g} sigma corner gain {c['gain']:.4g}, delay "
                           f"{c['delay']:.4g} s, T1 {c['T1']:.4g} s, T2 {c['T2']:.4g} s a closed-loop pole has "
                           f"|z| = {1.0 - robust.worst_margin:.4g} >= 1", "robust", robust=robust, tuned=tuned)
+    misses = spec_misses(tuned.predicted, settling_s, overshoot_pct) if settling_s and overshoot_pct else []
+    if misses:
+        raise TuningError(f"tune: the design for the identified model misses the spec through the unit's "
+                          f"converters: predicted {', '.join(misses)}; ask for a longer --settling or a larger "
+                          f"--overshoot", "spec", robust=robust, tuned=tuned)
     return tuned

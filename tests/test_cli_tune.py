@@ -15,7 +15,7 @@ from supervisor.experiment import ExperimentError
 from supervisor.experiment_io import CanSource, ZenohModeLink
 from supervisor.spec import DesignSpec
 from supervisor.tune_sim import free_port, sim_rig
-from supervisor.tuner import TuneSpec, tune, unit_base
+from supervisor.tuner import TuneError, TuneSpec, tune, unit_base
 
 SIM = ["--y-range", "-1", "4", "--u-range", "-1", "2", "--sim-period", "0.005"]
 BASE = DesignSpec(y_range=(-1.0, 4.0), u_range=(-1.0, 2.0))
@@ -41,6 +41,7 @@ def test_the_done_when_command_needs_no_step_size_and_meets_the_spec(tmp_path, c
     rep = json.loads(out)
     assert rep["pushed"] is True and rep["robust"]["ok"] is True
     assert rep["measured"]["overshoot_pct"] <= P + 1.0 and rep["measured"]["settling_time_s"] <= 1.2 * S
+    assert rep["spec_met"] is True and rep["spec_misses"] == []
     u = sorted({float(line.split(",")[3]) for line in trace.read_text().splitlines()[1:]})
     assert u == pytest.approx([rep["experiment"]["u_prior"], rep["experiment"]["u_prior"] + 0.2 * 3.0])
 
@@ -153,6 +154,41 @@ def test_a_bad_experiment_leaves_the_unit_at_its_prior_output_in_auto_and_pushes
     assert unit.gs.version == 1                                   # the factory set: nothing pushed
     prior = exc.trace.u_prior
     assert unit.control is Control.AUTO and unit.manual.dac == dac.to_counts(prior)
+
+
+def test_a_spec_the_design_cannot_meet_through_the_converters_is_refused_with_the_design_and_nothing_pushed(tmp_path):
+    """S = 12 s, P = 2 % on the TRUTH plant: every pole in the disk, but the predicted step through the unit's
+    12-bit converters never settles within 2 % (found from outside: such a set was pushed and measured late)."""
+    spec = TuneSpec(step_size=0.5, settling_s=12.0, overshoot_pct=2.0)
+    unit, exc, _ = _rig_tune(plant(tmp_path), spec)
+    assert isinstance(exc, TuneError) and exc.reason == "spec", exc
+    assert "misses the spec through the unit's converters" in str(exc)
+    rep = exc.report
+    assert rep["pushed"] is False and {"K", "r", "alpha", "poles"} <= set(rep["design"])
+    assert METRIC_KEYS <= set(rep["predicted"]) and rep["robust"]["ok"] is True
+    assert unit.gs.version == 1 and unit.control is Control.AUTO
+
+
+def test_a_plant_with_a_dead_time_longer_than_the_unit_holds_runs_and_the_design_is_refused_naming_it(tmp_path,
+                                                                                                     capsys):
+    """Only the plant reads its file: a dead time of 12 samples runs (plant-sim takes any); the tuner then
+    identifies it and refuses to design for it, with the unit's bound (it was refused as a plant file)."""
+    code = main(["tune", "--sim", "--plant", plant(tmp_path, delay=1.2), "--step-size", "0.5", "--settling", "8",
+                 "--overshoot", "5", "--json", *SIM])
+    rep = json.loads(capsys.readouterr().out)
+    assert code == 1 and rep["reason"] == "design" and rep["pushed"] is False, rep
+    assert "at most 6 samples" in rep["error"]
+    assert rep["identified"]["model"]["delay"] == pytest.approx(1.2, abs=0.1)
+
+
+def test_a_failed_experiment_still_writes_the_trace_it_recorded(tmp_path):
+    trace = tmp_path / "failed.csv"
+    spec = TuneSpec(step_size=0.5, settling_s=4.0, overshoot_pct=5.0, y_limits=(-0.1, 0.5), trace_path=str(trace))
+    unit, exc, _ = _rig_tune(plant(tmp_path), spec)
+    assert isinstance(exc, ExperimentError) and exc.reason == "y-limits"
+    rows = trace.read_text().splitlines()
+    assert rows[0] == "sample,y0,y,u,faults,t_s" and len(rows) - 1 == len(exc.trace.samples) > 20
+    assert max(float(r.split(",")[2]) for r in rows[1:]) > 0.5            # the sample that left the limits
 
 
 def test_an_unstable_plant_is_refused_before_anything_is_pushed(tmp_path):

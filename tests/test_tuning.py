@@ -11,7 +11,8 @@ import pytest
 
 from supervisor.errors import SupervisorError
 from supervisor.spec import DesignSpec
-from supervisor.tuning import SETTLE_C, Tuned, TuningError, damping_from_overshoot, design_from_fit, disk_from_spec
+from supervisor.tuning import (SETTLE_C, Tuned, TuningError, damping_from_overshoot, design_from_fit, disk_from_spec,
+                               predict, spec_misses)
 
 WIDE = DesignSpec(u_range=(-8.0, 8.0))      # the rule is about the linear loop: keep the DAC out of saturation
 
@@ -137,8 +138,11 @@ def test_the_plain_second_order_constant_4_misses_the_settling_spec_on_some_of_t
     rng, late = np.random.default_rng(1000), 0
     for _ in range(40):
         ident, settling, pct = random_plant_and_spec(rng)
-        m = design_from_fit(ident, WIDE, settling_s=settling, overshoot_pct=pct, n_sigma=0.0).predicted
-        late += m["settling_time_s"] > 1.2 * settling
+        try:
+            design_from_fit(ident, WIDE, settling_s=settling, overshoot_pct=pct, n_sigma=0.0)
+        except TuningError as exc:             # the prediction misses the spec: refused, the prediction kept
+            assert exc.reason == "spec" and exc.tuned.predicted["settling_time_s"] > 1.2 * settling, exc
+            late += 1
     assert late >= 1
 
 
@@ -149,3 +153,40 @@ def test_an_identified_model_without_its_numbers_is_refused_naming_them():
     assert info.value.reason == "spec"
     with pytest.raises(TuningError, match="identified: expected numbers .*found .*'delay'"):
         design_from_fit(SimpleNamespace(kind="sopdt", gain=1.5, T1=3.0, T2=1.0, dt=0.5), WIDE, r=0.5, alpha=0.3)
+
+
+def test_a_design_whose_predicted_step_through_the_converters_misses_the_spec_is_refused_with_it():
+    """A slow spec on a FOPDT: the disk holds every pole, but with a 12-bit ADC and DAC the tiny integral
+    gain leaves y outside the 2 % band long after 1.2 S (found by an outside test: pushed, then measured
+    late). The prediction runs 3 S, and the refusal carries the design and its prediction."""
+    ident = fit(2.2, 0.35, 1.6, 0.0, 0.1)
+    base = DesignSpec(version=2)
+    with pytest.raises(TuningError, match=r"misses the spec through the unit's converters: predicted settling "
+                                          r".*\(at most 9.6 s\)") as info:
+        design_from_fit(ident, base, settling_s=8.0, overshoot_pct=2.0)
+    e = info.value
+    assert e.reason == "spec" and e.tuned is not None and e.robust.ok
+    assert not e.tuned.predicted["settling_time_s"] <= 9.6
+    ok = design_from_fit(ident, base, settling_s=4.0, overshoot_pct=5.0)          # a faster spec it meets
+    assert ok.predicted["settling_time_s"] <= 4.8 and ok.predicted["overshoot_pct"] <= 6.0
+
+
+def test_the_prediction_runs_three_settling_times_of_the_spec(monkeypatch):
+    import supervisor.tuning as tuning
+    tuned = design_from_fit(fit(2.2, 0.35, 1.6, 0.0, 0.1), DesignSpec(version=2), settling_s=4.0, overshoot_pct=5.0)
+    steps, real = [], tuning.simulate
+    monkeypatch.setattr(tuning, "simulate", lambda *a, **kw: steps.append(a[3]) or real(*a, **kw))
+    assert predict(tuned.result, 4.0) == tuned.predicted and steps == [120]      # 3 x 4 s / 0.1 s
+    predict(tuned.result, 1.0)
+    assert steps[-1] == 60                                                       # at least the design check's
+
+
+@pytest.mark.parametrize("m, misses", [
+    ({"overshoot_pct": 5.9, "settling_time_s": 4.7}, []),
+    ({"overshoot_pct": 6.1, "settling_time_s": 4.7}, ["overshoot 6.1 % (at most 6 %)"]),
+    ({"overshoot_pct": 0.0, "settling_time_s": None}, ["settling none within the run (at most 4.8 s)"]),
+    ({"overshoot_pct": None, "settling_time_s": math.inf},
+     ["overshoot none within the run (at most 6 %)", "settling none within the run (at most 4.8 s)"]),
+])
+def test_spec_misses_names_each_metric_over_its_bound(m, misses):
+    assert spec_misses(m, 4.0, 5.0) == misses
