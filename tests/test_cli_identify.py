@@ -125,6 +125,8 @@ def test_other_column_names_are_taken_by_flag(capsys, tmp_path, data):
     (lambda p, d: _write(p, ["t_s", "u", "y"], zip(d[0], d[1], d[2])), ["--dt", "1"], "--dt 1 disagrees with the t_s"),
     (lambda p, d: _write(p, ["u", "y"], [(1.0, 2.0)] * 30), ["--dt", "1"], "expected an input that moves"),
     (lambda p, d: p, ["--dt", "1"], "No such file"),
+    (lambda p, d: p.write_bytes(b"\xff\xfe\x00garbage") and p, ["--dt", "1"],
+     "expected a UTF-8 text CSV, found byte 0xff at offset 0"),
 ])
 def test_bad_input_is_one_error_line_and_exit_2(capsys, tmp_path, data, make, flags, match):
     path = make(tmp_path / "bad.csv", data)

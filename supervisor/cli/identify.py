@@ -47,8 +47,22 @@ def _number(cell, path: str, line: int, col: str) -> float:
 
 
 def read_trace(path: str, u_column: str = "u", y_column: str = "y") -> tuple[list | None, list, list]:
-    """(t or None, u, y) from a CSV with a header row; ``t`` from the ``t_s`` column if present."""
-    with open(path, newline="") as fh:
+    """(t or None, u, y) from a CSV with a header row; ``t`` from the ``t_s`` column if present.
+
+    A file that is not UTF-8 text, or that the csv module cannot split, is an :class:`IdentifyError`
+    naming the file and what was found (one line).
+    """
+    try:
+        return _read_columns(path, u_column, y_column)
+    except UnicodeDecodeError as exc:
+        raise IdentifyError(f"{path}: expected a UTF-8 text CSV, found byte 0x{exc.object[exc.start]:02x} at "
+                            f"offset {exc.start} that is not UTF-8") from None
+    except csv.Error as exc:
+        raise IdentifyError(f"{path}: expected a CSV with a header row, found {exc}") from None
+
+
+def _read_columns(path: str, u_column: str, y_column: str) -> tuple[list | None, list, list]:
+    with open(path, newline="", encoding="utf-8") as fh:
         reader = csv.DictReader(fh)
         names = reader.fieldnames or []
         for col in (u_column, y_column):
