@@ -6,6 +6,7 @@ in-process bus and the unit's Zenoh link. The spec is checked on the measured cl
 the TOML's own numbers. The abort paths leave the unit in auto with its start set (nothing pushed).
 """
 import json
+import os
 
 import pytest
 
@@ -182,10 +183,58 @@ def test_dry_run_designs_and_reports_but_pushes_nothing(tmp_path):
      "--step-back: expected with --method step only, found --method relay"),
     (["--sim", "--step-size", "1"], "--plant: expected a PATH.toml with --sim, found none"),
     (["--node", "1", "--step-size", "1", "--plant", "x.toml"], "--plant: expected with --sim only"),
+    (["--node", "1", "--noise", "-0.1"], "--noise: expected a finite standard deviation >= 0, found -0.1"),
+    (["--node", "1", "--noise", "nan"], "--noise: expected a finite standard deviation >= 0, found nan"),
+    (["--node", "1", "--sim-period", "-1"], "--sim-period: expected seconds > 0, found -1.0"),
+    (["--node", "1", "--sim-period", "0"], "--sim-period: expected seconds > 0, found 0.0"),
+    (["--node", "1", "--relay-amplitude", "0.5"], "--relay-amplitude: expected with --method relay only, found "
+                                                  "--method step"),
+    (["--node", "1", "--relay-hysteresis", "0.1"], "--relay-hysteresis: expected with --method relay only"),
+    (["--node", "1", "--r", "1.5", "--alpha", "0.5"], "--r/--alpha: disk |z - 0.5| < 1.5: expected |alpha| + r <= 1"),
+    (["--node", "1", "--r", "-0.2", "--alpha", "0"], "--r/--alpha: disk: r: expected a radius r > 0, found -0.2"),
+    (["--node", "1", "--r", "0.2", "--alpha", "-0.9"], "expected |alpha| + r <= 1 (inside the unit circle), found 1.1"),
+    (["--node", "1", "--r", "0.5"], "--r: expected with --alpha (the two together), found --r alone"),
+    (["--node", "1", "--overshoot", "5"], "--overshoot: expected with --settling (the two together)"),
+    (["--node", "1", "--r", "0.5", "--alpha", "0.2", "--settling", "3", "--overshoot", "5"],
+     "expected either --settling/--overshoot or --r/--alpha, found both"),
+    (["--node", "1", "--n-sigma", "-1"], "--n-sigma: expected a finite number of sigmas >= 0, found -1.0"),
+    (["--node", "1", "--n-sigma", "inf"], "--n-sigma: expected a finite number of sigmas >= 0, found inf"),
+    (["--node", "1", "--trace", "/nonexistent/dir/t.csv"],
+     "--trace: expected an existing directory for /nonexistent/dir/t.csv, found no directory /nonexistent/dir"),
+    (["--node", "1", "--trace", "/"], "--trace: expected a file to write, found the directory /"),
 ])
 def test_tune_refuses_bad_flags_with_one_line(argv, found, capsys):
     assert main(["tune", *argv]) == 2
-    assert found in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert found in err and err.startswith("error: ") and err.count("\n") == 1
+
+
+def test_tune_refuses_a_trace_in_a_directory_it_cannot_write(tmp_path, capsys):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        if os.access(ro, os.W_OK):
+            pytest.skip("running as root: every directory is writable")
+        assert main(["tune", "--node", "1", "--trace", str(ro / "t.csv")]) == 2
+    finally:
+        ro.chmod(0o700)
+    assert f"--trace: expected a writable directory for {ro / 't.csv'}, found {ro} not writable" in \
+        capsys.readouterr().err
+
+
+def test_tune_refuses_step_back_with_no_step_back(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["tune", "--node", "1", "--step-back", "--no-step-back"])
+    assert exc.value.code == 2
+    assert "argument --no-step-back: not allowed with argument --step-back" in capsys.readouterr().err
+
+
+def test_a_bad_sim_period_is_refused_before_any_rig_starts(tmp_path, capsys, monkeypatch):
+    import supervisor.tune_sim
+    monkeypatch.setattr(supervisor.tune_sim, "sim_rig", lambda *a, **k: pytest.fail("a rig was started"))
+    assert main(["tune", "--sim", "--plant", plant(tmp_path), "--step-size", "0.5", "--sim-period", "-1"]) == 2
+    assert capsys.readouterr().err == "error: --sim-period: expected seconds > 0, found -1.0\n"
 
 
 def test_tune_sim_with_a_plant_file_that_cannot_be_read_is_a_one_line_error(tmp_path, capsys):

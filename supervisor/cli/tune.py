@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 
 from contract.messages import MAX_LEASE_S
@@ -43,14 +44,15 @@ def add_subparser(sub) -> argparse.ArgumentParser:
     g.add_argument("--step-size", type=float, default=None, metavar="DU",
                    help="step of u, engineering units (default: 20 %% of the unit's output limits, toward the "
                         "farther one)")
-    g.add_argument("--step-back", dest="step_back", action="store_const", const=True, default=None,
-                   help="after the step has settled, step back to the prior output and record that too (the "
-                        "default with --method step: a second step for the fit, about a quarter of the misses "
-                        "on noisy data, for twice the time)")
-    g.add_argument("--no-step-back", dest="step_back", action="store_const", const=False,
-                   help="record the step alone (the output still goes back, unrecorded): half the experiment")
+    back = g.add_mutually_exclusive_group()
+    back.add_argument("--step-back", dest="step_back", action="store_const", const=True, default=None,
+                      help="after the step has settled, step back to the prior output and record that too (the "
+                           "default with --method step: a second step for the fit, about a quarter of the misses "
+                           "on noisy data, for twice the time)")
+    back.add_argument("--no-step-back", dest="step_back", action="store_const", const=False,
+                      help="record the step alone (the output still goes back, unrecorded): half the experiment")
     g.add_argument("--relay-amplitude", type=float, default=None, metavar="A", help="relay: u_prior +- A")
-    g.add_argument("--relay-hysteresis", type=float, default=0.0, metavar="H",
+    g.add_argument("--relay-hysteresis", type=float, default=None, metavar="H",
                    help="relay: switch when y crosses its baseline +- H (default 0)")
     g.add_argument("--y-limits", type=float, nargs=2, default=None, metavar=("LO", "HI"),
                    help="hard limits on y: leaving them aborts, the output goes back")
@@ -105,24 +107,70 @@ def check(args) -> str | None:
         return f"--step-back: expected with --method step only, found --method {args.method}"
     if args.method == "relay" and not (args.relay_amplitude or 0) > 0:
         return f"--relay-amplitude: expected a number > 0 for --method relay, found {args.relay_amplitude}"
+    for flag, v in (("--relay-amplitude", args.relay_amplitude), ("--relay-hysteresis", args.relay_hysteresis)):
+        if v is not None and args.method != "relay":
+            return f"{flag}: expected with --method relay only, found --method {args.method}"
     if not 0 < args.lease <= MAX_LEASE_S:
         return f"--lease: expected seconds in (0, {MAX_LEASE_S:g}], found {args.lease}"
+    return check_design(args) or check_trace(args.trace) or check_sim(args) or check_node(args.node)
+
+
+def check_design(args) -> str | None:
+    """The design flags' first one-line error (before any experiment runs), or None."""
+    from ..riccati import check_disk
+    for (a, b), (va, vb) in ((("--settling", "--overshoot"), (args.settling, args.overshoot)),
+                             (("--r", "--alpha"), (args.r, args.alpha))):
+        if (va is None) != (vb is None):
+            given, missing = (a, b) if vb is None else (b, a)
+            return f"{given}: expected with {missing} (the two together), found {given} alone"
+    if args.r is not None and args.settling is not None:
+        return "--r/--alpha: expected either --settling/--overshoot or --r/--alpha, found both"
+    if args.r is not None:
+        try:
+            check_disk(args.r, args.alpha)
+        except ValueError as exc:
+            return f"--r/--alpha: {exc}"
+    if not (math.isfinite(args.n_sigma) and args.n_sigma >= 0):
+        return f"--n-sigma: expected a finite number of sigmas >= 0, found {args.n_sigma}"
+    return None
+
+
+def check_trace(path) -> str | None:
+    """``--trace``: None unless the file could not be written (a missing or read-only directory, a directory)."""
+    if path is None:
+        return None
+    where = os.path.dirname(os.path.abspath(path))
+    if os.path.isdir(path):
+        return f"--trace: expected a file to write, found the directory {path}"
+    if not os.path.isdir(where):
+        return f"--trace: expected an existing directory for {path}, found no directory {where}"
+    if not os.access(where, os.W_OK | os.X_OK):
+        return f"--trace: expected a writable directory for {path}, found {where} not writable"
+    return None
+
+
+def check_sim(args) -> str | None:
+    """The simulation flags' first one-line error, or None."""
+    if args.sim_period is not None and not (math.isfinite(args.sim_period) and args.sim_period > 0):
+        return f"--sim-period: expected seconds > 0, found {args.sim_period}"
+    if not (math.isfinite(args.noise) and args.noise >= 0):
+        return f"--noise: expected a finite standard deviation >= 0, found {args.noise}"
     if args.sim and not args.plant:
         return "--plant: expected a PATH.toml with --sim, found none"
     if args.plant and not args.sim:
         return "--plant: expected with --sim only (a real plant is tuned through its unit)"
-    if args.sim and args.interface == "virtual":
+    if args.interface == "virtual" and args.sim:
         return ("-i/--interface: expected vbus (threads) or a bus between processes such as socketcan (--sim), "
                 "found 'virtual' (python-can's virtual bus does not cross processes)")
     if args.sim and args.interface not in (None, "vbus") and not args.channel:
         return f"-c/--channel: expected a channel for --sim -i {args.interface} (e.g. vcan0), found none"
-    return check_node(args.node)
+    return None
 
 
 def spec_of(args):
     from ..tuner import TuneSpec
     return TuneSpec(method=args.method, step_size=args.step_size, step_back=args.step_back,
-                    relay_amplitude=args.relay_amplitude or 0.0, relay_hysteresis=args.relay_hysteresis,
+                    relay_amplitude=args.relay_amplitude or 0.0, relay_hysteresis=args.relay_hysteresis or 0.0,
                     y_limits=tuple(args.y_limits) if args.y_limits else None, max_time_s=args.max_time,
                     settling_s=args.settling, overshoot_pct=args.overshoot, r=args.r, alpha=args.alpha,
                     n_sigma=args.n_sigma, structure=args.structure, q=args.q, h=args.h, dry_run=args.dry_run,
