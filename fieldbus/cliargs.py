@@ -6,7 +6,12 @@ own ``argparse.Namespace`` to plain values.
 """
 from __future__ import annotations
 
+import io
+import os
 import sys
+
+#: The exit status after stdout's reader went away (``... --json | head``): 128 + SIGPIPE, as a shell reports it.
+BROKEN_PIPE_EXIT = 141
 
 ZENOH_CONFIG_HELP = "Zenoh's own JSON5 config (default: peer on tcp/127.0.0.1:PORT, multicast off)"
 ZENOH_PORT_HELP = "well-known loopback port of the default config (default 7447; the same on every process)"
@@ -24,6 +29,21 @@ def error(message, code: int = 2) -> int:
     """
     text = str(message).strip()
     print(f"error: {text.splitlines()[0] if text else 'failed'}", file=sys.stderr)
+    return code
+
+
+def stdout_gone(code: int = BROKEN_PIPE_EXIT) -> int:
+    """After a ``BrokenPipeError`` on stdout: point stdout at the null device and return ``code``, quietly.
+
+    As the Python documentation of ``signal`` recommends for a pipe whose reader closed early
+    (``supervisor design --json | head -c 1``): nothing is printed, and the interpreter's last
+    flush of stdout at exit finds the null device instead of raising once more.
+    """
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, io.UnsupportedOperation):     # no file descriptor (a test's capture): nothing to do
+        pass
     return code
 
 

@@ -22,7 +22,7 @@ from contract.errors import ContractError
 from contract.gainset import load
 from contract.scaling import Converter
 from fieldbus.can_bus import BusConfigError, log_listeners, open_bus
-from fieldbus.cliargs import add_bus_args, error
+from fieldbus.cliargs import add_bus_args, error, stdout_gone
 from fieldbus.cliinput import INT32_MAX, input_file, integer, name, number, output_file, seconds
 from fieldbus.signals import stop_on_signals
 
@@ -151,7 +151,14 @@ def check_against_span(noise: float, disturbance, adc: Converter, dac: Converter
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        return run(build_parser().parse_args(argv))
+    except BrokenPipeError:                 # the summary's reader went away (| head): quietly
+        return stdout_gone()
+
+
+def run(args) -> int:
+    """Run the plant node(s) the parsed flags describe; print the summary line (the exit status)."""
     stop = threading.Event()
     try:
         check_args(args)

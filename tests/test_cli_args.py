@@ -60,3 +60,30 @@ def test_the_bus_flags_say_what_their_default_means():
     assert acts["interface"].option_strings == ["-i", "--interface"] and acts["interface"].default is None
     assert acts["channel"].help == "python-can channel (default: vcan0)"
     assert p.parse_args(["-i", "virtual", "-c", "x"]).channel == "x"
+
+
+def _with_reader_gone(*argv) -> tuple[int, str]:
+    """Run ``python *argv`` with its stdout a pipe whose read end is closed before it writes (``| head`` done)."""
+    import os
+    import subprocess
+    import sys
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    p = subprocess.Popen([sys.executable, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, cwd=root)
+    p.stdout.close()
+    err = p.stderr.read().decode()
+    return p.wait(timeout=120), err
+
+
+@pytest.mark.parametrize("argv", [
+    ("-m", "supervisor", "design", "--json"),
+    ("-m", "plant_sim.cli", "--model", "sopdt", "-i", "virtual", "--steps", "2", "--dac-timeout", "0.01"),
+])
+def test_a_reader_gone_from_stdout_is_a_quiet_exit_141_not_a_broken_pipe_traceback(argv):
+    rc, err = _with_reader_gone(*argv)
+    assert (rc, err) == (cliargs.BROKEN_PIPE_EXIT, "")
+
+
+def test_stdout_gone_returns_its_code_without_a_file_descriptor(capsys):
+    assert cliargs.stdout_gone() == 141 and cliargs.stdout_gone(1) == 1
+    assert capsys.readouterr() == ("", "")

@@ -5,7 +5,7 @@ import argparse
 import importlib
 import sys
 
-from fieldbus.cliargs import error
+from fieldbus.cliargs import error, stdout_gone
 
 SUBCOMMANDS = ("design", "plot", "bench", "demo", "push", "setpoint", "manual", "auto", "status", "watch", "router",
                "identify", "tune", "keygen", "replay", "gateway")
@@ -27,9 +27,13 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()                 # here, so a reader gone away (| head) is a BrokenPipeError caught below
+        return code
     except KeyboardInterrupt:
         return error("interrupted", 130)
+    except BrokenPipeError:
+        return stdout_gone()
 
 
 if __name__ == "__main__":
