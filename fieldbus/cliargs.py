@@ -1,12 +1,15 @@
 """The command-line toolkit of the three CLIs (``supervisor``, ``local-unit``, ``plant-sim``).
 
-One ``error()`` line, the one Zenoh flag group and the python-can bus flags. These
+One ``error()`` line, the one JSON form of ``--json`` (:func:`json_text`), the one Zenoh flag group and the
+python-can bus flags. These
 functions add arguments and print; they never read parsed flags: each CLI maps its
 own ``argparse.Namespace`` to plain values.
 """
 from __future__ import annotations
 
 import io
+import json
+import math
 import os
 import sys
 
@@ -30,6 +33,26 @@ def error(message, code: int = 2) -> int:
     text = str(message).strip()
     print(f"error: {text.splitlines()[0] if text else 'failed'}", file=sys.stderr)
     return code
+
+
+def finite_or_null(value):
+    """``value`` with every non-finite float (NaN, +-inf) as None, through dicts, lists and tuples."""
+    if isinstance(value, dict):
+        return {k: finite_or_null(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite_or_null(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def json_text(value, **kw) -> str:
+    """``value`` as strict JSON (RFC 8259: no ``NaN`` or ``Infinity``): non-finite numbers are ``null``.
+
+    Every ``--json`` output of the CLIs is made here, so a metric that is infinite (a settling
+    time the step never reaches) reads as ``null`` wherever it is printed.
+    """
+    return json.dumps(finite_or_null(value), allow_nan=False, **kw)
 
 
 def stdout_gone(code: int = BROKEN_PIPE_EXIT) -> int:

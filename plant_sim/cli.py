@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import math
 import sys
 import threading
@@ -22,7 +21,7 @@ from contract.errors import ContractError
 from contract.gainset import load
 from contract.scaling import Converter
 from fieldbus.can_bus import BusConfigError, log_listeners, open_bus
-from fieldbus.cliargs import add_bus_args, error, stdout_gone
+from fieldbus.cliargs import add_bus_args, error, json_text, stdout_gone
 from fieldbus.cliinput import INT32_MAX, input_file, integer, name, number, output_file, seconds
 from fieldbus.signals import stop_on_signals
 
@@ -184,7 +183,7 @@ def run(args) -> int:
     except OverflowError:       # a diverging plant: its output left the float range
         return error("plant-sim: the simulated plant diverged (its output left the float range)", 1)
     y_final = {n: io.plant.output() for n, io in plants.items()}
-    print(json.dumps({"plant_sim": {"mode": mode, "nodes": sorted(plants), "stats": node.stats,
+    print(json_text({"plant_sim": {"mode": mode, "nodes": sorted(plants), "stats": node.stats,
                                     "y_final": y_final, "plant": describe(args, model)}}), flush=True)
     return 0
 

@@ -87,3 +87,12 @@ def test_a_reader_gone_from_stdout_is_a_quiet_exit_141_not_a_broken_pipe_traceba
 def test_stdout_gone_returns_its_code_without_a_file_descriptor(capsys):
     assert cliargs.stdout_gone() == 141 and cliargs.stdout_gone(1) == 1
     assert capsys.readouterr() == ("", "")
+
+
+def test_json_text_is_strict_json_with_non_finite_numbers_as_null():
+    import json
+    import math
+    value = {"a": math.inf, "b": [-math.inf, math.nan, 1.5], "c": (2, "inf"), "d": {"e": float("nan")}, "f": True}
+    text = cliargs.json_text(value)
+    assert json.loads(text) == {"a": None, "b": [None, None, 1.5], "c": [2, "inf"], "d": {"e": None}, "f": True}
+    assert "Infinity" not in text and "NaN" not in text

@@ -32,6 +32,21 @@ def test_design_json_has_the_contract_keys_and_matches_an_independent_dare(capsy
     assert all(rep["in_disk"]) and all(len(p) == 2 for p in rep["poles"])
 
 
+def _strict(text: str):
+    """``text`` parsed as RFC 8259 JSON: NaN, Infinity and -Infinity are refused."""
+    def refuse(name):
+        raise ValueError(f"not JSON: {name}")
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_design_json_is_strict_json_with_a_settling_time_never_reached_as_null(capsys):
+    """A weight q of 0.001 on the error: the paper loop creeps, not inside the 2 % band within the simulated step."""
+    rc, out, _ = _run(capsys, "design", "--q", "0.001", "--json")
+    assert rc == 0
+    m = _strict(out)["metrics"]
+    assert m["settling_time_s"] is None and m["rise_time_s"] > 0
+
+
 def test_design_writes_a_gain_set_that_parses_and_is_signed_with_a_key_file(capsys, tmp_path):
     key = tmp_path / "key.hex"
     key.write_text("ab" * 32 + "\n")

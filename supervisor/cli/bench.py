@@ -13,7 +13,6 @@ above 70 %). Exit status: 0 exact, 1 ran but not exact, 2 error (``error: ...`` 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import sys
 
@@ -22,8 +21,8 @@ from fieldbus.can_bus import BusConfigError
 from fieldbus.cliargs import add_zenoh_args
 
 from .. import busload, rig
-from .common import USER_ERRORS, add_design_args, add_rig_bus_args, error, spec_from_args, subcommand_main, \
-    zenoh_from_args
+from .common import USER_ERRORS, add_design_args, add_rig_bus_args, error, json_text, spec_from_args, \
+    subcommand_main, zenoh_from_args
 
 
 def add_subparser(subparsers) -> None:
@@ -156,7 +155,7 @@ def run(args) -> int:
     except USER_ERRORS + (BusConfigError, RuntimeError, ValueError) as exc:
         return error(exc)
     if args.json:
-        print(json.dumps(report))
+        print(json_text(report))
     else:
         print_summary(report)
     return 0 if report["exact"] else 1

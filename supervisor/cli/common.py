@@ -5,13 +5,13 @@ import argparse
 import sys
 
 from contract.errors import ContractError
-from fieldbus.cliargs import add_bus_args, add_zenoh_args, error
+from fieldbus.cliargs import add_bus_args, add_zenoh_args, error, json_text
 from fieldbus.zenoh_session import open_session
 
 from ..errors import SupervisorError
 from ..spec import DesignSpec, ModelSpec
 
-__all__ = ["USER_ERRORS", "add_design_args", "add_model_args", "add_rig_bus_args", "add_zenoh_group", "error",
+__all__ = ["USER_ERRORS", "add_design_args", "add_model_args", "add_rig_bus_args", "add_zenoh_group", "error", "json_text",
            "open_zenoh", "spec_from_args", "subcommand_main", "zenoh_from_args"]
 
 D, M = DesignSpec(), ModelSpec()      # the defaults, named once (in supervisor.spec)

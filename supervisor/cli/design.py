@@ -2,13 +2,11 @@
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 
 from contract import gainset
 from fieldbus.keyfile import load_key
 
-from .common import USER_ERRORS, add_design_args, error, spec_from_args, subcommand_main
+from .common import USER_ERRORS, add_design_args, error, json_text, spec_from_args, subcommand_main
 
 
 def add_subparser(sub) -> argparse.ArgumentParser:
@@ -71,8 +69,7 @@ def run(args) -> int:
     if args.output:
         rep["gainset"] = args.output
     if args.json:
-        json.dump(rep, sys.stdout, allow_nan=True)
-        sys.stdout.write("\n")
+        print(json_text(rep))
     else:
         print(_human(rep))
         if args.output:

@@ -8,12 +8,10 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import math
-import sys
 
 from ..identify import KINDS, IdentifyError, identify, write_toml
-from .common import USER_ERRORS, error, subcommand_main
+from .common import USER_ERRORS, error, json_text, subcommand_main
 
 T_COLUMN = "t_s"
 
@@ -118,8 +116,7 @@ def run(args) -> int:
         return error(exc)
     rep = res.to_dict()
     if args.json:
-        json.dump(rep, sys.stdout)
-        sys.stdout.write("\n")
+        print(json_text(rep))
     else:
         print(_human(rep, args.trace))
         for what, p in (("model", args.output), ("figure", args.plot)):

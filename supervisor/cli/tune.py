@@ -13,7 +13,6 @@ unit back at its prior output, nothing pushed); 2 for a bad flag.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -25,7 +24,7 @@ from fieldbus.zenoh_session import ZenohLinkError
 from .. import link
 from ..experiment import METHODS, ExperimentError
 from ..identify import KINDS
-from .common import D, USER_ERRORS, add_zenoh_group, error, open_zenoh, subcommand_main
+from .common import D, USER_ERRORS, add_zenoh_group, error, json_text, open_zenoh, subcommand_main
 from .status import check_node
 
 SIM_PERIOD_S = 0.01       # --sim with threads: wall seconds per sample (the plant's dt is its model time)
@@ -238,13 +237,13 @@ def run(args) -> int:
         return _failed(args, exc)
     except (ValueError, *USER_ERRORS) as exc:        # flags, files or settings refused before anything ran
         return error(exc)
-    print(json.dumps(rep) if args.json else _human(rep))
+    print(json_text(rep) if args.json else _human(rep))
     return 0
 
 
 def _failed(args, exc) -> int:
     if args.json:
-        print(json.dumps({"error": str(exc), "reason": getattr(exc, "reason", None), "pushed": False,
+        print(json_text({"error": str(exc), "reason": getattr(exc, "reason", None), "pushed": False,
                           **(getattr(exc, "report", None) or {})}))
     return error(exc, 1)
 
