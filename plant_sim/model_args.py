@@ -47,7 +47,7 @@ def add_model_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("plant model (instead of the gain set's design.plant_model)")
     g.add_argument("--model", default=None, metavar="sopdt|PATH.toml",
                    help="'sopdt' (K e^-tau s/((T1 s+1)(T2 s+1)), exact ZOH, from the flags below) or a PATH.toml "
-                        "(A, B, C, dt or kind = \"sopdt\"); any dead time")
+                        "(A, B, C, dt or kind = \"sopdt\"); any dead time up to 2000 samples")
     for key, default, text in SOPDT_FLAGS:
         g.add_argument(f"--{key}", type=float, default=None, help=f"sopdt: {text} (default {default:g})")
     g = p.add_argument_group("converters (with --model and no --gainset; else the gain set's io)")

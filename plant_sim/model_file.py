@@ -26,9 +26,12 @@ ABC_KEYS = ("A", "B", "C", "dt")                     #: the keys of a state-spac
 
 
 def toml_number(value, key: str, source: str) -> float:
-    """``value`` (a TOML integer or float, not a boolean) as a float; ``ValueError`` naming ``key`` else."""
+    """``value`` (a finite TOML integer or float, not a boolean) as a float; ``ValueError`` naming ``key`` else
+    (TOML writes ``nan`` and ``inf``: the entry is named, as ``A[0][1]``)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f"{source}: {key}: expected a number, found {value!r}")
+    if not math.isfinite(value):
+        raise ValueError(f"{source}: {key}: expected a finite number, found {value!r}")
     return float(value)
 
 
@@ -85,6 +88,10 @@ def state_space_lists(doc: dict, source: str) -> tuple[list, list, list, float]:
     for key in ABC_KEYS:
         if key not in doc:
             raise ValueError(f"{source}: expected key {key!r} (or kind = \"sopdt\"), found keys {sorted(doc)}")
+    extra = sorted(set(doc) - set(ABC_KEYS) - {"name"})
+    if extra:
+        raise ValueError(f"{source}: expected keys {', '.join(ABC_KEYS)} (and name; or kind = \"sopdt\"), found "
+                         f"unknown key {extra[0]!r}")
     rows = doc["A"]
     if not isinstance(rows, list) or not rows or not all(isinstance(r, list) for r in rows):
         raise ValueError(f"{source}: A: expected a list of rows (lists of numbers), found {rows!r}")

@@ -1,5 +1,8 @@
 """The exact zero-order-hold discretisation of the plant (3.1), with a dead time of any length.
 
+Any length up to :data:`MAX_DELAY_SAMPLES` (2000 samples): the delay registers are states of a
+dense A, so a longer one is refused in one line before a matrix is built.
+
     W(s) = K e^(-tau s) / ((T1 s + 1)(T2 s + 1)),   T2 = 0: first order.
 
 The dead time tau = d dt + theta (d whole samples, 0 <= theta < dt) is handled by the modified
@@ -26,10 +29,15 @@ from numbers import Real
 import numpy as np
 import scipy.linalg
 
-__all__ = ["sopdt_matrices", "check_sopdt", "delay_split", "lag", "with_delay_registers", "DELAY_SNAP"]
+__all__ = ["sopdt_matrices", "check_sopdt", "delay_split", "lag", "with_delay_registers", "DELAY_SNAP",
+           "MAX_DELAY_SAMPLES"]
 
 #: A dead time within this fraction of a sample of a whole number of samples is rounded to it.
 DELAY_SNAP = 1e-9
+
+#: The longest dead time, in samples, of a plant built here: its shift register makes A dense
+#: (m + 2) x (m + 2), 32 MB of float64 and 4 M multiply-adds a sample at this bound.
+MAX_DELAY_SAMPLES = 2000
 
 
 def check_sopdt(gain, delay_s, T1_s, T2_s, dt_s) -> None:
@@ -103,11 +111,16 @@ def sopdt_matrices(gain: float, delay_s: float, T1_s: float, T2_s: float = 0.0,
     Raises
     ------
     ValueError
-        A value out of range (:func:`check_sopdt`) or an overflow in the matrix exponential.
+        A value out of range (:func:`check_sopdt`), a dead time of more than
+        :data:`MAX_DELAY_SAMPLES` samples, or an overflow in the matrix exponential.
     """
     check_sopdt(gain, delay_s, T1_s, T2_s, dt_s)
+    d, theta = delay_split(delay_s, dt_s)
+    if d + (theta > 0) > MAX_DELAY_SAMPLES:
+        raise ValueError(f"sopdt: delay_s: expected a dead time of at most {MAX_DELAY_SAMPLES} samples "
+                         f"(MAX_DELAY_SAMPLES), found {delay_s:g} s = {delay_s / dt_s:.4g} samples of dt_s = {dt_s:g} s")
     Ac, Bc = lag(gain, T1_s, T2_s)
-    A, B = with_delay_registers(Ac, Bc, dt_s, *delay_split(delay_s, dt_s))
+    A, B = with_delay_registers(Ac, Bc, dt_s, d, theta)
     C = np.zeros((1, A.shape[0]))
     C[0, 0] = 1.0
     return A, B, C

@@ -95,9 +95,9 @@ def load_toml(path, any_delay: bool = False) -> Model:
     Raises
     ------
     ModelError
-        Naming the file and the key: unreadable file, TOML syntax error, missing or (sopdt)
-        unknown key, a value that is not a number, wrong shapes (via :func:`check_model`) or
-        sopdt values out of range.
+        Naming the file and the key: unreadable file, TOML syntax error, a missing or unknown
+        key (either form), a value that is not a finite number (the entry named, as
+        ``A[0][1]``), wrong shapes (via :func:`check_model`) or sopdt values out of range.
     """
     source = str(path)
     with _model_errors():

@@ -45,6 +45,9 @@ def test_load_toml_accepts_nested_column_and_row(tmp_path):
     (GOOD.replace("dt = 1.0", "dt = true"), "dt: expected a number, found True"),
     (GOOD.replace("dt = 1.0", "dt = -1.0"), "dt: expected a finite number of seconds > 0"),
     (GOOD.replace("C = [1, 0, 0]", "C = [1, 0, 0"), "TOML syntax error"),
+    (GOOD.replace("[0, 0, 1]", "[0, nan, 1]"), r"A\[1\]\[1\]: expected a finite number, found nan"),
+    (GOOD.replace("C = [1, 0, 0]", "C = [1, -inf, 0]"), r"C\[1\]: expected a finite number, found -inf"),
+    (GOOD + "foo = 1\n", "expected keys A, B, C, dt \\(and name; or kind = \"sopdt\"\\), found unknown key 'foo'"),
 ])
 def test_load_toml_bad_files_name_the_file_and_the_key(tmp_path, text, match):
     p = tmp_path / "bad.toml"

@@ -154,13 +154,22 @@ def test_sopdt_plant_is_the_design_models_sopdt_when_the_unit_can_hold_it():
      "--adc-bits: expected only with --model and no --gainset"),
     (["--model", "sopdt", "--y-range", "1", "1"], "plant-sim: converters: "),
     (["--model", "{dir}"], "--model .*: expected a regular file, found a directory"),
+    (["--model", "{nan}"], r"--model: .*nan.toml: A\[0\]\[1\]: expected a finite number, found nan$"),
+    (["--model", "{extra}"], r"--model: .*extra.toml: expected keys A, B, C, dt \(and name; or kind = \"sopdt\"\), "
+                             r"found unknown key 'foo'$"),
+    (["--model", "{huge}"], r"--model: .*huge.toml: sopdt: delay_s: expected a dead time of at most 2000 samples "
+                            r"\(MAX_DELAY_SAMPLES\), found 1e\+06 s = 1e\+07 samples of dt_s = 0.1 s"),
 ])
 def test_bad_model_flags_get_one_error_line(tmp_path, capsys, flags, text):
     import re
     (tmp_path / "bad.toml").write_text('kind = "sopdt"\ngain = 1.0\ntau = 1.0\nT1 = 1.0\nT2 = 0.0\ndt = 1.0\n')
+    (tmp_path / "nan.toml").write_text("dt = 0.5\nA = [[0.5, nan], [0.0, 0.3]]\nB = [1.0, 0.0]\nC = [1.0, 0.0]\n")
+    (tmp_path / "extra.toml").write_text("dt = 0.5\nA = [[0.5]]\nB = [1.0]\nC = [1.0]\nfoo = 1\n")
+    (tmp_path / "huge.toml").write_text('kind = "sopdt"\ngain = 1.0\ndelay = 1e6\nT1 = 1.0\nT2 = 0.0\ndt = 0.1\n')
     (tmp_path / "gs.json").write_text(gainset.dumps(paper_doc("r1")))
     files = {"missing": str(tmp_path / "none.toml"), "bad_key": str(tmp_path / "bad.toml"),
-             "good": toml(tmp_path), "gs": str(tmp_path / "gs.json"), "dir": str(tmp_path)}
+             "good": toml(tmp_path), "gs": str(tmp_path / "gs.json"), "dir": str(tmp_path),
+             **{k: str(tmp_path / f"{k}.toml") for k in ("nan", "extra", "huge")}}
     argv = [f.format(**files) for f in flags] + ["-i", "virtual", "-c", f"p-{uuid.uuid4().hex}", "--steps", "1",
                                                  "--dac-timeout", "0.01"]
     line = check_refused(cli.main, argv, capsys)
@@ -186,7 +195,10 @@ def test_the_plain_reader_reads_a_state_space_plant_and_refuses_bad_shapes_with_
     A, B, C, dt, name = plant_matrices(good)
     assert A.shape == (2, 2) and B.shape == (2, 1) and C.shape == (1, 2) and (dt, name) == (0.5, "two")
     for text, match in [("dt = 0.5\nA = [[0.5]]\nB = [1.0, 2.0]\nC = [1.0]\n", r"expected A \(n, n\), B \(n\)"),
-                        ("dt = 0.5\nA = [[inf]]\nB = [1.0]\nC = [1.0]\n", "expected finite A, B, C"),
+                        ("dt = 0.5\nA = [[inf]]\nB = [1.0]\nC = [1.0]\n", r"A\[0\]\[0\]: expected a finite number, found inf"),
+                        ("dt = 0.5\nA = [[0.5]]\nB = [nan]\nC = [1.0]\n", r"B\[0\]: expected a finite number, found nan"),
+                        ("dt = 0.5\nA = [[0.5]]\nB = [1.0]\nC = [1.0]\nfoo = 1\n",
+                         "expected keys A, B, C, dt \\(and name; or kind = \"sopdt\"\\), found unknown key 'foo'"),
                         ("dt = 0.0\nA = [[0.5]]\nB = [1.0]\nC = [1.0]\n", "a finite dt > 0, found dt = 0.0"),
                         ('kind = "sopdt"\ngain = 1\ndelay = 0\nT1 = 0\nT2 = 0\ndt = 1\n', "sopdt: expected delay_s")]:
         bad = tmp_path / "bad.toml"

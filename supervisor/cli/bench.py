@@ -51,7 +51,7 @@ def add_subparser(subparsers) -> None:
     g.add_argument("--timeout", type=float, default=None, metavar="S", help="give up after S seconds")
     g.add_argument("--plant", metavar="PATH.toml", default=None,
                    help="simulate this plant instead of the design model (a model-mismatch bench): A, B, C, dt or "
-                        "kind = \"sopdt\", any dead time, the design's dt; 'exact' checks against the integer "
+                        "kind = \"sopdt\", any dead time up to 2000 samples, the design's dt; 'exact' checks against the integer "
                         "simulation on it")
     g = p.add_argument_group("live changes over Zenoh (applied at exactly that sample boundary)")
     g.add_argument("--push-at", nargs=2, action="append", default=[], metavar=("SAMPLE", "GAINSET.json"),
