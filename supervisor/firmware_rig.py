@@ -45,13 +45,38 @@ class FirmwareError(RuntimeError):
     """The firmware unit did not start or did not take its start set."""
 
 
+EM_ARM = 40                    # the ELF header's e_machine of a 32-bit ARM image
+
+
+def elf_problem(head: bytes) -> str | None:
+    """What keeps the first bytes ``head`` of a file from being a 32-bit little-endian ARM ELF, or None."""
+    if head[:4] != b"\x7fELF":
+        return f"no ELF header (its first bytes are {head[:8]!r})"
+    if len(head) < 20 or head[4] != 1 or head[5] != 1:
+        return "an ELF that is not 32-bit little-endian"
+    machine = int.from_bytes(head[18:20], "little")
+    return None if machine == EM_ARM else f"an ELF for machine {machine}, not ARM ({EM_ARM})"
+
+
 def check_elf(path) -> Path:
-    """``path`` as an existing file, and the tools to run it on PATH; else :class:`FirmwareError`."""
+    """``path`` as an existing 32-bit ARM ELF file, and the tools to run it on PATH; else :class:`FirmwareError`.
+
+    The header is checked here, before QEMU starts: QEMU given another file fails only once
+    the rig's SLCAN bus writes to it.
+    """
     fwharness, _ = _tools()
     p = Path(path)
     if not p.is_file():
         raise FirmwareError(f"--firmware: expected an M0 image (make -C firmware: firmware/build/unit-m0.elf), "
                             f"found no file {path}")
+    try:
+        with open(p, "rb") as fh:
+            problem = elf_problem(fh.read(20))
+    except OSError as exc:
+        raise FirmwareError(f"--firmware: expected a readable M0 image, found {path}: {exc.strerror}") from None
+    if problem:
+        raise FirmwareError(f"--firmware: expected an ARM ELF image (firmware/build/unit-m0.elf), found {problem} "
+                            f"in {path}")
     gone = fwharness.missing(("qemu-system-arm",))
     if gone:
         raise FirmwareError("--firmware: expected qemu-system-arm on PATH (scripts/install.sh --apt), found none")
@@ -113,8 +138,12 @@ class FirmwareUnit:
         self.link = None
 
     def __enter__(self):
+        fwharness, _ = _tools()
         try:
             self._start()
+        except (OSError, can.CanError, fwharness.FirmwareError) as exc:     # QEMU, its serial port, the SLCAN bus
+            self._stack.close()
+            raise FirmwareError(f"--firmware: {self.elf}: the unit in QEMU did not start: {exc}") from exc
         except BaseException:
             self._stack.close()
             raise
