@@ -40,6 +40,13 @@ def _run(argv, capsys) -> tuple[int, str]:
     return rc, capsys.readouterr().out
 
 
+def fw_size_json() -> dict:
+    """``make size``'s JSON: the core's and the unit image's flash and RAM (an independent measure)."""
+    made = subprocess.run(["make", "-s", "-C", str(fw.FIRMWARE), "size", "SIZE_FLAGS=--json"], capture_output=True,
+                          text=True, timeout=120)                   # exit 1 above the budget: read it all the same
+    return json.loads(made.stdout.strip().splitlines()[-1])
+
+
 def test_bench_on_the_firmware_is_exact_and_reports_the_footprint_make_size_gives(elf, capsys):
     elf = fw.build_dir() / "unit-m0.elf"                # the issue's path: a link to m0/unit.elf
     assert elf.is_symlink() and elf.resolve() == (fw.build_dir() / "m0" / "unit.elf").resolve()
@@ -47,9 +54,7 @@ def test_bench_on_the_firmware_is_exact_and_reports_the_footprint_make_size_give
                     "--timeout", str(TIMEOUT_S)], capsys)
     report = json.loads(out)
     assert rc == 0 and report["exact"] is True and report["samples_recorded"] == 40
-    made = subprocess.run(["make", "-s", "-C", str(fw.FIRMWARE), "size", "SIZE_FLAGS=--json"], capture_output=True,
-                          text=True, timeout=120)                   # exit 1 above the budget: read it all the same
-    size = json.loads(made.stdout.strip().splitlines()[-1])
+    size = fw_size_json()
     assert report["firmware"]["elf"] == str(elf)
     assert report["firmware"]["flash_bytes"] == size["core"]["flash"]
     assert report["firmware"]["ram_bytes"] == size["core"]["ram"]
@@ -74,6 +79,10 @@ def test_demo_phases_are_exact_under_qemu(elf, tmp_path, capsys):
     summary = json.loads((out_dir / "report.json").read_text())
     assert rc == 0 and summary["exact"] is True, summary["first_difference"]
     assert [(c["kind"], c["applied_at"]) for c in summary["changes"]] == [("gainset", 30), ("setpoint", 40)]
+    size = fw_size_json()                            # the footprint of the image, as bench --firmware --json has it
+    assert summary["firmware"]["elf"] == str(elf)
+    assert (summary["firmware"]["flash_bytes"], summary["firmware"]["ram_bytes"]) == (size["core"]["flash"],
+                                                                                      size["core"]["ram"])
 
 
 @contextlib.contextmanager

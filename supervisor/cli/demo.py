@@ -177,6 +177,8 @@ def run(args) -> int:
                "K": {first: free.design.K.tolist(), "r=0.2 alpha=0.8": disk.design.K.tolist()}}
     if tuned:
         summary["tune"] = tuned.report
+    if "firmware" in report:           # --firmware: the image's flash and RAM, as bench --json reports them
+        summary["firmware"] = report["firmware"]
     with open(os.path.join(args.out, "metrics.md"), "w") as fh:
         fh.write(table + "\n")
     with open(os.path.join(args.out, "report.json"), "w") as fh:
