@@ -15,7 +15,9 @@ firmware unit work as to a Python unit.
 A transfer the chip aborts, or that gets no answer within ``timeout_s``, is refused
 (``rejected``, the abort code named); an image the chip refuses is refused with its reason.
 The chip's fault counters do not travel on the bus: the proxy's are empty. The firmware has
-no manual mode (``local_unit/manual.py``): a mode push is refused (``rejected``).
+no manual mode (``local_unit/manual.py``): a mode push that passes the link's own checks
+(signature, node, issue time) is refused at once, ``rejected`` with :func:`no_mode_line`, and is
+never staged.
 
 The link's state answer counts as ``pending`` only what the chip holds (:class:`GatewayLink`).
 A chip starts with no gain set (or the one built in): :func:`start_set` sends the set-point
@@ -34,9 +36,11 @@ import can
 
 from contract import frames as fr, gainset_image as gi, sdo
 from contract.errors import FrameError
+from contract.messages import MessageError, decode_push
 from contract.reasons import Reason
 from contract.scaling import setpoint_q
 from fieldbus.can_bus import id_filters
+from local_unit import mode_push
 from local_unit.manual import Manual
 from local_unit.rings import AckQueue, RecordRing, StageBox
 from local_unit.staged import AckRecord, Staged, StageKind
@@ -85,10 +89,31 @@ class ChipProxy:
         return self.in_transfer + len(self.inbox)
 
 
+def no_mode_line(mode) -> str:
+    """The refusal of a mode push (``manual`` or ``auto``) to a firmware unit."""
+    return f"{mode} mode: expected a Python unit, found the firmware unit (its C loop has no manual mode yet)"
+
+
 class GatewayLink(ZenohLink):
     """:class:`~local_unit.zenoh_link.ZenohLink` whose state answer counts as ``pending`` only the
     items the chip holds: a rig waits for that before its plant starts (:class:`supervisor.live.LiveSchedule`),
-    and an item still on its way down would miss its ``apply_at``."""
+    and an item still on its way down would miss its ``apply_at``. A mode push is refused
+    (:meth:`_on_mode`): the chip has no manual mode."""
+
+    def _on_mode(self, sample) -> None:
+        """A mode push: the link's checks of a control push (:func:`local_unit.mode_push.check`), then refused."""
+        request = None
+        try:
+            request, env = decode_push(bytes(sample.payload.to_bytes()), "mode")
+            with self._lock:
+                self._check_new(request, "mode")
+                mode_push.check(env, "mode", node=self.node, key=self.key, allow_unsigned=self.allow_unsigned,
+                                floor_ms=self.floors["mode"], now_ms=int(self.wall_clock_s() * 1000))
+            raise MessageError(no_mode_line(env.get("mode")), Reason.REJECTED, request)
+        except MessageError as exc:
+            self._reject(request or exc.request, "mode", exc.reason, str(exc))
+        except Exception as exc:                  # never leave a push un-acked
+            self._unhandled(request, "mode", exc)
 
     def state(self) -> dict:
         st = super().state()
@@ -160,8 +185,7 @@ class Gateway:
             return
         if item.kind is StageKind.MODE:
             self.proxy.in_transfer = 0
-            self._refuse(item, Reason.REJECTED, "the firmware unit has no manual mode (local_unit/manual.py is "
-                                                "not ported): refused")
+            self._refuse(item, Reason.REJECTED, no_mode_line("manual" if item.value is not None else "auto"))
             return
         if item.kind is StageKind.GAINSET:
             image, index = gi.encode(item.value, item.apply_at), sdo.INDEX

@@ -2,6 +2,7 @@
 import collections
 import io
 import sys
+import time
 from pathlib import Path
 
 import can
@@ -132,3 +133,60 @@ def test_a_silent_unit_times_the_transfer_out_and_is_told_so():
     assert bus.sent[-1] == sdo.encode(sdo.Abort(1, sdo.ABORT_TIMEOUT, to_unit=True))
     assert [(r.token, r.ok, r.reason) for r in _drain(gw, 1)] == [("lost", False, Reason.REJECTED)]
     assert gw.proxy.not_on_chip() == 0
+
+
+class _IdleBus(ChipBus):
+    """No chip, and a receive that waits its timeout as a bus does (a gateway thread must not spin)."""
+
+    def recv(self, timeout=None):
+        time.sleep(timeout or 0)
+        return None
+
+
+@pytest.fixture
+def gateway_link(tmp_path):
+    """A GatewayLink over a proxy served by a gateway thread (a bus with no chip: a mode push must never need
+    one), a supervisor session, a key file."""
+    import threading
+    from fieldbus.zenoh_session import open_session
+    from linkhelpers import KEY
+    from ports import free_port
+    from supervisor.gateway import GatewayLink
+    port = free_port()
+    key_file = tmp_path / "key"
+    key_file.write_text(KEY.hex())
+    key_file.chmod(0o600)
+    log, proxy, stop = io.StringIO(), ChipProxy(paper_gainset()), threading.Event()
+    thread = threading.Thread(target=Gateway(_IdleBus(None), proxy, log=log).run, args=(stop,), daemon=True)
+    thread.start()
+    try:
+        with open_session(port=port) as us, GatewayLink(proxy, us, key=KEY, log=log), open_session(port=port) as sup:
+            yield type("Env", (), {"sup": sup, "port": port, "key_file": key_file, "log": log, "key": KEY})
+    finally:
+        stop.set()
+        thread.join(2.0)
+
+
+MODE_LINE = "manual mode: expected a Python unit, found the firmware unit (its C loop has no manual mode yet)"
+
+
+def test_a_mode_push_to_the_firmware_unit_is_refused_saying_why(gateway_link):
+    from supervisor.manual import set_mode
+    ack = set_mode(gateway_link.sup, 1, "manual", u=0.5, lease_s=3.0, key=gateway_link.key, timeout_s=5.0)
+    assert (ack["ok"], ack["reason"]) == (False, "rejected")
+    assert ack["message"] == MODE_LINE
+    auto = set_mode(gateway_link.sup, 1, "auto", key=gateway_link.key, timeout_s=5.0)
+    assert (auto["ok"], auto["message"]) == (False, MODE_LINE.replace("manual mode", "auto mode", 1))
+
+
+def test_an_unsigned_mode_push_to_the_firmware_unit_is_refused_for_its_signature_first(gateway_link):
+    from supervisor.manual import set_mode
+    ack = set_mode(gateway_link.sup, 1, "manual", u=0.5, key=None, timeout_s=5.0)
+    assert (ack["ok"], ack["reason"]) == (False, "signature")
+
+
+def test_supervisor_manual_to_the_firmware_unit_is_one_clear_error_line(gateway_link, capsys):
+    from supervisor.cli import main
+    argv = ["--node", "1", "--key-file", str(gateway_link.key_file), "--zenoh-port", str(gateway_link.port)]
+    assert main(["manual", "--u", "0.5", *argv]) == 1
+    assert capsys.readouterr().err == f"error: node 1 rejected manual: rejected ({MODE_LINE})\n"
