@@ -8,12 +8,10 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import math
-import sys
 
 from ..identify import KINDS, IdentifyError, identify, write_toml
-from .common import USER_ERRORS, error, subcommand_main
+from .common import USER_ERRORS, error, json_text, subcommand_main
 
 T_COLUMN = "t_s"
 
@@ -47,8 +45,22 @@ def _number(cell, path: str, line: int, col: str) -> float:
 
 
 def read_trace(path: str, u_column: str = "u", y_column: str = "y") -> tuple[list | None, list, list]:
-    """(t or None, u, y) from a CSV with a header row; ``t`` from the ``t_s`` column if present."""
-    with open(path, newline="") as fh:
+    """(t or None, u, y) from a CSV with a header row; ``t`` from the ``t_s`` column if present.
+
+    A file that is not UTF-8 text, or that the csv module cannot split, is an :class:`IdentifyError`
+    naming the file and what was found (one line).
+    """
+    try:
+        return _read_columns(path, u_column, y_column)
+    except UnicodeDecodeError as exc:
+        raise IdentifyError(f"{path}: expected a UTF-8 text CSV, found byte 0x{exc.object[exc.start]:02x} at "
+                            f"offset {exc.start} that is not UTF-8") from None
+    except csv.Error as exc:
+        raise IdentifyError(f"{path}: expected a CSV with a header row, found {exc}") from None
+
+
+def _read_columns(path: str, u_column: str, y_column: str) -> tuple[list | None, list, list]:
+    with open(path, newline="", encoding="utf-8") as fh:
         reader = csv.DictReader(fh)
         names = reader.fieldnames or []
         for col in (u_column, y_column):
@@ -104,8 +116,7 @@ def run(args) -> int:
         return error(exc)
     rep = res.to_dict()
     if args.json:
-        json.dump(rep, sys.stdout)
-        sys.stdout.write("\n")
+        print(json_text(rep))
     else:
         print(_human(rep, args.trace))
         for what, p in (("model", args.output), ("figure", args.plot)):
