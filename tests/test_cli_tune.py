@@ -119,6 +119,23 @@ def _rig_tune(path, spec, **rig):
         return r.unit, out, dac
 
 
+def test_a_measured_step_that_misses_the_spec_is_reported_and_warned_with_the_set_left_pushed(tmp_path, capsys,
+                                                                                              monkeypatch):
+    """The closed-loop check's metrics stand in for a plant that behaves worse than its model did."""
+    import supervisor.tuner as tuner
+    real = tuner.closed_loop
+    monkeypatch.setattr(tuner, "closed_loop", lambda *a: {**real(*a), "overshoot_pct": 9.5, "settling_time_s": None})
+    code = main(["tune", "--sim", "--plant", plant(tmp_path), "--settling", "4", "--overshoot", "5", "--json", *SIM])
+    out = capsys.readouterr()
+    rep = json.loads(out.out)
+    assert code == 0 and rep["pushed"] is True and rep["spec_met"] is False
+    assert rep["spec_misses"] == ["overshoot 9.5 % (at most 6 %)", "settling none within the run (at most 4.8 s)"]
+    warning = [line for line in out.err.splitlines() if line.startswith("warning: ")]    # the unit logs there too
+    assert len(warning) == 1 and warning[0].startswith("warning: node 1: the measured step misses the spec: "
+                                                       "overshoot 9.5 %")
+    assert warning[0].endswith(f"(version {rep['version']} stays pushed)")
+
+
 def test_tune_node_reaches_a_running_unit_over_its_bus_and_zenoh_port_and_pushes(tmp_path, capsys):
     """The path without --sim: a unit already running (here the rig's threads) on a bus (-i vbus -c CHANNEL)
     and a Zenoh port, the key from --key-file; the report comes back once the bus is shut down."""

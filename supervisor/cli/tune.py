@@ -222,6 +222,9 @@ def _human(rep: dict) -> str:
         if m:
             lines.append(f"{what:9}: overshoot {m.get('overshoot_pct')} %, settling {m.get('settling_time_s')} s, "
                          f"rise {m.get('rise_time_s')} s")
+    if "spec_met" in rep:
+        lines.append("measured step meets the spec" if rep["spec_met"] else
+                     "measured step misses the spec: " + "; ".join(rep["spec_misses"]))
     return "\n".join(lines)
 
 
@@ -238,6 +241,9 @@ def run(args) -> int:
     except (ValueError, *USER_ERRORS) as exc:        # flags, files or settings refused before anything ran
         return error(exc)
     print(json_text(rep) if args.json else _human(rep))
+    if rep.get("spec_met") is False:               # pushed and running; the JSON has it too
+        print(f"warning: node {rep['node']}: the measured step misses the spec: {'; '.join(rep['spec_misses'])} "
+              f"(version {rep['version']} stays pushed)", file=sys.stderr)
     return 0
 
 
