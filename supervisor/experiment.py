@@ -48,11 +48,11 @@ from typing import NamedTuple
 import numpy as np
 
 from .errors import SupervisorError
-from .experiment_rules import (DETECTABLE, MIN_WINDOW, SETTLE_BAND, SETTLE_FRACTION, SETTLE_T63, SIGNIFICANT,
-                               STEADY_SPREAD, Relay, default_step, drift, noise_sigma, settled)
+from .experiment_rules import (DETECTABLE, MIN_WINDOW, SETTLE_BAND, SETTLE_FRACTION, SETTLE_T63, SIGN_BAND, SIGNIFICANT,
+                               STEADY_SPREAD, Relay, at_rest, default_step, drift, noise_sigma, oscillation, settled)
 
 __all__ = ["METHODS", "ExperimentError", "Sample", "Settings", "Trace", "HEADER", "Relay", "run", "settled",
-           "noise_sigma", "drift", "response_check", "DETECTABLE", "MIN_WINDOW", "SETTLE_BAND", "SETTLE_FRACTION",
+           "noise_sigma", "drift", "response_check", "relay_check", "at_rest", "DETECTABLE", "MIN_WINDOW", "SETTLE_BAND", "SETTLE_FRACTION",
            "SETTLE_T63", "SIGNIFICANT", "STEADY_SPREAD"]
 
 METHODS = ("step", "relay")
@@ -95,6 +95,8 @@ class Settings:
     relay_cycles: int = 4
     lease_s: float = 10.0
     y_resolution: float = 0.0          # the ADC's lsb: the least noise sigma assumed
+    y_range: tuple | None = None       # the ADC's first and last count (engineering units): y there is saturated
+    u_resolution: float = 0.0          # the DAC's lsb: the default step's tolerance at the middle of u_limits
     sample_timeout_s: float = 5.0
 
     def __post_init__(self):
@@ -116,8 +118,10 @@ class Settings:
             _positive("relay amplitude", self.relay_amplitude)
             if not (math.isfinite(self.relay_hysteresis) and self.relay_hysteresis >= 0):
                 raise ValueError(f"experiment: relay hysteresis: expected a number >= 0, found {self.relay_hysteresis!r}")
-        if self.y_limits is not None and not (len(self.y_limits) == 2 and self.y_limits[0] < self.y_limits[1]):
-            raise ValueError(f"experiment: y limits: expected LO < HI, found {self.y_limits!r}")
+        for name in ("y_limits", "y_range"):
+            v = getattr(self, name)
+            if v is not None and not (len(v) == 2 and v[0] < v[1]):
+                raise ValueError(f"experiment: {name.replace('_', ' ')}: expected LO < HI, found {v!r}")
 
     @property
     def max_samples(self) -> int:
@@ -129,13 +133,16 @@ class Trace:
     """What the experiment recorded: every sample from the baseline on, and how it ended."""
     dt: float
     samples: list = field(default_factory=list)     # [Sample]
-    u_prior: float = 0.0
+    u_prior: float = 0.0            # the output held (the auto output's mean over the samples before)
+    u_start: float = 0.0            # the output in force when the experiment began (manual there first: bumpless)
+    started: int = 0                # the unit's sample at which the experiment began (its length: to the last)
     y_base: float = 0.0
     noise: float = 0.0
     settled: bool = False
     ended: str = ""
     was_auto: bool = True
-    dy: float = 0.0                 # the response: y at the step's end (before any step back) less y_base
+    dy: float = 0.0                 # the response: y at the step's end (before any step back) less y_base;
+                                    # a relay's: the oscillation's peak-to-peak
 
     @property
     def u(self) -> list:
@@ -160,19 +167,37 @@ class Trace:
 HEADER = ["sample", "y0", "y", "u", "faults", "t_s"]
 
 
-def response_check(trace: Trace) -> None:
-    """After a step: ``trace.dy`` measured; :class:`ExperimentError` for no response or one lost in the noise."""
-    after = [s.y for s in trace.samples[-max(MIN_WINDOW, len(trace.samples) // 5):]]
-    dy = trace.dy = float(np.mean(after)) - trace.y_base
+def _judge(trace: Trace, dy: float, what: str, flag: str) -> None:
     sigma = trace.noise
     if abs(dy) < DETECTABLE * sigma:
-        raise ExperimentError(f"experiment: expected y to respond to the step, found a change of {dy:.4g} "
+        raise ExperimentError(f"experiment: expected y to respond to the {what}, found a change of {dy:.4g} "
                               f"(noise sigma {sigma:.3g}) after {len(trace.samples) * trace.dt:g} s: a dead plant, "
-                              "or a step too small? (--step-size)", "no-response", trace)
+                              f"or a {what} too small? ({flag})", "no-response", trace)
     if abs(dy) < SIGNIFICANT * sigma:
         raise ExperimentError(f"experiment: expected a response of at least {SIGNIFICANT:g} noise sigmas, found "
                               f"{abs(dy) / sigma:.1f} (change {dy:.4g}, sigma {sigma:.3g}): too noisy to identify; "
-                              "use a larger --step-size", "noise", trace)
+                              f"use a larger {flag}", "noise", trace)
+
+
+def response_check(trace: Trace) -> None:
+    """After a step: ``trace.dy`` measured; :class:`ExperimentError` for no response or one lost in the noise."""
+    after = [s.y for s in trace.samples[-max(MIN_WINDOW, len(trace.samples) // 5):]]
+    trace.dy = float(np.mean(after)) - trace.y_base
+    _judge(trace, trace.dy, "step", "--step-size")
+
+
+def relay_check(trace: Trace, relay: Relay, start: int) -> None:
+    """After a relay (its samples from ``start`` on): ``trace.dy`` is the oscillation's peak-to-peak
+    (:func:`oscillation`), judged as a step's response is; a relay that switched fewer than twice is
+    ``no-response``."""
+    if relay.switches < 2:
+        ys = np.asarray(trace.y[start:], float) - trace.y_base
+        raise ExperimentError(f"experiment: expected y to oscillate under the relay, found {relay.switches} "
+                              f"switch(es) in {len(ys) * trace.dt:g} s (y within {np.min(ys):.4g}..{np.max(ys):.4g} "
+                              f"of the baseline, band +-{relay.band:.3g}): a dead plant, or a relay too small? "
+                              "(--relay-amplitude)", "no-response", trace)
+    trace.dy = oscillation(trace.y[start:], relay.at)
+    _judge(trace, trace.dy, "relay", "--relay-amplitude")
 
 
 class _Run:
@@ -221,32 +246,47 @@ class _Run:
         if smp.y is None:
             raise ExperimentError(f"experiment: no valid measurement at sample {smp.sample} (the unit held its "
                                   "output): sensor or bus fault", "sensor", self.trace)
-        lim = self.s.y_limits
+        lim, adc, half = self.s.y_limits, self.s.y_range, self.s.y_resolution / 2.0
         if lim is not None and not lim[0] <= smp.y <= lim[1]:
             raise ExperimentError(f"experiment: y = {smp.y:.6g} left the y limits [{lim[0]:g}, {lim[1]:g}] at "
                                   f"sample {smp.sample}: aborted, output back at {self.trace.u_prior:.6g}",
                                   "y-limits", self.trace)
+        if adc is not None and not adc[0] + half < smp.y < adc[1] - half:
+            raise ExperimentError(f"experiment: y = {smp.y:.6g} at the ADC's {'first' if smp.y <= adc[0] + half else 'last'} "
+                                  f"count (its range [{adc[0]:g}, {adc[1]:g}]) at sample {smp.sample}: saturated, the "
+                                  f"measurement says no more; aborted, output back at {self.trace.u_prior:.6g} "
+                                  "(a smaller --step-size)", "saturated", self.trace)
         if self.u_now is not None and smp.sample - self.pushed_at >= self.renew_every:
             self.push("manual", self.u_now)         # renew the lease
         return smp
 
+    def prior(self, was_auto: bool) -> None:
+        """``u_start`` (the output in force) and ``u_prior``: in auto, the mean of the output over the next
+        ``baseline_samples`` (the loop's level, around which y rests; the instant's is noise-driven)."""
+        t = self.trace
+        us = [self.next() for _ in range(self.s.baseline_samples if was_auto else 1)]
+        t.started, us = us[0].sample, [smp.u for smp in us]
+        t.u_start = us[-1]
+        t.u_prior = us[-1] if min(us) == max(us) else float(np.mean(us))
+
     def baseline(self) -> None:
-        """Hold the prior output until the last ``baseline_samples`` are steady; keep only those."""
-        self.until(self.push("manual", self.trace.u_prior))
+        """Manual at the output in force (bumpless), then held at ``u_prior`` until y is at rest
+        (:func:`at_rest`); the record keeps the rest window as its baseline."""
         t, n = self.trace, self.s.baseline_samples
-        for k in range(n + self.s.max_samples):
+        at = self.push("manual", t.u_start)
+        if t.u_prior != t.u_start:
+            at = self.push("manual", t.u_prior)
+        self.until(at)
+        for _ in range(n + self.s.max_samples):
             self.take()
-            if k + 1 < n:
-                continue
-            ys = t.y[-n:]
-            t.y_base, t.noise = float(np.mean(ys)), noise_sigma(ys, self.s.y_resolution)
-            bound = max(SIGNIFICANT * t.noise * math.sqrt(12.0 / n), 5.0 * self.s.y_resolution)
-            if abs(drift(ys)) <= bound and float(np.std(ys)) <= STEADY_SPREAD * t.noise + self.s.y_resolution:
-                t.samples = t.samples[-n:]
+            rest = at_rest(t.y, n, self.s.y_resolution)
+            if rest.ok:
+                t.samples = t.samples[-rest.window:]
+                t.y_base, t.noise = float(np.mean(t.y)), rest.sigma
                 return
         raise ExperimentError(f"experiment: expected y to come to rest at the prior output, found a drift of "
-                              f"{drift(ys):.4g} over the last {n} samples (at most {bound:.3g}) after "
-                              f"{self.s.max_time_s:g} s", "unsteady", self.trace)
+                              f"{rest.drift:.4g} (at most {rest.bound:.3g}) and a shift of {rest.shift:.4g} over "
+                              f"the last {rest.window} samples after {self.s.max_time_s:g} s", "unsteady", self.trace)
 
     def settle(self, u: float, y_from: float) -> bool:
         """Manual at ``u``, recorded until y has settled (from the level ``y_from``) or ``max_time_s``."""
@@ -261,24 +301,28 @@ class _Run:
     def step(self) -> None:
         """The step (checked for a response), and with ``step_back`` the step back to ``u_prior``."""
         t = self.trace
-        du = self.s.step_size if self.s.step_size is not None else default_step(t.u_prior, self.s.u_limits)
+        du = self.s.step_size
+        if du is None:
+            du = default_step(t.u_prior, self.s.u_limits, self.s.u_resolution)
         t.settled = self.settle(t.u_prior + du, t.y_base)
         response_check(t)
         if self.s.step_back:                  # back from the level response_check measured
             t.settled = self.settle(t.u_prior, t.y_base + t.dy) and t.settled
 
     def relay(self) -> None:
+        """The relay until ``relay_cycles`` cycles or ``max_time_s``, then :func:`relay_check`."""
         t, s = self.trace, self.s
-        relay = Relay(t.u_prior, s.relay_amplitude, s.relay_hysteresis, t.y_base)
+        relay = Relay(t.u_prior, s.relay_amplitude, s.relay_hysteresis, t.y_base, band=SIGN_BAND * t.noise)
         self.take_until(self.push("manual", relay.u))
         start = len(t.samples)
         while len(t.samples) - start < s.max_samples:
             u = relay.next_u(self.take().y)
             if relay.switches > 2 * s.relay_cycles:
                 t.settled = True
-                return
+                break
             if u != self.u_now:
                 self.push("manual", u)
+        relay_check(t, relay, start)
 
     def restore(self, was_auto: bool) -> str | None:
         """Manual at the prior output, then auto if the unit was in auto; None, or what failed."""
@@ -306,14 +350,14 @@ def run(link, source, s: Settings, *, back_to_auto: bool = True) -> Trace:
         was_auto = (link.state() or {}).get("control", "auto") == "auto"
     except OSError as exc:
         raise ExperimentError(f"experiment: the unit stopped answering: {exc}", "silent") from None
-    r.trace.u_prior, r.trace.was_auto = r.next().u, was_auto
+    r.trace.was_auto = was_auto
+    r.prior(was_auto)
     try:
         r.baseline()
         if s.method == "step":
             r.step()                    # checks the response itself, before any step back
         else:
-            r.relay()
-            response_check(r.trace)
+            r.relay()                   # checks its oscillation
         r.trace.ended = "settled" if r.trace.settled else "max-time"
     except ExperimentError as exc:
         failed = r.restore(was_auto)

@@ -11,14 +11,18 @@ import pytest
 
 from supervisor import experiment as ex
 from supervisor.experiment import ExperimentError, Relay, Sample, Settings, run, settled
+from supervisor.experiment_rules import at_rest, oscillation
 
 
 class FakeUnit:
     """Link and source in one: y(l+1) = a y(l) + (1 - a) K u(l) + noise; a push applies from the next sample."""
 
-    def __init__(self, gain=2.0, tau_samples=10.0, u0=0.5, noise=0.0, seed=0, silent_after=None, refuse=False):
+    def __init__(self, gain=2.0, tau_samples=10.0, u0=0.5, noise=0.0, seed=0, silent_after=None, refuse=False,
+                 x0=None, auto_noise=0.0, y_range=None):
         self.a, self.gain, self.noise = math.exp(-1.0 / tau_samples), gain, noise
-        self.u, self.x, self.l = u0, gain * u0, 0
+        self.u, self.x, self.l = u0, gain * u0 if x0 is None else x0, 0
+        self.u0, self.auto_noise, self.y_range = u0, auto_noise, y_range     # auto: u0 + noise; y clipped (the ADC)
+        self.sent = []                                  # every sample sent
         self.control = "auto"
         self.rng = np.random.default_rng(seed)
         self.silent_after, self.refuse = silent_after, refuse
@@ -50,7 +54,12 @@ class FakeUnit:
         if self.silent_after is not None and self.l >= self.silent_after:
             return None
         y = self.x + (self.rng.normal(0.0, self.noise) if self.noise else 0.0)
+        if self.y_range is not None:
+            y = min(max(y, self.y_range[0]), self.y_range[1])
+        if self.control == "auto" and self.auto_noise:
+            self.u = self.u0 + self.rng.normal(0.0, self.auto_noise)
         smp = Sample(self.l, y, self.u)
+        self.sent.append(smp)
         self.x = self.a * self.x + (1 - self.a) * self.gain * self.u
         self.l += 1
         return smp
@@ -197,6 +206,7 @@ def test_settled_needs_a_significant_response_and_a_flat_window():
                                        ({"step_size": None, "u_limits": (1.0, 1.0)}, "output limits LO < HI"),
                                        ({"method": "relay"}, "relay amplitude: expected a number > 0"),
                                        ({"y_limits": (2.0, 1.0)}, "y limits: expected LO < HI"),
+                                       ({"y_range": (4.0, -2.0)}, "y range: expected LO < HI"),
                                        ({"method": "relay", "relay_amplitude": 0.1, "step_back": True},
                                         "step back: expected with the step method only"),
                                        ({"dt": 0.0}, "dt: expected a number > 0")])
@@ -239,3 +249,109 @@ def test_the_samples_between_a_step_push_and_its_sample_are_recorded_so_the_trac
     rows = trace.rows(y0=1.0)
     fit = identify([r[5] for r in rows], [r[3] for r in rows], [r[2] for r in rows], structure="fopdt")
     assert abs(fit.gain - 2.0) < 0.02 * 2.0
+
+
+# --- the relay: judged by its oscillation, for either sign of the gain ---
+
+def test_a_relay_on_a_noisy_plant_is_judged_by_its_oscillation_not_by_its_mean_level():
+    unit = FakeUnit(tau_samples=5.0, noise=0.01, seed=4)
+    trace = run(unit, unit, settings(method="relay", relay_amplitude=0.2, relay_hysteresis=0.05, relay_cycles=4))
+    assert trace.settled and (unit.control, unit.u) == ("auto", 0.5)
+    ys = np.array(trace.y[20:])
+    # the oscillation's peak-to-peak: between the noisy range of y and a good part of it (a sinusoid fits a triangle)
+    assert 0.6 * np.ptp(ys) < trace.dy < np.ptp(ys)
+
+
+def test_a_relay_on_a_plant_of_negative_gain_mirrors_its_rule_and_completes_its_cycles():
+    unit = FakeUnit(gain=-2.0, tau_samples=5.0, noise=0.005, seed=1)
+    trace = run(unit, unit, settings(method="relay", relay_amplitude=0.2, relay_hysteresis=0.05, relay_cycles=3))
+    u, y = np.array(trace.u[20:]), np.array(trace.y[20:])
+    switches = np.flatnonzero(np.diff(u) != 0)
+    assert len(switches) == 2 * 3 and trace.settled and (unit.control, unit.u) == ("auto", 0.5)
+    # K < 0: u went low when y was far below the baseline, high when far above it (y[k], the last sample before the switch, made it)
+    for k in switches:
+        assert (y[k] - trace.y_base) * (u[k + 1] - u[k]) > 0
+
+
+def test_a_relay_that_never_switches_ends_with_no_response_and_is_never_a_step():
+    unit = FakeUnit(gain=2.0, noise=0.005)            # y moves by 0.4 at most: never past the hysteresis 0.5
+    with pytest.raises(ExperimentError, match="expected y to oscillate under the relay, found 0 switch") as exc:
+        run(unit, unit, settings(method="relay", relay_amplitude=0.2, relay_hysteresis=0.5, max_time_s=10.0))
+    assert exc.value.reason == "no-response" and (unit.control, unit.u) == ("auto", 0.5)
+
+
+def test_the_relay_rule_reads_the_sign_from_the_first_departure_and_mirrors_the_switching():
+    r = Relay(0.0, 1.0, 0.1, ref=2.0, band=0.2)
+    # inside the band: no sign yet; out below it: K < 0, so low at once; back up past ref + h: high
+    assert [r.next_u(y) for y in (1.85, 1.75, 1.95, 2.15, 1.95)] == [1.0, -1.0, -1.0, 1.0, 1.0]
+    assert (r.sign, r.switches, r.at) == (-1, 2, [1, 3])
+
+
+def test_the_oscillation_is_the_peak_to_peak_of_the_fitted_sinusoid_at_the_relays_period():
+    k = np.arange(200)
+    rng = np.random.default_rng(0)
+    clean = 3.0 + 0.4 * np.sin(2 * np.pi * k / 25.0 + 0.3)
+    at = [5, 17, 30, 42, 55, 67, 80]                                                   # half-cycles of 12.5
+    assert oscillation(clean, at) == pytest.approx(0.8, rel=1e-9)
+    # on noise of 0.05 the peak-to-peak's standard error is 2 * 0.05 sqrt(2 / 195) = 0.01: within 4 of them
+    assert oscillation(clean + rng.normal(0.0, 0.05, len(k)), at) == pytest.approx(0.8, abs=0.04)
+    assert oscillation(clean, [5]) == 0.0
+
+
+# --- the baseline at rest ---
+
+def test_the_baseline_waits_until_y_is_at_rest_at_the_held_output_not_merely_drifting_slowly():
+    # y starts 0.3 (30 noise sigmas) off the held output's level and settles with a 10-sample lag
+    unit = FakeUnit(x0=2.0 * 0.5 + 0.3, noise=0.01, seed=2)
+    trace = run(unit, unit, settings())
+    # the equilibrium at the held output is gain * u_prior = 1.0: the baseline's mean is there, within 1 sigma
+    assert abs(trace.y_base - 1.0) < 0.01 and trace.u_prior == 0.5
+
+
+def test_in_auto_the_held_output_is_the_mean_of_the_loops_output_reached_bumplessly():
+    unit = FakeUnit(auto_noise=0.1, seed=3)
+    trace = run(unit, unit, settings())
+    before = [s.u for s in unit.sent if s.sample < unit.log[0][0]]
+    assert len(before) == 20 and trace.u_start == before[-1] and trace.u_prior == pytest.approx(np.mean(before))
+    # manual first at the output in force (bumpless), then at the mean; the record is held at the mean
+    assert [u for _, m, u in unit.log[:2]] == [before[-1], trace.u_prior]
+    assert np.all(np.array(trace.u[:20]) == trace.u_prior) and (unit.control, unit.u) == ("auto", trace.u_prior)
+
+
+def test_at_rest_needs_the_window_flat_and_its_mean_where_the_previous_windows_was():
+    rng = np.random.default_rng(5)
+    noise = rng.normal(0.0, 0.01, 600)
+    assert at_rest(noise[:40], 20).ok                             # flat from the start: two windows of 20
+    assert not at_rest(noise[:39], 20).ok                         # one window is not yet a comparison
+    tail = 1.0 + 0.05 * np.exp(-np.arange(600) / 60.0) + noise    # 5 sigmas left, slow: each window hardly drifts
+    assert not at_rest(tail[:120], 20).ok and not at_rest(tail[:300], 20).ok   # still 1 sigma on the way at 200
+    assert at_rest(tail, 20).ok and at_rest(tail, 20).window == 200   # a third of the samples since the hold
+
+
+# --- the ADC's range ---
+
+def test_y_at_the_adcs_last_count_is_saturated_and_aborts_with_the_output_back():
+    unit = FakeUnit(y_range=(-2.0, 4.0))
+    with pytest.raises(ExperimentError, match=r"at the ADC's last count \(its range \[-2, 4\]\)") as exc:
+        run(unit, unit, settings(step_size=1.8, y_range=(-2.0, 4.0)))     # y heads for 2 * 2.3 = 4.6
+    assert exc.value.reason == "saturated" and max(exc.value.trace.y) == 4.0
+    assert (unit.control, unit.u) == ("auto", 0.5)
+
+
+def test_y_at_the_adcs_first_count_is_saturated_too():
+    unit = FakeUnit(u0=-0.5, y_range=(-2.0, 4.0))
+    with pytest.raises(ExperimentError, match="at the ADC's first count") as exc:
+        run(unit, unit, settings(step_size=-1.0, y_range=(-2.0, 4.0)))
+    assert exc.value.reason == "saturated" and unit.u == -0.5
+
+
+# --- the default step's direction ---
+
+def test_the_default_step_goes_up_from_the_middle_of_quantised_limits():
+    lsb = 4.0 / 4095                                              # a 12-bit DAC over -2..2: u_max = 2 - 1 count
+    limits = (-2.0, 2.0 - lsb)                                    # middle -0.0005, off the DAC's grid
+    assert ex.default_step(0.0, limits, lsb) == pytest.approx(0.2 * (4.0 - lsb))
+    assert ex.default_step(2 * lsb, limits, lsb) < 0             # two counts above the middle: down
+    unit = FakeUnit(u0=0.0)
+    run(unit, unit, settings(step_size=None, u_limits=limits, u_resolution=lsb))
+    assert [u for _, m, u in unit.log if m == "manual" and u != 0.0][0] > 0
