@@ -7,19 +7,30 @@ traffic). Time is the unit's sample count times its period ``dt`` (so a simulate
 run faster than real time); only "no sample for ``sample_timeout_s``" is wall time, measured
 by the source.
 
-Sequence: manual at the output in force (the prior output ``u_prior``; bumpless), held until
-the last ``baseline_samples`` are steady (their line's drift within 10 noise standard errors and
-their std within ``STEADY_SPREAD`` noise sigmas plus one ADC count, the noise sigma taken from
-first differences, :func:`noise_sigma`; the record keeps those as its baseline), then
+Sequence: the prior output ``u_prior`` is, for a unit in auto, the mean of its output over the
+``baseline_samples`` samples before anything is pushed (the instant's output is the loop's answer
+to the noise; the mean is the level around which y rests), for a unit in manual its output. Manual
+first at the output in force (``u_start``: bumpless), at once moved to ``u_prior``, and held there
+until y is at rest (:func:`at_rest`: over the window W of the last max(``baseline_samples``, a third
+of the samples since the hold), the least-squares drift within ``REST_SE`` = 3 standard errors of a
+drift on noise, sigma sqrt(12 / W), the window's mean within 3 standard errors, sigma sqrt(2 / W),
+of the W samples' before it, each at least one ADC count, and the std within ``STEADY_SPREAD``
+sigmas plus a count; the noise sigma from first differences, :func:`noise_sigma`; the record keeps
+the window as its baseline), then
 
 - **step**: manual at ``u_prior + step_size`` until y has settled or ``max_time_s``; with no
   ``step_size`` (``None``), :func:`default_step`: ``DEFAULT_STEP_FRACTION`` of the unit's output
-  limits ``u_limits``, toward the limit farther from ``u_prior``; with ``step_back``, then manual
-  at ``u_prior`` again until y has settled back (from the level it had reached) or another
-  ``max_time_s``: a second step in the record, which identification fits with the first;
-- **relay**: manual at ``u_prior +- relay_amplitude``, switched when y crosses the baseline
-  ``+- relay_hysteresis`` (down above it, up below it), for ``relay_cycles`` full cycles after
-  the first switch, or ``max_time_s``.
+  limits ``u_limits``, toward the limit farther from ``u_prior`` (up at the middle within one DAC
+  count, ``u_resolution``); with ``step_back``, then manual at ``u_prior`` again until y has settled
+  back (from the level it had reached) or another ``max_time_s``: a second step in the record, which
+  identification fits with the first;
+- **relay**: manual at ``u_prior +- relay_amplitude``, starting high; the plant's sign is read from
+  y's first departure from the baseline by ``max(relay_hysteresis, SIGN_BAND sigma)`` (upward: K > 0),
+  then, with e = sign (y - baseline), low once e > ``relay_hysteresis`` and high once
+  e < -``relay_hysteresis`` (:class:`Relay`), for ``relay_cycles`` full cycles after the first switch,
+  or ``max_time_s``. Its response is its oscillation (:func:`relay_check`): the peak-to-peak of the
+  least-squares sinusoid at the relay's mean period (:func:`oscillation`), judged as a step's |dy| is;
+  fewer than two switches is ``no-response`` (never a step record).
 
 Settled (:func:`settled`): over the window W of the last ``SETTLE_FRACTION`` of the samples since
 the step (at least ``MIN_WINDOW``, and no more than the samples before it), the least-squares drift
@@ -33,7 +44,9 @@ fit sees the final value rather than extrapolating to it).
 Every ending puts the output back: manual at ``u_prior`` and, if the unit was in auto before,
 auto (its velocity form continues from ``u_prior``). Bad experiments raise
 :class:`ExperimentError` (``reason``): ``y-limits`` (y left ``y_limits``, checked every sample),
-``no-response`` (|dy| < 3 sigma at the end: a dead plant, or too small a step), ``noise``
+``saturated`` (y at the ADC's first or last count, ``y_range`` within half a count, checked every
+sample: past it the measurement says nothing), ``no-response`` (|dy| < 3 sigma at the end: a dead
+plant, or too small a step; a relay that switched fewer than twice), ``noise``
 (3 sigma <= |dy| < 10 sigma: too noisy to identify), ``silent`` (no sample, or no ack, in time),
 ``refused`` (the unit refused a mode push), ``unsteady`` (y never comes to rest at the prior output).
 An unstable plant ends at ``y_limits`` or unsettled at ``max_time_s``; identification then
