@@ -10,7 +10,8 @@ by the source.
 Sequence: the prior output ``u_prior`` is, for a unit in auto, the mean of its output over the
 ``baseline_samples`` samples before anything is pushed (the instant's output is the loop's answer
 to the noise; the mean is the level around which y rests), for a unit in manual its output. Manual
-first at the output in force (``u_start``: bumpless), at once moved to ``u_prior``, and held there
+first at the output in force (``u_start``: bumpless), at once moved to ``u_prior`` (then ``u_prior``
+is that output as the unit applied it, on its DAC's grid), and held there
 until y is at rest (:func:`at_rest`: over the window W of the last max(``baseline_samples``, a third
 of the samples since the hold), the least-squares drift within ``REST_SE`` = 3 standard errors of a
 drift on noise, sigma sqrt(12 / W), the window's mean within 3 standard errors, sigma sqrt(2 / W),
@@ -283,13 +284,14 @@ class _Run:
         t.u_prior = us[-1] if min(us) == max(us) else float(np.mean(us))
 
     def baseline(self) -> None:
-        """Manual at the output in force (bumpless), then held at ``u_prior`` until y is at rest
-        (:func:`at_rest`); the record keeps the rest window as its baseline."""
+        """Manual at the output in force (bumpless), then held at ``u_prior`` (from then on: as the unit
+        applied it) until y is at rest (:func:`at_rest`); the record keeps the rest window as its baseline."""
         t, n = self.trace, self.s.baseline_samples
         at = self.push("manual", t.u_start)
         if t.u_prior != t.u_start:
             at = self.push("manual", t.u_prior)
         self.until(at)
+        t.u_prior = self.take().u               # the output as applied (the mean on the DAC's grid)
         for _ in range(n + self.s.max_samples):
             self.take()
             rest = at_rest(t.y, n, self.s.y_resolution)
