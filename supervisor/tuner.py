@@ -91,10 +91,14 @@ def step_back_of(spec: TuneSpec) -> bool:
     return spec.method == "step" if spec.step_back is None else bool(spec.step_back)
 
 
-def settings(spec: TuneSpec, dt: float, adc: Converter, u_limits: tuple | None = None) -> ex.Settings:
+def settings(spec: TuneSpec, dt: float, adc: Converter, u_limits: tuple | None = None,
+             dac: Converter | None = None) -> ex.Settings:
+    """The experiment's settings: the spec's, with the unit's period, ADC (its resolution and range: y at
+    its first or last count is ``saturated``) and DAC resolution (the default step's middle)."""
     return ex.Settings(dt=dt, method=spec.method, step_size=spec.step_size, relay_amplitude=spec.relay_amplitude,
                        relay_hysteresis=spec.relay_hysteresis, y_limits=spec.y_limits, max_time_s=spec.max_time_s,
                        u_limits=u_limits, step_back=step_back_of(spec), lease_s=spec.lease_s, y_resolution=adc.lsb,
+                       y_range=(adc.lo, adc.hi), u_resolution=dac.lsb if dac is not None else 0.0,
                        sample_timeout_s=spec.timeout_s)
 
 
@@ -150,7 +154,7 @@ def tune_design(link, source, spec: TuneSpec, key: bytes | None = None) -> tuple
     if spec.settling_s is not None and spec.overshoot_pct is not None:
         disk_from_spec(spec.settling_s, spec.overshoot_pct, dt)    # a spec this period cannot meet: before the experiment
     try:
-        trace = ex.run(link, source, settings(spec, dt, adc, base.u_limits), back_to_auto=spec.dry_run)
+        trace = ex.run(link, source, settings(spec, dt, adc, base.u_limits, dac), back_to_auto=spec.dry_run)
     except ex.ExperimentError as exc:            # what was recorded up to the failure, to diagnose it
         if spec.trace_path and getattr(exc, "trace", None) is not None:
             write_trace(spec.trace_path, exc.trace, state.get("y0"))

@@ -199,6 +199,28 @@ def test_a_plant_with_a_dead_time_longer_than_the_unit_holds_runs_and_the_design
     assert rep["identified"]["model"]["delay"] == pytest.approx(1.2, abs=0.1)
 
 
+def test_a_step_that_drives_y_to_the_adc_limit_aborts_as_saturated_and_pushes_nothing(tmp_path, capsys):
+    """u up to its limit 2 takes y toward 3.2, past the ADC's top (3): a clipped response would be fitted with
+    a wrong gain (found from outside: 6 % off, then pushed)."""
+    code = main(["tune", "--sim", "--plant", plant(tmp_path), "--step-size", "10", "--settling", "4", "--overshoot",
+                 "5", "--json", "--y-range", "-1", "3", "--u-range", "-1", "2", "--sim-period", "0.002"])
+    rep = json.loads(capsys.readouterr().out)
+    assert code == 1 and rep["reason"] == "saturated" and rep["pushed"] is False, rep
+
+
+def test_the_default_step_goes_up_from_the_middle_of_symmetric_output_limits(tmp_path, capsys):
+    """u-range -2..2: the limits' middle is 0 up to the DAC's quantisation, and u_prior sits there."""
+    trace = tmp_path / "t.csv"
+    code = main(["tune", "--sim", "--plant", plant(tmp_path), "--settling", "4", "--overshoot", "5", "--dry-run",
+                 "--json", "--trace", str(trace), "--y-range", "-1", "4", "--u-range", "-2", "2",
+                 "--sim-period", "0.005"])
+    rep = json.loads(capsys.readouterr().out)
+    assert code == 0, rep
+    u0 = rep["experiment"]["u_prior"]
+    u = {float(line.split(",")[3]) for line in trace.read_text().splitlines()[1:]}
+    assert abs(u0) < 0.01 and max(u) == pytest.approx(u0 + 0.8, abs=0.002) and min(u) == pytest.approx(u0, abs=0.002)
+
+
 def test_a_failed_experiment_still_writes_the_trace_it_recorded(tmp_path):
     trace = tmp_path / "failed.csv"
     spec = TuneSpec(step_size=0.5, settling_s=4.0, overshoot_pct=5.0, y_limits=(-0.1, 0.5), trace_path=str(trace))
