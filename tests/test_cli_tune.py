@@ -119,6 +119,24 @@ def _rig_tune(path, spec, **rig):
         return r.unit, out, dac
 
 
+def test_the_manual_lease_does_not_run_out_while_tune_sim_identifies_and_designs(tmp_path, capfd):
+    """The unit counts its lease in samples of the plant's dt, closed 20 times faster than wall time here:
+    the lease is scaled so that 5 s still means 5 s of the tuner's silence (it ran out during the design,
+    after 50 samples = 0.25 s of wall time)."""
+    code = main(["tune", "--sim", "--plant", plant(tmp_path), "--step-size", "0.5", "--settling", "4",
+                 "--overshoot", "5", "--lease", "5", "--json", *SIM])
+    err = capfd.readouterr().err
+    assert code == 0 and "lease ran out" not in err, err
+
+
+@pytest.mark.parametrize("period, lease, expected", [(0.005, 5.0, 100.0), (0.1, 5.0, 5.0), (0.2, 5.0, 5.0),
+                                                    (0.001, 3000.0, 3600.0)])
+def test_sim_lease_scales_wall_seconds_to_the_plants_faster_time_never_slower_nor_past_the_maximum(
+        tmp_path, period, lease, expected):
+    from supervisor.cli.tune import sim_lease
+    assert sim_lease(TuneSpec(lease_s=lease), plant(tmp_path), period).lease_s == pytest.approx(expected)
+
+
 def test_a_measured_step_that_misses_the_spec_is_reported_and_warned_with_the_set_left_pushed(tmp_path, capsys,
                                                                                               monkeypatch):
     """The closed-loop check's metrics stand in for a plant that behaves worse than its model did."""

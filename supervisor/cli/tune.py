@@ -57,7 +57,9 @@ def add_subparser(sub) -> argparse.ArgumentParser:
                    help="hard limits on y: leaving them aborts, the output goes back")
     g.add_argument("--max-time", type=float, default=300.0, metavar="S",
                    help="end the experiment after S seconds of plant time (default 300)")
-    g.add_argument("--lease", type=float, default=10.0, metavar="S", help="manual-mode lease, s (default 10)")
+    g.add_argument("--lease", type=float, default=10.0, metavar="S",
+                   help="manual-mode lease, s of wall time (default 10; --sim with threads: scaled to the plant's "
+                        "faster time)")
     g.add_argument("--trace", metavar="TRACE.csv", default=None, help="write the experiment's samples here")
     g = p.add_argument_group("design")
     g.add_argument("--settling", type=float, default=None, metavar="S", help="2 %% settling time, s (with --overshoot)")
@@ -182,6 +184,16 @@ def _run_on(session, bus, node: int, key, spec) -> dict:
     return tune_over(session, bus, node, key, spec)[0]
 
 
+def sim_lease(spec, plant_path: str, period_s: float):
+    """``spec`` with its lease in the simulated unit's time: the unit counts the lease in samples of the
+    plant's dt, which the threads close every ``period_s`` of wall time, while the supervisor's silences
+    (identifying, designing) are wall time. So ``--lease`` stays wall seconds: times dt / period_s."""
+    import dataclasses
+    from ..model_file import load_toml
+    speed = float(load_toml(plant_path, any_delay=True).dt_s) / period_s
+    return dataclasses.replace(spec, lease_s=min(MAX_LEASE_S, spec.lease_s * max(1.0, speed)))
+
+
 def tune_sim(args, spec) -> dict:
     """``--sim``: the same tuning against the threads of :mod:`supervisor.tune_sim` (no ``-i``, or vbus),
     or the processes of :mod:`supervisor.tune_procs` (a bus between processes: ``-i socketcan -c vcan0``)."""
@@ -190,6 +202,7 @@ def tune_sim(args, spec) -> dict:
     if args.interface in (None, "vbus"):
         from ..tune_sim import sim_rig
         period = SIM_PERIOD_S if args.sim_period is None else args.sim_period
+        spec = sim_lease(spec, args.plant, period)
         rig = sim_rig(args.plant, base, period_s=period, noise=args.noise, seed=args.seed)
     else:
         from ..tune_procs import proc_rig
