@@ -121,10 +121,18 @@ class _Run:
             raise ExperimentError(f"experiment: y = {smp.y:.6g} at the ADC's {'first' if smp.y <= adc[0] + half else 'last'} "
                                   f"count (its range [{adc[0]:g}, {adc[1]:g}]) at sample {smp.sample}: saturated, the "
                                   f"measurement says no more; aborted, output back at {self.trace.u_prior:.6g} "
-                                  "(a smaller --step-size)", "saturated", self.trace)
+                                  f"({self._saturation_hint()})", "saturated", self.trace)
         if self.u_now is not None and smp.sample - self.pushed_at >= self.renew_every:
             self.push("manual", self.u_now)         # renew the lease
         return smp
+
+    def _saturation_hint(self) -> str:
+        """What to change when y reached the ADC's end: nothing was excited yet, or the relay, or the step."""
+        if self.u_now is None or self.u_now == self.trace.u_prior:
+            return "before any excitation: y is not at rest inside the ADC's range at the prior output"
+        if self.s.method == "relay":
+            return "a smaller --relay-amplitude"
+        return "a smaller --step-size, or one of the other sign"
 
     def prior(self, was_auto: bool) -> None:
         """``u_start`` (the output in force) and ``u_prior``: in auto, the mean of the output over the next

@@ -21,6 +21,7 @@ REST_SE = 3.0              #: at rest: the window's drift and its mean's shift w
 REST_SHARE = 3             #: the rest window: at least the baseline samples, and 1/REST_SHARE of those since the hold
 SIGN_BAND = 5.0            #: the relay reads the plant's sign when y first leaves the baseline by this many sigmas
 
+DEFAULT_STEP_MIDDLE = 0.01    #: a prior output this share of the span above the limits' middle still steps up
 DEFAULT_STEP_FRACTION = 0.2   #: the default step: a fifth of the output limits' span
 
 
@@ -131,9 +132,11 @@ def oscillation(y, switched_at) -> float:
 
 def default_step(u_prior: float, u_limits: tuple, tol: float = 0.0) -> float:
     """The step when none is asked: ``DEFAULT_STEP_FRACTION`` of ``u_max - u_min``, up when ``u_prior`` is
-    at or below the middle of the limits (within ``tol``: one DAC count, since quantised limits put the
-    middle off the DAC's grid, e.g. -0.0005 for -2..2 - 1 count), else down (toward the limit with more
-    room), and no farther than that limit."""
+    at or below the middle of the limits (within ``tol``, one DAC count, and at least ``DEFAULT_STEP_MIDDLE``
+    of the span: quantised limits put the middle off the DAC's grid, e.g. -0.0005 for -2..2 - 1 count, and
+    a prior output held at the auto output's mean lies a few counts either side of where it rests), else
+    down (toward the limit with more room), and no farther than that limit."""
     lo, hi = u_limits
     du = DEFAULT_STEP_FRACTION * (hi - lo)
+    tol = max(tol, DEFAULT_STEP_MIDDLE * (hi - lo))
     return min(du, hi - u_prior) if u_prior <= (lo + hi) / 2.0 + tol else -min(du, u_prior - lo)

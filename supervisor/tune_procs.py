@@ -39,7 +39,7 @@ from . import link
 from .model_file import load_toml
 from .rig_nodes import Recorder, stop_child, zenoh_flags
 from .spec import DesignSpec
-from .tune_sim import FOREVER, factory_set, free_port
+from .tune_sim import FOREVER, action_of, factory_set, free_port
 
 START_TIMEOUT_S = 180.0     # both children up (each ~60 s in the VM, started at once on its few CPUs)
 READY_SAMPLES = 3           # DAC frames of the unit seen before it counts as running
@@ -176,7 +176,7 @@ def proc_rig(plant_path, base: DesignSpec, bus: tuple, *, period_s: float | None
     except ValueError as exc:                        # the user's flag is --sim-period, plant-sim's --period
         raise ValueError(f"--sim-period: {str(exc).partition(': ')[2]} (processes run the plant in real time)") \
             from None
-    gs = factory_set(base, float(model.dt_s))
+    gs = factory_set(base, float(model.dt_s), action_of(model))   # commissioned: the plant's action only
     port = port or free_port()
     with contextlib.ExitStack() as stack:
         tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix="tune-sim-"))

@@ -7,7 +7,8 @@ with ``period_s=None``, in lockstep: the next SYNC as soon as the unit's DAC fra
 and a local unit (:func:`local_unit.node.run`) with its Zenoh link on a free loopback port. The
 plant model is a TOML file that only the plant reads (:func:`supervisor.model_file.load_toml`);
 the tuner meets the plant only through the bus and the unit. The unit starts from a factory gain
-set designed for a placeholder SOPDT at the plant's sample period (the rig's SYNC period, which a
+set designed for a placeholder SOPDT of the plant's action (the sign of its DC gain, as a PID's
+direct/reverse action is commissioned: :func:`action_of`) at the plant's sample period (the rig's SYNC period, which a
 real unit's set also records), at rest at set-point 0.
 
 :func:`tune_on` runs the tuner on such a rig (``supervisor demo --tune`` too); :func:`write_state_space_toml`
@@ -48,13 +49,26 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def factory_set(base: DesignSpec, dt: float):
+def factory_set(base: DesignSpec, dt: float, action: float = 1.0):
     """The unit's start set: a slow design (q = ``FACTORY_Q``) for a placeholder SOPDT at the rig's period ``dt``
-    (version 1), gentle enough to hold most lag plants near the set-point before they are tuned."""
+    (version 1), gentle enough to hold most lag plants near the set-point before they are tuned. ``action``:
+    the sign of the placeholder's gain, as a PID's direct/reverse action is commissioned (a reverse-acting
+    plant under a direct-acting set is positive feedback: its output drifts before any experiment)."""
     from .pipeline import build
-    spec = dataclasses.replace(base, model=ModelSpec(kind="sopdt", dt_s=dt), q=FACTORY_Q, h=1.0, r=1.0, alpha=0.0,
-                               observer="deadbeat", version=1)
+    model = ModelSpec(kind="sopdt", dt_s=dt, gain=-1.0 if action < 0 else 1.0)
+    spec = dataclasses.replace(base, model=model, q=FACTORY_Q, h=1.0, r=1.0, alpha=0.0, observer="deadbeat",
+                               version=1)
     return build(spec).gainset
+
+
+def action_of(model) -> float:
+    """The plant's direct (+1) or reverse (-1) action: the sign of its DC gain (+1 if it has none)."""
+    from .errors import ModelError
+    from .models import dc_gain
+    try:
+        return -1.0 if dc_gain(model) < 0 else 1.0
+    except ModelError:                  # a pole at z = 1 (an integrator): no DC gain to take the sign of
+        return 1.0
 
 
 def _wait_up(session, unit, node: int, timeout_s: float = 20.0) -> None:
@@ -96,7 +110,7 @@ def sim_rig(plant_path, base: DesignSpec, *, period_s: float | None = 0.01, nois
     ``period_s``: wall seconds per sample, or None for lockstep (as fast as the unit answers).
     """
     model = load_toml(plant_path, any_delay=True)    # the plant's model (any dead time): handed to the plant only
-    gs = factory_set(base, float(model.dt_s))
+    gs = factory_set(base, float(model.dt_s), action_of(model))   # commissioned: the plant's action only
     key, channel, port = secrets.token_bytes(32), f"tune-{uuid.uuid4().hex[:12]}", port or free_port()
     stop = threading.Event()
     with contextlib.ExitStack() as stack:

@@ -239,6 +239,19 @@ def test_the_default_step_goes_up_from_the_middle_of_symmetric_output_limits(tmp
     assert abs(u0) < 0.01 and max(u) == pytest.approx(u0 + 0.8, abs=0.002) and min(u) == pytest.approx(u0, abs=0.002)
 
 
+@pytest.mark.parametrize("seed", [8, 3])
+def test_a_reverse_acting_plant_rests_under_the_units_start_set_before_the_experiment(tmp_path, capsys, seed):
+    """The simulated unit's start set is commissioned with the plant's action (the sign of its gain): with a
+    direct-acting set a negative-gain plant was under positive feedback and drifted (found from outside:
+    u_prior -1.3..+0.4, or y at the ADC's end before any step)."""
+    p = plant(tmp_path, gain=-2.5, delay=0.12, T1=0.4, T2=0.15, dt=0.05)
+    code = main(["tune", "--sim", "--plant", p, "--settling", "1.5", "--overshoot", "5", "--noise", "0.03", "--seed",
+                 str(seed), "--dry-run", "--json", "--sim-period", "0.005"])
+    rep = json.loads(capsys.readouterr().out)
+    assert code == 0 and abs(rep["experiment"]["u_prior"]) < 0.2, rep
+    assert abs(rep["identified"]["model"]["gain"] / -2.5 - 1) <= 0.03
+
+
 def test_a_failed_experiment_still_writes_the_trace_it_recorded(tmp_path):
     trace = tmp_path / "failed.csv"
     spec = TuneSpec(step_size=0.5, settling_s=4.0, overshoot_pct=5.0, y_limits=(-0.1, 0.5), trace_path=str(trace))

@@ -351,7 +351,8 @@ def test_the_default_step_goes_up_from_the_middle_of_quantised_limits():
     lsb = 4.0 / 4095                                              # a 12-bit DAC over -2..2: u_max = 2 - 1 count
     limits = (-2.0, 2.0 - lsb)                                    # middle -0.0005, off the DAC's grid
     assert ex.default_step(0.0, limits, lsb) == pytest.approx(0.2 * (4.0 - lsb))
-    assert ex.default_step(2 * lsb, limits, lsb) < 0             # two counts above the middle: down
+    assert ex.default_step(2 * lsb, limits, lsb) > 0             # a held mean a few counts above: still up
+    assert ex.default_step(0.039, limits, lsb) > 0 and ex.default_step(0.041, limits, lsb) < 0   # 1 % of 4: 0.04
     unit = FakeUnit(u0=0.0)
     run(unit, unit, settings(step_size=None, u_limits=limits, u_resolution=lsb))
     assert [u for _, m, u in unit.log if m == "manual" and u != 0.0][0] > 0
