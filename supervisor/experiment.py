@@ -50,8 +50,8 @@ sample: past it the measurement says nothing), ``no-response`` (|dy| < 3 sigma a
 plant, or too small a step; a relay that switched fewer than twice), ``noise``
 (3 sigma <= |dy| < 10 sigma: too noisy to identify), ``silent`` (no sample, or no ack, in time),
 ``refused`` (the unit refused a mode push), ``unsteady`` (y never comes to rest at the prior output).
-An unstable plant ends at ``y_limits`` or unsettled at ``max_time_s``; identification then
-refuses a response that does not settle.
+An unstable plant ends at ``y_limits``, at the ADC's end (``saturated``) or unsettled at
+``max_time_s``; identification then refuses a response that does not settle.
 """
 from __future__ import annotations
 
@@ -152,7 +152,7 @@ class _Run:
             at = self.push("manual", t.u_prior)
         self.until(at)
         t.u_prior = self.take().u               # the output as applied (the mean on the DAC's grid)
-        for _ in range(n + self.s.max_samples):
+        for _ in range(n + max(self.s.max_samples, n)):     # two windows at least: at_rest compares them
             self.take()
             rest = at_rest(t.y, n, self.s.y_resolution)
             if rest.ok:

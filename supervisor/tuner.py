@@ -33,8 +33,9 @@ from .spec import DesignSpec
 class TuneError(SupervisorError, RuntimeError):
     """A tuning step failed after the experiment (the unit back at its prior output); ``report`` so far.
 
-    ``reason``: ``identify``, ``spec``, ``design`` or ``robust`` (the design was refused), ``push``
-    (not answered or refused), ``auto`` (pushed, auto refused) or ``closed-loop`` (the check could not run).
+    ``reason``: ``identify``, ``spec``, ``design`` or ``robust`` (the design was refused), ``trace`` (the
+    ``--trace`` file could not be written), ``push`` (not answered or refused), ``auto`` (pushed, auto
+    refused), ``closed-loop`` (the check could not run) or ``unit`` (its state does not say its set).
     """
 
     def __init__(self, message: str, report: dict | None = None, reason: str | None = None):
@@ -157,14 +158,23 @@ def tune_design(link, source, spec: TuneSpec, key: bytes | None = None) -> tuple
         trace = ex.run(link, source, settings(spec, dt, adc, base.u_limits, dac), back_to_auto=spec.dry_run)
     except ex.ExperimentError as exc:            # what was recorded up to the failure, to diagnose it
         if spec.trace_path and getattr(exc, "trace", None) is not None:
-            write_trace(spec.trace_path, exc.trace, state.get("y0"))
+            try:
+                write_trace(spec.trace_path, exc.trace, state.get("y0"))
+            except OSError as wexc:
+                exc.args = (f"{exc}; and the trace could not be written ({wexc})",)
         raise
-    if spec.trace_path:
-        write_trace(spec.trace_path, trace, state.get("y0"))
     report = {"node": base.node, "experiment": {"method": spec.method, "samples": len(trace.samples),
                                                 "ended": trace.ended, "u_prior": trace.u_prior,
                                                 "step_back": step_back_of(spec), "noise_sigma": trace.noise},
               "pushed": False, "version": None, "measured": None}
+    if spec.trace_path:
+        try:
+            write_trace(spec.trace_path, trace, state.get("y0"))
+        except OSError as exc:                  # the unit is in manual (or back in auto with --dry-run)
+            if spec.dry_run:
+                raise TuneError(f"tune: --trace {spec.trace_path}: cannot be written ({exc})", report,
+                                "trace") from None
+            _back(link, trace, report, f"tune: --trace {spec.trace_path}: cannot be written ({exc})", "trace")
     try:
         ident = identify(dt, trace.u, trace.y, structure=spec.structure)
         report["identified"] = ident.to_dict()

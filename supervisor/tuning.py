@@ -196,6 +196,24 @@ def spec_misses(m: dict, settling_s: float, overshoot_pct: float) -> list[str]:
     return out
 
 
+def _hint(tuned: Tuned, settling_s: float, step) -> str:
+    """What to ask for instead. A settling time missed through the converters but met without them is their
+    ripple left outside the 2 % band by a slow spec's small integral gain: a faster one; else a longer one;
+    an overshoot missed alone: a larger one."""
+    m = tuned.predicted
+    settle = m.get("settling_time_s")
+    if settle is not None and settle <= SPEC_SETTLING * settling_s:
+        return "ask for a larger --overshoot"
+    r, d = tuned.result, tuned.result.design
+    steps = max(FIDELITY_STEPS, math.ceil(PREDICT_SPANS * settling_s / r.model.dt_s))
+    ideal = metrics(simulate(r.model, d.K, r.f, steps, setpoint=step or step_for(r.adc), u_min=r.u_min,
+                             u_max=r.u_max, plant_model=r.model), d.q, d.h, r.model.dt_s)["settling_time_s"]
+    if ideal <= SPEC_SETTLING * settling_s:
+        return ("ask for a faster --settling (this slow design's small integral gain leaves the converters' ripple "
+                "outside the 2 % band; without them it settles in time) or a larger --overshoot")
+    return "ask for a longer --settling or a larger --overshoot"
+
+
 def design_from_fit(identified, base: DesignSpec, *, settling_s=None, overshoot_pct=None, r=None, alpha=None,
                     n_sigma: float = 2.0, key: bytes | None = None, step=None) -> Tuned:
     """Design for an identified model (3.1) and check the design at the corners of its uncertainty.
@@ -254,6 +272,6 @@ def design_from_fit(identified, base: DesignSpec, *, settling_s=None, overshoot_
     misses = spec_misses(tuned.predicted, settling_s, overshoot_pct) if settling_s and overshoot_pct else []
     if misses:
         raise TuningError(f"tune: the design for the identified model misses the spec through the unit's "
-                          f"converters: predicted {', '.join(misses)}; ask for a longer --settling or a larger "
-                          f"--overshoot", "spec", robust=robust, tuned=tuned)
+                          f"converters: predicted {', '.join(misses)}; {_hint(tuned, settling_s, step)}",
+                          "spec", robust=robust, tuned=tuned)
     return tuned

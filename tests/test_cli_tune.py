@@ -170,6 +170,21 @@ def test_tune_node_reaches_a_running_unit_over_its_bus_and_zenoh_port_and_pushes
         assert abs(rep["identified"]["model"]["gain"] / TRUTH["gain"] - 1) <= 0.03
 
 
+def test_tune_node_with_no_unit_answering_says_silent_in_the_json(capsys):
+    code = main(["tune", "--node", "3", "-i", "vbus", "-c", "nobody-here", "--zenoh-port", str(free_port()),
+                 "--step-size", "0.5", "--settling", "4", "--overshoot", "5", "--timeout", "0.5", "--json"])
+    rep = json.loads(capsys.readouterr().out)
+    assert code == 1 and rep["reason"] == "silent" and rep["pushed"] is False, rep
+
+
+def test_a_trace_that_cannot_be_written_after_the_experiment_returns_the_unit_to_auto_and_pushes_nothing(tmp_path):
+    """/proc passes the up-front check (a directory root may write to) but refuses the file."""
+    spec = TuneSpec(step_size=0.5, settling_s=4.0, overshoot_pct=5.0, trace_path="/proc/tune-trace.csv")
+    unit, exc, _ = _rig_tune(plant(tmp_path), spec)
+    assert isinstance(exc, TuneError) and exc.reason == "trace" and "cannot be written" in str(exc), exc
+    assert unit.gs.version == 1 and unit.control is Control.AUTO
+
+
 def test_tune_node_with_no_unit_answering_is_a_one_line_error_not_a_traceback(capsys):
     code = main(["tune", "--node", "3", "-i", "vbus", "-c", "nobody-here", "--zenoh-port", str(free_port()),
                  "--step-size", "0.5", "--settling", "4", "--overshoot", "5", "--timeout", "0.5"])
@@ -308,6 +323,11 @@ def test_dry_run_designs_and_reports_but_pushes_nothing(tmp_path):
     (["--node", "1", "--trace", "/nonexistent/dir/t.csv"],
      "--trace: expected an existing directory for /nonexistent/dir/t.csv, found no directory /nonexistent/dir"),
     (["--node", "1", "--trace", "/"], "--trace: expected a file to write, found the directory /"),
+    (["--node", "1", "--q", "0"], "--q: expected a finite weight > 0, found 0.0"),
+    (["--node", "1", "--h", "-1"], "--h: expected a finite weight > 0, found -1.0"),
+    (["--node", "1", "--cl-step", "0"], "--cl-step: expected a set-point step > 0, found 0.0"),
+    (["--node", "1", "--cl-time", "0"], "--cl-time: expected seconds > 0, found 0.0"),
+    (["--node", "1", "--max-time", "nan"], "--max-time: expected seconds > 0, found nan"),
 ])
 def test_tune_refuses_bad_flags_with_one_line(argv, found, capsys):
     assert main(["tune", *argv]) == 2

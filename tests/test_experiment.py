@@ -356,3 +356,11 @@ def test_the_default_step_goes_up_from_the_middle_of_quantised_limits():
     unit = FakeUnit(u0=0.0)
     run(unit, unit, settings(step_size=None, u_limits=limits, u_resolution=lsb))
     assert [u for _, m, u in unit.log if m == "manual" and u != 0.0][0] > 0
+
+
+def test_a_max_time_shorter_than_two_rest_windows_still_judges_the_baseline_on_two_windows():
+    """--max-time of 15 samples: the rest rule compares two windows of 20, so the baseline runs 40 at least
+    (it ended 'unsteady' with a drift and a shift of nan, from one window not full)."""
+    unit = FakeUnit(u0=0.0)
+    trace = run(unit, unit, settings(max_time_s=1.5))          # at rest from the start: no ExperimentError
+    assert math.isfinite(trace.noise) and math.isfinite(trace.y_base) and trace.ended in ("settled", "max-time")

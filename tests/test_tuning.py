@@ -166,6 +166,7 @@ def test_a_design_whose_predicted_step_through_the_converters_misses_the_spec_is
         design_from_fit(ident, base, settling_s=8.0, overshoot_pct=2.0)
     e = info.value
     assert e.reason == "spec" and e.tuned is not None and e.robust.ok
+    assert "ask for a faster --settling" in str(e)         # without the converters it settles in time
     assert not e.tuned.predicted["settling_time_s"] <= 9.6
     ok = design_from_fit(ident, base, settling_s=4.0, overshoot_pct=5.0)          # a faster spec it meets
     assert ok.predicted["settling_time_s"] <= 4.8 and ok.predicted["overshoot_pct"] <= 6.0

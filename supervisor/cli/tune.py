@@ -46,7 +46,7 @@ def add_subparser(sub) -> argparse.ArgumentParser:
     back = g.add_mutually_exclusive_group()
     back.add_argument("--step-back", dest="step_back", action="store_const", const=True, default=None,
                       help="after the step has settled, step back to the prior output and record that too (the "
-                           "default with --method step: a second step for the fit, about a quarter of the misses "
+                           "default with --method step: a second step for the fit, about a third of the misses "
                            "on noisy data, for twice the time)")
     back.add_argument("--no-step-back", dest="step_back", action="store_const", const=False,
                       help="record the step alone (the output still goes back, unrecorded): half the experiment")
@@ -133,6 +133,13 @@ def check_design(args) -> str | None:
             return f"--r/--alpha: {exc}"
     if not (math.isfinite(args.n_sigma) and args.n_sigma >= 0):
         return f"--n-sigma: expected a finite number of sigmas >= 0, found {args.n_sigma}"
+    for flag, v in (("--q", args.q), ("--h", args.h)):
+        if not (math.isfinite(v) and v > 0):
+            return f"{flag}: expected a finite weight > 0, found {v}"
+    for flag, v, what in (("--cl-step", args.cl_step, "a set-point step"), ("--cl-time", args.cl_time, "seconds"),
+                          ("--max-time", args.max_time, "seconds")):
+        if v is not None and not (math.isfinite(v) and v > 0):
+            return f"{flag}: expected {what} > 0, found {v}"
     return None
 
 
@@ -261,9 +268,11 @@ def run(args) -> int:
 
 
 def _failed(args, exc) -> int:
+    reason = getattr(exc, "reason", None) or ("silent" if isinstance(exc, (ZenohLinkError, link.LinkError))
+                                              else None)
     if args.json:
-        print(json_text({"error": str(exc), "reason": getattr(exc, "reason", None), "pushed": False,
-                          **(getattr(exc, "report", None) or {})}))
+        print(json_text({"error": str(exc), "reason": reason, "pushed": False,
+                         **(getattr(exc, "report", None) or {})}))
     return error(exc, 1)
 
 
