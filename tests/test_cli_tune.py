@@ -154,6 +154,16 @@ def test_a_measured_step_that_misses_the_spec_is_reported_and_warned_with_the_se
     assert warning[0].endswith(f"(version {rep['version']} stays pushed)")
 
 
+def test_the_human_report_gives_each_metric_to_four_digits_and_says_whether_the_spec_was_met(tmp_path, capsys):
+    code = main(["tune", "--sim", "--plant", plant(tmp_path), "--settling", "4", "--overshoot", "5", *SIM])
+    out = capsys.readouterr().out.splitlines()
+    assert code == 0
+    predicted = next(line for line in out if line.startswith("predicted"))
+    numbers = [w for w in predicted.replace(",", " ").split() if w[0].isdigit()]
+    assert len(numbers) == 3 and all(len(n.replace(".", "").lstrip("0")) <= 4 for n in numbers), predicted
+    assert out[-1] == "measured step meets the spec"
+
+
 def test_tune_node_reaches_a_running_unit_over_its_bus_and_zenoh_port_and_pushes(tmp_path, capsys):
     """The path without --sim: a unit already running (here the rig's threads) on a bus (-i vbus -c CHANNEL)
     and a Zenoh port, the key from --key-file; the report comes back once the bus is shut down."""
@@ -328,6 +338,7 @@ def test_dry_run_designs_and_reports_but_pushes_nothing(tmp_path):
     (["--node", "1", "--cl-step", "0"], "--cl-step: expected a set-point step > 0, found 0.0"),
     (["--node", "1", "--cl-time", "0"], "--cl-time: expected seconds > 0, found 0.0"),
     (["--node", "1", "--max-time", "nan"], "--max-time: expected seconds > 0, found nan"),
+    (["--node", "1", "--seed", "-1"], "--seed: expected an integer >= 0, found -1"),
 ])
 def test_tune_refuses_bad_flags_with_one_line(argv, found, capsys):
     assert main(["tune", *argv]) == 2

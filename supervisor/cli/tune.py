@@ -161,6 +161,8 @@ def check_sim(args) -> str | None:
     """The simulation flags' first one-line error, or None."""
     if args.sim_period is not None and not (math.isfinite(args.sim_period) and args.sim_period > 0):
         return f"--sim-period: expected seconds > 0, found {args.sim_period}"
+    if args.seed < 0:
+        return f"--seed: expected an integer >= 0, found {args.seed}"
     if not (math.isfinite(args.noise) and args.noise >= 0):
         return f"--noise: expected a finite standard deviation >= 0, found {args.noise}"
     if args.sim and not args.plant:
@@ -227,6 +229,11 @@ def tune_unit(args, spec) -> dict:
         return _run_on(session, bus, args.node, key, spec)
 
 
+def _num(v) -> str:
+    """A metric for the human report: 4 significant digits, or "none" (never reached within the run)."""
+    return "none" if v is None else f"{v:.4g}"
+
+
 def _human(rep: dict) -> str:
     i = (rep.get("identified") or {}).get("model", {})
     lines = [f"node {rep['node']}: {rep['experiment']['method']} experiment, {rep['experiment']['samples']} samples "
@@ -240,8 +247,8 @@ def _human(rep: dict) -> str:
     for what in ("predicted", "measured"):
         m = rep.get(what)
         if m:
-            lines.append(f"{what:9}: overshoot {m.get('overshoot_pct')} %, settling {m.get('settling_time_s')} s, "
-                         f"rise {m.get('rise_time_s')} s")
+            lines.append(f"{what:9}: overshoot {_num(m.get('overshoot_pct'))} %, settling "
+                         f"{_num(m.get('settling_time_s'))} s, rise {_num(m.get('rise_time_s'))} s")
     if "spec_met" in rep:
         lines.append("measured step meets the spec" if rep["spec_met"] else
                      "measured step misses the spec: " + "; ".join(rep["spec_misses"]))
