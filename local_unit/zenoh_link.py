@@ -159,6 +159,9 @@ class ZenohLink:
                 self._check_new(request, kind)
                 mode_push.check(env, kind, node=self.node, key=self.key, allow_unsigned=self.allow_unsigned,
                                 floor_ms=self.floors[kind], now_ms=int(self.wall_clock_s() * 1000))
+                refused = self._refusal(kind, env)
+                if refused:
+                    raise MessageError(refused, Reason.REJECTED, request)
                 item = mode_push.item(env, kind, request, self.unit.gs, self.sample_period_s)
                 admission.check_staging(item.apply_at, self.unit.last_sample, len(self.pending), self.room, kind)
                 self.pending[request] = (kind, item.value, item.apply_at)
@@ -169,6 +172,11 @@ class ZenohLink:
             self._reject(request or exc.request, kind, exc.reason, str(exc))
         except Exception as exc:
             self._unhandled(request, kind, exc)
+
+    def _refusal(self, kind: str, env: dict) -> str | None:
+        """Why this unit refuses a control push that passed every check (``rejected``), or None: this one takes
+        them all; a link in front of a unit without some kind (the firmware gateway: no mode) says so here."""
+        return None
 
     def _unhandled(self, request, kind: str, exc: Exception) -> None:
         """A bug's exception in a callback: refused (``rejected``) unless the item was staged already."""

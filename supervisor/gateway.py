@@ -36,11 +36,9 @@ import can
 
 from contract import frames as fr, gainset_image as gi, sdo
 from contract.errors import FrameError
-from contract.messages import MessageError, decode_push
 from contract.reasons import Reason
 from contract.scaling import setpoint_q
 from fieldbus.can_bus import id_filters
-from local_unit import mode_push
 from local_unit.manual import Manual
 from local_unit.rings import AckQueue, RecordRing, StageBox
 from local_unit.staged import AckRecord, Staged, StageKind
@@ -98,22 +96,11 @@ class GatewayLink(ZenohLink):
     """:class:`~local_unit.zenoh_link.ZenohLink` whose state answer counts as ``pending`` only the
     items the chip holds: a rig waits for that before its plant starts (:class:`supervisor.live.LiveSchedule`),
     and an item still on its way down would miss its ``apply_at``. A mode push is refused
-    (:meth:`_on_mode`): the chip has no manual mode."""
+    (:meth:`_refusal`): the chip has no manual mode."""
 
-    def _on_mode(self, sample) -> None:
-        """A mode push: the link's checks of a control push (:func:`local_unit.mode_push.check`), then refused."""
-        request = None
-        try:
-            request, env = decode_push(bytes(sample.payload.to_bytes()), "mode")
-            with self._lock:
-                self._check_new(request, "mode")
-                mode_push.check(env, "mode", node=self.node, key=self.key, allow_unsigned=self.allow_unsigned,
-                                floor_ms=self.floors["mode"], now_ms=int(self.wall_clock_s() * 1000))
-            raise MessageError(no_mode_line(env.get("mode")), Reason.REJECTED, request)
-        except MessageError as exc:
-            self._reject(request or exc.request, "mode", exc.reason, str(exc))
-        except Exception as exc:                  # never leave a push un-acked
-            self._unhandled(request, "mode", exc)
+    def _refusal(self, kind: str, env: dict) -> str | None:
+        """A mode push, once past the link's own checks (:func:`local_unit.mode_push.check`): refused."""
+        return no_mode_line(env.get("mode")) if kind == "mode" else None
 
     def state(self) -> dict:
         st = super().state()
