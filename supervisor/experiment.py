@@ -21,10 +21,11 @@ the window as its baseline), then
 
 - **step**: manual at ``u_prior + step_size`` until y has settled or ``max_time_s``; with no
   ``step_size`` (``None``), :func:`default_step`: ``DEFAULT_STEP_FRACTION`` of the unit's output
-  limits ``u_limits``, toward the limit farther from ``u_prior`` (up at the middle within one DAC
-  count, ``u_resolution``); with ``step_back``, then manual at ``u_prior`` again until y has settled
-  back (from the level it had reached) or another ``max_time_s``: a second step in the record, which
-  identification fits with the first;
+  limits ``u_limits``, toward the limit farther from ``u_prior`` (up at the middle within
+  ``DEFAULT_STEP_MIDDLE`` of the span, at least one DAC count, ``u_resolution``); with
+  ``step_back``, then manual at ``u_prior`` again until y has settled back (from the level it had
+  reached) or another ``max_time_s``: a second step in the record, which identification fits with
+  the first;
 - **relay**: manual at ``u_prior +- relay_amplitude``, starting high; the plant's sign is read from
   y's first departure from the baseline by ``max(relay_hysteresis, SIGN_BAND sigma)`` (upward: K > 0),
   then, with e = sign (y - baseline), low once e > ``relay_hysteresis`` and high once

@@ -92,7 +92,7 @@ def _plant_thread(pnode: PlantNode, period_s: float | None, stop: threading.Even
 @dataclasses.dataclass
 class SimRig:
     """What :func:`sim_rig` yields: the supervisor's session, a bus for the recorder, the key, the unit, and
-    where a supervisor outside the rig reaches them (the vbus ``channel``, the Zenoh ``port``)."""
+    where a supervisor outside the rig reaches them (the vbus ``channel``, the Zenoh ``port``), the plant's ``dt_s``."""
     session: object
     bus: object
     key: bytes
@@ -100,6 +100,7 @@ class SimRig:
     node: int
     channel: str = ""
     port: int = 0
+    dt_s: float = 0.0          # the plant's sample period (its model time per SYNC)
 
 
 @contextlib.contextmanager
@@ -128,7 +129,7 @@ def sim_rig(plant_path, base: DesignSpec, *, period_s: float | None = 0.01, nois
         for t in threads:
             t.start()
         _wait_up(session, unit, base.node)
-        yield SimRig(session, rec_bus, key, unit, base.node, channel, port)
+        yield SimRig(session, rec_bus, key, unit, base.node, channel, port, float(model.dt_s))
 
 
 def tune_on(rig: SimRig, spec, wrap=None) -> tuple:

@@ -88,7 +88,7 @@ def unit_base(state: dict, spec: TuneSpec) -> tuple:
 
 def step_back_of(spec: TuneSpec) -> bool:
     """Whether the experiment records the step back: as asked, else for the step method (a second transition
-    of the same plant: about a quarter of the identification misses on noisy data, ``docs/tuning.md``)."""
+    of the same plant: about a third of the identification misses on noisy data, ``docs/tuning.md``)."""
     return spec.method == "step" if spec.step_back is None else bool(spec.step_back)
 
 
@@ -115,9 +115,10 @@ def _json(v):
     return None if isinstance(v, float) and not math.isfinite(v) else v
 
 
-def _back(link, trace, report, message, reason):
-    """Return the unit to auto (its old set) after a failure past the experiment, and raise."""
-    if trace.was_auto:
+def _back(link, trace, report, message, reason, dry_run: bool = False):
+    """Return the unit to auto (its old set) after a failure past the experiment, and raise; with ``dry_run``
+    the experiment put it back already."""
+    if trace.was_auto and not dry_run:
         try:
             link.auto()
         except OSError as exc:
@@ -171,22 +172,18 @@ def tune_design(link, source, spec: TuneSpec, key: bytes | None = None) -> tuple
         try:
             write_trace(spec.trace_path, trace, state.get("y0"))
         except OSError as exc:                  # the unit is in manual (or back in auto with --dry-run)
-            if spec.dry_run:
-                raise TuneError(f"tune: --trace {spec.trace_path}: cannot be written ({exc})", report,
-                                "trace") from None
-            _back(link, trace, report, f"tune: --trace {spec.trace_path}: cannot be written ({exc})", "trace")
+            _back(link, trace, report, f"tune: --trace {spec.trace_path}: cannot be written ({exc})", "trace",
+                  spec.dry_run)
     try:
         ident = identify(dt, trace.u, trace.y, structure=spec.structure)
         report["identified"] = ident.to_dict()
         tuned = design_from_fit(ident, base, settling_s=spec.settling_s, overshoot_pct=spec.overshoot_pct, r=spec.r,
-                                alpha=spec.alpha, n_sigma=spec.n_sigma, key=key, step=spec.cl_step or abs(trace.dy))
+                                alpha=spec.alpha, n_sigma=spec.n_sigma, key=key, step=cl_step_of(spec, trace))
     except SupervisorError as exc:
         reason = getattr(exc, "reason", None) if "identified" in report else "identify"
         if getattr(exc, "tuned", None) is not None:         # refused as not robust, or missing the spec
             _designed(report, exc.tuned)
-        if spec.dry_run:                        # the experiment put the unit back already
-            raise TuneError(str(exc), report, reason) from None
-        _back(link, trace, report, str(exc), reason)
+        _back(link, trace, report, str(exc), reason, spec.dry_run)
     _designed(report, tuned)
     if spec.dry_run:
         return report, tuned
@@ -216,12 +213,15 @@ def tune_design(link, source, spec: TuneSpec, key: bytes | None = None) -> tuple
     return report, tuned
 
 
+def cl_step_of(spec: TuneSpec, trace: ex.Trace) -> float:
+    """The closed-loop check's set-point step (and the prediction's): ``cl_step``, else the experiment's
+    response (before any step back; a relay's: its oscillation's peak-to-peak)."""
+    return spec.cl_step if spec.cl_step is not None else abs(trace.dy)
+
+
 def _cl_plan(spec: TuneSpec, state, trace, predicted, dt, adc) -> tuple:
     """(set-point before, set-point of the step, samples to record) of the closed-loop check."""
-    y0 = float(state.get("y0") or 0.0)
-    step = spec.cl_step
-    if step is None:
-        step = abs(trace.dy)                   # the experiment's response (before any step back)
+    y0, step = float(state.get("y0") or 0.0), cl_step_of(spec, trace)
     lo, hi = spec.y_limits or (adc.lo, adc.hi)
     target = y0 + step if lo <= y0 + step <= hi else y0 - step
     settle = predicted.get("settling_time_s")

@@ -168,17 +168,19 @@ def _model_spec(identified) -> ModelSpec:
                           f"found {exc}") from None
 
 
-def predict(result: Result, settling_s=None, step=None) -> dict:
+def predict(result: Result, settling_s=None, step=None, converters: bool = True) -> dict:
     """The nominal design's set-point step through the unit's converters and limits: the metrics of
     ``supervisor design --json`` over ``PREDICT_SPANS`` settling times (``settling_s``, else the disk's:
     ln 0.02 / ln(alpha + r) periods), at least ``FIDELITY_STEPS`` samples. ``step``: the set-point step
-    (default the design check's), e.g. the one the closed-loop check will make."""
+    (default the design check's), e.g. the one the closed-loop check will make. ``converters=False``:
+    the same step without the ADC's and DAC's quantisation (the limits stay)."""
     d, dt = result.design, result.model.dt_s
     rho = d.alpha + d.r
     settle = settling_s or (math.log(0.02) / math.log(rho) * dt if 0.0 < rho < 1.0 else 0.0)
     steps = max(FIDELITY_STEPS, math.ceil(PREDICT_SPANS * settle / dt))
+    io = {"adc": result.adc, "dac": result.dac} if converters else {}
     run = simulate(result.model, d.K, result.f, steps, setpoint=step or step_for(result.adc), u_min=result.u_min,
-                   u_max=result.u_max, adc=result.adc, dac=result.dac, plant_model=result.model)
+                   u_max=result.u_max, plant_model=result.model, **io)
     m = metrics(run, d.q, d.h, dt)
     return {k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in m.items()}
 
@@ -204,10 +206,7 @@ def _hint(tuned: Tuned, settling_s: float, step) -> str:
     settle = m.get("settling_time_s")
     if settle is not None and settle <= SPEC_SETTLING * settling_s:
         return "ask for a larger --overshoot"
-    r, d = tuned.result, tuned.result.design
-    steps = max(FIDELITY_STEPS, math.ceil(PREDICT_SPANS * settling_s / r.model.dt_s))
-    ideal = metrics(simulate(r.model, d.K, r.f, steps, setpoint=step or step_for(r.adc), u_min=r.u_min,
-                             u_max=r.u_max, plant_model=r.model), d.q, d.h, r.model.dt_s)["settling_time_s"]
+    ideal = predict(tuned.result, settling_s, step, converters=False)["settling_time_s"]
     if ideal <= SPEC_SETTLING * settling_s:
         return ("ask for a faster --settling (this slow design's small integral gain leaves the converters' ripple "
                 "outside the 2 % band; without them it settles in time) or a larger --overshoot")

@@ -132,9 +132,9 @@ def test_the_manual_lease_does_not_run_out_while_tune_sim_identifies_and_designs
 @pytest.mark.parametrize("period, lease, expected", [(0.005, 5.0, 100.0), (0.1, 5.0, 5.0), (0.2, 5.0, 5.0),
                                                     (0.001, 3000.0, 3600.0)])
 def test_sim_lease_scales_wall_seconds_to_the_plants_faster_time_never_slower_nor_past_the_maximum(
-        tmp_path, period, lease, expected):
+        period, lease, expected):
     from supervisor.cli.tune import sim_lease
-    assert sim_lease(TuneSpec(lease_s=lease), plant(tmp_path), period).lease_s == pytest.approx(expected)
+    assert sim_lease(TuneSpec(lease_s=lease), TRUTH["dt"], period).lease_s == pytest.approx(expected)
 
 
 def test_a_measured_step_that_misses_the_spec_is_reported_and_warned_with_the_set_left_pushed(tmp_path, capsys,

@@ -193,14 +193,12 @@ def _run_on(session, bus, node: int, key, spec) -> dict:
     return tune_over(session, bus, node, key, spec)[0]
 
 
-def sim_lease(spec, plant_path: str, period_s: float):
+def sim_lease(spec, dt_s: float, period_s: float):
     """``spec`` with its lease in the simulated unit's time: the unit counts the lease in samples of the
-    plant's dt, which the threads close every ``period_s`` of wall time, while the supervisor's silences
-    (identifying, designing) are wall time. So ``--lease`` stays wall seconds: times dt / period_s."""
+    plant's ``dt_s``, which the threads close every ``period_s`` of wall time, while the supervisor's silences
+    (identifying, designing) are wall time. So ``--lease`` stays wall seconds: times dt_s / period_s."""
     import dataclasses
-    from ..model_file import load_toml
-    speed = float(load_toml(plant_path, any_delay=True).dt_s) / period_s
-    return dataclasses.replace(spec, lease_s=min(MAX_LEASE_S, spec.lease_s * max(1.0, speed)))
+    return dataclasses.replace(spec, lease_s=min(MAX_LEASE_S, spec.lease_s * max(1.0, dt_s / period_s)))
 
 
 def tune_sim(args, spec) -> dict:
@@ -208,17 +206,17 @@ def tune_sim(args, spec) -> dict:
     or the processes of :mod:`supervisor.tune_procs` (a bus between processes: ``-i socketcan -c vcan0``)."""
     from ..spec import DesignSpec
     base = DesignSpec(y_range=tuple(args.y_range), u_range=tuple(args.u_range), node=args.node or 1)
-    if args.interface in (None, "vbus"):
+    threads = args.interface in (None, "vbus")
+    period = (SIM_PERIOD_S if args.sim_period is None else args.sim_period) if threads else None
+    if threads:
         from ..tune_sim import sim_rig
-        period = SIM_PERIOD_S if args.sim_period is None else args.sim_period
-        spec = sim_lease(spec, args.plant, period)
         rig = sim_rig(args.plant, base, period_s=period, noise=args.noise, seed=args.seed)
     else:
         from ..tune_procs import proc_rig
         rig = proc_rig(args.plant, base, (args.interface, args.channel), period_s=args.sim_period, noise=args.noise,
                        seed=args.seed)
     with rig as r:
-        return _run_on(r.session, r.bus, r.node, r.key, spec)
+        return _run_on(r.session, r.bus, r.node, r.key, sim_lease(spec, r.dt_s, period) if threads else spec)
 
 
 def tune_unit(args, spec) -> dict:
