@@ -20,7 +20,7 @@ from contract.errors import ContractError
 from contract.scaling import Converter
 
 from . import model_file
-from .zoh import sopdt_matrices
+from .zoh import MAX_DELAY_SAMPLES, sopdt_matrices
 
 __all__ = ["PlantModel", "add_model_args", "check_model_flags", "check_period", "plant_model", "converters",
            "describe", "SOPDT_FLAGS", "CONVERTER_FLAGS"]
@@ -47,7 +47,7 @@ def add_model_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("plant model (instead of the gain set's design.plant_model)")
     g.add_argument("--model", default=None, metavar="sopdt|PATH.toml",
                    help="'sopdt' (K e^-tau s/((T1 s+1)(T2 s+1)), exact ZOH, from the flags below) or a PATH.toml "
-                        "(A, B, C, dt or kind = \"sopdt\"); any dead time up to 2000 samples")
+                        f"(A, B, C, dt or kind = \"sopdt\"); any dead time up to {MAX_DELAY_SAMPLES} samples")
     for key, default, text in SOPDT_FLAGS:
         g.add_argument(f"--{key}", type=float, default=None, help=f"sopdt: {text} (default {default:g})")
     g = p.add_argument_group("converters (with --model and no --gainset; else the gain set's io)")

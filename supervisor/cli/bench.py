@@ -19,6 +19,7 @@ import sys
 from contract import gainset as gsmod
 from fieldbus.can_bus import BusConfigError
 from fieldbus.cliargs import add_zenoh_args
+from plant_sim.zoh import MAX_DELAY_SAMPLES
 
 from .. import busload, rig
 from .common import USER_ERRORS, add_design_args, add_rig_bus_args, error, json_text, spec_from_args, \
@@ -51,8 +52,8 @@ def add_subparser(subparsers) -> None:
     g.add_argument("--timeout", type=float, default=None, metavar="S", help="give up after S seconds")
     g.add_argument("--plant", metavar="PATH.toml", default=None,
                    help="simulate this plant instead of the design model (a model-mismatch bench): A, B, C, dt or "
-                        "kind = \"sopdt\", any dead time up to 2000 samples, the design's dt; 'exact' checks against the integer "
-                        "simulation on it")
+                        f"kind = \"sopdt\", any dead time up to {MAX_DELAY_SAMPLES} samples, the design's dt; 'exact' "
+                        "checks against the integer simulation on it")
     g = p.add_argument_group("live changes over Zenoh (applied at exactly that sample boundary)")
     g.add_argument("--push-at", nargs=2, action="append", default=[], metavar=("SAMPLE", "GAINSET.json"),
                    help="push this gain set so that SAMPLE is the first sample computed with it (repeatable)")
