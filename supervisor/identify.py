@@ -17,7 +17,7 @@ import numpy as np
 
 from .errors import SupervisorError
 from .identify_fit import (TraceData, best_fit, bounds, covariance, jacobian_physical, output_error, physical,
-                           project, regressors, step_start, unit_response, whiteness)
+                           project, regressors, step_sigma, step_start, unit_response, whiteness)
 from .model_file import SOPDT_KEYS, write_sopdt_toml
 from .models import Model, sopdt_model
 
@@ -91,7 +91,9 @@ class Identified:
     gain, delay, T1, T2, dt : float
         K, tau (s), T1 >= T2 (s; T2 = 0 for a FOPDT), sample time (s).
     sigma : dict
-        1 sigma of ``gain``, ``delay``, ``T1``, ``T2``, ``residence`` (tau + T1 + T2), ``y_offset``.
+        1 sigma of ``gain``, ``delay``, ``T1``, ``T2``, ``residence`` (tau + T1 + T2), ``y_offset``;
+        ``step``: of the unit-step response at its worst sample, as a share of |gain|
+        (:func:`supervisor.identify_fit.step_sigma`).
     fit_pct, aic : float
         NRMSE fit 100 (1 - ||y - yhat|| / ||y - mean(y)||); N ln(RSS / N) + 2 p (p = 4 or 5, + 1 if u0 fitted).
     whiteness, ljung_box_p : float
@@ -163,7 +165,8 @@ def _result(data: TraceData, kind: str, x) -> Identified:
     inside, lb_p, lags = whiteness(r)
     u0 = data.u_first - (float(theta[2]) / K if data.free_u0 and K else 0.0)
     return Identified(kind=kind, gain=K, delay=tau, T1=T1, T2=T2, dt=data.dt,
-                      sigma={k: float(v) for k, v in zip(("gain", "y_offset", "delay", "T1", "T2", "residence"), sd)},
+                      sigma={**{k: float(v) for k, v in zip(("gain", "y_offset", "delay", "T1", "T2", "residence"), sd)},
+                             "step": step_sigma(data, x, K, cov)},
                       fit_pct=fit, aic=aic, whiteness=inside, ljung_box_p=lb_p, whiteness_lags=lags, n_samples=n,
                       y_offset=off, u_offset=u0, u0_fitted=data.free_u0, candidates={kind: cand})
 

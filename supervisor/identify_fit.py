@@ -19,7 +19,7 @@ from .models import sopdt_model
 from .simulate import crossing_time
 
 __all__ = ["TraceData", "unit_response", "physical", "jacobian_physical", "regressors", "project", "output_error",
-           "bounds", "step_start", "start_points", "best_fit", "covariance", "whiteness"]
+           "bounds", "step_start", "start_points", "best_fit", "covariance", "step_sigma", "whiteness"]
 
 _FD_STEP = 1e-5         # central-difference step of the sigma Jacobian, in the optimiser's coordinates
 
@@ -194,6 +194,34 @@ def covariance(data: TraceData, x, theta: np.ndarray, rss: float, p: int) -> np.
     except np.linalg.LinAlgError:
         return np.full((len(scale), len(scale)), math.inf)
     return rss / (data.n - p) * cov
+
+
+def step_sigma(data: TraceData, x, K: float, cov: np.ndarray) -> float:
+    """1 sigma of the identified step response, at its worst sample over the record, as a share of |K|.
+
+    The step response s_k = K g_k(x) (g: :func:`unit_response` to a unit step) has the delta method's
+    variance J_k cov J_k^T with J_k = [g_k, 0, (0,) K dg_k/dx] over ``cov``'s [K, y_ss0, (c,) x] (central
+    differences, as :func:`covariance`): the band within which the true response lies, sample by sample,
+    as far as the data can tell. inf for a singular ``cov`` or K = 0.
+    """
+    x, n, nx = np.asarray(x, float), data.n, len(x)
+    nlin = cov.shape[0] - nx
+    one = np.ones(n)
+    g = unit_response(data.dt, one, *physical(x, data.dt))
+    J = np.zeros((n, cov.shape[0]))
+    J[:, 0] = g
+    lo, hi = bounds(data, "sopdt")
+    for i in range(nx):
+        xp, xm = x.copy(), x.copy()
+        h = _FD_STEP * max(1.0, abs(x[i]))
+        xp[i], xm[i] = min(x[i] + h, hi[i]), max(x[i] - h, lo[i])
+        J[:, nlin + i] = K * (unit_response(data.dt, one, *physical(xp, data.dt))
+                              - unit_response(data.dt, one, *physical(xm, data.dt))) / (xp[i] - xm[i])
+    with np.errstate(invalid="ignore", over="ignore"):
+        var = np.einsum("ij,jk,ik->i", J, cov, J)
+    if K == 0 or not np.all(np.isfinite(var)):
+        return math.inf
+    return float(math.sqrt(max(float(var.max()), 0.0)) / abs(K))
 
 
 def whiteness(r: np.ndarray) -> tuple[float, float, int]:

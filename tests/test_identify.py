@@ -15,6 +15,7 @@ from contract.scaling import Converter
 from plant_sim.plant import LinearPlant
 from supervisor.errors import ModelError
 from supervisor.identify import Identified, IdentifyError, identify, write_toml
+from supervisor.identify_fit import unit_response
 from supervisor.model_file import load_toml
 from supervisor.models import sopdt_model
 
@@ -123,11 +124,17 @@ def test_a_step_and_the_step_back_are_identified_within_what_the_data_can_show(k
     assert ident.delay + ident.T1 + ident.T2 == pytest.approx(_residence(plant), rel=0.05)
 
 
-def _covered(plant, ident) -> dict:
+def _covered(plant, ident, n: int) -> dict:
+    """Per parameter: the truth within 3 sigma; ``step``: the true unit-step response within 3 sigma["step"]
+    (a share of |gain|) of the identified one at every one of the record's ``n`` samples."""
     truth = dict(zip(("gain", "delay", "T1", "T2"), plant[:4]), residence=_residence(plant))
     est = {"gain": ident.gain, "delay": ident.delay, "T1": ident.T1, "T2": ident.T2,
            "residence": ident.delay + ident.T1 + ident.T2}
-    return {k: abs(est[k] - truth[k]) <= 3.0 * ident.sigma[k] for k in truth}
+    out = {k: abs(est[k] - truth[k]) <= 3.0 * ident.sigma[k] for k in truth}
+    true_step = plant[0] * unit_response(plant[4], np.ones(n), *plant[1:4])
+    fitted = ident.gain * unit_response(ident.dt, np.ones(n), ident.delay, ident.T1, ident.T2)
+    out["step"] = float(np.max(np.abs(fitted - true_step))) <= 3.0 * ident.sigma["step"] * abs(ident.gain)
+    return out
 
 
 @pytest.mark.slow
@@ -135,10 +142,10 @@ def _covered(plant, ident) -> dict:
 def test_the_truth_lies_within_3_sigma_in_95_percent_of_seeded_plants(kind):
     """Delay and the smaller lag trade off on noisy data, so sigma is what the test holds them to."""
     seeds = range(100, 160)
-    hits = {k: 0 for k in ("gain", "delay", "T1", "T2", "residence")}
+    hits = {k: 0 for k in ("gain", "delay", "T1", "T2", "residence", "step")}
     for seed in seeds:
-        plant, _, ident = _identified(kind, seed, structure=kind, starts=2)
-        for k, ok in _covered(plant, ident).items():
+        plant, (_, _, y), ident = _identified(kind, seed, structure=kind, starts=2)
+        for k, ok in _covered(plant, ident, len(y)).items():
             hits[k] += ok
     assert all(h >= 0.95 * len(seeds) for h in hits.values()), hits
 

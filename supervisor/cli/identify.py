@@ -85,6 +85,10 @@ def _sample_time(t, dt, path: str):
     return t if t is not None else dt
 
 
+def _pct(share) -> str:
+    return "inf" if share is None else f"{100 * share:.2g}"
+
+
 def _human(rep: dict, path: str) -> str:
     m, s = rep["model"], rep["sigma"]
     w = rep["whiteness"]
@@ -95,6 +99,7 @@ def _human(rep: dict, path: str) -> str:
     if m["kind"] == "sopdt":
         lines.append(f"  T2        = {m['T2']:.4g} +- {s['T2']:.2g} s")
     lines += [f"  tau + T1 + T2 = {m['delay'] + m['T1'] + m['T2']:.4g} +- {s['residence']:.2g} s",
+              f"  unit-step response within +- {_pct(s.get('step'))} % of the gain (1 sigma, at its widest sample)",
               f"fit {rep['fit_pct']:.2f} % (NRMSE); residual whiteness: {w['inside_pct']:.0f} % of {w['lags']} "
               f"autocorrelations inside +-1.96/sqrt(N), Ljung-Box p = {w['ljung_box_p']:.3g}",
               "AIC: " + ", ".join(f"{k} {c['aic']:.2f}" for k, c in rep["candidates"].items())]
