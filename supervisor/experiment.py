@@ -25,7 +25,11 @@ the window as its baseline), then
   ``DEFAULT_STEP_MIDDLE`` of the span, at least one DAC count, ``u_resolution``); with
   ``step_back``, then manual at ``u_prior`` again until y has settled back (from the level it had
   reached) or another ``max_time_s``: a second step in the record, which identification fits with
-  the first;
+  the first. Once settled (and back), the caller's ``enough`` judges the record (``supervisor tune``: is
+  the identified step response's 1 sigma band within ``--step-sigma``?), in a worker thread while the
+  samples go on being recorded and checked; while it says no, the step (and the step back) again,
+  ``max_steps`` steps in all, each only after the last one settled (a record that did not settle ends
+  there, as ``max-time``); a record judged enough ends where it was judged;
 - **relay**: manual at ``u_prior +- relay_amplitude``, starting high; the plant's sign is read from
   y's first departure from the baseline by ``max(relay_hysteresis, SIGN_BAND sigma)`` (upward: K > 0),
   then, with e = sign (y - baseline), low once e > ``relay_hysteresis`` and high once
@@ -55,6 +59,9 @@ An unstable plant ends at ``y_limits``, at the ADC's end (``saturated``) or unse
 ``max_time_s``; identification then refuses a response that does not settle.
 """
 from __future__ import annotations
+
+import dataclasses
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -174,16 +181,39 @@ class _Run:
                 return True
         return False
 
-    def step(self) -> None:
-        """The step (checked for a response), and with ``step_back`` the step back to ``u_prior``."""
+    def step(self, enough=None) -> None:
+        """The step (checked for a response), with ``step_back`` the step back to ``u_prior``; once settled,
+        ``enough`` is asked (:meth:`judge`), and while it says no and fewer than ``max_steps`` were made, the same
+        step (and step back) again."""
         t = self.trace
         du = self.s.step_size
         if du is None:
             du = default_step(t.u_prior, self.s.u_limits, self.s.u_resolution)
-        t.settled = self.settle(t.u_prior + du, t.y_base)
+        t.settled, t.steps = self.settle(t.u_prior + du, t.y_base), 1
         response_check(t)
-        if self.s.step_back:                  # back from the level response_check measured
-            t.settled = self.settle(t.u_prior, t.y_base + t.dy) and t.settled
+        while True:
+            if self.s.step_back:                 # from the level response_check measured
+                t.settled = self.settle(t.u_prior, t.y_base + t.dy) and t.settled
+            if enough is None or not t.settled or self.judge(enough) or t.steps >= self.s.max_steps:
+                return
+            t.settled, t.steps = self.settle(t.u_prior + du, t.y_base), t.steps + 1
+
+    def judge(self, enough) -> bool:
+        """``enough`` on a copy of the record, in a worker thread, while the samples go on being recorded and
+        checked (y limits, the lease renewed: a fit may take seconds); if it says the record pins the model,
+        the record ends where it was judged (the samples since are y at rest at the last output)."""
+        t = self.trace
+        judged = dataclasses.replace(t, samples=list(t.samples))
+        with ThreadPoolExecutor(1) as pool:
+            verdict = pool.submit(enough, judged)
+            for _ in range(self.s.max_samples):
+                if verdict.done():
+                    break
+                self.take()
+            ok = bool(verdict.result())
+        if ok:
+            del t.samples[len(judged.samples):]
+        return ok
 
     def relay(self) -> None:
         """The relay until ``relay_cycles`` cycles or ``max_time_s``, then :func:`relay_check`."""
@@ -212,7 +242,7 @@ class _Run:
         return None
 
 
-def run(link, source, s: Settings, *, back_to_auto: bool = True) -> Trace:
+def run(link, source, s: Settings, *, back_to_auto: bool = True, enough=None) -> Trace:
     """Run the experiment ``s`` through ``link`` on the samples of ``source``; the unit ends at its prior output.
 
     ``link``: ``manual(u, lease_s)`` and ``auto()`` return the unit's ack (a dict, ``ok``),
@@ -220,6 +250,10 @@ def run(link, source, s: Settings, *, back_to_auto: bool = True) -> Trace:
     or None. Raises :class:`ExperimentError` (see the module text), always after the restore.
     ``back_to_auto=False``: a successful experiment leaves the unit in manual at the prior output
     (``supervisor tune`` returns it to auto once the new gain set is in; ``trace.was_auto``).
+    ``enough(trace) -> bool``: after each settled step (and step back), whether the record already pins the
+    model (``supervisor tune``: the identified step response's sigma, :class:`supervisor.tuner.Pinned`), asked
+    in a worker thread on a copy of the record; while it says no, the step (and the step back) repeat,
+    ``max_steps`` in all (see the module text).
     """
     r = _Run(link, source, s)
     try:
@@ -231,7 +265,7 @@ def run(link, source, s: Settings, *, back_to_auto: bool = True) -> Trace:
     try:
         r.baseline()
         if s.method == "step":
-            r.step()                    # checks the response itself, before any step back
+            r.step(enough)              # checks the response itself, before any step back
         else:
             r.relay()                   # checks its oscillation
         r.trace.ended = "settled" if r.trace.settled else "max-time"

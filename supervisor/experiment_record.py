@@ -54,6 +54,8 @@ class Settings:
     max_time_s: float = 300.0
     u_limits: tuple | None = None      # the unit's output limits (engineering units): the default step
     step_back: bool = False            # step: then back to u_prior, recorded until settled again
+    max_steps: int = 1                 # step back: at most this many steps (each with its step back) while
+                                       # run()'s ``enough`` says the record does not pin the model yet
     baseline_samples: int = 20
     relay_cycles: int = 4
     lease_s: float = 10.0
@@ -67,10 +69,13 @@ class Settings:
             raise ValueError(f"experiment: method: expected one of {', '.join(METHODS)}, found {self.method!r}")
         for name in ("dt", "max_time_s", "lease_s", "sample_timeout_s"):
             _positive(name, getattr(self, name))
-        for name in ("baseline_samples", "relay_cycles"):
+        for name in ("baseline_samples", "relay_cycles", "max_steps"):
             _positive(name, getattr(self, name), integer=True)
         if self.step_back and self.method != "step":
             raise ValueError(f"experiment: step back: expected with the step method only, found {self.method!r}")
+        if self.max_steps > 1 and not self.step_back:
+            raise ValueError(f"experiment: max steps: expected 1 without the step back (each step after the first "
+                             f"starts from the prior output), found {self.max_steps!r}")
         if self.method == "step" and self.step_size is None:
             if not (self.u_limits is not None and len(self.u_limits) == 2 and self.u_limits[0] < self.u_limits[1]):
                 raise ValueError(f"experiment: step size: expected one, or the unit's output limits LO < HI for the "
@@ -106,6 +111,7 @@ class Trace:
     was_auto: bool = True
     dy: float = 0.0                 # the response: y at the step's end (before any step back) less y_base;
                                     # a relay's: the oscillation's peak-to-peak
+    steps: int = 0                  # steps made (each with its step back, if any)
 
     @property
     def u(self) -> list:

@@ -49,6 +49,8 @@ class TuneSpec:
     method: str = "step"
     step_size: float | None = 0.0      # None: the experiment's default step (experiment.default_step)
     step_back: bool | None = None      # record the step back to u_prior too; None: the method's default
+    max_steps: int = 3                 # with the step back: steps at most, while the model is not pinned
+    step_sigma_pct: float = 0.75       # pinned: the identified step response's 1 sigma at most this % of |gain|
     relay_amplitude: float = 0.0
     relay_hysteresis: float = 0.0
     y_limits: tuple | None = None
@@ -98,9 +100,41 @@ def settings(spec: TuneSpec, dt: float, adc: Converter, u_limits: tuple | None =
     its first or last count is ``saturated``) and DAC resolution (the default step's middle)."""
     return ex.Settings(dt=dt, method=spec.method, step_size=spec.step_size, relay_amplitude=spec.relay_amplitude,
                        relay_hysteresis=spec.relay_hysteresis, y_limits=spec.y_limits, max_time_s=spec.max_time_s,
-                       u_limits=u_limits, step_back=step_back_of(spec), lease_s=spec.lease_s, y_resolution=adc.lsb,
+                       u_limits=u_limits, step_back=step_back_of(spec),
+                       max_steps=spec.max_steps if step_back_of(spec) else 1, lease_s=spec.lease_s, y_resolution=adc.lsb,
                        y_range=(adc.lo, adc.hi), u_resolution=dac.lsb if dac is not None else 0.0,
                        sample_timeout_s=spec.timeout_s)
+
+
+class Pinned:
+    """The experiment's ``enough``: the record pins the model once the identified unit-step response's 1 sigma
+    (:func:`supervisor.identify_fit.step_sigma`, at its worst sample) is at most ``step_sigma_pct`` % of |gain|.
+
+    Over seeded plants at the issue's hardest noise the step error stayed within 4 sigma of that band
+    (``docs/tuning.md``, "Repeated steps"), so the default 0.75 % holds the 3 % bound. The last fit is kept
+    (``fitted``), so the tuner does not fit the same record twice; a record that cannot be identified yet
+    is not pinned (the identification after the experiment says why, if it still cannot).
+    """
+
+    def __init__(self, dt: float, structure: str, step_sigma_pct: float):
+        self.dt, self.structure, self.limit = dt, structure, step_sigma_pct / 100.0
+        self.fitted, self.n = None, -1
+
+    def __call__(self, trace: ex.Trace) -> bool:
+        fitted = self.identify(trace)
+        self.fitted, self.n = fitted, len(trace.samples)
+        return fitted is not None and fitted.sigma["step"] <= self.limit
+
+    def identify(self, trace: ex.Trace):
+        """The fit of the whole record (None if it cannot be identified), kept from the last call if no
+        sample came since."""
+        from .identify import identify
+        if self.n == len(trace.samples) and self.fitted is not None:
+            return self.fitted
+        try:
+            return identify(self.dt, trace.u, trace.y, structure=self.structure)
+        except SupervisorError:
+            return None
 
 
 def write_trace(path, trace: ex.Trace, y0=None) -> None:
@@ -156,7 +190,9 @@ def tune_design(link, source, spec: TuneSpec, key: bytes | None = None) -> tuple
     if spec.settling_s is not None and spec.overshoot_pct is not None:
         disk_from_spec(spec.settling_s, spec.overshoot_pct, dt)    # a spec this period cannot meet: before the experiment
     try:
-        trace = ex.run(link, source, settings(spec, dt, adc, base.u_limits, dac), back_to_auto=spec.dry_run)
+        pinned = Pinned(dt, spec.structure, spec.step_sigma_pct)
+        trace = ex.run(link, source, settings(spec, dt, adc, base.u_limits, dac), back_to_auto=spec.dry_run,
+                       enough=pinned)
     except ex.ExperimentError as exc:            # what was recorded up to the failure, to diagnose it
         if spec.trace_path and getattr(exc, "trace", None) is not None:
             try:
@@ -166,7 +202,8 @@ def tune_design(link, source, spec: TuneSpec, key: bytes | None = None) -> tuple
         raise
     report = {"node": base.node, "experiment": {"method": spec.method, "samples": len(trace.samples),
                                                 "ended": trace.ended, "u_prior": trace.u_prior,
-                                                "step_back": step_back_of(spec), "noise_sigma": trace.noise},
+                                                "step_back": step_back_of(spec), "steps": trace.steps,
+                                                "noise_sigma": trace.noise},
               "pushed": False, "version": None, "measured": None}
     if spec.trace_path:
         try:
@@ -175,8 +212,9 @@ def tune_design(link, source, spec: TuneSpec, key: bytes | None = None) -> tuple
             _back(link, trace, report, f"tune: --trace {spec.trace_path}: cannot be written ({exc})", "trace",
                   spec.dry_run)
     try:
-        ident = identify(dt, trace.u, trace.y, structure=spec.structure)
+        ident = pinned.identify(trace) or identify(dt, trace.u, trace.y, structure=spec.structure)   # (its error)
         report["identified"] = ident.to_dict()
+        report["experiment"]["pinned"] = ident.sigma["step"] <= pinned.limit
         tuned = design_from_fit(ident, base, settling_s=spec.settling_s, overshoot_pct=spec.overshoot_pct, r=spec.r,
                                 alpha=spec.alpha, n_sigma=spec.n_sigma, key=key, step=cl_step_of(spec, trace))
     except SupervisorError as exc:

@@ -74,6 +74,45 @@ def test_the_step_back_is_recorded_by_default_and_fitted_with_the_step(tmp_path,
     assert rep["pushed"] is True and rep["measured"]["overshoot_pct"] <= P + 1.0
 
 
+def _high_runs(trace, u0) -> int:
+    """How many separate runs of u above u0 (steps) the trace CSV holds."""
+    u = [float(line.split(",")[3]) for line in trace.read_text().splitlines()[1:]]
+    high = [v > u0 + 0.25 for v in u]
+    return sum(1 for a, b in zip([False] + high, high) if b and not a)
+
+
+@pytest.mark.parametrize("max_steps", [2, 1])
+def test_a_step_response_never_pinned_repeats_the_step_up_to_max_steps_and_warns(tmp_path, capfd, max_steps):
+    """A --step-sigma no record reaches: the step and step back repeat --max-steps times in all, the fit takes
+    them all (the gain still within 3 %), and tune says the response was not pinned."""
+    trace = tmp_path / "trace.csv"
+    code = main(["tune", "--sim", "--plant", plant(tmp_path), "--step-size", "0.5", "--settling", "4",
+                 "--overshoot", "5", "--noise", "0.002", "--seed", "3", "--step-sigma", "1e-6",
+                 "--max-steps", str(max_steps), "--json", "--trace", str(trace), *SIM])
+    out, err = capfd.readouterr()
+    assert code == 0, err
+    rep = json.loads(out)
+    e = rep["experiment"]
+    assert e["steps"] == max_steps == _high_runs(trace, e["u_prior"]) and e["pinned"] is False
+    assert e["samples"] == len(trace.read_text().splitlines()) - 1
+    assert rep["identified"]["sigma"]["step"] > 1e-8
+    assert abs(rep["identified"]["model"]["gain"] / TRUTH["gain"] - 1) <= 0.03
+    assert f"warning: node 1: after {max_steps} step(s) the identified step response is known to 1 sigma" in err
+    assert rep["pushed"] is True
+
+
+def test_a_pinned_first_step_is_not_repeated_and_says_so(tmp_path, capfd):
+    trace = tmp_path / "trace.csv"
+    code = main(["tune", "--sim", "--plant", plant(tmp_path), "--step-size", "0.5", "--settling", "4",
+                 "--overshoot", "5", "--noise", "0.002", "--seed", "3", "--step-sigma", "5", "--json",
+                 "--trace", str(trace), *SIM])
+    out, err = capfd.readouterr()
+    rep = json.loads(out)
+    assert code == 0 and rep["experiment"]["steps"] == 1 == _high_runs(trace, rep["experiment"]["u_prior"])
+    assert rep["experiment"]["pinned"] is True and rep["identified"]["sigma"]["step"] <= 0.05
+    assert "warning" not in err
+
+
 def dead_plant(tmp_path) -> str:
     """A plant whose output no input reaches (B = 0), in the state-space form."""
     p = tmp_path / "dead.toml"
@@ -339,6 +378,13 @@ def test_dry_run_designs_and_reports_but_pushes_nothing(tmp_path):
     (["--node", "1", "--cl-time", "0"], "--cl-time: expected seconds > 0, found 0.0"),
     (["--node", "1", "--max-time", "nan"], "--max-time: expected seconds > 0, found nan"),
     (["--node", "1", "--seed", "-1"], "--seed: expected an integer >= 0, found -1"),
+    (["--node", "1", "--max-steps", "0"], "--max-steps: expected an integer >= 1, found 0"),
+    (["--node", "1", "--step-sigma", "0"], "--step-sigma: expected a percentage > 0, found 0.0"),
+    (["--node", "1", "--step-sigma", "inf"], "--step-sigma: expected a percentage > 0, found inf"),
+    (["--node", "1", "--max-steps", "2", "--no-step-back"],
+     "--max-steps: expected with --method step and its step back, found --no-step-back"),
+    (["--node", "1", "--method", "relay", "--relay-amplitude", "1", "--step-sigma", "1"],
+     "--step-sigma: expected with --method step and its step back, found --method relay"),
 ])
 def test_tune_refuses_bad_flags_with_one_line(argv, found, capsys):
     assert main(["tune", *argv]) == 2

@@ -209,7 +209,9 @@ def test_settled_needs_a_significant_response_and_a_flat_window():
                                        ({"y_range": (4.0, -2.0)}, "y range: expected LO < HI"),
                                        ({"method": "relay", "relay_amplitude": 0.1, "step_back": True},
                                         "step back: expected with the step method only"),
-                                       ({"dt": 0.0}, "dt: expected a number > 0")])
+                                       ({"dt": 0.0}, "dt: expected a number > 0"),
+                                       ({"max_steps": 0, "step_back": True}, "max_steps: expected an integer > 0"),
+                                       ({"max_steps": 2}, "max steps: expected 1 without the step back")])
 def test_bad_settings_are_refused_with_one_line(kw, found):
     with pytest.raises(ValueError, match=found.replace("(", r"\(")):
         settings(**kw)
@@ -364,3 +366,48 @@ def test_a_max_time_shorter_than_two_rest_windows_still_judges_the_baseline_on_t
     unit = FakeUnit(u0=0.0)
     trace = run(unit, unit, settings(max_time_s=1.5))          # at rest from the start: no ExperimentError
     assert math.isfinite(trace.noise) and math.isfinite(trace.y_base) and trace.ended in ("settled", "max-time")
+
+
+def _step_starts(trace) -> list:
+    """The indices where u leaves u_prior (each step of the record)."""
+    u = np.array(trace.u)
+    return [int(i) + 1 for i in np.flatnonzero((u[1:] != trace.u_prior) & (u[:-1] == trace.u_prior))]
+
+
+def test_the_step_and_step_back_repeat_while_enough_says_the_record_does_not_pin_the_model_yet():
+    unit, seen = FakeUnit(noise=0.002), []
+
+    def enough(trace):                          # pinned from the third step on
+        seen.append((len(trace.samples), trace.steps, trace.u[-1]))
+        return trace.steps >= 3
+    trace = run(unit, unit, settings(step_back=True, max_steps=5), enough=enough)
+    starts = _step_starts(trace)
+    assert trace.steps == 3 and len(starts) == 3 and trace.settled and trace.ended == "settled"
+    assert [s for _, s, _ in seen] == [1, 2, 3]                   # asked after each settled step back
+    assert all(u == trace.u_prior for _, _, u in seen)            # back at the prior output each time
+    assert seen[-1][0] == len(trace.samples)                      # the record ends where it was judged pinned
+    assert [n for n, _, _ in seen] == sorted(n for n, _, _ in seen)
+    u = np.array(trace.u)
+    for a in starts:                                              # the same step each time, and y back each time
+        assert u[a] == pytest.approx(0.75)
+    y = np.array(trace.y)
+    assert abs(y[-1] - 1.0) < 0.05 and abs(y[starts[1] - 1] - 1.0) < 0.05
+    assert (unit.control, unit.u) == ("auto", 0.5)
+
+
+def test_repeated_steps_stop_at_max_steps_when_never_pinned_and_without_a_judge_there_is_one():
+    unit = FakeUnit()
+    calls = []
+    trace = run(unit, unit, settings(step_back=True, max_steps=2), enough=lambda t: calls.append(t.steps) or False)
+    assert trace.steps == 2 and len(_step_starts(trace)) == 2 and calls == [1, 2]   # asked after the last too
+    unit = FakeUnit()
+    trace = run(unit, unit, settings(step_back=True, max_steps=4))
+    assert trace.steps == 1 and len(_step_starts(trace)) == 1
+
+
+def test_a_step_back_that_does_not_settle_ends_the_repeats_at_max_time():
+    unit = FakeUnit(tau_samples=400.0)               # far slower than the max time allows
+    calls = []
+    trace = run(unit, unit, settings(step_back=True, max_steps=3, max_time_s=30.0, step_size=1.0),
+                enough=lambda t: calls.append(t.steps) or False)
+    assert trace.steps == 1 and not trace.settled and trace.ended == "max-time" and calls == []

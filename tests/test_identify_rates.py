@@ -37,6 +37,25 @@ def test_a_tune_record_with_the_step_back_returns_to_u0_and_settles_again():
 
 def test_errors_of_one_seed_are_finite_relative_errors_for_both_record_kinds():
     for tune in (False, True):
-        e = ir.errors(("fopdt", 1, False, "auto", tune, 0.005))
+        e = ir.errors(("fopdt", 1, False, "auto", tune, 0.005, 1, 0.75))
         assert e["chosen"] in ("fopdt", "sopdt")
         assert all(math.isfinite(e[k]) and 0.0 <= e[k] < 0.2 for k in ("gain", "step", "residence")), e
+
+
+def _steps(u, u0) -> int:
+    u = np.asarray(u)
+    return int(np.count_nonzero((u[1:] != u0) & (u[:-1] == u0)))
+
+
+def test_a_tune_record_repeats_the_step_while_the_fit_does_not_pin_it_and_keeps_the_first_steps_record():
+    """--max-steps: the first step (and step back) are the one-step record's, sample for sample; an unreachable
+    --step-sigma gives all the steps asked, an easy one stops after the first."""
+    def rec(**kw):
+        rng = np.random.default_rng(11)
+        return ir.tune_record(rng, random_plant(rng, "sopdt"), back=True, **kw)
+    _, u1, y1 = rec()
+    _, u3, y3 = rec(max_steps=3, step_sigma_pct=1e-6)
+    _, ue, ye = rec(max_steps=3, step_sigma_pct=50.0)
+    assert _steps(u1, u1[0]) == 1 and _steps(u3, u3[0]) == 3 and _steps(ue, ue[0]) == 1
+    assert np.array_equal(u3[:len(u1)], u1) and np.array_equal(y3[:len(y1)], y1)
+    assert np.array_equal(ue, u1) and np.array_equal(ye, y1)

@@ -50,6 +50,12 @@ def add_subparser(sub) -> argparse.ArgumentParser:
                            "on noisy data, for twice the time)")
     back.add_argument("--no-step-back", dest="step_back", action="store_const", const=False,
                       help="record the step alone (the output still goes back, unrecorded): half the experiment")
+    g.add_argument("--max-steps", type=int, default=None, metavar="N",
+                   help="with the step back: repeat the step and the step back until the identified step response "
+                        "is pinned (--step-sigma), N steps at most (default 3; 1: one step)")
+    g.add_argument("--step-sigma", type=float, default=None, metavar="PCT",
+                   help="pinned: the identified unit-step response's 1 sigma band, at its widest, at most PCT %% of "
+                        "the gain (default 0.75: the 3 %% bound is 4 sigma)")
     g.add_argument("--relay-amplitude", type=float, default=None, metavar="A", help="relay: u_prior +- A")
     g.add_argument("--relay-hysteresis", type=float, default=None, metavar="H",
                    help="relay: switch when y crosses its baseline +- H (default 0)")
@@ -106,6 +112,14 @@ def check(args) -> str | None:
         return f"--step-size: expected a finite number other than 0 for --method step, found {args.step_size}"
     if args.step_back is True and args.method != "step":
         return f"--step-back: expected with --method step only, found --method {args.method}"
+    for flag, v in (("--max-steps", args.max_steps), ("--step-sigma", args.step_sigma)):
+        if v is not None and (args.method != "step" or args.step_back is False):
+            return (f"{flag}: expected with --method step and its step back, found "
+                    f"{'--no-step-back' if args.method == 'step' else '--method ' + args.method}")
+    if args.max_steps is not None and args.max_steps < 1:
+        return f"--max-steps: expected an integer >= 1, found {args.max_steps}"
+    if args.step_sigma is not None and not (math.isfinite(args.step_sigma) and args.step_sigma > 0):
+        return f"--step-sigma: expected a percentage > 0, found {args.step_sigma}"
     if args.method == "relay" and not (args.relay_amplitude or 0) > 0:
         return f"--relay-amplitude: expected a number > 0 for --method relay, found {args.relay_amplitude}"
     for flag, v in (("--relay-amplitude", args.relay_amplitude), ("--relay-hysteresis", args.relay_hysteresis)):
@@ -179,7 +193,10 @@ def check_sim(args) -> str | None:
 
 def spec_of(args):
     from ..tuner import TuneSpec
+    d = TuneSpec()
     return TuneSpec(method=args.method, step_size=args.step_size, step_back=args.step_back,
+                    max_steps=d.max_steps if args.max_steps is None else args.max_steps,
+                    step_sigma_pct=d.step_sigma_pct if args.step_sigma is None else args.step_sigma,
                     relay_amplitude=args.relay_amplitude or 0.0, relay_hysteresis=args.relay_hysteresis or 0.0,
                     y_limits=tuple(args.y_limits) if args.y_limits else None, max_time_s=args.max_time,
                     settling_s=args.settling, overshoot_pct=args.overshoot, r=args.r, alpha=args.alpha,
@@ -234,11 +251,13 @@ def _num(v) -> str:
 
 def _human(rep: dict) -> str:
     i = (rep.get("identified") or {}).get("model", {})
-    lines = [f"node {rep['node']}: {rep['experiment']['method']} experiment, {rep['experiment']['samples']} samples "
-             f"({rep['experiment']['ended']})",
+    e = rep["experiment"]
+    lines = [f"node {rep['node']}: {e['method']} experiment, {e['samples']} samples ({e['ended']}"
+             + (f", {e['steps']} steps" if e.get("steps", 1) > 1 else "") + ")",
              f"identified {i.get('kind')}: gain {i.get('gain', math.nan):.4g}, delay {i.get('delay', math.nan):.4g} s, "
              f"T1 {i.get('T1', math.nan):.4g} s, T2 {i.get('T2', math.nan):.4g} s "
-             f"(fit {rep['identified']['fit_pct']:.1f} %)",
+             f"(fit {rep['identified']['fit_pct']:.1f} %; step response 1 sigma "
+             f"{100 * rep['identified']['sigma'].get('step', math.nan):.2g} % of the gain)",
              f"design: r = {rep['design']['r']:.4g}, alpha = {rep['design']['alpha']:.4g}; robust: "
              f"{'yes' if rep['robust']['ok'] else 'no'} (worst margin {rep['robust']['worst_margin']:.3g})"]
     lines.append(f"pushed version {rep['version']}" if rep["pushed"] else "not pushed (--dry-run)")
@@ -266,6 +285,11 @@ def run(args) -> int:
     except (ValueError, *USER_ERRORS) as exc:        # flags, files or settings refused before anything ran
         return error(exc)
     print(json_text(rep) if args.json else _human(rep))
+    if rep["experiment"].get("pinned") is False and rep["experiment"]["step_back"]:
+        e, sig = rep["experiment"], 100 * rep["identified"]["sigma"]["step"]
+        print(f"warning: node {rep['node']}: after {e['steps']} step(s) the identified step response is known to "
+              f"1 sigma = {sig:.2g} % of the gain, not the {spec.step_sigma_pct:g} % asked (--step-sigma): a larger "
+              f"--step-size or --max-steps", file=sys.stderr)
     if rep.get("spec_met") is False:               # pushed and running; the JSON has it too
         print(f"warning: node {rep['node']}: the measured step misses the spec: {'; '.join(rep['spec_misses'])} "
               f"(version {rep['version']} stays pushed)", file=sys.stderr)
