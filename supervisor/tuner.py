@@ -9,10 +9,11 @@ model is identified (:func:`supervisor.identify.identify`) and the design is mad
 the corners of the identified box (:func:`supervisor.tuning.design_from_fit`); then the set is
 pushed and the unit returned to auto (bumpless: from the prior output, with the new gains). Any
 failure before the push returns the unit to auto with its old set and pushes nothing
-(``--dry-run`` stops there too). The closed-loop check steps the set-point by ``cl_step``
-(default: the experiment's response), records ``cl_time_s`` (default: three times the
-predicted settling time), reports the metrics of :func:`supervisor.simulate.phase_metrics`
-(the keys of ``supervisor design``'s), and puts the set-point back.
+(``--dry-run`` stops there too). The closed-loop check (:mod:`supervisor.closed_loop`) steps the
+set-point by ``cl_step`` (default: the experiment's response), records ``cl_time_s`` (default: three
+times the predicted settling time), reports the metrics of :func:`supervisor.simulate.phase_metrics`
+(the keys of ``supervisor design``'s) on y smoothed against the measurement noise, and puts the
+set-point back.
 """
 from __future__ import annotations
 
@@ -25,9 +26,12 @@ import numpy as np
 from contract.scaling import Converter
 
 from . import experiment as ex
+from .closed_loop import ClosedLoopError, cl_step_of, closed_loop
 from .errors import SupervisorError
-from .simulate import phase_metrics
 from .spec import DesignSpec
+
+
+MAX_HANDOVER = 1000      #: samples at most that the hand-over waits for the observer
 
 
 class TuneError(SupervisorError, RuntimeError):
@@ -104,6 +108,37 @@ def settings(spec: TuneSpec, dt: float, adc: Converter, u_limits: tuple | None =
                        max_steps=spec.max_steps if step_back_of(spec) else 1, lease_s=spec.lease_s, y_resolution=adc.lsb,
                        y_range=(adc.lo, adc.hi), u_resolution=dac.lsb if dac is not None else 0.0,
                        sample_timeout_s=spec.timeout_s)
+
+
+def observer_samples(result, settle: float = 1e-3) -> int:
+    """Samples for the new set's observer (3.4) to forget the estimate it starts from: its error e(l) =
+    (I - F C) A e(l-1) shrinks by ``settle`` in ln(settle) / ln(rho) samples (rho: the observer poles'
+    largest modulus, ``result.observer_poles``), plus the plant order n; n for a dead-beat observer."""
+    n = len(result.observer_poles)
+    rho = float(np.max(np.abs(result.observer_poles))) if n else 0.0
+    if rho < 1e-9:
+        return n
+    return n + min(MAX_HANDOVER, math.ceil(math.log(settle) / math.log(min(rho, 1.0 - 1e-9))))
+
+
+def hand_over(link, source, ack: dict, samples: int, u_prior: float, spec: TuneSpec) -> dict:
+    """Keep the unit in manual at ``u_prior`` for ``samples`` samples after the new set applied (``ack``'s
+    sample): the observer runs on y and u there (manual mode's tracking), so its estimate is the new model's
+    when auto comes. A switch keeps the estimate of the old set, which means nothing in another model's
+    states (the factory set's second lag becomes a dead-time register of the tuned FOPDT): auto at once
+    after the push kicked the output to its limit and into a limit cycle. Returns ``{at, samples}``."""
+    at = int(ack.get("sample") or 0)
+    try:
+        link.manual(u_prior, spec.lease_s)          # the lease for the wait
+    except OSError as exc:
+        raise TuneError(f"tune: pushed, but the unit stopped answering: {exc}", reason="silent") from None
+    source.flush()
+    while True:
+        smp = source.next(spec.timeout_s)
+        if smp is None:
+            raise TuneError(f"tune: pushed, but no sample for {spec.timeout_s:g} s before auto", reason="silent")
+        if smp.sample >= at + samples:
+            return {"at": at, "samples": samples}
 
 
 class Pinned:
@@ -236,6 +271,10 @@ def tune_design(link, source, spec: TuneSpec, key: bytes | None = None) -> tuple
     if not trace.was_auto:
         report["note"] = "the unit was not in auto before: left in manual at its prior output, no closed-loop step"
         return report, tuned
+    try:
+        report["handover"] = hand_over(link, source, ack, observer_samples(tuned.result), trace.u_prior, spec)
+    except TuneError as exc:                   # pushed: the report says so
+        raise TuneError(str(exc), report, exc.reason) from None
     ack = link.auto()
     if not ack.get("ok"):
         raise TuneError(f"tune: pushed, but node {base.node} refused auto: {ack.get('reason')} ({ack.get('message')})",
@@ -243,56 +282,9 @@ def tune_design(link, source, spec: TuneSpec, key: bytes | None = None) -> tuple
     source.flush()
     try:
         report["measured"] = closed_loop(link, source, spec, state, trace, tuned.predicted, dt, adc)
-    except TuneError as exc:                   # pushed: the report says so
+    except ClosedLoopError as exc:             # pushed: the report says so
         raise TuneError(str(exc), report, exc.reason) from None
     if spec.settling_s is not None and spec.overshoot_pct is not None:
         misses = spec_misses(report["measured"], spec.settling_s, spec.overshoot_pct)
         report["spec_met"], report["spec_misses"] = not misses, misses
     return report, tuned
-
-
-def cl_step_of(spec: TuneSpec, trace: ex.Trace) -> float:
-    """The closed-loop check's set-point step (and the prediction's): ``cl_step``, else the experiment's
-    response (before any step back; a relay's: its oscillation's peak-to-peak)."""
-    return spec.cl_step if spec.cl_step is not None else abs(trace.dy)
-
-
-def _cl_plan(spec: TuneSpec, state, trace, predicted, dt, adc) -> tuple:
-    """(set-point before, set-point of the step, samples to record) of the closed-loop check."""
-    y0, step = float(state.get("y0") or 0.0), cl_step_of(spec, trace)
-    lo, hi = spec.y_limits or (adc.lo, adc.hi)
-    target = y0 + step if lo <= y0 + step <= hi else y0 - step
-    settle = predicted.get("settling_time_s")
-    horizon = spec.cl_time_s or 3.0 * max(spec.settling_s or 0.0, settle if settle and math.isfinite(settle) else 0.0)
-    return y0, target, max(30, int(math.ceil((horizon or 30 * dt) / dt)))
-
-
-def closed_loop(link, source, spec: TuneSpec, state, trace, predicted, dt, adc) -> dict:
-    """The closed-loop set-point step with the new set: its metrics, then the set-point back."""
-    y0, target, n = _cl_plan(spec, state, trace, predicted, dt, adc)
-    for _ in range(n):                         # let the new loop settle at y0 first
-        if source.next(spec.timeout_s) is None:
-            raise TuneError(f"tune: node {state.get('node')}: no sample for {spec.timeout_s:g} s after the push",
-                            reason="closed-loop")
-    ack = link.setpoint(target)
-    if not ack.get("ok"):
-        raise TuneError(f"tune: the closed-loop step was refused: {ack.get('reason')} ({ack.get('message')})",
-                        reason="closed-loop")
-    at = ack["sample"]
-    rows = []
-    while len(rows) < n + 1:
-        smp = source.next(spec.timeout_s)
-        if smp is None:
-            link.setpoint(y0)
-            raise TuneError(f"tune: no sample for {spec.timeout_s:g} s during the closed-loop step",
-                            reason="closed-loop")
-        if smp.sample >= at - 1 and smp.y is not None:
-            rows.append(smp)
-    link.setpoint(y0)
-    ys = np.array([s.y for s in rows])
-    us = np.array([s.u for s in rows])
-    res = {"y": ys, "y0": np.array([y0] + [target] * (len(rows) - 1)), "du": np.diff(us, prepend=us[0]),
-           "t_s": np.arange(len(rows)) * dt}
-    m = phase_metrics(res, 1, None, q=spec.q, h=spec.h, dt_s=dt)
-    return {k: _json(int(v) if isinstance(v, (int, np.integer)) else float(v)) for k, v in m.items()} | \
-        {"step": [y0, target], "samples": len(rows) - 1}

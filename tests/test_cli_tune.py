@@ -8,11 +8,12 @@ the TOML's own numbers. The abort paths leave the unit in auto with its start se
 import json
 import os
 
+import numpy as np
 import pytest
 
 from local_unit.staged import Control
 from supervisor.cli import main
-from supervisor.experiment import ExperimentError
+from supervisor.experiment import ExperimentError, Sample
 from supervisor.experiment_io import CanSource, ZenohModeLink
 from supervisor.spec import DesignSpec
 from supervisor.tune_sim import free_port, sim_rig
@@ -433,3 +434,97 @@ def test_a_settling_time_the_units_period_cannot_meet_is_refused_before_the_expe
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and err[-1].startswith("error: ") and "settling_s" in err[-1], err
     assert not trace.exists()                   # no experiment ran: the trace is written after it
+
+
+def _factory_and_tuned():
+    """The sim unit's factory set (a placeholder SOPDT) and a set tuned for plant A (FOPDT 2.2 / 0.35 / 1.6,
+    dt 0.1): both of order n = 5, in different states (a second lag there, a dead-time register here)."""
+    import dataclasses
+    from supervisor.pipeline import build
+    from supervisor.spec import ModelSpec
+    from supervisor.tune_sim import factory_set
+    base = DesignSpec(y_range=(-2.0, 4.0), u_range=(-2.0, 2.0), node=1)
+    model = ModelSpec(kind="sopdt", dt_s=0.1, gain=2.2, delay_s=0.35, T1_s=1.6, T2_s=0.0)
+    res = build(dataclasses.replace(base, model=model, r=0.176, alpha=0.736, version=2))
+    return factory_set(base, 0.1), res
+
+
+def _handover_outputs(gap: int, n: int = 30) -> list:
+    """DAC counts of a loop held in manual at the zero count with y at rest one ADC count above its zero, the
+    tuned set switched in at sample 0, auto from sample ``gap`` on (what a push then auto does on the unit)."""
+    from local_unit import loop
+    gs0, res = _factory_and_tuned()
+    s = loop.LoopQ31()
+    loop.init(s, gs0)
+    adc = gs0.adc_zero + 1
+    for _ in range(20):
+        loop.track(s, adc, gs0.dac_zero)
+    loop.switch(s, res.gainset)
+    return [loop.track(s, adc, gs0.dac_zero) if l < gap else loop.step(s, adc) for l in range(n)]
+
+
+def test_auto_right_after_a_push_of_another_model_kicks_the_output_and_the_hand_over_waits_it_out():
+    """Why tune holds manual after its push: the switch keeps the factory set's estimate, which the tuned
+    model reads as a phantom input in its dead-time registers; observer_samples in manual forget it."""
+    from supervisor.tuner import observer_samples
+    gs0, res = _factory_and_tuned()
+    zero, span = gs0.dac_zero, 1 << res.gainset.dac_bits
+    kicked = _handover_outputs(1)
+    assert max(abs(d - zero) for d in kicked) > 0.01 * span         # auto one sample after the push: a bump (from
+                                                                     # one ADC count of y; on the rig: a limit cycle)
+    k = observer_samples(res)
+    assert res.gainset.n <= k <= res.gainset.n + 2                   # a dead-beat observer: n samples (+1: eig)
+    waited = _handover_outputs(k)
+    assert max(abs(d - zero) for d in waited) <= 2                   # after the hand-over: no bump
+
+
+def test_observer_samples_follow_the_observer_poles():
+    from types import SimpleNamespace
+    from supervisor.tuner import MAX_HANDOVER, observer_samples
+    assert observer_samples(SimpleNamespace(observer_poles=np.zeros(3))) == 3
+    assert observer_samples(SimpleNamespace(observer_poles=np.array([0.5, 0.1j]))) == 2 + 10    # 0.5^10 < 1e-3
+    assert observer_samples(SimpleNamespace(observer_poles=np.array([1.0]))) == 1 + MAX_HANDOVER
+
+
+class _Samples:
+    """A source of closed samples from ``first`` on (None after ``last``) that counts flushes."""
+
+    def __init__(self, first, last=10 ** 9):
+        self.l, self.last, self.flushed = first, last, 0
+
+    def next(self, timeout_s):
+        if self.l > self.last:
+            return None
+        self.l += 1
+        return Sample(self.l - 1, 0.0, 0.0)
+
+    def flush(self):
+        self.flushed += 1
+
+
+class _ModeLink:
+    def __init__(self, fail=False):
+        self.calls, self.fail = [], fail
+
+    def manual(self, u, lease_s):
+        if self.fail:
+            raise OSError("no ack")
+        self.calls.append((u, lease_s))
+        return {"ok": True}
+
+
+def test_the_hand_over_renews_manual_and_returns_once_the_observer_had_its_samples():
+    from supervisor.tuner import hand_over
+    link, src = _ModeLink(), _Samples(700)
+    out = hand_over(link, src, {"ok": True, "sample": 705}, 6, 0.25, TuneSpec(lease_s=7.0))
+    assert out == {"at": 705, "samples": 6} and src.l == 712 and src.flushed == 1    # sample 711 = 705 + 6 read
+    assert link.calls == [(0.25, 7.0)]
+
+
+@pytest.mark.parametrize("link, src, found", [(_ModeLink(fail=True), _Samples(0), "stopped answering: no ack"),
+                                              (_ModeLink(), _Samples(0, last=3), "no sample for 5 s before auto")])
+def test_a_unit_silent_during_the_hand_over_is_reason_silent(link, src, found):
+    from supervisor.tuner import hand_over
+    with pytest.raises(TuneError, match=found) as exc:
+        hand_over(link, src, {"ok": True, "sample": 2}, 5, 0.0, TuneSpec())
+    assert exc.value.reason == "silent"
