@@ -204,13 +204,19 @@ class _Run:
         the record ends where it was judged (the samples since are y at rest at the last output)."""
         t = self.trace
         judged = dataclasses.replace(t, samples=list(t.samples))
-        with ThreadPoolExecutor(1) as pool:
+        pool = ThreadPoolExecutor(1)
+        try:
             verdict = pool.submit(enough, judged)
             for _ in range(self.s.max_samples):
                 if verdict.done():
                     break
-                self.take()
-            ok = bool(verdict.result())
+                self.take()             # an abort here restores at once: the fit is not waited for
+            try:
+                ok = bool(verdict.result())
+            except Exception:           # noqa: BLE001 - a judge that fails has not judged: the step goes on
+                ok = False
+        finally:
+            pool.shutdown(wait=False)
         if ok:
             del t.samples[len(judged.samples):]
         return ok

@@ -411,3 +411,21 @@ def test_a_step_back_that_does_not_settle_ends_the_repeats_at_max_time():
     trace = run(unit, unit, settings(step_back=True, max_steps=3, max_time_s=30.0, step_size=1.0),
                 enough=lambda t: calls.append(t.steps) or False)
     assert trace.steps == 1 and not trace.settled and trace.ended == "max-time" and calls == []
+
+
+def test_a_judge_that_fails_counts_as_not_pinned_and_y_leaving_its_limits_while_it_judges_still_aborts():
+    unit = FakeUnit()
+    trace = run(unit, unit, settings(step_back=True, max_steps=2), enough=lambda t: 1 / 0)
+    assert trace.steps == 2 and (unit.control, unit.u) == ("auto", 0.5)
+    import threading
+    release = threading.Event()
+    unit = FakeUnit(silent_after=None)
+
+    def slow(trace):                             # y is pushed out of its limits while this one judges
+        unit.x = 9.0
+        release.wait(5.0)
+        return True
+    with pytest.raises(ExperimentError, match="left the y limits") as exc:
+        run(unit, unit, settings(step_back=True, max_steps=2, y_limits=(-5.0, 5.0)), enough=slow)
+    release.set()
+    assert exc.value.reason == "y-limits" and (unit.control, unit.u) == ("auto", 0.5)
