@@ -54,6 +54,10 @@ step, the innovation of (3.4), the increment (2.12) and the velocity form (2.13)
     switch: xhat << sX             W 2^sX                     (from a running set in Q0, the worst)
     switch: y0 + (adc_zero << sX)  (W + adc_zero) 2^sX        (its io equals this set's, else refused)
     switch: u_abs << sU            2^dac_bits 2^sU
+
+A switch to a set of another model (``loop.same_model`` false) also forms C*xhat of the running set,
+the bound of that set's own C*x0 (xhat is int32 as x0 is; checked when that set was accepted), rounded
+down by its sC and saturated to int32 in the new sX, then runs resume's passes on it.
 """
 from __future__ import annotations
 

@@ -128,27 +128,43 @@ def load_setpoint(s: LoopQ31, y0_q16: int) -> None:
     set_setpoint(s, align(y0_q16, SETPOINT_SHIFT, s.sX))
 
 
+def same_model(s: LoopQ31, gs: GainSet) -> bool:
+    """Whether ``gs`` models the plant in the running set's states: the same order n, Q-formats of A, B, C
+    and integers of A, B, C (its F, K, limits, set-point and sX may differ)."""
+    n = gs.n
+    if n != s.n or (gs.sA, gs.sB, gs.sC) != (s.sA, s.sB, s.sC):
+        return False
+    return (all(s.A[i * N_MAX + j] == gs.A[i * n + j] for i in range(n) for j in range(n))
+            and all(s.B[i] == gs.B[i] and s.C[i] == gs.C[i] for i in range(n)))
+
+
 def switch(s: LoopQ31, gs: GainSet) -> None:
     """Load a new gain set between two samples, bumplessly.
 
-    The output u(l-1) and the estimate are kept (re-expressed in the new Q-formats),
-    so the next sample moves u only by the new gains' own increment. A change of
-    plant order resets the estimate (there is no state to carry over).
+    The output u(l-1) is kept (re-expressed in the new Q-formats), so the next sample moves u
+    only by the new gains' own increment. The estimate is kept too (re-expressed) when the new set
+    models the plant in the same states (:func:`same_model`); otherwise the old estimate means
+    nothing in the new model's states (another model's second lag would read as a dead-time
+    register), and the estimate becomes the new observer's rest for the output held and the old
+    estimate's output y = C xhat (:func:`_settle`, as :func:`resume` does for a measurement).
     """
     u_abs_q = s.u_q + (s.dac_zero << s.sU)
-    old_sX, old_sU, old_n = s.sX, s.sU, s.n
+    old_sX, old_sU = s.sX, s.sU
     y0_abs = s.y0_q + (s.adc_zero << old_sX)
+    same = same_model(s, gs)
+    y_est = 0 if same else _output(s, s.xhat)                         # Q old sX, from adc_zero
     _load_coefficients(s, gs)
-    if gs.n == old_n:
+    u_rel = align(u_abs_q, old_sU, s.sU) - (s.dac_zero << s.sU)
+    s.u_q = clamp(u_rel, s.u_min_q, s.u_max_q)
+    s.dac_prev = rshift_round(s.u_q, s.sU)
+    s.y0_q = sat32(align(y0_abs, old_sX, s.sX) - (s.adc_zero << s.sX))
+    if same:
         for i in range(gs.n):
             s.xhat[i] = sat32(align(s.xhat[i], old_sX, s.sX))
     else:
         for i in range(N_MAX):
             s.xhat[i] = 0
-    u_rel = align(u_abs_q, old_sU, s.sU) - (s.dac_zero << s.sU)
-    s.u_q = clamp(u_rel, s.u_min_q, s.u_max_q)
-    s.dac_prev = rshift_round(s.u_q, s.sU)
-    s.y0_q = sat32(align(y0_abs, old_sX, s.sX) - (s.adc_zero << s.sX))
+        _settle(s, sat32(align(y_est, old_sX, s.sX)), SETTLE_PASSES * gs.n)   # refusal() keeps adc_zero
 
 
 def predict(s: LoopQ31) -> None:
@@ -170,13 +186,18 @@ def coast(s: LoopQ31) -> None:
         s.xhat[i] = s.x0[i]
 
 
+def _output(s: LoopQ31, x) -> int:
+    """C x in Q sX (``x`` in Q sX)."""
+    acc = 0
+    for j in range(s.n):
+        acc = mac(acc, s.C[j], x[j])                                # Q(sC + sX)
+    return rshift_round(acc, s.sC)
+
+
 def _innovation(s: LoopQ31, yq: int) -> int:
     """Predict x0 (3.4) and return y - C x0 in Q sX (``yq``: y in Q sX)."""
     predict(s)
-    acc = 0
-    for j in range(s.n):
-        acc = mac(acc, s.C[j], s.x0[j])                             # Q(sC + sX)
-    return sat32(yq - rshift_round(acc, s.sC))                      # Q sX
+    return sat32(yq - _output(s, s.x0))                             # Q sX
 
 
 def _corrected(s: LoopQ31, i: int, innov: int) -> int:
@@ -240,8 +261,16 @@ def resume(s: LoopQ31, adc: int, dac: int) -> None:
     of the estimate from zero. The output u is not changed.
     """
     hold(s, dac)
-    yq = _measured(s, adc)
-    for _ in range(RESUME_ITERATIONS):
+    _settle(s, _measured(s, adc), RESUME_ITERATIONS)
+
+
+SETTLE_PASSES = 4          #: :func:`switch` to another model: this many observer passes per state (4 n)
+
+
+def _settle(s: LoopQ31, yq: int, passes: int) -> None:
+    """``passes`` passes of the observer (3.4) on the one output ``yq`` (Q sX) with u(l-1) held, from the
+    current estimate (:func:`resume`, :func:`switch`)."""
+    for _ in range(passes):
         innov = _innovation(s, yq)
         for i in range(s.n):
             s.xhat[i] = _corrected(s, i, innov)

@@ -463,19 +463,18 @@ def _handover_outputs(gap: int, n: int = 30) -> list:
     return [loop.track(s, adc, gs0.dac_zero) if l < gap else loop.step(s, adc) for l in range(n)]
 
 
-def test_auto_right_after_a_push_of_another_model_kicks_the_output_and_the_hand_over_waits_it_out():
-    """Why tune holds manual after its push: the switch keeps the factory set's estimate, which the tuned
-    model reads as a phantom input in its dead-time registers; observer_samples in manual forget it."""
+@pytest.mark.parametrize("gap", [1, 2, None])
+def test_auto_after_a_push_of_another_model_is_bumpless_at_once_and_after_the_hand_over(gap):
+    """The factory set's estimate means nothing in the tuned model's states (its second lag would read as a
+    dead-time register: auto one sample after the push kicked the output by 73 counts, and on the rig into a
+    limit cycle); the switch re-estimates at the new model's rest, and tune's hand-over (observer_samples in
+    manual) gives the observer real samples on top."""
     from supervisor.tuner import observer_samples
     gs0, res = _factory_and_tuned()
-    zero, span = gs0.dac_zero, 1 << res.gainset.dac_bits
-    kicked = _handover_outputs(1)
-    assert max(abs(d - zero) for d in kicked) > 0.01 * span         # auto one sample after the push: a bump (from
-                                                                     # one ADC count of y; on the rig: a limit cycle)
     k = observer_samples(res)
     assert res.gainset.n <= k <= res.gainset.n + 2                   # a dead-beat observer: n samples (+1: eig)
-    waited = _handover_outputs(k)
-    assert max(abs(d - zero) for d in waited) <= 2                   # after the hand-over: no bump
+    outputs = _handover_outputs(k if gap is None else gap)
+    assert max(abs(d - gs0.dac_zero) for d in outputs) <= 2
 
 
 def test_observer_samples_follow_the_observer_poles():

@@ -185,16 +185,21 @@ def test_n_max_4_build_matches_for_small_plants_and_refuses_larger_ones(lib4, ca
         lib4.gainset(big.gs)
 
 
-def test_switch_to_another_plant_order_resets_the_estimate_but_keeps_the_output(lib8, cases):
+def test_switch_to_another_model_settles_the_estimate_as_the_python_unit_does_and_keeps_the_output(lib8, cases):
+    """Another plant order (another model): the estimate is the new observer's rest for the output held and
+    the old estimate's C xhat (local_unit.loop.switch), the same integers as the Python twin's."""
+    from local_unit import loop as pyloop
     a = next(c for c in cases if c.gs.n == 3)
     b = next(c for c in cases if c.gs.n == 5)
     ga, gb = lib8.gainset(a.gs), lib8.gainset(b.gs)
-    S = lib8.Loop()
+    S, P = lib8.Loop(), pyloop.LoopQ31()
     lib8.loop_init(ct.byref(S), ct.byref(ga), 1)
+    pyloop.init(P, a.gs)
     for adc in (a.gs.adc_zero + 40, a.gs.adc_zero + 80, a.gs.adc_zero + 120):
-        lib8.loop_step(ct.byref(S), adc)
+        assert lib8.loop_step(ct.byref(S), adc) == pyloop.step(P, adc)
     u_abs = S.dac_prev + a.gs.dac_zero
     lib8.loop_switch(ct.byref(S), ct.byref(gb))
-    assert list(S.xhat) == [0] * 8
+    pyloop.switch(P, b.gs)
+    assert list(S.xhat)[:5] == list(P.xhat)[:5] and any(S.xhat) and list(S.xhat)[5:] == [0] * 3
     # bumpless: the absolute output carries over, re-rounded once into the new Q-format (at most one count)
     assert abs(S.dac_prev + b.gs.dac_zero - min(max(u_abs, b.gs.u_min), b.gs.u_max)) <= 1

@@ -132,3 +132,45 @@ def test_coast_holds_the_output_and_runs_the_model_open_loop(converters):
                      + Fraction(gs.B[i] * u_rel, 1 << gs.sB) * (1 << gs.sX))
             assert abs(s.xhat[i] - exact) <= 1
     assert s.xhat[0] != 0                              # B u moved the open-loop estimate
+
+
+def _plant_loop(res, plant, n, x=None, s=None, y0=1.0):
+    """Run the integer loop of ``res`` (a pipeline Result) on ``plant`` (its model, states x) for n samples
+    at the set-point y0; (DAC counts, x, s)."""
+    from supervisor.models import sopdt_model  # noqa: F401  (the plants below)
+    adc, dac = res.adc, res.dac
+    if s is None:
+        s = loop.LoopQ31()
+        loop.init(s, res.gainset)
+        loop.set_setpoint(s, round(y0 / adc.lsb * (1 << s.sX)) if False else 0)
+        loop.load_setpoint(s, round((y0 - adc.to_value(res.gainset.adc_zero)) / adc.lsb * (1 << 16)))
+    x = np.zeros(plant.A.shape[0]) if x is None else x
+    out = []
+    for _ in range(n):
+        y = float(np.ravel(plant.C @ x)[0])
+        d = loop.step(s, adc.to_counts(y))
+        out.append(d)
+        x = plant.A @ x + plant.B.ravel() * dac.to_value(d)
+    return out, x, s
+
+
+def test_a_switch_to_a_set_of_another_model_at_rest_is_bumpless():
+    """A FOPDT plant held at y0 = 1 by a set designed for an SOPDT stand-in (other states, other n), then
+    switched to a set designed for its FOPDT: the estimate is re-made at the new model's rest (it was kept
+    across the same n, or zeroed: the output jumped)."""
+    import dataclasses as dc
+    from supervisor.models import sopdt_model
+    from supervisor.pipeline import build
+    from supervisor.spec import DesignSpec, ModelSpec
+    base = DesignSpec(y_range=(-2.0, 4.0), u_range=(-2.0, 2.0), node=1)
+    plant = sopdt_model(2.2, 0.35, 1.6, 0.0, 0.1)
+    for stand_in in (dict(gain=2.0, delay_s=0.2, T1_s=1.2, T2_s=0.4), dict(gain=1.0, delay_s=0.0, T1_s=1.0, T2_s=0.3)):
+        old = build(dc.replace(base, model=ModelSpec(kind="sopdt", dt_s=0.1, **stand_in), q=1e-3, version=1))
+        new = build(dc.replace(base, model=ModelSpec(kind="sopdt", dt_s=0.1, gain=2.2, delay_s=0.35, T1_s=1.6,
+                                                     T2_s=0.0), r=0.176, alpha=0.736, version=2))
+        before, x, s = _plant_loop(old, plant, 600)
+        rest = float(np.mean(before[-50:]))
+        assert max(abs(d - rest) for d in before[-50:]) <= 4                  # at rest, within its ripple
+        loop.switch(s, new.gainset)
+        after, _, _ = _plant_loop(new, plant, 40, x=x, s=s)
+        assert max(abs(d - rest) for d in after) <= 6, (stand_in, after[:10])

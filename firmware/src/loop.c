@@ -106,20 +106,53 @@ static int32_t rebase(int32_t v, int32_t z0, int32_t z1, int s0, int s1)
     return q32(fx_add64(v, fx_rshift_round((int64_t)z0 - z1, -s0)), s0 - s1);
 }
 
+/* gs models the plant in the states of a (local_unit.loop.same_model): the same n, Q-formats of A, B, C and
+ * integers of A (packed n x n), B and C. */
+static int same_model(const gainset_t *a, const gainset_t *gs)
+{
+    int n = gs->n, i;
+
+    if (n != a->n || a->sA != gs->sA || a->sB != gs->sB || a->sC != gs->sC) {
+        return 0;
+    }
+    for (i = 0; i < n * n; i++) {
+        if (a->A[i] != gs->A[i]) {
+            return 0;
+        }
+    }
+    for (i = 0; i < n; i++) {
+        if (a->B[i] != gs->B[i] || a->C[i] != gs->C[i]) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static int64_t dot(const int32_t *a, const int32_t *x, int n);
+static void settle(loop_q31_t *S, int32_t yq);
+
 int loop_switch(loop_q31_t *S, const gainset_t *gs)
 {
     const gainset_t *old = S->gs;
-    int i;
+    int same, i;
+    int64_t y_est = 0;
 
     if (gs->n < 1 || gs->n > N_MAX) {
         return LOOP_ERR_N;
     }
-    for (i = 0; i < N_MAX; i++) {   /* the same order: re-expressed (the first n), else zeroed */
-        S->xhat[i] = gs->n != old->n ? 0 : i < gs->n ? q32(S->xhat[i], old->sX - gs->sX) : S->xhat[i];
+    same = same_model(old, gs);
+    if (!same) {        /* C xhat of the running set, Q old sX: its C x0's chain (xhat is int32 as x0 is) */
+        y_est = fx_rshift_round(dot(old->C, S->xhat, old->n), old->sC);
+    }
+    for (i = 0; i < N_MAX; i++) {   /* the same model: re-expressed (the first n), else zeroed */
+        S->xhat[i] = !same ? 0 : i < gs->n ? q32(S->xhat[i], old->sX - gs->sX) : S->xhat[i];
     }
     S->y0_q = rebase(S->y0_q, old->adc_zero, gs->adc_zero, old->sX, gs->sX);
     load_limits(S, gs);
     set_output(S, rebase(S->u_q, old->dac_zero, gs->dac_zero, old->sU, gs->sU));
+    if (!same) {        /* the new observer's rest for the output held and y_est (the same adc_zero) */
+        settle(S, q32(y_est, old->sX - gs->sX));
+    }
     return LOOP_OK;
 }
 
@@ -166,34 +199,62 @@ static __attribute__((noinline)) int32_t diff32(int32_t a, int32_t b)
     return fx_sat32((int64_t)a - b);
 }
 
-/* xhat(l) = x0(l) + F innov (3.4), then du of (2.12) with K1 (y0 - y) first (yq: y in Q sX) and u of (2.13);
- * gs is S->gs, passed in so that it is not read again after the calls. */
-static void correct(loop_q31_t *S, const gainset_t *gs, int32_t innov, int32_t yq)
+/* xhat(l) = x0(l) + F innov (3.4); x0 keeps xhat(l-1) after (the scratch is free once read). */
+static __attribute__((noinline)) void observe(loop_q31_t *S, int32_t innov)
+{
+    const gainset_t *gs = S->gs;
+    int i;
+
+    for (i = 0; i < gs->n; i++) {
+        int32_t x_new = add_q32(fx_mul(gs->F[i], innov), gs->sF, S->x0[i]);
+
+        S->x0[i] = S->xhat[i];
+        S->xhat[i] = x_new;
+    }
+}
+
+/* du of (2.12) with K1 (y0 - y) first (yq: y in Q sX), from xhat(l) and xhat(l-1) (in x0: observe), and u of (2.13) */
+static void correct(loop_q31_t *S, const gainset_t *gs, int32_t yq)
 {
     int64_t du = fx_mul(gs->K[0], diff32(S->y0_q, yq));              /* Q(sK + sX): 0 + a product */
     int i;
 
-    for (i = 0; i < gs->n; i++) {    /* x0 read after the products: fewer int64 live across the calls */
-        int32_t x_new = add_q32(fx_mul(gs->F[i], innov), gs->sF, S->x0[i]);
-        int32_t dx = diff32(x_new, S->xhat[i]);
-        int64_t p;
+    for (i = 0; i < gs->n; i++) {
+        int64_t p = fx_mul(gs->K[i + 1], diff32(S->xhat[i], S->x0[i]));
 
-        S->xhat[i] = x_new;
-        p = fx_mul(gs->K[i + 1], dx);                 /* K read after the calls: fewer values live across them */
         du = fx_add64(du, -p);                        /* fx_msub: |p| <= 2^62, the negation fits */
     }
     set_output(S, add_q32(du, gs->sK + gs->sX - gs->sU, S->u_q));                     /* Q sU */
+}
+
+/* predict, then the innovation sat32(yq - C x0) of (3.4), Q sX (yq: y in Q sX) */
+static __attribute__((noinline)) int32_t innovation(loop_q31_t *S, int32_t yq)
+{
+    int64_t cx;
+
+    predict(S);
+    cx = fx_rshift_round(dot(S->gs->C, S->x0, S->gs->n), S->gs->sC);         /* C x0, Q sX */
+    return fx_sat32(fx_add64((int64_t)yq + 1, ~cx));     /* sat64(yq - cx): ~cx = -cx - 1 fits */
+}
+
+/* 4 n passes of the observer (3.4) on the one output yq with u(l-1) held (local_unit.loop._settle; n of the
+ * set, so the passes are the same at every N_MAX) */
+static void settle(loop_q31_t *S, int32_t yq)
+{
+    int k;
+
+    for (k = 0; k < 4 * S->gs->n; k++) {
+        observe(S, innovation(S, yq));
+    }
 }
 
 int32_t loop_step(loop_q31_t *S, int32_t adc)
 {
     const gainset_t *gs = S->gs;
     int32_t yq = count_q(adc, gs->adc_zero, gs->sX);                         /* Q sX */
-    int64_t cx;
 
-    predict(S);
-    cx = fx_rshift_round(dot(gs->C, S->x0, gs->n), gs->sC);                  /* C x0, Q sX */
-    correct(S, gs, fx_sat32(fx_add64((int64_t)yq + 1, ~cx)), yq);  /* the innovation sat64(yq - cx): ~cx = -cx - 1 fits */
+    observe(S, innovation(S, yq));
+    correct(S, gs, yq);
     /* u_q is clamped to the limits (u - dac_zero) << sU, whole multiples of 2^sU, so its rounding dac_prev
      * stays in u_min - dac_zero .. u_max - dac_zero: the sum is in u_min .. u_max, inside the DAC's 16 bits
      * for a checked gain set (sdo_check, contract.gainset.parse), and needs no 64 bits */
