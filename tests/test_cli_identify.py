@@ -154,3 +154,17 @@ def test_a_closed_loop_trace_from_the_design_pipeline_is_identified(capsys, tmp_
     assert rep["model"]["gain"] == pytest.approx(1.0, rel=0.03)
     m = rep["model"]
     assert m["delay"] + m["T1"] + m["T2"] == pytest.approx(3.0, rel=0.05)
+
+
+@pytest.mark.parametrize("noise, wide", [(0.0005, False), (0.02, True)])
+def test_the_human_report_gives_the_step_response_band_and_says_when_it_is_wider_than_tune_stops_at(
+        capsys, tmp_path, noise, wide):
+    _, u, y = record(np.random.default_rng(11), PLANT, noise_frac=noise)
+    path = tmp_path / "t.csv"
+    write_trace(path, {"y0": [0.0] * len(y), "y": list(y), "u": list(u), "faulty_samples": [0] * len(y)})
+    rc, out, _ = _run(capsys, "identify", path, "--dt", PLANT[4])
+    _, js, _ = _run(capsys, "identify", path, "--dt", PLANT[4], "--json")
+    band = json.loads(js)["sigma"]["step"]
+    line = next(ln for ln in out.splitlines() if "unit-step response within +-" in ln)
+    assert rc == 0 and f"+- {100 * band:.2g} %" in line and (band > 0.0075) is wide
+    assert ("wider than the 0.75 % at which supervisor tune stops stepping" in line) is wide

@@ -11,6 +11,7 @@ import csv
 import math
 
 from ..identify import KINDS, IdentifyError, identify, write_toml
+from ..tuner import TuneSpec
 from .common import USER_ERRORS, error, json_text, subcommand_main
 
 T_COLUMN = "t_s"
@@ -85,6 +86,9 @@ def _sample_time(t, dt, path: str):
     return t if t is not None else dt
 
 
+PINNED = TuneSpec().step_sigma_pct / 100.0       # tune's default: the record pins the step response
+
+
 def _pct(share) -> str:
     return "inf" if share is None else f"{100 * share:.2g}"
 
@@ -99,7 +103,10 @@ def _human(rep: dict, path: str) -> str:
     if m["kind"] == "sopdt":
         lines.append(f"  T2        = {m['T2']:.4g} +- {s['T2']:.2g} s")
     lines += [f"  tau + T1 + T2 = {m['delay'] + m['T1'] + m['T2']:.4g} +- {s['residence']:.2g} s",
-              f"  unit-step response within +- {_pct(s.get('step'))} % of the gain (1 sigma, at its widest sample)",
+              f"  unit-step response within +- {_pct(s.get('step'))} % of the gain (1 sigma, at its widest sample)"
+              + ("" if (s.get("step") or 0.0) <= PINNED else
+                 f"; wider than the {100 * PINNED:g} % at which supervisor tune stops stepping: another step "
+                 "in the record would narrow it"),
               f"fit {rep['fit_pct']:.2f} % (NRMSE); residual whiteness: {w['inside_pct']:.0f} % of {w['lags']} "
               f"autocorrelations inside +-1.96/sqrt(N), Ljung-Box p = {w['ljung_box_p']:.3g}",
               "AIC: " + ", ".join(f"{k} {c['aic']:.2f}" for k, c in rep["candidates"].items())]
