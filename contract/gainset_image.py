@@ -1,13 +1,18 @@
 """The gain-set image: the integers of a :class:`contract.gainset.GainSet` as the chip receives them.
 
 A gain set goes down to a C unit (``firmware/``) over CAN as a segmented SDO download
-(:mod:`contract.sdo`) of this image: packed, little-endian, the fields of :data:`LAYOUT` in
-order, their lengths set by the plant order ``n`` (which comes early, so the receiver can
-place every later byte). The chip writes each byte straight into its staging buffer
-(``gainset_t`` in ``firmware/include/gainset.h``: no second buffer), except the fields marked
-"receiver" (format, flags, ``apply_at``, the CRC), and checks the image itself before it
-stages it. ``firmware/include/gsimage.h`` (the offsets and lengths for C) and the layout table
-of ``docs/protocol.md`` are generated from :data:`LAYOUT`; nothing else spells it out.
+(:mod:`contract.sdo`) of this image: little-endian, the fields of :data:`LAYOUT` in order,
+the arrays' lengths set by the plant order ``n`` (which comes early). The image is the chip's
+staging buffer byte for byte (``gainset_t`` in ``firmware/include/gainset.h``: the receiver head,
+the bytes, a reserved byte that keeps the version on its 8-byte boundary, the version, the
+int32 scalars, then the coefficients packed for ``n`` as here: the vectors first, so that each
+starts at a multiple of ``n``, then ``A``), so the receiver writes image
+byte k at byte k of the buffer, with no table of places and no second buffer. The fields marked
+"receiver" (format, flags, ``apply_at``, the reserved byte, the CRC) are read by the receiver,
+never by the loop; it checks the image itself before it stages it.
+``firmware/include/gsimage.h`` (the size and the compile-time checks that every offset of
+``gainset_t`` is the image's) and the layout table of ``docs/protocol.md`` are generated from
+:data:`LAYOUT`; nothing else spells it out.
 
 What is not in the image: the document's floats (``io.*.lsb``, converter scaling for the
 edges, never in the loop), the SHA-256 checksum, the signature and the design record. The
@@ -27,13 +32,18 @@ reason      check
 malformed   length ``size(0)`` to ``size(N_MAX)`` (a set-point: ``SETPOINT_SIZE``); the SDO
             initiate refuses another
 checksum    the CRC-32 field matches the bytes before it
-malformed   ``format`` is :data:`FORMAT`, reserved ``flags`` bits are 0, length is ``size(n)``
+malformed   ``format`` is :data:`FORMAT`, reserved ``flags`` bits are 0, length is ``size(n)``,
+            the reserved byte is 0
 (parse)     a gain set's integers as ``contract.gainset.parse`` checks a document's: node range
             (overflow), the unit's node (node), version, ``n`` (dimensions), shifts,
             converters, limits, headroom and the int64 bounds of :mod:`contract.bounds`
             (overflow); a unit built with a smaller ``N_MAX`` refuses a larger ``n``
             (dimensions)
 ==========  ==============================================================================
+
+Format 1 (until 2026-12) packed the fields with no reserved byte and the version before the
+int32 scalars, and the chip placed them with a table of runs; format 2 is its own buffer's
+layout. A receiver refuses the other format (malformed).
 """
 from __future__ import annotations
 
@@ -45,7 +55,7 @@ from . import gainset as gsmod
 from .errors import GainSetError
 from .reasons import Reason
 
-FORMAT = 1                    # image format (byte 0); a receiver refuses another
+FORMAT = 2                    # image format (byte 0); a receiver refuses another (1: before 2026-12)
 FLAG_APPLY_AT = 0x01          # flags bit 0: apply_at holds the boundary; the other bits are reserved (0)
 N_MAX = gsmod.N_MAX           # the largest n an image can carry (a unit may hold fewer)
 
@@ -54,8 +64,9 @@ COUNTS = {"1": lambda n: 1, "n": lambda n: n, "n*n": lambda n: n * n, "n+1": lam
 
 class Field(NamedTuple):
     """One field of the image: ``name`` (a GainSet attribute when ``member``), ``code`` (a
-    :mod:`struct` code, little-endian), ``count`` (a key of :data:`COUNTS`), ``member`` (held
-    in the chip's ``gainset_t``; else by the receiver), ``note``."""
+    :mod:`struct` code, little-endian), ``count`` (a key of :data:`COUNTS`), ``member`` (a
+    GainSet integer the loop uses; else the receiver's: the head, the reserved byte, the CRC),
+    ``note``."""
     name: str
     code: str
     count: str
@@ -75,23 +86,25 @@ def _i32(name, note, count="1"):
     return Field(name, "i", count, True, note)
 
 
-RECEIVER_HEAD = (          # first in every image: kept by the receiver, not in gainset_t
+RECEIVER_HEAD = (          # first in every image: read by the receiver, never by the loop
     Field("format", "B", "1", False, f"image format, {FORMAT}"),
     Field("flags", "B", "1", False, "bit 0: apply_at holds the boundary (else the next one); bits 1..7: 0"),
     Field("apply_at", "H", "1", False, "the sample (mod 65536) that is the first computed with it"),
 )
 TRAILER = Field("crc32", "I", "1", False, "CRC-32 (zlib.crc32) of every byte before it")
+RESERVED = Field("reserved", "B", "1", False, "0 (the version on its 8-byte boundary)")
 
 LAYOUT = RECEIVER_HEAD + (
     _u8("node", "node id 1..127"), _u8("n", "plant order"),
     _u8("sA", "shift of A"), _u8("sB", "shift of B"), _u8("sC", "shift of C"), _u8("sF", "shift of F"),
     _u8("sK", "shift of K"), _u8("sX", "q_format.x"), _u8("sU", "q_format.u"),
     _u8("adc_bits", "io.adc.bits"), _u8("dac_bits", "io.dac.bits"),
+    RESERVED,
     Field("version", "Q", "1", True, "gain-set version 1..2^63 - 1"),
     _i32("adc_zero", "io.adc.zero"), _i32("dac_zero", "io.dac.zero"), _i32("u_min", "io.u_min_counts"),
     _i32("u_max", "io.u_max_counts"), _i32("u_safe", "io.u_safe_counts"),
-    _i32("A", "A.q, row-major", "n*n"), _i32("B", "B.q", "n"), _i32("C", "C.q", "n"), _i32("F", "F.q", "n"),
-    _i32("K", "K.q", "n+1"),
+    _i32("B", "B.q", "n"), _i32("C", "C.q", "n"), _i32("F", "F.q", "n"), _i32("K", "K.q", "n+1"),
+    _i32("A", "A.q, row-major", "n*n"),
     TRAILER,
 )
 SETPOINT_LAYOUT = RECEIVER_HEAD + (
@@ -122,7 +135,7 @@ def offsets(n: int, layout=LAYOUT) -> dict:
 
 def _head(apply_at) -> dict:
     return {"format": FORMAT, "flags": 0 if apply_at is None else FLAG_APPLY_AT,
-            "apply_at": 0 if apply_at is None else apply_at & 0xFFFF}
+            "apply_at": 0 if apply_at is None else apply_at & 0xFFFF, "reserved": 0}
 
 
 def _pack(layout, values: dict, n: int) -> bytes:
@@ -196,7 +209,11 @@ def decode(data) -> dict:
     if len(data) != size(n):
         raise GainSetError(f"gain-set image: expected {size(n)} bytes for n = {n}, found {len(data)}",
                            reason=Reason.MALFORMED)
-    return _unpack(LAYOUT, data, n)
+    fields = _unpack(LAYOUT, data, n)
+    if fields["reserved"]:
+        raise GainSetError(f"gain-set image: expected the reserved byte 0, found {fields['reserved']}",
+                           reason=Reason.MALFORMED)
+    return fields
 
 
 def encode_setpoint(y0_q16: int, apply_at: int | None = None) -> bytes:

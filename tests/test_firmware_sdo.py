@@ -80,11 +80,14 @@ def test_download_is_answered_frame_by_frame_and_a_unit_without_a_set_applies_it
     assert extra == [sdo.StagedAck(1, 0, 0xFFFF, gs.version & 0xFFFFFFFF, boundary=True)]
     got = _sample(unit, 0, gs.adc_zero)
     running = unit.app.loop.gs.contents
+    q = list(running.q)                         # A, B, C, F, K packed for n (gainset.h)
     for f in gi.LAYOUT:
-        if f.member:
-            have = getattr(running, f.name)
-            have = tuple(have[:len(getattr(gs, f.name))]) if f.count != "1" else have
-            assert have == getattr(gs, f.name), f.name
+        if f.member and f.count == "1":
+            assert getattr(running, f.name) == getattr(gs, f.name), f.name
+        elif f.member:
+            k = len(getattr(gs, f.name))
+            assert tuple(q[:k]) == getattr(gs, f.name), f.name
+            q = q[k:]
     assert any(isinstance(f, fr.Dac) and f.version == gs.version & 0xFFFF for f in got)
 
 
@@ -102,8 +105,8 @@ def _hostile(rng, image: bytes) -> bytes:
     n = image[gi.offsets(0)["n"]]
     at, data = gi.offsets(n), bytearray(image)
     roll = rng.random()
-    if roll < 0.06:                                       # the CRC, the format, the flags, the order
-        i = rng.choice([len(data) - 1, 0, 1, at["n"]])
+    if roll < 0.07:                                       # the CRC, the format, the flags, the order, reserved
+        i = rng.choice([len(data) - 1, 0, 1, at["n"], at["reserved"]])
         data[i] = (data[i] + rng.randrange(1, 256)) & 0xFF
         return bytes(data) if i == len(data) - 1 else _resealed(data)
     fields = [f for f in gi.LAYOUT if f.member and f.name != "n"]

@@ -25,9 +25,10 @@ def test_image_of_the_paper_set_decodes_to_its_integers():
 
 
 def test_image_size_counts_every_coefficient_of_order_n():
-    # header: 3 receiver fields (4 B), 11 bytes, the version (8 B), 5 int32; then n^2 + 3n + n + 1 int32; the CRC
+    # header: 3 receiver fields (4 B), 11 bytes, a reserved byte, the version (8 B), 5 int32; then
+    # n^2 + 3n + n + 1 int32; the CRC
     for n in range(gi.N_MAX + 1):
-        assert gi.size(n) == 4 + 11 + 8 + 20 + 4 * (n * n + 3 * n + n + 1) + 4
+        assert gi.size(n) == 4 + 11 + 1 + 8 + 20 + 4 * (n * n + 3 * n + n + 1) + 4
     assert len(gi.encode(paper_gainset())) == gi.size(3)
 
 
@@ -64,16 +65,26 @@ def _resealed(image: bytes, **changes) -> bytes:
 
 def test_another_format_or_a_reserved_flag_is_malformed():
     image = gi.encode(paper_gainset())
-    for bad in (_resealed(image, o0=2), _resealed(image, o1=0x02)):
+    for bad in (_resealed(image, o0=1), _resealed(image, o0=3), _resealed(image, o1=0x02)):   # 1: the old format
         with pytest.raises(GainSetError, match="format") as exc:
             gi.decode(bad)
         assert exc.value.reason is Reason.MALFORMED
 
 
+def test_the_reserved_byte_keeps_the_version_on_its_8_byte_boundary_and_must_be_0():
+    at = gi.offsets(3)
+    assert at["version"] % 8 == 0 and at["adc_zero"] % 4 == 0 and at["A"] % 4 == 0
+    image = gi.encode(paper_gainset())
+    assert image[at["reserved"]] == 0
+    with pytest.raises(GainSetError, match="reserved byte 0, found 7") as exc:
+        gi.decode(_resealed(image, **{f"o{at['reserved']}": 7}))
+    assert exc.value.reason is Reason.MALFORMED
+
+
 def test_a_length_that_is_not_the_size_of_its_n_is_malformed():
     image = gi.encode(paper_gainset())
     n_at = gi.offsets(0)["n"]
-    with pytest.raises(GainSetError, match=r"expected 99 bytes for n = 2, found 135"):
+    with pytest.raises(GainSetError, match=r"expected 100 bytes for n = 2, found 136"):
         gi.decode(_resealed(image, **{f"o{n_at}": 2}))
     with pytest.raises(GainSetError, match=f"expected {gi.SIZE_MIN}..{gi.SIZE_MAX} bytes, found 4"):
         gi.decode(image[:4])
@@ -123,6 +134,6 @@ def test_c_header_check_fails_when_the_header_drifts(tmp_path, monkeypatch):
     sys.path.insert(0, str(ROOT / "firmware" / "tools"))
     import gsimage_h
     drifted = tmp_path / "gsimage.h"
-    drifted.write_text(gsimage_h.render().replace("GSIMAGE_HEAD 43u", "GSIMAGE_HEAD 44u"))
+    drifted.write_text(gsimage_h.render().replace("GSIMAGE_HEAD 44u", "GSIMAGE_HEAD 45u"))
     monkeypatch.setattr(gsimage_h, "HEADER", drifted)
     assert gsimage_h.main(["--check"]) == 1

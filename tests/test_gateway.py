@@ -127,7 +127,7 @@ def test_a_silent_unit_times_the_transfer_out_and_is_told_so():
     gw = Gateway(bus, ChipProxy(paper_gainset()), timeout_s=1.0, clock=lambda: now[0], log=io.StringIO())
     gw.proxy.stage(Staged(StageKind.GAINSET, paper_gainset(version=2), None, "lost"))
     gw.poll(0)
-    assert bus.sent == [sdo.encode(sdo.Initiate(1, 135))]
+    assert bus.sent == [sdo.encode(sdo.Initiate(1, 136))]           # the paper's n = 3: 52 + 16 n + 4 n^2 bytes
     now[0] = 1.5
     gw.poll(0)
     assert bus.sent[-1] == sdo.encode(sdo.Abort(1, sdo.ABORT_TIMEOUT, to_unit=True))

@@ -3,8 +3,8 @@
  * gain-set image (contract/gainset_image.py, offsets in gsimage.h) into app_staging(), and of
  * the set-point image into the receiver (object 0x2001).
  *
- * The receiver writes each byte straight into the staging gainset_t (no second buffer),
- * keeps the running CRC-32, and after the last segment checks the image itself, in the order
+ * The receiver writes image byte k at byte k of the staging gainset_t (the image is its layout;
+ * no second buffer), keeps the running CRC-32, and after the last segment checks the image itself, in the order
  * of contract.gainset_image.verdict: CRC, format and flags, size for n, then sdo_check (the
  * checks of contract.gainset.parse on the integers, the int64 bounds of contract/bounds.py
  * included), then app_stage (app_stage_setpoint). A refusal is an ack frame (0xE0 | setpoint << 1)
@@ -32,11 +32,11 @@ enum { SDO_R_NONE = 0, SDO_R_MALFORMED = 1, SDO_R_CHECKSUM = 3, SDO_R_NODE = 5, 
        SDO_R_OVERFLOW = 7 };
 
 typedef struct {
-    int64_t y0_q16;             /* a set-point image's value */
     uint32_t crc;               /* CRC-32 register of the bytes so far (before the final inversion) */
+    gs_head_t head;             /* a set-point image as it arrives (its bytes 0..11 land on head and */
+    int64_t y0_q16;             /* y0_q16, as a gain-set image's land on the staging gainset_t) */
     uint16_t size;              /* bytes announced by the initiate */
     uint16_t pos;               /* bytes received */
-    uint8_t head[GSIMAGE_RECEIVER_HEAD];   /* format, flags, apply_at: kept here, not in gainset_t */
     uint8_t busy;               /* a transfer is under way */
     uint8_t setpoint;           /* ... of the set-point image (object 0x2001), else of a gain set */
     uint8_t toggle;             /* the toggle bit the next segment must carry */

@@ -139,11 +139,11 @@ static __attribute__((noinline)) int64_t dot(const int32_t *a, const int32_t *x,
 static void predict(loop_q31_t *S)
 {
     const gainset_t *gs = S->gs;
-    const int32_t *row = gs->A;
+    const int32_t *row = gs_A(gs), *B = gs->q;
     int n = gs->n, i;
 
     for (i = 0; i < n; i++, row += n) {
-        int64_t acc = fx_add64(fx_align(fx_mul(gs->B[i], S->dac_prev), gs->sB, gs->sA + gs->sX),
+        int64_t acc = fx_add64(fx_align(fx_mul(B[i], S->dac_prev), gs->sB, gs->sA + gs->sX),
                                dot(row, S->xhat, n));                          /* Q(sA + sX) */
 
         S->x0[i] = q32(acc, gs->sA);                                        /* Q sX */
@@ -170,16 +170,17 @@ static __attribute__((noinline)) int32_t diff32(int32_t a, int32_t b)
  * gs is S->gs, passed in so that it is not read again after the calls. */
 static void correct(loop_q31_t *S, const gainset_t *gs, int32_t innov, int32_t yq)
 {
-    int64_t du = fx_mul(gs->K[0], diff32(S->y0_q, yq));              /* Q(sK + sX): 0 + a product */
+    const int32_t *F = gs_F(gs), *K = F + gs->n;
+    int64_t du = fx_mul(K[0], diff32(S->y0_q, yq));                  /* Q(sK + sX): 0 + a product */
     int i;
 
     for (i = 0; i < gs->n; i++) {    /* x0 read after the products: fewer int64 live across the calls */
-        int32_t x_new = add_q32(fx_mul(gs->F[i], innov), gs->sF, S->x0[i]);
+        int32_t x_new = add_q32(fx_mul(F[i], innov), gs->sF, S->x0[i]);
         int32_t dx = diff32(x_new, S->xhat[i]);
         int64_t p;
 
         S->xhat[i] = x_new;
-        p = fx_mul(gs->K[i + 1], dx);                 /* K read after the calls: fewer values live across them */
+        p = fx_mul(K[i + 1], dx);                 /* K read after the calls: fewer values live across them */
         du = fx_add64(du, -p);                        /* fx_msub: |p| <= 2^62, the negation fits */
     }
     set_output(S, add_q32(du, gs->sK + gs->sX - gs->sU, S->u_q));                     /* Q sU */
@@ -192,7 +193,7 @@ int32_t loop_step(loop_q31_t *S, int32_t adc)
     int64_t cx;
 
     predict(S);
-    cx = fx_rshift_round(dot(gs->C, S->x0, gs->n), gs->sC);                  /* C x0, Q sX */
+    cx = fx_rshift_round(dot(gs_C(gs), S->x0, gs->n), gs->sC);                           /* C x0, Q sX */
     correct(S, gs, fx_sat32(fx_add64((int64_t)yq + 1, ~cx)), yq);  /* the innovation sat64(yq - cx): ~cx = -cx - 1 fits */
     /* u_q is clamped to the limits (u - dac_zero) << sU, whole multiples of 2^sU, so its rounding dac_prev
      * stays in u_min - dac_zero .. u_max - dac_zero: the sum is in u_min .. u_max, inside the DAC's 16 bits

@@ -24,6 +24,9 @@
 /* the object of a transfer is SDO_INDEX + s->setpoint; a set-point image's y0 follows the receiver's head */
 typedef char sdo_setpoint_index[SDO_SETPOINT_INDEX == SDO_INDEX + 1u ? 1 : -1];
 typedef char sdo_setpoint_y0[GSIMAGE_SETPOINT_AT_Y0 == GSIMAGE_RECEIVER_HEAD ? 1 : -1];
+/* a set-point image is sdo_t's head and y0_q16 byte for byte, as a gain-set image is the gainset_t's */
+typedef char sdo_setpoint_at[offsetof(sdo_t, y0_q16) == offsetof(sdo_t, head) + GSIMAGE_SETPOINT_AT_Y0
+                             && GSIMAGE_SETPOINT_SIZE - GSIMAGE_TRAILER == GSIMAGE_SETPOINT_AT_Y0 + 8u ? 1 : -1];
 typedef char sdo_flags[GSIMAGE_FLAG_APPLY_AT == 1u ? 1 : -1];
 
 size_t sdo_sizeof(void)
@@ -109,7 +112,7 @@ static int bounds_fit(const gainset_t *g)
     int s = g->sB - g->sA - g->sX, d = g->sK + g->sX - g->sU;    /* -54..30, 0..54 (du's s above) */
     int64_t hs = (int32_t)((1u << (s > 0 ? s : 0)) >> 1);       /* 2^(s-1), or 0 */
     int64_t h = (1u << g->sA) >> 1;                             /* 2^(sA-1), or 0 */
-    const int32_t *row = g->A;
+    const int32_t *row = gs_A(g), *B = g->q, *K = gs_F(g) + n;             /* B, C, F, K, A (gainset.h) */
     int32_t m;
     int64_t t;
 
@@ -119,22 +122,22 @@ static int bounds_fit(const gainset_t *g)
          * (s > 0); t = b + 2^(sA-1), saturated too. t = 2^63 - 1 iff the exact b + 2^(sA-1) leaves int64:
          * it is never 2^63 - 1 itself (for s > 0 it is below 2^48; for s <= 0, b is below 2^47 or even,
          * and an odd sum would take 2^(sA-1) = 1 and b = 2^63 - 2, |B_i| U = 2^62 - 1 > 2^47) */
-        m = -(int32_t)((uint32_t)g->B[i] >> 31);                /* -1 for a negative B_i, else 0 */
-        t = fx_add64(fx_rshift_round(fx_mac(hs, g->B[i], (U ^ m) - m), s), h);   /* U signed as B_i: >= 0 */
+        m = -(int32_t)((uint32_t)B[i] >> 31);                /* -1 for a negative B_i, else 0 */
+        t = fx_add64(fx_rshift_round(fx_mac(hs, B[i], (U ^ m) - m), s), h);   /* U signed as B_i: >= 0 */
         if (t == FX_INT64_MAX || over(row, n, (uint32_t)((uint64_t)t >> 31))) {
             return 0;
         }
     }
-    if (over(g->C, n, g->sC == 0)) {                              /* the innovation: q of 2^(sC-1) or W */
+    if (over(B + n, n, g->sC == 0)) {                              /* C x0, the innovation: q of 2^(sC-1) or W */
         return 0;
     }
     for (i = n; i; i--) {                                          /* -K[i], i >= 1 */
-        if (g->K[i] == INT32_MIN) {
+        if (K[i] == INT32_MIN) {
             return 0;
         }
     }
     /* du (2.12), u_q + du (2.13): q of 2^(d-1) (d > 0), or of U 2^sU < 2^29 (d = 0) */
-    return !over(g->K, n + 1u, (uint32_t)(d >> 5) << (d & 31));        /* d <= 54: 2^(d-32) or 0 */
+    return !over(K, n + 1u, (uint32_t)(d >> 5) << (d & 31));        /* d <= 54: 2^(d-32) or 0 */
 }
 
 /* -- contract.gainset.parse's checks on the integers, in its order ----------------------------- */
@@ -195,33 +198,6 @@ __attribute__((noinline)) static int reply(can_frame_t *out, const app_t *a, uin
     return 1;
 }
 
-/* Where image byte pos goes (pos below the trailer): the receiver's head, the set-point, or its place in the
- * staging gainset_t (little-endian, as the image, on either target); NULL: nowhere. An n past N_MAX is
- * placed as n = 0 (the scalars and K[0] only, inside gainset_t; finish refuses such an image, DIMENSIONS). */
-__attribute__((noinline)) static uint8_t *place(sdo_t *s, gainset_t *g, uint32_t pos)
-{
-    static const gsimage_run_t runs[GSIMAGE_RUNS] = GSIMAGE_RUN_TABLE;
-    const gsimage_run_t *r;
-    uint32_t n, len;
-
-    if (pos < GSIMAGE_RECEIVER_HEAD) {
-        return &s->head[pos];
-    }
-    pos -= GSIMAGE_RECEIVER_HEAD;
-    if (s->setpoint) {
-        return (uint8_t *)&s->y0_q16 + pos;
-    }
-    n = g->n <= N_MAX ? g->n : 0u;
-    for (r = runs; r < runs + GSIMAGE_RUNS; r++) {
-        len = (r->nn * n + r->n1) * n + r->one;
-        if (pos < len) {
-            return (uint8_t *)g + 4u * r->word + pos;
-        }
-        pos -= len;
-    }
-    return 0;
-}
-
 /* The whole image is in: check it and stage it; a refusal of the image is acked at once (boundary 0).
  * app_stage's own refusal (a full box) comes as an ack of app_take_ack, as local_unit's does. A
  * set-point before any gain set runs is the one app_init would have been given: taken and acked at
@@ -230,20 +206,21 @@ __attribute__((noinline)) static uint8_t *place(sdo_t *s, gainset_t *g, uint32_t
  * once, as in local_unit). */
 __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, gainset_t *g, can_frame_t *out)
 {
-    const uint8_t *h = s->head;
     uint32_t sp = s->setpoint, r = SDO_R_CHECKSUM, next, d, at;
+    const gs_head_t *h = sp ? &s->head : &g->head;
 
     if (s->crc == CRC32_RESIDUE) {
         r = SDO_R_MALFORMED;
-        if (h[GSIMAGE_AT_FORMAT] == GSIMAGE_FORMAT && h[GSIMAGE_AT_FLAGS] <= GSIMAGE_FLAG_APPLY_AT
-            && (sp || s->size == GSIMAGE_SIZE(g->n)) && (sp || (r = (uint32_t)sdo_check(g, a->node)) == SDO_R_NONE)) {
+        if (h->format == GSIMAGE_FORMAT && h->flags <= GSIMAGE_FLAG_APPLY_AT
+            && (sp || (s->size == GSIMAGE_SIZE(g->n) && !g->reserved
+                       && (r = (uint32_t)sdo_check(g, a->node)) == SDO_R_NONE))) {
             next = a->started ? a->last_sample + 1u : 0u;
-            d = ((h[GSIMAGE_AT_APPLY_AT] | h[GSIMAGE_AT_APPLY_AT + 1] << 8) - next) & 0xFFFFu;
+            d = (h->apply_at - next) & 0xFFFFu;
             at = next + d - ((d & 0x8000u) << 1);                 /* next + d as -32768..32767 */
             if (!sp) {
-                (void)app_stage(a, g, at, h[GSIMAGE_AT_FLAGS]);
+                (void)app_stage(a, g, at, h->flags);
             } else if (a->loop.gs) {
-                (void)app_stage_setpoint(a, s->y0_q16, at, h[GSIMAGE_AT_FLAGS]);
+                (void)app_stage_setpoint(a, s->y0_q16, at, h->flags);
             } else {                              /* pre-operational: the start set-point, as app_init's */
                 a->y0_q16 = s->y0_q16;            /* acked at once: reason 0, sample -1 (none yet) */
                 return reply(out, a, CMD_ACK | 3u | 0xFFFF0000u, (uint32_t)s->y0_q16);
@@ -285,8 +262,10 @@ int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_
 {
     const uint8_t *d = in->data;
     gainset_t *g = app_staging(a);
-    uint32_t c = d[0], code = ABORT_COMMAND, cmd = CMD_ABORT, end = s->pos + (7u - (c >> 1 & 7u));
-    uint8_t *p;
+    /* where image byte k goes: byte k of the set-point receiver (head, y0_q16) or of the staging set */
+    uint8_t *to = s->setpoint ? (uint8_t *)s + offsetof(sdo_t, head) : (uint8_t *)g;
+    uint32_t c = d[0], code = ABORT_COMMAND, cmd = CMD_ABORT, pos = s->pos, crc = s->crc;
+    uint32_t end = pos + (7u - (c >> 1 & 7u));
 
     if (in->id != SDO_REQUEST_BASE + a->node) {
         return 0;
@@ -304,13 +283,17 @@ int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_
         if ((c >> 4 & 1u) == s->toggle) {
             code = ABORT_LENGTH;
             if (end <= s->size && (!(c & 1u) || end == s->size)) {   /* the last one ends the image */
-                while (s->pos < end) {          /* into the CRC (its own CRC-32 too: then the residue) */
-                    s->crc = crc_step(s->crc, *++d);
-                    if (s->pos < s->size - GSIMAGE_TRAILER && (p = place(s, g, s->pos)) != 0) {
-                        *p = *d;
+                for (; pos < end; pos++) {      /* into the CRC (its own CRC-32 too: then the residue) */
+                    crc = crc_step(crc, *++d);
+                    /* the image but its CRC, inside the target: a set-point's 12 bytes are its receiver's
+                     * (sdo_setpoint_at), a gain set of order n <= N_MAX fills gainset_t (gsimage_at_end),
+                     * and one of a larger n, which finish refuses (DIMENSIONS), is cut at its end */
+                    if (pos < s->size - GSIMAGE_TRAILER && pos < sizeof(gainset_t)) {
+                        to[pos] = *d;
                     }
-                    s->pos++;
                 }
+                s->pos = (uint16_t)pos;
+                s->crc = crc;
                 reply(out, a, CMD_SEGMENT_OK | (uint32_t)s->toggle << 4, 0);
                 s->toggle ^= 1u;
                 if (!(c & 1u)) {

@@ -135,11 +135,8 @@ static int get_gainset(void)
     g->u_max = (int32_t)h[15];
     g->u_safe = (int32_t)h[16];
     g->version = (uint64_t)h[17];
-    get_array(g->A, n * n, &bad);
-    get_array(g->B, n, &bad);
-    get_array(g->C, n, &bad);
-    get_array(g->F, n, &bad);
-    get_array(g->K, n + 1, &bad);
+    get_array(g->q + 4 * n + 1, n * n, &bad);        /* A, after B, C, F, K (gainset.h) */
+    get_array(g->q, 4 * n + 1, &bad);                /* B, C, F, K */
     return bad ? -1 : 0;
 }
 

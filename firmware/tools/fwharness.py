@@ -56,11 +56,12 @@ APP_OUT_MAX = 3         # app.h: frames one call writes at most
 def _structs(n: int, stage_max: int, ack_max: int) -> dict:
     i32, u8, u16, u32, u64 = ct.c_int32, ct.c_uint8, ct.c_uint16, ct.c_uint32, ct.c_uint64
 
-    class Gainset(ct.Structure):
-        _fields_ = [(k, u8) for k in ("node", "n", "sA", "sB", "sC", "sF", "sK", "sX", "sU", "adc_bits", "dac_bits")] + \
-                   [(k, i32) for k in ("adc_zero", "dac_zero", "u_min", "u_max", "u_safe")] + \
-                   [("version", u64), ("A", i32 * (n * n)), ("B", i32 * n), ("C", i32 * n), ("F", i32 * n),
-                    ("K", i32 * (n + 1))]
+    class Gainset(ct.Structure):        # the gain-set image's layout (gainset.h); q: B, C, F, K, A packed for n
+        _fields_ = [(k, u8) for k in ("format", "flags")] + [("apply_at", u16)] + \
+                   [(k, u8) for k in ("node", "n", "sA", "sB", "sC", "sF", "sK", "sX", "sU", "adc_bits", "dac_bits",
+                                      "reserved")] + \
+                   [("version", u64)] + [(k, i32) for k in ("adc_zero", "dac_zero", "u_min", "u_max", "u_safe")] + \
+                   [("q", i32 * (n * n + 4 * n + 1))]
 
     class Loop(ct.Structure):
         _fields_ = [("gs", ct.POINTER(Gainset)), ("xhat", i32 * n), ("x0", i32 * n), ("u_q", i32),
@@ -181,10 +182,8 @@ class Lib:
         for name in ("version", "adc_zero", "dac_zero", "u_min", "u_max", "u_safe", "node", "n", "sA", "sB",
                      "sC", "sF", "sK", "sX", "sU", "adc_bits", "dac_bits"):
             setattr(c, name, getattr(gs, name))
-        for name in ("A", "B", "C", "F", "K"):
-            arr = getattr(c, name)
-            for i, v in enumerate(getattr(gs, name)):
-                arr[i] = v
+        for i, v in enumerate(v for name in ("B", "C", "F", "K", "A") for v in getattr(gs, name)):
+            c.q[i] = v
         return c
 
 

@@ -24,8 +24,8 @@ def c_source(doc: dict | None, setpoint_q: int) -> str:
     io = doc["io"]
     flat_a = [v for row in doc["A"]["q"] for v in row]
     fields = [
-        (".version", f"{int(doc['version'])}ULL"), (".A", _ints(flat_a)), (".B", _ints(doc["B"]["q"])),
-        (".C", _ints(doc["C"]["q"])), (".F", _ints(doc["F"]["q"])), (".K", _ints(doc["K"]["q"])),
+        (".version", f"{int(doc['version'])}ULL"),
+        (".q", _ints([v for k in "BCFK" for v in doc[k]["q"]] + flat_a)),       # packed for n (gainset.h)
         (".adc_zero", io["adc"]["zero"]), (".dac_zero", io["dac"]["zero"]), (".u_min", io["u_min_counts"]),
         (".u_max", io["u_max_counts"]), (".u_safe", io["u_safe_counts"]), (".node", doc["node"]), (".n", doc["n"]),
         (".sA", doc["A"]["shift"]), (".sB", doc["B"]["shift"]), (".sC", doc["C"]["shift"]),
