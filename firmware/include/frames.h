@@ -45,8 +45,28 @@ enum { FRAME_SYNC = 0, FRAME_EMCY = 1, FRAME_ADC = 2, FRAME_DAC = 3, FRAME_HEART
 typedef struct {
     uint32_t id;                /* 11-bit arbitration id */
     uint8_t len;                /* 0..8 */
-    uint8_t data[8];
+    uint8_t data[8] __attribute__((aligned(4)));    /* on a word boundary: can_word, can_set_words */
 } can_frame_t;
+
+/* The data as two little-endian words, bytes 0..3 and 4..7 (both targets are little-endian; data is word-aligned,
+ * and may_alias makes the access defined for GCC however the bytes were written). */
+typedef uint32_t __attribute__((may_alias)) can_word_t;
+#define CAN_WORDS(f) ((can_word_t *)(void *)(f)->data)
+#define can_word(f, k) (((const can_word_t *)(const void *)(f)->data)[k])
+
+static inline void can_set_words(can_frame_t *f, uint32_t lo, uint32_t hi)
+{
+    CAN_WORDS(f)[0] = lo;
+    CAN_WORDS(f)[1] = hi;
+}
+
+/* A frame of 8 data bytes: lo in bytes 0..3, hi in 4..7. */
+static inline void can_put8(can_frame_t *f, uint32_t id, uint32_t lo, uint32_t hi)
+{
+    f->id = id;
+    f->len = 8;
+    can_set_words(f, lo, hi);
+}
 
 typedef struct {
     uint32_t faults;            /* EMCY: fault count (sent saturated at 65535) */

@@ -38,8 +38,9 @@ void deadline_stop(void)
 
 void deadline_start(uint32_t us)
 {
-    deadline_stop();
     TASKS_CLEAR = 1;
+    EVENTS_COMPARE0 = 0;
+    NVIC_ICPR = 1u << TIMER0_IRQ;
     CC0 = us;
     TASKS_START = 1;
 }

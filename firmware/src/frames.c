@@ -71,12 +71,8 @@ int frames_encode_pdo(const frame_t *f, can_frame_t *out)
         return FRAME_ERR_FIELD;
     }
     cob = FRAME_ADC_BASE + (uint32_t)(f->kind - FRAME_ADC) * (FRAME_DAC_BASE - FRAME_ADC_BASE) + f->node;  /* ADC or DAC */
-    out->id = cob;
-    out->len = 8;
-    out->data[1] = (uint8_t)((f->status & 0x70u) | (f->counter & 0x0Fu));   /* status | alive counter */
-    put16(&out->data[2], f->value);
-    put16(&out->data[4], f->sample);
-    put16(&out->data[6], (f->kind == FRAME_DAC || (f->status & 0x40u)) ? f->version : 0u);
+    can_put8(out, cob, ((f->status & 0x70u) | (f->counter & 0x0Fu)) << 8 | (uint32_t)f->value << 16,  /* status | counter */
+             f->sample | (uint32_t)((f->kind == FRAME_DAC || (f->status & 0x40u)) ? f->version : 0u) << 16);
     out->data[0] = pdo_crc(cob, out->data);                                     /* e2e_protect, in place */
     return FRAME_OK;
 }
@@ -94,16 +90,13 @@ int frames_encode_heartbeat(const frame_t *f, can_frame_t *out)
 
 int frames_encode_emcy(const frame_t *f, can_frame_t *out)
 {
+    uint32_t faults = f->faults > 0xFFFFu ? 0xFFFFu : f->faults;       /* sent saturated */
+
     if (bad_node(f)) {
         return FRAME_ERR_FIELD;
     }
-    out->id = FRAME_EMCY_BASE + f->node;
-    out->len = 8;
-    put16(&out->data[0], f->code);
-    out->data[2] = f->reg;
-    put16(&out->data[3], f->faults > 0xFFFFu ? 0xFFFFu : f->faults);
-    put16(&out->data[5], f->sample);
-    out->data[7] = f->mode;
+    can_put8(out, FRAME_EMCY_BASE + f->node, f->code | (uint32_t)f->reg << 16 | faults << 24,
+             faults >> 8 | (uint32_t)f->sample << 8 | (uint32_t)f->mode << 24);
     return FRAME_OK;
 }
 

@@ -187,14 +187,7 @@ __attribute__((noinline)) int sdo_check(const gainset_t *g, uint8_t node)
  * and sample), hi in bytes 4..7: one routine for every answer. */
 __attribute__((noinline)) static int reply(can_frame_t *out, const app_t *a, uint32_t lo, uint32_t hi)
 {
-    unsigned i;
-
-    out->id = SDO_RESPONSE_BASE + a->node;
-    out->len = 8;
-    for (i = 0; i < 4u; i++, lo >>= 8, hi >>= 8) {
-        out->data[i] = (uint8_t)lo;
-        out->data[i + 4u] = (uint8_t)hi;
-    }
+    can_put8(out, SDO_RESPONSE_BASE + a->node, lo, hi);
     return 1;
 }
 

@@ -72,7 +72,12 @@ def _structs(n: int, stage_max: int, ack_max: int) -> dict:
                    [(k, u8) for k in ("kind", "node", "counter", "status", "state", "reg", "mode")]
 
     class CanFrame(ct.Structure):
-        _fields_ = [("id", u32), ("len", u8), ("data", u8 * 8)]
+        _fields_ = [("id", u32), ("len", u8), ("_pad", u8 * 3), ("data", u8 * 8)]     # data on a word boundary
+
+        def __init__(self, id=0, len=0, data=None):       # positional as (id, len, data), the pad skipped
+            super().__init__(id=id, len=len)
+            if data is not None:
+                self.data = data
 
     class E2eRx(ct.Structure):
         _fields_ = [("lost", u32), ("data_id", u16), ("max_delta", u8), ("last", u8)]
