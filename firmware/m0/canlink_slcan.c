@@ -6,7 +6,7 @@
 #include "uart.h"
 
 static slcan_t link;
-static uint8_t line_start = 1;      /* the next byte begins a line */
+static uint8_t mid_line;            /* 0: the next byte begins a line (zero-initialised: no .data) */
 static char line_kind;              /* its first byte: 't' a frame, 'T'/'x' extended, 'r'/'R' remote */
 
 static void put_text(const char *s)
@@ -38,10 +38,10 @@ int can_link_recv(can_frame_t *f, int *event)
 
     *event = CAN_LINK_NONE;
     while (uart_poll(&b)) {
-        if (line_start) {
+        if (!mid_line) {
             line_kind = (char)b;
         }
-        line_start = b == '\r';
+        mid_line = b != '\r';
         rc = slcan_feed(&link, b, f, reply);
         put_text(reply);
         if (rc == SLCAN_OPENED) {
@@ -51,7 +51,7 @@ int can_link_recv(can_frame_t *f, int *event)
         if (rc == SLCAN_FRAME) {
             return 1;
         }
-        if (line_start && link.open == 1 && (*event = refused(line_kind)) != CAN_LINK_NONE) {
+        if (!mid_line && link.open == 1 && (*event = refused(line_kind)) != CAN_LINK_NONE) {
             return 0;
         }
     }

@@ -28,6 +28,7 @@ SECTIONS
         . = ALIGN(4);
         _edata = .;
     } > RAM AT > FLASH
+    ASSERT(SIZEOF(.data) == 0, "initialised data: startup.c copies none (start the variable at zero)")
 
     .bss (NOLOAD) :
     {

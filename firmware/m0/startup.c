@@ -1,10 +1,12 @@
 /*
- * startup.c - Cortex-M0 vector table and reset: copy .data, zero .bss, call main.
- * No interrupt is enabled: the unit polls its peripherals.
+ * startup.c - Cortex-M0 vector table and reset: zero .bss, call main.
+ * No interrupt is enabled: the unit polls its peripherals. The images have no initialised
+ * data (every static starts at zero or is const): the linker script fails a link that has
+ * any (.data), so there is nothing to copy from flash.
  */
 #include <stdint.h>
 
-extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _estack;
+extern uint32_t _sbss, _ebss, _estack;
 extern int main(void);
 
 void Reset_Handler(void);
@@ -18,11 +20,8 @@ void Default_Handler(void)
 
 void Reset_Handler(void)
 {
-    uint32_t *src = &_sidata, *dst = &_sdata;
+    uint32_t *dst;
 
-    while (dst < &_edata) {
-        *dst++ = *src++;
-    }
     for (dst = &_sbss; dst < &_ebss;) {
         *dst++ = 0;
     }
