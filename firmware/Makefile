@@ -38,7 +38,8 @@ ASAN_FLAGS := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-f
 # linked as one unit (inlining and constant propagation across files); the stack is then measured at the
 # link, where the code is made (-fstack-usage -fcallgraph-info=su with one partition: <image>.ltrans0.ltrans.ci)
 M0_SIZE_FLAGS := -fno-tree-forwprop -fno-inline-small-functions -fipa-pta -fno-ipa-cp -fno-tree-dominator-opts \
-                 -fno-strict-aliasing -fno-expensive-optimizations -fno-move-loop-invariants -fno-tree-loop-im
+                 -fno-strict-aliasing -fno-expensive-optimizations -fno-move-loop-invariants -fno-tree-loop-im \
+                 -fno-tree-scev-cprop
 M0_ARCH := -mcpu=cortex-m0 -mthumb -mfloat-abi=soft
 M0_BASE := $(WARN) $(DEFS) $(M0_ARCH) -Os $(M0_SIZE_FLAGS) -g -ffreestanding -ffunction-sections -fdata-sections
 M0_LTO := -flto -flto-partition=one
