@@ -104,9 +104,9 @@ int frames_encode_sync(const frame_t *f, can_frame_t *out);
 int frames_encode_pdo(const frame_t *f, can_frame_t *out);          /* ADC or DAC */
 int frames_encode_heartbeat(const frame_t *f, can_frame_t *out);
 int frames_encode_emcy(const frame_t *f, can_frame_t *out);
-int frames_decode_sync(uint32_t id, const uint8_t *data, size_t len, frame_t *out);
-int frames_decode_pdo(uint32_t id, const uint8_t *data, size_t len, int check_crc, frame_t *out);
-int frames_decode_heartbeat(uint32_t id, const uint8_t *data, size_t len, frame_t *out);
-int frames_decode_emcy(uint32_t id, const uint8_t *data, size_t len, frame_t *out);
+int frames_decode_sync(const can_frame_t *in, frame_t *out);           /* of a received frame (its id, len, data) */
+int frames_decode_pdo(const can_frame_t *in, int check_crc, frame_t *out);
+int frames_decode_heartbeat(const can_frame_t *in, frame_t *out);
+int frames_decode_emcy(const can_frame_t *in, frame_t *out);
 
 #endif

@@ -199,8 +199,7 @@ int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
         if (rc != FRAME_SYNC && (rc != FRAME_ADC || f.node != a->node)) {
             return 0;                   /* another node's or another kind of traffic: not ours */
         }
-        rc = rc == FRAME_SYNC ? frames_decode_sync(in->id, in->data, in->len, &f)
-                              : frames_decode_pdo(in->id, in->data, in->len, 1, &f);    /* CRC before fields */
+        rc = rc == FRAME_SYNC ? frames_decode_sync(in, &f) : frames_decode_pdo(in, 1, &f);   /* CRC before fields */
     }
     if (rc < 0) {
         fault = fault_of[-1 - rc];      /* FRAME_ERR_ID from kind_of: unknown_id */

@@ -12,11 +12,6 @@ static void put16(uint8_t *p, uint32_t v)
     p[1] = (uint8_t)((v >> 8) & 0xFFu);
 }
 
-static uint16_t get16(const uint8_t *p)
-{
-    return (uint16_t)(p[0] | (p[1] << 8));
-}
-
 /* By kind (FRAME_SYNC .. FRAME_HEARTBEAT): the id base >> 7 (every base is a multiple of 0x80) in the
  * high nibble, the DLC in the low one; an id is base + node, node 1..127 (SYNC: node 0, id 0x080). */
 static const uint8_t layout[5] = {
@@ -137,76 +132,88 @@ static int head(uint32_t id, size_t len, unsigned kinds, frame_t *out)
     return kind;
 }
 
-int frames_decode_sync(uint32_t id, const uint8_t *data, size_t len, frame_t *out)
+int frames_decode_sync(const can_frame_t *in, frame_t *out)
 {
-    int kind = head(id, len, 1u << FRAME_SYNC, out);
+    int kind = head(in->id, in->len, 1u << FRAME_SYNC, out);
 
     if (kind < 0) {
         return kind;
     }
-    out->sample = get16(data);
+    out->sample = (uint16_t)can_word(in, 0);
     return FRAME_OK;
 }
 
-int frames_decode_heartbeat(uint32_t id, const uint8_t *data, size_t len, frame_t *out)
+int frames_decode_heartbeat(const can_frame_t *in, frame_t *out)
 {
-    int kind = head(id, len, 1u << FRAME_HEARTBEAT, out);
+    int kind = head(in->id, in->len, 1u << FRAME_HEARTBEAT, out);
 
     if (kind < 0) {
         return kind;
     }
-    out->state = data[0];
+    out->state = in->data[0];
     return FRAME_OK;
 }
 
-int frames_decode_emcy(uint32_t id, const uint8_t *data, size_t len, frame_t *out)
+int frames_decode_emcy(const can_frame_t *in, frame_t *out)
 {
-    int kind = head(id, len, 1u << FRAME_EMCY, out);
+    int kind = head(in->id, in->len, 1u << FRAME_EMCY, out);
+    uint32_t lo, hi;
 
     if (kind < 0) {
         return kind;
     }
-    out->code = get16(&data[0]);
-    out->reg = data[2];
-    out->faults = get16(&data[3]);
-    out->sample = get16(&data[5]);
-    out->mode = data[7];
+    lo = can_word(in, 0);                               /* the 8 bytes (the length is 8) */
+    hi = can_word(in, 1);
+    out->code = (uint16_t)lo;                           /* code u16, reg u8, faults u16, sample u16, mode u8 */
+    out->reg = (uint8_t)(lo >> 16);
+    out->faults = lo >> 24 | (hi & 0xFFu) << 8;
+    out->sample = (uint16_t)(hi >> 8);
+    out->mode = (uint8_t)(hi >> 24);
     return FRAME_OK;
 }
 
-int frames_decode_pdo(uint32_t id, const uint8_t *data, size_t len, int check_crc, frame_t *out)
+int frames_decode_pdo(const can_frame_t *in, int check_crc, frame_t *out)
 {
-    int kind = head(id, len, 1u << FRAME_ADC | 1u << FRAME_DAC, out);
-    uint8_t status;
+    int kind = head(in->id, in->len, 1u << FRAME_ADC | 1u << FRAME_DAC, out);
+    /* crc, status | counter, value; sample, version (used only once the length is 8; a shorter frame's other
+     * bytes are unspecified, never undefined: uint32_t has no trap representation) */
+    uint32_t lo = can_word(in, 0), hi = can_word(in, 1);
+    uint32_t status = lo >> 8 & 0xFFu;                      /* status bits | alive counter */
 
     if (kind < 0) {
         return kind;
     }
-    if (check_crc && data[0] != pdo_crc(id, data)) {
+    if (check_crc && in->data[0] != pdo_crc(in->id, in->data)) {
         return FRAME_ERR_CRC;
     }
-    status = data[1];                                   /* status bits | alive counter */
-    out->version = get16(&data[6]);
+    out->version = (uint16_t)(hi >> 16);
     if ((status & 0x80u) || (kind == FRAME_ADC && out->version && !(status & 0x40u))) {
         return FRAME_ERR_FIELD;
     }
-    out->counter = status & 0x0Fu;
-    out->status = status & 0xF0u;
-    out->value = get16(&data[2]);
-    out->sample = get16(&data[4]);
+    out->counter = (uint8_t)(status & 0x0Fu);
+    out->status = (uint8_t)(status & 0xF0u);
+    out->value = (uint16_t)(lo >> 16);
+    out->sample = (uint16_t)hi;
     return FRAME_OK;
 }
 
 int frames_decode(uint32_t id, const uint8_t *data, size_t len, int check_crc, frame_t *out)
 {
+    can_frame_t in;
     uint8_t node;
+    size_t i;
 
+    in.id = id;
+    in.len = (uint8_t)(len > 8u ? 9u : len);            /* past 8: a length no kind has */
+    for (i = 0; i < 8u; i++) {
+        in.data[i] = i < len ? data[i] : 0u;
+    }
     switch (frames_kind_of(id, &node)) {
-    case FRAME_SYNC: return frames_decode_sync(id, data, len, out);
+    case FRAME_SYNC: return frames_decode_sync(&in, out);
     case FRAME_ADC:
-    case FRAME_DAC: return frames_decode_pdo(id, data, len, check_crc, out);
-    case FRAME_HEARTBEAT: return frames_decode_heartbeat(id, data, len, out);
-    case FRAME_EMCY: return frames_decode_emcy(id, data, len, out);
+    case FRAME_DAC: return frames_decode_pdo(&in, check_crc, out);
+    case FRAME_HEARTBEAT: return frames_decode_heartbeat(&in, out);
+    case FRAME_EMCY: return frames_decode_emcy(&in, out);
     default: return FRAME_ERR_ID;
     }
 }

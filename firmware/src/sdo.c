@@ -226,15 +226,15 @@ __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, gainset_t *g, ca
 
 /* An initiate into g (app_staging's): the transfer set up, or the abort code (s->setpoint names the
  * object either way). */
-static uint32_t initiate(sdo_t *s, const gainset_t *g, const uint8_t *d)
+static uint32_t initiate(sdo_t *s, const gainset_t *g, const can_frame_t *in)
 {
     static const uint16_t lim[2][2] = {{GSIMAGE_SIZE_MIN, GSIMAGE_SIZE_MAX},          /* sizes of each object */
                                        {GSIMAGE_SETPOINT_SIZE, GSIMAGE_SETPOINT_SIZE}};
-    uint32_t size = d[4] | (uint32_t)d[5] << 8 | (d[6] | d[7] ? 0x10000u : 0u);   /* past 65535: too high */
-    uint32_t sp = (d[1] | (uint32_t)d[2] << 8) - SDO_INDEX;    /* 0: the gain set, 1: the set-point */
+    uint32_t size = can_word(in, 1);                           /* bytes 4..7: the image size */
+    uint32_t sp = (can_word(in, 0) >> 8) - (SDO_INDEX | (uint32_t)SDO_SUBINDEX << 16);    /* index, subindex */
 
     s->setpoint = 0;
-    if (sp > 1u || d[3] != SDO_SUBINDEX) {
+    if (sp > 1u) {                                             /* 0: the gain set, 1: the set-point */
         return ABORT_NO_OBJECT;
     }
     s->setpoint = (uint8_t)sp;
@@ -268,7 +268,7 @@ int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_
         return 0;
     }
     if (in->len == 8u && c == CMD_INITIATE) {
-        if ((code = initiate(s, g, d)) == 0) {
+        if ((code = initiate(s, g, in)) == 0) {
             cmd = CMD_INITIATE_OK;
         }
     } else if (in->len == 8u && (c & 0xE0u) == 0 && s->busy) {
