@@ -200,8 +200,11 @@ static can_frame_t *boundary(app_t *a, can_frame_t *out)
 
     for (item = a->stage; item < a->stage + a->n_stage; item++) {
         if (item->has_apply_at && a->open_sample - item->apply_at >= SERIAL_HALF) {     /* not due at l */
-            if (kept != item) {
-                *kept = *item;
+            if (kept != item) {         /* member by member: a struct copy would link memcpy for it alone */
+                kept->v = item->v;
+                kept->apply_at = item->apply_at;
+                kept->kind = item->kind;
+                kept->has_apply_at = item->has_apply_at;
             }
             kept++;
         } else if (item->kind == APP_STAGE_GAINSET) {
