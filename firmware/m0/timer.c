@@ -21,7 +21,7 @@
 
 void deadline_init(void)
 {
-    MODE = 0;                   /* timer */
+    /* MODE: timer, its reset value (nRF51 RM 20.7; QEMU's model resets it so too) */
     BITMODE = 3;                /* 32 bits */
     PRESCALER = 4;              /* 16 MHz / 2^4: 1 us per count */
     SHORTS = 1u << 8;           /* COMPARE[0] -> STOP: one shot */
