@@ -74,7 +74,7 @@ static int past(const app_t *a, uint16_t s16, uint32_t *l)
  * The window max(max_delta, span) is under 16 exactly when span is (max_delta is APP_MAX_DELTA, 3),
  * and then an accepted delta is 1..15: _lost's "delta == span" gives delta - 1 = span - 1 as well.
  */
-static __attribute__((noinline)) int rx_take(e2e_rx_t *rx, uint8_t ctr, uint32_t span)
+static inline __attribute__((always_inline)) int rx_take(e2e_rx_t *rx, uint8_t ctr, uint32_t span)
 {
     uint32_t delta = (uint32_t)(ctr - rx->last) & 0x0Fu;
     uint32_t lost = span - 1u;

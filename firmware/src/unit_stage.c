@@ -89,7 +89,7 @@ static int apply_gainset(app_t *a, const gainset_t *gs)
 
 /* StageBox.put: the new item's slot; NULL when the box is full: refused at once (an ack, and a gain
  * set is counted), as Unit.stage does. */
-static __attribute__((noinline)) app_item_t *put(app_t *a, uint8_t kind, uint32_t apply_at, int has_apply_at)
+static inline __attribute__((always_inline)) app_item_t *put(app_t *a, uint8_t kind, uint32_t apply_at, int has_apply_at)
 {
     app_item_t *item = &a->stage[a->n_stage];
 
