@@ -42,6 +42,7 @@ typedef struct {
     uint8_t toggle;             /* the toggle bit the next segment must carry */
 } sdo_t;
 
+/* No transfer under way. A zeroed sdo_t is in the same state (main_unit.c's static one needs no call). */
 void sdo_init(sdo_t *s);
 
 /* sizeof(sdo_t), for the ctypes mirror (firmware/tools/fwsdo.py); not linked into the M0 images. */

@@ -24,7 +24,7 @@ extern const gainset_t *const gainset_default;     /* NULL unless built with GAI
 extern const int64_t setpoint_default;           /* Q16 ADC counts from adc_zero */
 
 static app_t app;
-static sdo_t sdo;
+static sdo_t sdo;                               /* zero at start: sdo_init's state (sdo.h) */
 static uint32_t deadline_for;                    /* ~(the sample the deadline was started for); 0: none */
 
 /*
@@ -51,7 +51,6 @@ int main(void)
     int event, n, i;
 
     (void)app_init(&app, UNIT_NODE, gainset_default, setpoint_default, UNIT_FAULT_LIMIT);
-    sdo_init(&sdo);
     deadline_init();
     can_link_init();
     for (;;) {
