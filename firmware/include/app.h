@@ -81,7 +81,6 @@ typedef struct {                /* the small fields first: Thumb-1 loads reach t
     uint8_t mode;               /* APP_MODE_* */
     uint8_t is_open;            /* a sample is open */
     uint8_t started;            /* a sample has closed (last_sample is valid) */
-    uint8_t adc_seen;           /* adc_sample is valid */
     uint8_t fresh;              /* no ADC frame taken yet: the first gives u(l-1) */
     uint8_t resync_run;         /* past SYNCs in sequence */
     uint8_t dac_counter;        /* E2E alive counter of the DAC frames */
@@ -91,7 +90,7 @@ typedef struct {                /* the small fields first: Thumb-1 loads reach t
     uint16_t resync_s16;        /* the last past SYNC's number (a restarted producer) */
     uint32_t open_sample;       /* the sample awaiting its ADC frame (when is_open) */
     uint32_t last_sample;       /* the last sample closed (when started) */
-    uint32_t adc_sample;        /* sample of the last accepted ADC frame (when adc_seen) */
+    uint32_t adc_sample;        /* sample of the last accepted ADC frame (when adc_rx.last is a counter) */
     e2e_rx_t adc_rx;            /* E2E state of this node's ADC frames */
     int32_t rejected_seen;      /* faults[APP_F_REJECTED_GAINSET] already told in an EMCY */
     int32_t ack_dropped;        /* acks lost to a full ring (saturates) */

@@ -121,7 +121,6 @@ static int on_sync(app_t *a, uint16_t s16, uint32_t l, int is_past, can_frame_t 
             return -APP_F_LATE;
         }
         a->adc_rx.last = E2E_NONE;      /* a restarted I/O node's counter starts over too */
-        a->adc_seen = 0;
     }
     a->resync_run = 0;
     n = unit_close(a, ~APP_F_TIMEOUT, out);     /* a sample still open: its ADC frame never came */
@@ -152,8 +151,8 @@ static void take_over(app_t *a, const frame_t *f, int good)
 
 /*
  * Unit._on_adc: an ADC frame of this node with a good CRC: sample number, E2E counter, then step or
- * hold; frames written, or -fault. adc_seen is 0 exactly when rx->last is E2E_NONE (both start so,
- * a restarted producer resets both, an accepted frame sets both, a resync needs a counter already):
+ * hold; frames written, or -fault. adc_sample is valid exactly when rx->last is not E2E_NONE (it starts
+ * so, a restarted producer resets it, an accepted frame sets both, a resync needs a counter already):
  * with no ADC frame taken, the counter (0..15) never equals rx->last and rx_take ignores the span.
  */
 static int on_adc(app_t *a, const frame_t *f, uint32_t l, int is_past, can_frame_t *out)
@@ -176,7 +175,7 @@ static int on_adc(app_t *a, const frame_t *f, uint32_t l, int is_past, can_frame
     }
     a->faults[APP_F_LOST] = (int32_t)rx->lost;
     a->adc_sample = a->open_sample = l;
-    a->adc_seen = a->is_open = 1;     /* open until unit_close: its boundary acks at the open sample */
+    a->is_open = 1;                   /* open until unit_close: its boundary acks at the open sample */
     a->resync_run = 0;
     /* value > 2^adc_bits - 1 exactly when value >> adc_bits is not 0 */
     if ((f->status & (FRAME_ADC_OVERRANGE | FRAME_ADC_SENSOR_FAULT)) | f->value >> a->loop.gs->adc_bits) {
