@@ -6,11 +6,12 @@
  *
  * The struct is the gain-set image itself (contract/gainset_image.py, LAYOUT; gsimage.h checks
  * every offset against it): the SDO receiver (src/sdo.c) writes image byte k at byte k of the
- * staging gainset_t, the image's CRC-32 excepted. So the coefficients are packed as the image
- * packs them for the set's own n: B, C, F (n each), K (n + 1), then A (n x n, row-major), one
- * after the other in q; each vector starts at a multiple of n and A at 4n + 1 (gs_at, gs_A), so
- * no multiply finds them (the loop's one multiply per product stays the trace's count). Multi-byte members are little-endian in the
- * image, as they are in memory on both targets (x86-64 and the Cortex-M0).
+ * staging gainset_t (the image's CRC-32 after the coefficients, in q's unused tail or cut at the
+ * struct's end, never read). So the coefficients are packed as the image packs them for the
+ * set's own n: B, C, F (n each), K (n + 1), then A (n x n, row-major), one after the other in q;
+ * each vector starts at a multiple of n and A at 4n + 1 (gs_C, gs_F, gs_A), so no multiply finds
+ * them (the loop's one multiply per product stays the trace's count). Multi-byte members are
+ * little-endian in the image, as they are in memory on both targets (x86-64 and the Cortex-M0).
  */
 #ifndef FW_GAINSET_H
 #define FW_GAINSET_H

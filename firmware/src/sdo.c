@@ -24,9 +24,11 @@
 /* the object of a transfer is SDO_INDEX + s->setpoint; a set-point image's y0 follows the receiver's head */
 typedef char sdo_setpoint_index[SDO_SETPOINT_INDEX == SDO_INDEX + 1u ? 1 : -1];
 typedef char sdo_setpoint_y0[GSIMAGE_SETPOINT_AT_Y0 == GSIMAGE_RECEIVER_HEAD ? 1 : -1];
-/* a set-point image is sdo_t's head and y0_q16 byte for byte, as a gain-set image is the gainset_t's */
+/* a set-point image is sdo_t's head, y0_q16 and crc byte for byte, as a gain-set image is the gainset_t's
+ * (its own CRC-32 lands on crc, which the register's value overwrites after each segment) */
 typedef char sdo_setpoint_at[offsetof(sdo_t, y0_q16) == offsetof(sdo_t, head) + GSIMAGE_SETPOINT_AT_Y0
-                             && GSIMAGE_SETPOINT_SIZE - GSIMAGE_TRAILER == GSIMAGE_SETPOINT_AT_Y0 + 8u ? 1 : -1];
+                             && GSIMAGE_SETPOINT_SIZE - GSIMAGE_TRAILER == GSIMAGE_SETPOINT_AT_Y0 + 8u
+                             && offsetof(sdo_t, crc) == offsetof(sdo_t, head) + GSIMAGE_SETPOINT_AT_Y0 + 8u ? 1 : -1];
 typedef char sdo_flags[GSIMAGE_FLAG_APPLY_AT == 1u ? 1 : -1];
 
 size_t sdo_sizeof(void)
@@ -278,10 +280,12 @@ int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_
             if (end <= s->size && (!(c & 1u) || end == s->size)) {   /* the last one ends the image */
                 for (; pos < end; pos++) {      /* into the CRC (its own CRC-32 too: then the residue) */
                     crc = crc_step(crc, *++d);
-                    /* the image but its CRC, inside the target: a set-point's 12 bytes are its receiver's
-                     * (sdo_setpoint_at), a gain set of order n <= N_MAX fills gainset_t (gsimage_at_end),
-                     * and one of a larger n, which finish refuses (DIMENSIONS), is cut at its end */
-                    if (pos < s->size - GSIMAGE_TRAILER && pos < sizeof(gainset_t)) {
+                    /* inside the target: a set-point image's 16 bytes are its receiver's head, y0_q16 and
+                     * crc (sdo_setpoint_at: crc is written back below); a gain set's of order n < N_MAX,
+                     * its CRC-32 included, fill gainset_t to within q's unused tail, one of order N_MAX to
+                     * its end (gsimage_at_end: the CRC-32 is cut), one of a larger n, which finish refuses
+                     * (DIMENSIONS), is cut there too */
+                    if (pos < sizeof(gainset_t)) {
                         to[pos] = *d;
                     }
                 }
