@@ -30,6 +30,7 @@ typedef char sdo_setpoint_at[offsetof(sdo_t, y0_q16) == offsetof(sdo_t, head) + 
                              && GSIMAGE_SETPOINT_SIZE - GSIMAGE_TRAILER == GSIMAGE_SETPOINT_AT_Y0 + 8u
                              && offsetof(sdo_t, crc) == offsetof(sdo_t, head) + GSIMAGE_SETPOINT_AT_Y0 + 8u ? 1 : -1];
 typedef char sdo_flags[GSIMAGE_FLAG_APPLY_AT == 1u ? 1 : -1];
+typedef char sdo_n_max[N_MAX >= 1 && N_MAX <= 32 ? 1 : -1];       /* n's span in sdo_check's 5 bits */
 
 size_t sdo_sizeof(void)
 {
@@ -151,9 +152,9 @@ static int outside(int32_t v, int32_t lo, int32_t hi)     /* v not in lo..hi (hi
 
 __attribute__((noinline)) int sdo_check(const gainset_t *g, uint8_t node)
 {
-    /* n, sA sB sC sF sK, sX sU, adc_bits dac_bits: the lowest value and the span of each (outside) */
-    static const uint8_t range[10][2] = {{1, N_MAX - 1}, {0, 30}, {0, 30}, {0, 30}, {0, 30}, {0, 30},
-                                         {0, 24}, {0, 24}, {2, 14}, {2, 14}};
+    /* n, sA sB sC sF sK, sX sU, adc_bits dac_bits: the lowest value (bits 5..6) and the span (bits 0..4;
+     * N_MAX - 1 fits them, sdo_n_max) of each */
+    static const uint8_t range[10] = {1 << 5 | (N_MAX - 1), 30, 30, 30, 30, 30, 24, 24, 2 << 5 | 14, 2 << 5 | 14};
     const uint8_t *b = &g->n;               /* n .. dac_bits are consecutive (gsimage.h checks it) */
     unsigned i;
 
@@ -167,7 +168,7 @@ __attribute__((noinline)) int sdo_check(const gainset_t *g, uint8_t node)
         return SDO_R_OVERFLOW;
     }
     for (i = 0; i < 10u; i++) {             /* n first: its reason is DIMENSIONS */
-        if ((unsigned)(b[i] - range[i][0]) > range[i][1]) {
+        if ((unsigned)(b[i] - (range[i] >> 5)) > (range[i] & 31u)) {
             return i ? SDO_R_OVERFLOW : SDO_R_DIMENSIONS;
         }
     }
