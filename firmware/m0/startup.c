@@ -1,10 +1,12 @@
 /*
- * startup.c - Cortex-M0 vector table and reset: copy .data, zero .bss, call main.
- * No interrupt is enabled: the unit polls its peripherals.
+ * startup.c - Cortex-M0 vector table and reset: zero .bss, call main.
+ * No interrupt is taken: the unit polls its peripherals (the ones enabled only wake WFI). The images have no initialised
+ * data (every static starts at zero or is const): the linker script fails a link that has
+ * any (.data), so there is nothing to copy from flash.
  */
 #include <stdint.h>
 
-extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _estack;
+extern uint32_t _sbss, _ebss, _estack;
 extern int main(void);
 
 void Reset_Handler(void);
@@ -18,11 +20,8 @@ void Default_Handler(void)
 
 void Reset_Handler(void)
 {
-    uint32_t *src = &_sidata, *dst = &_sdata;
+    uint32_t *dst;
 
-    while (dst < &_edata) {
-        *dst++ = *src++;
-    }
     for (dst = &_sbss; dst < &_ebss;) {
         *dst++ = 0;
     }
@@ -31,15 +30,17 @@ void Reset_Handler(void)
     }
 }
 
-/* the 16 system entries of ARMv6-M; the nRF51's peripheral interrupts stay unused */
-__attribute__((section(".vectors"), used)) static void (*const vectors[16])(void) = {
+/*
+ * The vector table: the four entries this code can make the core read. An ARMv6-M core fetches a vector
+ * only on that exception's entry, and the others never enter: words 4..10 and 12..13 are reserved, SVCall
+ * needs an SVC instruction (there is none), PendSV a write to ICSR (none), SysTick a started SysTick
+ * (never). A peripheral interrupt (16 + n) had no entry in the 16-word table either: the ones enabled
+ * only wake WFI, with PRIMASK set by the link that sleeps (uart.c). So the table ends after HardFault
+ * and the code follows it at 0x10.
+ */
+__attribute__((section(".vectors"), used)) static void (*const vectors[4])(void) = {
     (void (*)(void))(uintptr_t)&_estack,
     Reset_Handler,
     Default_Handler,    /* NMI */
     Default_Handler,    /* HardFault */
-    0, 0, 0, 0, 0, 0, 0,
-    Default_Handler,    /* SVCall */
-    0, 0,
-    Default_Handler,    /* PendSV */
-    Default_Handler,    /* SysTick */
 };

@@ -74,7 +74,7 @@ static int past(const app_t *a, uint16_t s16, uint32_t *l)
  * The window max(max_delta, span) is under 16 exactly when span is (max_delta is APP_MAX_DELTA, 3),
  * and then an accepted delta is 1..15: _lost's "delta == span" gives delta - 1 = span - 1 as well.
  */
-static __attribute__((noinline)) int rx_take(e2e_rx_t *rx, uint8_t ctr, uint32_t span)
+static inline __attribute__((always_inline)) int rx_take(e2e_rx_t *rx, uint8_t ctr, uint32_t span)
 {
     uint32_t delta = (uint32_t)(ctr - rx->last) & 0x0Fu;
     uint32_t lost = span - 1u;
@@ -121,7 +121,6 @@ static int on_sync(app_t *a, uint16_t s16, uint32_t l, int is_past, can_frame_t 
             return -APP_F_LATE;
         }
         a->adc_rx.last = E2E_NONE;      /* a restarted I/O node's counter starts over too */
-        a->adc_seen = 0;
     }
     a->resync_run = 0;
     n = unit_close(a, ~APP_F_TIMEOUT, out);     /* a sample still open: its ADC frame never came */
@@ -152,8 +151,8 @@ static void take_over(app_t *a, const frame_t *f, int good)
 
 /*
  * Unit._on_adc: an ADC frame of this node with a good CRC: sample number, E2E counter, then step or
- * hold; frames written, or -fault. adc_seen is 0 exactly when rx->last is E2E_NONE (both start so,
- * a restarted producer resets both, an accepted frame sets both, a resync needs a counter already):
+ * hold; frames written, or -fault. adc_sample is valid exactly when rx->last is not E2E_NONE (it starts
+ * so, a restarted producer resets it, an accepted frame sets both, a resync needs a counter already):
  * with no ADC frame taken, the counter (0..15) never equals rx->last and rx_take ignores the span.
  */
 static int on_adc(app_t *a, const frame_t *f, uint32_t l, int is_past, can_frame_t *out)
@@ -176,7 +175,7 @@ static int on_adc(app_t *a, const frame_t *f, uint32_t l, int is_past, can_frame
     }
     a->faults[APP_F_LOST] = (int32_t)rx->lost;
     a->adc_sample = a->open_sample = l;
-    a->adc_seen = a->is_open = 1;     /* open until unit_close: its boundary acks at the open sample */
+    a->is_open = 1;                   /* open until unit_close: its boundary acks at the open sample */
     a->resync_run = 0;
     /* value > 2^adc_bits - 1 exactly when value >> adc_bits is not 0 */
     if ((f->status & (FRAME_ADC_OVERRANGE | FRAME_ADC_SENSOR_FAULT)) | f->value >> a->loop.gs->adc_bits) {
@@ -199,8 +198,7 @@ int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
         if (rc != FRAME_SYNC && (rc != FRAME_ADC || f.node != a->node)) {
             return 0;                   /* another node's or another kind of traffic: not ours */
         }
-        rc = rc == FRAME_SYNC ? frames_decode_sync(in->id, in->data, in->len, &f)
-                              : frames_decode_pdo(in->id, in->data, in->len, 1, &f);    /* CRC before fields */
+        rc = rc == FRAME_SYNC ? frames_decode_sync(in, &f) : frames_decode_pdo(in, 1, &f);   /* CRC before fields */
     }
     if (rc < 0) {
         fault = fault_of[-1 - rc];      /* FRAME_ERR_ID from kind_of: unknown_id */

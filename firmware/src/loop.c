@@ -107,7 +107,7 @@ static int32_t rebase(int32_t v, int32_t z0, int32_t z1, int s0, int s1)
 }
 
 /* gs models the plant in the states of a (local_unit.loop.same_model): the same n, Q-formats of A, B, C and
- * integers of A (packed n x n), B and C. */
+ * integers of B and C (q's first 2 n, packed for n) and of A (n x n at gs_A). */
 static int same_model(const gainset_t *a, const gainset_t *gs)
 {
     int n = gs->n, i;
@@ -115,13 +115,13 @@ static int same_model(const gainset_t *a, const gainset_t *gs)
     if (n != a->n || a->sA != gs->sA || a->sB != gs->sB || a->sC != gs->sC) {
         return 0;
     }
-    for (i = 0; i < n * n; i++) {
-        if (a->A[i] != gs->A[i]) {
+    for (i = 0; i < 2 * n; i++) {
+        if (a->q[i] != gs->q[i]) {
             return 0;
         }
     }
-    for (i = 0; i < n; i++) {
-        if (a->B[i] != gs->B[i] || a->C[i] != gs->C[i]) {
+    for (i = 0; i < n * n; i++) {
+        if (gs_A(a)[i] != gs_A(gs)[i]) {
             return 0;
         }
     }
@@ -142,7 +142,7 @@ int loop_switch(loop_q31_t *S, const gainset_t *gs)
     }
     same = same_model(old, gs);
     if (!same) {        /* C xhat of the running set, Q old sX: its C x0's chain (xhat is int32 as x0 is) */
-        y_est = fx_rshift_round(dot(old->C, S->xhat, old->n), old->sC);
+        y_est = fx_rshift_round(dot(gs_C(old), S->xhat, old->n), old->sC);
     }
     for (i = 0; i < N_MAX; i++) {   /* the same model: re-expressed (the first n), else zeroed */
         S->xhat[i] = !same ? 0 : i < gs->n ? q32(S->xhat[i], old->sX - gs->sX) : S->xhat[i];
@@ -172,11 +172,11 @@ static __attribute__((noinline)) int64_t dot(const int32_t *a, const int32_t *x,
 static void predict(loop_q31_t *S)
 {
     const gainset_t *gs = S->gs;
-    const int32_t *row = gs->A;
+    const int32_t *row = gs_A(gs), *B = gs->q;
     int n = gs->n, i;
 
     for (i = 0; i < n; i++, row += n) {
-        int64_t acc = fx_add64(fx_align(fx_mul(gs->B[i], S->dac_prev), gs->sB, gs->sA + gs->sX),
+        int64_t acc = fx_add64(fx_align(fx_mul(B[i], S->dac_prev), gs->sB, gs->sA + gs->sX),
                                dot(row, S->xhat, n));                          /* Q(sA + sX) */
 
         S->x0[i] = q32(acc, gs->sA);                                        /* Q sX */
@@ -199,28 +199,32 @@ static __attribute__((noinline)) int32_t diff32(int32_t a, int32_t b)
     return fx_sat32((int64_t)a - b);
 }
 
-/* xhat(l) = x0(l) + F innov (3.4); x0 keeps xhat(l-1) after (the scratch is free once read). */
-static __attribute__((noinline)) void observe(loop_q31_t *S, int32_t innov)
+/* xhat(l) = x0(l) + F innov (3.4); x0 keeps xhat(l-1) after (the scratch is free once read). Returns K,
+ * the block after F (found by an add: an offset of 3 n words would be a multiply, see the MULS trace test). */
+static __attribute__((noinline)) const int32_t *observe(loop_q31_t *S, int32_t innov)
 {
     const gainset_t *gs = S->gs;
+    const int32_t *F = gs_F(gs);
     int i;
 
     for (i = 0; i < gs->n; i++) {
-        int32_t x_new = add_q32(fx_mul(gs->F[i], innov), gs->sF, S->x0[i]);
+        int32_t x_new = add_q32(fx_mul(F[i], innov), gs->sF, S->x0[i]);
 
         S->x0[i] = S->xhat[i];
         S->xhat[i] = x_new;
     }
+    return F + gs->n;
 }
 
-/* du of (2.12) with K1 (y0 - y) first (yq: y in Q sX), from xhat(l) and xhat(l-1) (in x0: observe), and u of (2.13) */
-static void correct(loop_q31_t *S, const gainset_t *gs, int32_t yq)
+/* du of (2.12) with K1 (y0 - y) first (yq: y in Q sX), from xhat(l) and xhat(l-1) (in x0: observe), and u of
+ * (2.13) */
+static void correct(loop_q31_t *S, const gainset_t *gs, const int32_t *K, int32_t yq)
 {
-    int64_t du = fx_mul(gs->K[0], diff32(S->y0_q, yq));              /* Q(sK + sX): 0 + a product */
+    int64_t du = fx_mul(K[0], diff32(S->y0_q, yq));                  /* Q(sK + sX): 0 + a product */
     int i;
 
     for (i = 0; i < gs->n; i++) {
-        int64_t p = fx_mul(gs->K[i + 1], diff32(S->xhat[i], S->x0[i]));
+        int64_t p = fx_mul(K[i + 1], diff32(S->xhat[i], S->x0[i]));
 
         du = fx_add64(du, -p);                        /* fx_msub: |p| <= 2^62, the negation fits */
     }
@@ -233,7 +237,7 @@ static __attribute__((noinline)) int32_t innovation(loop_q31_t *S, int32_t yq)
     int64_t cx;
 
     predict(S);
-    cx = fx_rshift_round(dot(S->gs->C, S->x0, S->gs->n), S->gs->sC);         /* C x0, Q sX */
+    cx = fx_rshift_round(dot(gs_C(S->gs), S->x0, S->gs->n), S->gs->sC);       /* C x0, Q sX */
     return fx_sat32(fx_add64((int64_t)yq + 1, ~cx));     /* sat64(yq - cx): ~cx = -cx - 1 fits */
 }
 
@@ -244,7 +248,7 @@ static void settle(loop_q31_t *S, int32_t yq)
     int k;
 
     for (k = 0; k < 4 * S->gs->n; k++) {
-        observe(S, innovation(S, yq));
+        (void)observe(S, innovation(S, yq));
     }
 }
 
@@ -253,8 +257,7 @@ int32_t loop_step(loop_q31_t *S, int32_t adc)
     const gainset_t *gs = S->gs;
     int32_t yq = count_q(adc, gs->adc_zero, gs->sX);                         /* Q sX */
 
-    observe(S, innovation(S, yq));
-    correct(S, gs, yq);
+    correct(S, gs, observe(S, innovation(S, yq)), yq);
     /* u_q is clamped to the limits (u - dac_zero) << sU, whole multiples of 2^sU, so its rounding dac_prev
      * stays in u_min - dac_zero .. u_max - dac_zero: the sum is in u_min .. u_max, inside the DAC's 16 bits
      * for a checked gain set (sdo_check, contract.gainset.parse), and needs no 64 bits */

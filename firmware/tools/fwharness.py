@@ -56,11 +56,12 @@ APP_OUT_MAX = 3         # app.h: frames one call writes at most
 def _structs(n: int, stage_max: int, ack_max: int) -> dict:
     i32, u8, u16, u32, u64 = ct.c_int32, ct.c_uint8, ct.c_uint16, ct.c_uint32, ct.c_uint64
 
-    class Gainset(ct.Structure):
-        _fields_ = [(k, u8) for k in ("node", "n", "sA", "sB", "sC", "sF", "sK", "sX", "sU", "adc_bits", "dac_bits")] + \
-                   [(k, i32) for k in ("adc_zero", "dac_zero", "u_min", "u_max", "u_safe")] + \
-                   [("version", u64), ("A", i32 * (n * n)), ("B", i32 * n), ("C", i32 * n), ("F", i32 * n),
-                    ("K", i32 * (n + 1))]
+    class Gainset(ct.Structure):        # the gain-set image's layout (gainset.h); q: B, C, F, K, A packed for n
+        _fields_ = [(k, u8) for k in ("format", "flags")] + [("apply_at", u16)] + \
+                   [(k, u8) for k in ("node", "n", "sA", "sB", "sC", "sF", "sK", "sX", "sU", "adc_bits", "dac_bits",
+                                      "reserved")] + \
+                   [("version", u64)] + [(k, i32) for k in ("adc_zero", "dac_zero", "u_min", "u_max", "u_safe")] + \
+                   [("q", i32 * (n * n + 4 * n + 1))]
 
     class Loop(ct.Structure):
         _fields_ = [("gs", ct.POINTER(Gainset)), ("xhat", i32 * n), ("x0", i32 * n), ("u_q", i32),
@@ -71,7 +72,12 @@ def _structs(n: int, stage_max: int, ack_max: int) -> dict:
                    [(k, u8) for k in ("kind", "node", "counter", "status", "state", "reg", "mode")]
 
     class CanFrame(ct.Structure):
-        _fields_ = [("id", u32), ("len", u8), ("data", u8 * 8)]
+        _fields_ = [("id", u32), ("len", u8), ("_pad", u8 * 3), ("data", u8 * 8)]     # data on a word boundary
+
+        def __init__(self, id=0, len=0, data=None):       # positional as (id, len, data), the pad skipped
+            super().__init__(id=id, len=len)
+            if data is not None:
+                self.data = data
 
     class E2eRx(ct.Structure):
         _fields_ = [("lost", u32), ("data_id", u16), ("max_delta", u8), ("last", u8)]
@@ -89,7 +95,7 @@ def _structs(n: int, stage_max: int, ack_max: int) -> dict:
         _fields_ = [("value", ct.c_int64), ("sample", u32), ("kind", u8), ("ok", u8), ("reason", u8)]
 
     class App(ct.Structure):
-        _fields_ = [(k, u8) for k in ("node", "fault_limit", "consecutive", "mode", "is_open", "started", "adc_seen",
+        _fields_ = [(k, u8) for k in ("node", "fault_limit", "consecutive", "mode", "is_open", "started",
                                       "fresh", "resync_run", "dac_counter", "n_stage", "ack_head", "n_ack")] + \
                    [("resync_s16", u16), ("open_sample", u32), ("last_sample", u32), ("adc_sample", u32),
                     ("adc_rx", E2eRx), ("rejected_seen", i32), ("ack_dropped", i32), ("faults", i32 * APP_FAULTS),
@@ -181,10 +187,8 @@ class Lib:
         for name in ("version", "adc_zero", "dac_zero", "u_min", "u_max", "u_safe", "node", "n", "sA", "sB",
                      "sC", "sF", "sK", "sX", "sU", "adc_bits", "dac_bits"):
             setattr(c, name, getattr(gs, name))
-        for name in ("A", "B", "C", "F", "K"):
-            arr = getattr(c, name)
-            for i, v in enumerate(getattr(gs, name)):
-                arr[i] = v
+        for i, v in enumerate(v for name in ("B", "C", "F", "K", "A") for v in getattr(gs, name)):
+            c.q[i] = v
         return c
 
 
