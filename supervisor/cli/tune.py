@@ -62,7 +62,8 @@ def add_subparser(sub) -> argparse.ArgumentParser:
     g.add_argument("--y-limits", type=float, nargs=2, default=None, metavar=("LO", "HI"),
                    help="hard limits on y: leaving them aborts, the output goes back")
     g.add_argument("--max-time", type=float, default=300.0, metavar="S",
-                   help="end the experiment after S seconds of plant time (default 300)")
+                   help="each phase of the experiment (the rest at the prior output, each step, each step back, "
+                        "the relay) ends after S seconds of plant time if y has not settled (default 300)")
     g.add_argument("--lease", type=float, default=10.0, metavar="S",
                    help="manual-mode lease, s of wall time (default 10; --sim with threads: scaled to the plant's "
                         "faster time)")
