@@ -21,8 +21,11 @@ the window as its baseline), then
 
 - **step**: manual at ``u_prior + step_size`` until y has settled or ``max_time_s``; with no
   ``step_size`` (``None``), :func:`default_step`: ``DEFAULT_STEP_FRACTION`` of the unit's output
-  limits ``u_limits``, toward the limit farther from ``u_prior`` (up at the middle within
-  ``DEFAULT_STEP_MIDDLE`` of the span, at least one DAC count, ``u_resolution``); with
+  limits ``u_limits``; with the plant's ``action`` (the sign of its gain in the unit's running set)
+  in the direction that moves y toward the side with the more room (to ``y_limits``, else the
+  ADC's ends ``y_range``), unless u has less than half the step's room that way; without it toward
+  the limit farther from ``u_prior`` (up at the middle within ``DEFAULT_STEP_MIDDLE`` of the span,
+  at least one DAC count, ``u_resolution``); with
   ``step_back``, then manual at ``u_prior`` again until y has settled back (from the level it had
   reached) or another ``max_time_s``: a second step in the record, which identification fits with
   the first. Once settled (and back), the caller's ``enough`` judges the record (``supervisor tune``: is
@@ -181,6 +184,13 @@ class _Run:
                 return True
         return False
 
+    def _y_room(self) -> tuple | None:
+        """How far y may go (down, up) from its baseline: to the y limits, else the ADC's ends; None if neither."""
+        bounds = self.s.y_limits or self.s.y_range
+        if bounds is None:
+            return None
+        return self.trace.y_base - bounds[0], bounds[1] - self.trace.y_base
+
     def step(self, enough=None) -> None:
         """The step (checked for a response), with ``step_back`` the step back to ``u_prior``; once settled,
         ``enough`` is asked (:meth:`judge`), and while it says no and fewer than ``max_steps`` were made, the same
@@ -188,7 +198,7 @@ class _Run:
         t = self.trace
         du = self.s.step_size
         if du is None:
-            du = default_step(t.u_prior, self.s.u_limits, self.s.u_resolution)
+            du = default_step(t.u_prior, self.s.u_limits, self.s.u_resolution, self.s.action, self._y_room())
         t.settled, t.steps = self.settle(t.u_prior + du, t.y_base), 1
         response_check(t)
         while True:

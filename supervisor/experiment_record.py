@@ -62,6 +62,8 @@ class Settings:
     y_resolution: float = 0.0          # the ADC's lsb: the least noise sigma assumed
     y_range: tuple | None = None       # the ADC's first and last count (engineering units): y there is saturated
     u_resolution: float = 0.0          # the DAC's lsb: the default step's tolerance at the middle of u_limits
+    action: float | None = None        # the sign of the plant's gain as the unit's set models it: the default
+                                       # step goes where y has the more room (None: by u's room)
     sample_timeout_s: float = 5.0
 
     def __post_init__(self):

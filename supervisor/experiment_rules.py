@@ -130,13 +130,26 @@ def oscillation(y, switched_at) -> float:
     return 2.0 * float(math.hypot(coef[1], coef[2]))
 
 
-def default_step(u_prior: float, u_limits: tuple, tol: float = 0.0) -> float:
-    """The step when none is asked: ``DEFAULT_STEP_FRACTION`` of ``u_max - u_min``, up when ``u_prior`` is
-    at or below the middle of the limits (within ``tol``, one DAC count, and at least ``DEFAULT_STEP_MIDDLE``
-    of the span: quantised limits put the middle off the DAC's grid, e.g. -0.0005 for -2..2 - 1 count, and
-    a prior output held at the auto output's mean lies a few counts either side of where it rests), else
-    down (toward the limit with more room), and no farther than that limit."""
+def default_step(u_prior: float, u_limits: tuple, tol: float = 0.0, action: float | None = None,
+                 y_room: tuple | None = None) -> float:
+    """The step when none is asked: ``DEFAULT_STEP_FRACTION`` of ``u_max - u_min``, no farther than the limit
+    it goes toward.
+
+    With the plant's ``action`` (the sign of its gain, as the unit's running set models it) and ``y_room``
+    (how far y may go down and up from where it rests, to the ADC's ends or the y limits), toward the side
+    where y has the more room: u up when action and that side agree in sign, else down; unless u has less
+    than half the step's room that way, then the other way. Otherwise (no action known) up when ``u_prior``
+    is at or below the middle of the limits (within ``tol``, one DAC count, and at least
+    ``DEFAULT_STEP_MIDDLE`` of the span: quantised limits put the middle off the DAC's grid, e.g. -0.0005
+    for -2..2 - 1 count, and a prior output held at the auto output's mean lies a few counts either side
+    of where it rests), else down (toward the limit with more room)."""
     lo, hi = u_limits
     du = DEFAULT_STEP_FRACTION * (hi - lo)
-    tol = max(tol, DEFAULT_STEP_MIDDLE * (hi - lo))
-    return min(du, hi - u_prior) if u_prior <= (lo + hi) / 2.0 + tol else -min(du, u_prior - lo)
+    if action and y_room is not None:
+        up = (1.0 if y_room[1] >= y_room[0] else -1.0) * (1.0 if action > 0 else -1.0) > 0
+        if (hi - u_prior if up else u_prior - lo) < 0.5 * du:
+            up = not up
+    else:
+        tol = max(tol, DEFAULT_STEP_MIDDLE * (hi - lo))
+        up = u_prior <= (lo + hi) / 2.0 + tol
+    return min(du, hi - u_prior) if up else -min(du, u_prior - lo)

@@ -98,8 +98,20 @@ def step_back_of(spec: TuneSpec) -> bool:
     return spec.method == "step" if spec.step_back is None else bool(spec.step_back)
 
 
+def action_of_set(doc: dict) -> float | None:
+    """The sign of the DC gain of the model a gain-set document was designed for (+1 direct, -1 reverse
+    acting), or None when the document does not say (the default step then goes by u's room)."""
+    from .models import dc_gain
+    from .pipeline import model_from_dict
+    try:
+        g = dc_gain(model_from_dict(doc["design"]["model"]))
+    except (KeyError, TypeError, ValueError, SupervisorError):
+        return None
+    return None if not (math.isfinite(g) and g) else math.copysign(1.0, g)
+
+
 def settings(spec: TuneSpec, dt: float, adc: Converter, u_limits: tuple | None = None,
-             dac: Converter | None = None) -> ex.Settings:
+             dac: Converter | None = None, action: float | None = None) -> ex.Settings:
     """The experiment's settings: the spec's, with the unit's period, ADC (its resolution and range: y at
     its first or last count is ``saturated``) and DAC resolution (the default step's middle)."""
     return ex.Settings(dt=dt, method=spec.method, step_size=spec.step_size, relay_amplitude=spec.relay_amplitude,
@@ -107,7 +119,7 @@ def settings(spec: TuneSpec, dt: float, adc: Converter, u_limits: tuple | None =
                        u_limits=u_limits, step_back=step_back_of(spec),
                        max_steps=spec.max_steps if step_back_of(spec) else 1, lease_s=spec.lease_s, y_resolution=adc.lsb,
                        y_range=(adc.lo, adc.hi), u_resolution=dac.lsb if dac is not None else 0.0,
-                       sample_timeout_s=spec.timeout_s)
+                       sample_timeout_s=spec.timeout_s, action=action)
 
 
 def observer_samples(result, settle: float = 1e-3) -> int:
@@ -226,7 +238,8 @@ def tune_design(link, source, spec: TuneSpec, key: bytes | None = None) -> tuple
         disk_from_spec(spec.settling_s, spec.overshoot_pct, dt)    # a spec this period cannot meet: before the experiment
     try:
         pinned = Pinned(dt, spec.structure, spec.step_sigma_pct)
-        trace = ex.run(link, source, settings(spec, dt, adc, base.u_limits, dac), back_to_auto=spec.dry_run,
+        action = action_of_set(state.get("gainset") or {})
+        trace = ex.run(link, source, settings(spec, dt, adc, base.u_limits, dac, action), back_to_auto=spec.dry_run,
                        enough=pinned)
     except ex.ExperimentError as exc:            # what was recorded up to the failure, to diagnose it
         if spec.trace_path and getattr(exc, "trace", None) is not None:

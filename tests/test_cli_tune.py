@@ -313,8 +313,23 @@ def test_a_reverse_acting_plant_rests_under_the_units_start_set_before_the_exper
     code = main(["tune", "--sim", "--plant", p, "--settling", "1.5", "--overshoot", "5", "--noise", "0.03", "--seed",
                  str(seed), "--dry-run", "--json", "--sim-period", "0.005"])
     rep = json.loads(capsys.readouterr().out)
-    assert code == 0 and abs(rep["experiment"]["u_prior"]) < 0.2, rep
+    assert code == 0 and abs(rep["experiment"]["u_prior"]) < 0.5, rep     # a direct-acting set: saturated
     assert abs(rep["identified"]["model"]["gain"] / -2.5 - 1) <= 0.03
+
+
+def test_the_default_step_of_a_reverse_acting_plant_moves_y_toward_its_larger_room(tmp_path):
+    """y rests at 0 in an ADC span of -2..4, the plant's gain is -2.5: the default step (0.8, a fifth of the
+    output limits) moves y by 2, so up is the only way with room: u steps down, whatever side of the limits'
+    middle the prior output sits (it was chosen by u's room alone, and 1 run in 8 ended saturated at -2)."""
+    p = plant(tmp_path, gain=-2.5, delay=0.12, T1=0.4, T2=0.15, dt=0.05)
+    trace = tmp_path / "t.csv"
+    for seed in (3, 4):
+        code = main(["tune", "--sim", "--plant", p, "--settling", "1.5", "--overshoot", "5", "--noise", "0.03",
+                     "--seed", str(seed), "--dry-run", "--trace", str(trace), "--sim-period", "0.005"])
+        rows = [line.split(",") for line in trace.read_text().splitlines()[1:]]
+        u0, us, ys = float(rows[0][3]), [float(r[3]) for r in rows], [float(r[2]) for r in rows]
+        assert code == 0 and min(us) == pytest.approx(u0 - 0.8, abs=0.01) and max(us) <= u0 + 0.01
+        assert max(ys) > 1.5
 
 
 def test_a_failed_experiment_still_writes_the_trace_it_recorded(tmp_path):
@@ -527,3 +542,14 @@ def test_a_unit_silent_during_the_hand_over_is_reason_silent(link, src, found):
     with pytest.raises(TuneError, match=found) as exc:
         hand_over(link, src, {"ok": True, "sample": 2}, 5, 0.0, TuneSpec())
     assert exc.value.reason == "silent"
+
+
+@pytest.mark.parametrize("gain, expected", [(-1.3, -1.0), (2.2, 1.0)])
+def test_the_action_of_a_gain_set_is_the_sign_of_its_models_dc_gain(gain, expected):
+    import dataclasses
+    from supervisor.pipeline import build
+    from supervisor.spec import ModelSpec
+    from supervisor.tuner import action_of_set
+    res = build(dataclasses.replace(BASE, model=ModelSpec(kind="sopdt", dt_s=0.1, gain=gain, T1_s=1.0, T2_s=0.2)))
+    assert action_of_set(res.doc) == expected
+    assert action_of_set({}) is None and action_of_set({"design": {"model": {"A": "x"}}}) is None

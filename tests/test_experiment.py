@@ -429,3 +429,20 @@ def test_a_judge_that_fails_counts_as_not_pinned_and_y_leaving_its_limits_while_
         run(unit, unit, settings(step_back=True, max_steps=2, y_limits=(-5.0, 5.0)), enough=slow)
     release.set()
     assert exc.value.reason == "y-limits" and (unit.control, unit.u) == ("auto", 0.5)
+
+
+@pytest.mark.parametrize("u0, action, room, du", [(0.0, -1.0, (2.0, 4.0), -0.8),    # y up: u down (reverse)
+                                                  (0.0, 1.0, (2.0, 4.0), 0.8),      # y up: u up (direct)
+                                                  (0.0, 1.0, (4.0, 2.0), -0.8),     # y down
+                                                  (-1.9, -1.0, (2.0, 4.0), 0.8),    # u has no room down: up
+                                                  (1.5, 1.0, (1.0, 3.0), 0.5),      # up, to the limit
+                                                  (1.5, None, (1.0, 3.0), -0.8)])   # no action: by u's room
+def test_with_the_plants_action_the_default_step_moves_y_toward_its_larger_room(u0, action, room, du):
+    assert ex.default_step(u0, (-2.0, 2.0), 0.0, action, room) == pytest.approx(du)
+
+
+def test_a_step_experiment_with_the_action_and_the_adc_range_steps_where_y_has_room():
+    unit = FakeUnit(gain=-2.0, u0=0.0)                    # y rests at 0; the ADC -1..3: up has the room
+    run(unit, unit, settings(step_size=None, u_limits=(-1.0, 1.0), action=-1.0, y_range=(-1.0, 3.0)))
+    steps = [u for _, mode, u in unit.log if mode == "manual" and u != 0.0]
+    assert steps and steps[0] == pytest.approx(-0.4)      # u down: y up by 0.8

@@ -41,8 +41,9 @@ def add_subparser(sub) -> argparse.ArgumentParser:
     g.add_argument("--method", choices=METHODS, default="step",
                    help="open-loop step (default), or a relay for plants that must stay near their operating point")
     g.add_argument("--step-size", type=float, default=None, metavar="DU",
-                   help="step of u, engineering units (default: 20 %% of the unit's output limits, toward the "
-                        "farther one)")
+                   help="step of u, engineering units (default: 20 %% of the unit's output limits, in the "
+                        "direction that moves y toward its larger room by the plant's action in the unit's set, "
+                        "else toward the farther limit)")
     back = g.add_mutually_exclusive_group()
     back.add_argument("--step-back", dest="step_back", action="store_const", const=True, default=None,
                       help="after the step has settled, step back to the prior output and record that too (the "
