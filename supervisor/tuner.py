@@ -299,5 +299,7 @@ def tune_design(link, source, spec: TuneSpec, key: bytes | None = None) -> tuple
         raise TuneError(str(exc), report, exc.reason) from None
     if spec.settling_s is not None and spec.overshoot_pct is not None:
         misses = spec_misses(report["measured"], spec.settling_s, spec.overshoot_pct)
-        report["spec_met"], report["spec_misses"] = not misses, misses
+        # a miss measured through more noise than the 2 % band allows says nothing: not met, not missed (None)
+        met = True if not misses else (None if report["measured"].get("noise_limited") else False)
+        report["spec_met"], report["spec_misses"] = met, misses
     return report, tuned

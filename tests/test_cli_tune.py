@@ -194,6 +194,25 @@ def test_a_measured_step_that_misses_the_spec_is_reported_and_warned_with_the_se
     assert warning[0].endswith(f"(version {rep['version']} stays pushed)")
 
 
+def test_a_miss_measured_through_too_much_noise_is_neither_met_nor_missed_and_says_so(tmp_path, capsys, monkeypatch):
+    """The same missed metrics from a noise-limited measurement (the 2 % band under the noise even smoothed):
+    spec_met null, a warning that names the noise and --cl-step, not a miss."""
+    import supervisor.tuner as tuner
+    real = tuner.closed_loop
+    monkeypatch.setattr(tuner, "closed_loop", lambda *a: {**real(*a), "overshoot_pct": 9.5, "noise_limited": True})
+    code = main(["tune", "--sim", "--plant", plant(tmp_path), "--settling", "4", "--overshoot", "5", "--json", *SIM])
+    out = capsys.readouterr()
+    rep = json.loads(out.out)
+    assert code == 0 and rep["pushed"] is True and rep["spec_met"] is None
+    assert rep["spec_misses"] == ["overshoot 9.5 % (at most 6 %)"]
+    warning = [line for line in out.err.splitlines() if line.startswith("warning: ")]
+    assert len(warning) == 1 and "cannot verify the spec: the noise (sigma" in warning[0]
+    assert "as measured: overshoot 9.5 % (at most 6 %); a larger --cl-step" in warning[0]
+    monkeypatch.setattr(tuner, "closed_loop", lambda *a: {**real(*a), "noise_limited": True})
+    assert main(["tune", "--sim", "--plant", plant(tmp_path), "--settling", "4", "--overshoot", "5", "--json", *SIM]) == 0
+    assert json.loads(capsys.readouterr().out)["spec_met"] is True       # met through the noise: met
+
+
 def test_the_human_report_gives_each_metric_to_four_digits_and_says_whether_the_spec_was_met(tmp_path, capsys):
     code = main(["tune", "--sim", "--plant", plant(tmp_path), "--settling", "4", "--overshoot", "5", *SIM])
     out = capsys.readouterr().out.splitlines()

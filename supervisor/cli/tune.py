@@ -270,7 +270,8 @@ def _human(rep: dict) -> str:
                          f"{_num(m.get('settling_time_s'))} s, rise {_num(m.get('rise_time_s'))} s")
     if "spec_met" in rep:
         lines.append("measured step meets the spec" if rep["spec_met"] else
-                     "measured step misses the spec: " + "; ".join(rep["spec_misses"]))
+                     "measured step misses the spec: " + "; ".join(rep["spec_misses"]) if rep["spec_met"] is False else
+                     "measured step cannot verify the spec (noise-limited): as measured " + "; ".join(rep["spec_misses"]))
     return "\n".join(lines)
 
 
@@ -292,6 +293,13 @@ def run(args) -> int:
         print(f"warning: node {rep['node']}: after {e['steps']} step(s) the identified step response is known to "
               f"1 sigma = {sig:.2g} % of the gain, not the {spec.step_sigma_pct:g} % asked (--step-sigma): a larger "
               f"--step-size or --max-steps", file=sys.stderr)
+    if "spec_met" in rep and rep["spec_met"] is None:
+        m = rep["measured"]
+        print(f"warning: node {rep['node']}: the measured step cannot verify the spec: the noise (sigma "
+              f"{rep['experiment']['noise_sigma']:.3g}) is too large for the 2 % band of a step of "
+              f"{abs(m['step'][1] - m['step'][0]):.4g}, even smoothed over {m['smoothing_samples']} samples; as "
+              f"measured: {'; '.join(rep['spec_misses'])}; a larger --cl-step (version {rep['version']} stays "
+              "pushed)", file=sys.stderr)
     if rep.get("spec_met") is False:               # pushed and running; the JSON has it too
         print(f"warning: node {rep['node']}: the measured step misses the spec: {'; '.join(rep['spec_misses'])} "
               f"(version {rep['version']} stays pushed)", file=sys.stderr)
