@@ -177,18 +177,24 @@ def test_sim_lease_scales_wall_seconds_to_the_plants_faster_time_never_slower_no
     assert sim_lease(TuneSpec(lease_s=lease), TRUTH["dt"], period).lease_s == pytest.approx(expected)
 
 
-def test_a_measured_step_that_misses_the_spec_is_reported_and_warned_with_the_set_left_pushed(tmp_path, capsys,
-                                                                                              monkeypatch):
-    """The closed-loop check's metrics stand in for a plant that behaves worse than its model did."""
+def _tuned_with_measured(tmp_path, capsys, monkeypatch, **over):
+    """``tune --sim --json`` with the closed-loop check's metrics overridden by ``over``: (report, warnings)."""
     import supervisor.tuner as tuner
-    real = tuner.closed_loop
-    monkeypatch.setattr(tuner, "closed_loop", lambda *a: {**real(*a), "overshoot_pct": 9.5, "settling_time_s": None})
+    from supervisor.closed_loop import closed_loop as real
+    monkeypatch.setattr(tuner, "closed_loop", lambda *a: {**real(*a), **over})
     code = main(["tune", "--sim", "--plant", plant(tmp_path), "--settling", "4", "--overshoot", "5", "--json", *SIM])
     out = capsys.readouterr()
     rep = json.loads(out.out)
-    assert code == 0 and rep["pushed"] is True and rep["spec_met"] is False
+    assert code == 0 and rep["pushed"] is True
+    return rep, [line for line in out.err.splitlines() if line.startswith("warning: ")]   # the unit logs there too
+
+
+def test_a_measured_step_that_misses_the_spec_is_reported_and_warned_with_the_set_left_pushed(tmp_path, capsys,
+                                                                                              monkeypatch):
+    """The closed-loop check's metrics stand in for a plant that behaves worse than its model did."""
+    rep, warning = _tuned_with_measured(tmp_path, capsys, monkeypatch, overshoot_pct=9.5, settling_time_s=None)
+    assert rep["spec_met"] is False
     assert rep["spec_misses"] == ["overshoot 9.5 % (at most 6 %)", "settling none within the run (at most 4.8 s)"]
-    warning = [line for line in out.err.splitlines() if line.startswith("warning: ")]    # the unit logs there too
     assert len(warning) == 1 and warning[0].startswith("warning: node 1: the measured step misses the spec: "
                                                        "overshoot 9.5 %")
     assert warning[0].endswith(f"(version {rep['version']} stays pushed)")
@@ -196,21 +202,13 @@ def test_a_measured_step_that_misses_the_spec_is_reported_and_warned_with_the_se
 
 def test_a_miss_measured_through_too_much_noise_is_neither_met_nor_missed_and_says_so(tmp_path, capsys, monkeypatch):
     """The same missed metrics from a noise-limited measurement (the 2 % band under the noise even smoothed):
-    spec_met null, a warning that names the noise and --cl-step, not a miss."""
-    import supervisor.tuner as tuner
-    real = tuner.closed_loop
-    monkeypatch.setattr(tuner, "closed_loop", lambda *a: {**real(*a), "overshoot_pct": 9.5, "noise_limited": True})
-    code = main(["tune", "--sim", "--plant", plant(tmp_path), "--settling", "4", "--overshoot", "5", "--json", *SIM])
-    out = capsys.readouterr()
-    rep = json.loads(out.out)
-    assert code == 0 and rep["pushed"] is True and rep["spec_met"] is None
-    assert rep["spec_misses"] == ["overshoot 9.5 % (at most 6 %)"]
-    warning = [line for line in out.err.splitlines() if line.startswith("warning: ")]
+    spec_met null, a warning that names the noise and --cl-step, not a miss; met through the noise: met."""
+    rep, warning = _tuned_with_measured(tmp_path, capsys, monkeypatch, overshoot_pct=9.5, noise_limited=True)
+    assert rep["spec_met"] is None and rep["spec_misses"] == ["overshoot 9.5 % (at most 6 %)"]
     assert len(warning) == 1 and "cannot verify the spec: the noise (sigma" in warning[0]
     assert "as measured: overshoot 9.5 % (at most 6 %); a larger --cl-step" in warning[0]
-    monkeypatch.setattr(tuner, "closed_loop", lambda *a: {**real(*a), "noise_limited": True})
-    assert main(["tune", "--sim", "--plant", plant(tmp_path), "--settling", "4", "--overshoot", "5", "--json", *SIM]) == 0
-    assert json.loads(capsys.readouterr().out)["spec_met"] is True       # met through the noise: met
+    rep, warning = _tuned_with_measured(tmp_path, capsys, monkeypatch, noise_limited=True)
+    assert rep["spec_met"] is True and warning == []
 
 
 def test_the_human_report_gives_each_metric_to_four_digits_and_says_whether_the_spec_was_met(tmp_path, capsys):
