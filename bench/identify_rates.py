@@ -75,14 +75,15 @@ def tune_record(rng, plant, noise_frac: float = 0.005, back: bool = False, max_s
     for step in range(max_steps if back else 1):
         start = len(u)
         u = np.concatenate([u, np.full(room, u0 + dy / gain)])
-        n = _until_settled(measured(u), start, base, sigma)
+        y = measured(u)
+        n = _until_settled(y, start, base, sigma)
         if back:
             w = max(MIN_WINDOW, int(SETTLE_FRACTION * (n - start)))      # the level settled() measured
-            level = float(measured(u)[n - w:n].mean())
+            level = float(y[n - w:n].mean())
             u = np.concatenate([u[:n], np.full(room, u0)])
-            n = _until_settled(measured(u), n, level, sigma)
-        u = u[:n]
-        y = measured(u)
+            y = measured(u)
+            n = _until_settled(y, n, level, sigma)
+        u, y = u[:n], y[:n]
         if step + 1 < max_steps and pinned(Trace(dt=dt, samples=[Sample(k, v, w) for k, (v, w) in enumerate(zip(y, u))])):
             break
     return np.arange(len(u)) * dt, u, y

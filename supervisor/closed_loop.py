@@ -18,6 +18,8 @@ import math
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 
+from fieldbus.cliargs import finite_or_null
+
 from .errors import SupervisorError
 from .simulate import phase_metrics
 
@@ -71,8 +73,8 @@ def smooth(y, w: int) -> np.ndarray:
 
 
 def _plain(m: dict) -> dict:
-    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-            for k, v in ((k, int(v) if isinstance(v, (int, np.integer)) else float(v)) for k, v in m.items())}
+    """Plain Python numbers, non-finite ones as None (:func:`fieldbus.cliargs.finite_or_null`)."""
+    return finite_or_null({k: int(v) if isinstance(v, (int, np.integer)) else float(v) for k, v in m.items()})
 
 
 def metrics(ys, us, y0: float, target: float, dt: float, q: float, h: float, sigma: float,
@@ -84,7 +86,7 @@ def metrics(ys, us, y0: float, target: float, dt: float, q: float, h: float, sig
     res = {"y0": np.array([y0] + [target] * (len(ys) - 1)), "du": np.diff(us, prepend=us[0]),
            "t_s": np.arange(len(ys)) * dt}
     raw = _plain(phase_metrics({**res, "y": ys}, 1, None, q=q, h=h, dt_s=dt))
-    smoothed = _plain(phase_metrics({**res, "y": smooth(ys, w)}, 1, None, q=q, h=h, dt_s=dt))
+    smoothed = raw if w == 1 else _plain(phase_metrics({**res, "y": smooth(ys, w)}, 1, None, q=q, h=h, dt_s=dt))
     return smoothed | {"step": [y0, target], "samples": len(ys) - 1, "smoothing_samples": w,
                        "noise_limited": limited, "raw": raw}
 

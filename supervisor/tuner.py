@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from contract.scaling import Converter
+from fieldbus.cliargs import finite_or_null
 
 from . import experiment as ex
 from .closed_loop import ClosedLoopError, cl_step_of, closed_loop
@@ -135,10 +136,10 @@ def observer_samples(result, settle: float = 1e-3) -> int:
 
 def hand_over(link, source, ack: dict, samples: int, u_prior: float, spec: TuneSpec) -> dict:
     """Keep the unit in manual at ``u_prior`` for ``samples`` samples after the new set applied (``ack``'s
-    sample): the observer runs on y and u there (manual mode's tracking), so its estimate is the new model's
-    when auto comes. A switch keeps the estimate of the old set, which means nothing in another model's
-    states (the factory set's second lag becomes a dead-time register of the tuned FOPDT): auto at once
-    after the push kicked the output to its limit and into a limit cycle. Returns ``{at, samples}``."""
+    sample): the observer runs on y and u there (manual mode's tracking), so its estimate rests on the new
+    model's own samples when auto comes. (The switch settles the estimate of another model's set at its
+    rest, ``local_unit.loop.switch``; before that fix auto at once after the push kicked the output into a
+    limit cycle.) Returns ``{at, samples}``."""
     at = int(ack.get("sample") or 0)
     try:
         link.manual(u_prior, spec.lease_s)          # the lease for the wait
@@ -158,30 +159,34 @@ class Pinned:
     (:func:`supervisor.identify_fit.step_sigma`, at its worst sample) is at most ``step_sigma_pct`` % of |gain|.
 
     Over seeded plants at the issue's hardest noise the step error stayed within 4 sigma of that band
-    (``docs/tuning.md``, "Repeated steps"), so the default 0.75 % holds the 3 % bound. The last fit is kept
-    (``fitted``), so the tuner does not fit the same record twice; a record that cannot be identified yet
-    is not pinned (the identification after the experiment says why, if it still cannot).
+    (``docs/tuning.md``, "Repeated steps"), so the default 0.75 % holds the 3 % bound. The last fit (or its
+    error) is kept, so the tuner does not fit the same record twice (:meth:`fit`); a record that cannot be
+    identified yet is not pinned.
     """
 
     def __init__(self, dt: float, structure: str, step_sigma_pct: float):
         self.dt, self.structure, self.limit = dt, structure, step_sigma_pct / 100.0
-        self.fitted, self.n = None, -1
+        self._n, self._fit = -1, None          # the record length last fitted, and its Identified or error
 
     def __call__(self, trace: ex.Trace) -> bool:
-        fitted = self.identify(trace)
-        self.fitted, self.n = fitted, len(trace.samples)
-        return fitted is not None and fitted.sigma["step"] <= self.limit
-
-    def identify(self, trace: ex.Trace):
-        """The fit of the whole record (None if it cannot be identified), kept from the last call if no
-        sample came since."""
-        from .identify import identify
-        if self.n == len(trace.samples) and self.fitted is not None:
-            return self.fitted
         try:
-            return identify(self.dt, trace.u, trace.y, structure=self.structure)
+            return self.fit(trace).sigma["step"] <= self.limit
         except SupervisorError:
-            return None
+            return False
+
+    def fit(self, trace: ex.Trace):
+        """The :class:`~supervisor.identify.Identified` fit of the whole record, or its ``IdentifyError``
+        raised; kept from the last call if no sample came since."""
+        from .identify import identify
+        if self._n != len(trace.samples):
+            try:
+                self._fit = identify(self.dt, trace.u, trace.y, structure=self.structure)
+            except SupervisorError as exc:
+                self._fit = exc
+            self._n = len(trace.samples)
+        if isinstance(self._fit, Exception):
+            raise self._fit
+        return self._fit
 
 
 def write_trace(path, trace: ex.Trace, y0=None) -> None:
@@ -190,10 +195,6 @@ def write_trace(path, trace: ex.Trace, y0=None) -> None:
         w = csv.writer(fh)
         w.writerow(ex.HEADER)
         w.writerows(trace.rows(y0))
-
-
-def _json(v):
-    return None if isinstance(v, float) and not math.isfinite(v) else v
 
 
 def _back(link, trace, report, message, reason, dry_run: bool = False):
@@ -210,7 +211,7 @@ def _back(link, trace, report, message, reason, dry_run: bool = False):
 def _designed(report: dict, tuned) -> None:
     """The design, its robust check, version and prediction into ``report``."""
     report.update(design=tuned.design, robust=tuned.robust.to_dict(), version=tuned.result.gainset.version,
-                  predicted={k: _json(v) for k, v in tuned.predicted.items()})
+                  predicted=finite_or_null(dict(tuned.predicted)))
 
 
 def tune(link, source, spec: TuneSpec, key: bytes | None = None) -> dict:
@@ -230,7 +231,6 @@ def tune_design(link, source, spec: TuneSpec, key: bytes | None = None) -> tuple
         Identification, design, robustness or the push failed (nothing pushed, unless the push
         itself was refused), or the closed-loop check could not run; ``report`` holds what was done.
     """
-    from .identify import identify
     from .tuning import design_from_fit, disk_from_spec, spec_misses
     state = link.state()
     base, adc, dac, dt = unit_base(state, spec)
@@ -260,7 +260,7 @@ def tune_design(link, source, spec: TuneSpec, key: bytes | None = None) -> tuple
             _back(link, trace, report, f"tune: --trace {spec.trace_path}: cannot be written ({exc})", "trace",
                   spec.dry_run)
     try:
-        ident = pinned.identify(trace) or identify(dt, trace.u, trace.y, structure=spec.structure)   # (its error)
+        ident = pinned.fit(trace)
         report["identified"] = ident.to_dict()
         report["experiment"]["pinned"] = ident.sigma["step"] <= pinned.limit
         tuned = design_from_fit(ident, base, settling_s=spec.settling_s, overshoot_pct=spec.overshoot_pct, r=spec.r,
