@@ -2,9 +2,11 @@
  * fixed.c - fixed-point primitives, bit-exact with local_unit/fixed.py.
  *
  * Python's integers are unbounded, so its intermediate sums cannot overflow; here
- * each sum saturates at int64 instead. The two agree wherever the result is then
- * shifted, clamped or saturated to int32 (every use in loop.c): a sum that ran past
- * int64 lands on the same side of every such limit either way.
+ * each sum saturates at int64 instead, as local_unit's sat64 does. The two agree wherever
+ * the result is then shifted, clamped or saturated to int32: a sum that ran past int64
+ * lands on the same side of every such limit either way. The download's bound check
+ * (sdo.c) reads the saturation; loop.c's sums are plain instead (the check makes int64
+ * unreachable there, see loop.c) and only its shifts come from here.
  */
 #include "fixed.h"
 

@@ -1,19 +1,34 @@
 /*
  * loop.c - velocity form of (2.14) with the observer (3.4), bit-exact with local_unit/loop.py.
  *
- * Every sum of products is an int64 accumulator (fx_mac), shifted once and saturated
- * to int32. Storing the clamped u is the anti-windup: the integral never runs past
- * the limits.
+ * Every sum of products is an int64 accumulator, shifted once and saturated to int32.
+ * Storing the clamped u is the anti-windup: the integral never runs past the limits.
+ *
+ * The sums are plain, formed modulo 2^64 on uint64_t and read back with s64, where local_unit
+ * saturates at int64: every set the unit runs has passed the int64 bound check (sdo_check in sdo.c,
+ * the chains of contract/bounds.py), which proves that no sum of predict, the innovation, observe
+ * (with du of (2.12)), set_output, hold, switch and settle leaves int64 for any int32 state and any
+ * count, so Python's sat64 (local_unit/fixed.py) never acts on them and a plain sum is the same.
+ * Modulo 2^64 only a sum's final value must be in range, so the order of its terms is free. On an
+ * unchecked set (only the host tests make one) a sum wraps: defined, not meaningful. The shifts are
+ * fx_rshift_round, which the download's check links anyway; its saturation, too, never acts on a
+ * checked set but where Python's does (the switch's y_est moved up, loop_switch).
  */
 #include "loop.h"
 
 #include "fixed.h"
 
-/* sat32(a + rshift_round(v, s)), the sum saturated at int64 first (the same int32, see fixed.c): a term
- * re-expressed s bits down (up for s < 0) and added to an int32, as (3.4) and (2.13) add theirs. */
+/* u as int64 without an implementation-defined conversion (GCC compiles it to nothing) */
+static int64_t s64(uint64_t u)
+{
+    return u >> 63 ? -(int64_t)~u - 1 : (int64_t)u;
+}
+
+/* sat32(a + rshift_round(v, s)): a term re-expressed s bits down (up for s < 0) and added to an int32, as
+ * (3.4) and (2.13) add theirs. */
 static __attribute__((noinline)) int32_t add_q32(int64_t v, int s, int32_t a)
 {
-    return fx_sat32(fx_add64(a, fx_rshift_round(v, s)));
+    return fx_sat32(s64((uint64_t)a + (uint64_t)fx_rshift_round(v, s)));
 }
 
 /* sat32(rshift_round(v, s)): v re-expressed s bits down (up for s < 0) and saturated to int32. */
@@ -98,16 +113,16 @@ void loop_set_setpoint(loop_q31_t *S, int64_t y0_q)
  * checked gain set (contract.gainset.parse and sdo_check: q_format 0..24, zeros in 0..2^bits - 1,
  * 2^bits << s <= 2^30 for each set's own sX and sU) |v + ((z0 - z1) << s0)| < 2^31 + 2^40, and when
  * s1 > s0 it is < 2^31 + 2^31 (z1 << s0 < z1 << s1 <= 2^30) and moves up by at most 24 bits; Python's
- * intermediates are below 2^56 as well. No step saturates at int64 on either side, so the two agree,
- * and the result is saturated to int32 as the callers need.
+ * intermediates are below 2^56 as well. No step leaves int64 on either side (the plain sum is exact),
+ * so the two agree, and the result is saturated to int32 as the callers need.
  */
-static int32_t rebase(int32_t v, int32_t z0, int32_t z1, int s0, int s1)
+static __attribute__((noinline)) int32_t rebase(int32_t v, int32_t z0, int32_t z1, int s0, int s1)
 {
-    return q32(fx_add64(v, fx_rshift_round((int64_t)z0 - z1, -s0)), s0 - s1);
+    return q32(s64((uint64_t)(int64_t)v + (uint64_t)fx_rshift_round((int64_t)z0 - z1, -s0)), s0 - s1);
 }
 
 /* gs models the plant in the states of a (local_unit.loop.same_model): the same n, Q-formats of A, B, C and
- * integers of B and C (q's first 2 n, packed for n) and of A (n x n at gs_A). */
+ * integers of B and C (q's first 2 n, packed for n) and of A (n x n from q + 4 n + 1, the last block). */
 static int same_model(const gainset_t *a, const gainset_t *gs)
 {
     int n = gs->n, i;
@@ -115,13 +130,8 @@ static int same_model(const gainset_t *a, const gainset_t *gs)
     if (n != a->n || a->sA != gs->sA || a->sB != gs->sB || a->sC != gs->sC) {
         return 0;
     }
-    for (i = 0; i < 2 * n; i++) {
-        if (a->q[i] != gs->q[i]) {
-            return 0;
-        }
-    }
-    for (i = 0; i < n * n; i++) {
-        if (gs_A(a)[i] != gs_A(gs)[i]) {
+    for (i = n * n + 4 * n; i >= 0; i--) {          /* F and K (q[2 n] .. q[4 n]) may differ */
+        if ((unsigned)(i - 2 * n) > 2u * (unsigned)n && a->q[i] != gs->q[i]) {     /* i outside 2 n .. 4 n */
             return 0;
         }
     }
@@ -151,21 +161,21 @@ int loop_switch(loop_q31_t *S, const gainset_t *gs)
     load_limits(S, gs);
     set_output(S, rebase(S->u_q, old->dac_zero, gs->dac_zero, old->sU, gs->sU));
     if (!same) {        /* the new observer's rest for the output held and y_est (the same adc_zero) */
+        /* y_est moved up (a larger sX) may leave int64: fx_rshift_round saturates it as Python's align does */
         settle(S, q32(y_est, old->sX - gs->sX));
     }
     return LOOP_OK;
 }
 
-/* sum_j a[j] x[j], j < n, saturated at int64 after each product (fx_mac): a row of A (or C) times x. */
+/* sum_j a[j] x[j], j < n: a row of A (or C) times x (fx_mac's chain). */
 static __attribute__((noinline)) int64_t dot(const int32_t *a, const int32_t *x, int n)
 {
-    int64_t acc = 0;
-    int j;
+    uint64_t acc = 0;
 
-    for (j = 0; j < n; j++) {
-        acc = fx_add64(acc, fx_mul(a[j], x[j]));                            /* fx_mac */
+    while (n-- > 0) {
+        acc += (uint64_t)fx_mul(*a++, *x++);
     }
-    return acc;
+    return s64(acc);
 }
 
 /* x0 = A xhat + B u(l-1), in Q sX (the prediction half of (3.4)). */
@@ -176,10 +186,10 @@ static void predict(loop_q31_t *S)
     int n = gs->n, i;
 
     for (i = 0; i < n; i++, row += n) {
-        int64_t acc = fx_add64(fx_align(fx_mul(B[i], S->dac_prev), gs->sB, gs->sA + gs->sX),
-                               dot(row, S->xhat, n));                          /* Q(sA + sX) */
+        uint64_t acc = (uint64_t)fx_rshift_round(fx_mul(B[i], S->dac_prev), gs->sB - gs->sA - gs->sX)
+                       + (uint64_t)dot(row, S->xhat, n);                   /* Q(sA + sX) */
 
-        S->x0[i] = q32(acc, gs->sA);                                        /* Q sX */
+        S->x0[i] = q32(s64(acc), gs->sA);                                   /* Q sX */
     }
 }
 
@@ -199,46 +209,33 @@ static __attribute__((noinline)) int32_t diff32(int32_t a, int32_t b)
     return fx_sat32((int64_t)a - b);
 }
 
-/* xhat(l) = x0(l) + F innov (3.4); x0 keeps xhat(l-1) after (the scratch is free once read). Returns K,
- * the block after F (found by an add: an offset of 3 n words would be a multiply, see the MULS trace test). */
-static __attribute__((noinline)) const int32_t *observe(loop_q31_t *S, int32_t innov)
+/* xhat(l) = x0(l) + F innov (3.4), and du of (2.12), K1 e - sum_i K(i+1) (xhat_i(l) - xhat_i(l-1)) with
+ * e = sat32(y0 - y) (settle's passes drop it). K is the block after F (found by an add: an offset of 3 n
+ * words would be a multiply, see the MULS trace test). */
+static __attribute__((noinline)) int64_t observe(loop_q31_t *S, int32_t innov, int32_t e)
 {
     const gainset_t *gs = S->gs;
-    const int32_t *F = gs_F(gs);
+    const int32_t *F = gs_F(gs), *K = F + gs->n;
+    uint64_t du = (uint64_t)fx_mul(*K, e);                                   /* Q(sK + sX) */
     int i;
 
     for (i = 0; i < gs->n; i++) {
         int32_t x_new = add_q32(fx_mul(F[i], innov), gs->sF, S->x0[i]);
 
-        S->x0[i] = S->xhat[i];
+        du -= (uint64_t)fx_mul(*++K, diff32(x_new, S->xhat[i]));                 /* fx_msub */
         S->xhat[i] = x_new;
     }
-    return F + gs->n;
-}
-
-/* du of (2.12) with K1 (y0 - y) first (yq: y in Q sX), from xhat(l) and xhat(l-1) (in x0: observe), and u of
- * (2.13) */
-static void correct(loop_q31_t *S, const gainset_t *gs, const int32_t *K, int32_t yq)
-{
-    int64_t du = fx_mul(K[0], diff32(S->y0_q, yq));                  /* Q(sK + sX): 0 + a product */
-    int i;
-
-    for (i = 0; i < gs->n; i++) {
-        int64_t p = fx_mul(K[i + 1], diff32(S->xhat[i], S->x0[i]));
-
-        du = fx_add64(du, -p);                        /* fx_msub: |p| <= 2^62, the negation fits */
-    }
-    set_output(S, add_q32(du, gs->sK + gs->sX - gs->sU, S->u_q));                     /* Q sU */
+    return s64(du);
 }
 
 /* predict, then the innovation sat32(yq - C x0) of (3.4), Q sX (yq: y in Q sX) */
 static __attribute__((noinline)) int32_t innovation(loop_q31_t *S, int32_t yq)
 {
-    int64_t cx;
+    uint64_t cx;
 
     predict(S);
-    cx = fx_rshift_round(dot(gs_C(S->gs), S->x0, S->gs->n), S->gs->sC);       /* C x0, Q sX */
-    return fx_sat32(fx_add64((int64_t)yq + 1, ~cx));     /* sat64(yq - cx): ~cx = -cx - 1 fits */
+    cx = (uint64_t)fx_rshift_round(dot(gs_C(S->gs), S->x0, S->gs->n), S->gs->sC);       /* C x0, Q sX */
+    return fx_sat32(s64((uint64_t)(int64_t)yq - cx));
 }
 
 /* 4 n passes of the observer (3.4) on the one output yq with u(l-1) held (local_unit.loop._settle; n of the
@@ -248,7 +245,7 @@ static void settle(loop_q31_t *S, int32_t yq)
     int k;
 
     for (k = 0; k < 4 * S->gs->n; k++) {
-        (void)observe(S, innovation(S, yq));
+        (void)observe(S, innovation(S, yq), 0);
     }
 }
 
@@ -256,8 +253,10 @@ int32_t loop_step(loop_q31_t *S, int32_t adc)
 {
     const gainset_t *gs = S->gs;
     int32_t yq = count_q(adc, gs->adc_zero, gs->sX);                         /* Q sX */
+    int32_t innov = innovation(S, yq);
+    int64_t du = observe(S, innov, diff32(S->y0_q, yq));                      /* Q(sK + sX) */
 
-    correct(S, gs, observe(S, innovation(S, yq)), yq);
+    set_output(S, add_q32(du, gs->sK + gs->sX - gs->sU, S->u_q));                     /* Q sU */
     /* u_q is clamped to the limits (u - dac_zero) << sU, whole multiples of 2^sU, so its rounding dac_prev
      * stays in u_min - dac_zero .. u_max - dac_zero: the sum is in u_min .. u_max, inside the DAC's 16 bits
      * for a checked gain set (sdo_check, contract.gainset.parse), and needs no 64 bits */
