@@ -138,39 +138,41 @@ static int same_model(const gainset_t *a, const gainset_t *gs)
     return 1;
 }
 
-static int64_t dot(const int32_t *a, const int32_t *x, int n);
+static int64_t output(const loop_q31_t *S, const int32_t *x);
 static void settle(loop_q31_t *S, int32_t yq);
 
 int loop_switch(loop_q31_t *S, const gainset_t *gs)
 {
     const gainset_t *old = S->gs;
-    int same, i;
-    int64_t y_est = 0;
+    int same, i, dX = old->sX - gs->sX;
+    int32_t y_est = 0;
 
     if (gs->n < 1 || gs->n > N_MAX) {
         return LOOP_ERR_N;
     }
     same = same_model(old, gs);
-    if (!same) {        /* C xhat of the running set, Q old sX: its C x0's chain (xhat is int32 as x0 is) */
-        y_est = fx_rshift_round(dot(gs_C(old), S->xhat, old->n), old->sC);
-    }
-    for (i = 0; i < N_MAX; i++) {   /* the same model: re-expressed (the first n), else zeroed */
-        S->xhat[i] = !same ? 0 : i < gs->n ? q32(S->xhat[i], old->sX - gs->sX) : S->xhat[i];
+    if (same) {         /* the same model: the estimate re-expressed (the first n) */
+        for (i = 0; i < gs->n; i++) {
+            S->xhat[i] = q32(S->xhat[i], dX);
+        }
+    } else {            /* C xhat of the running set (its C x0's chain: xhat is int32 as x0 is) in the new sX;
+                         * moved up (dX < 0) it may leave int64: fx_rshift_round saturates as Python's align */
+        y_est = q32(output(S, S->xhat), dX);
+        zero_estimate(S);
     }
     S->y0_q = rebase(S->y0_q, old->adc_zero, gs->adc_zero, old->sX, gs->sX);
     load_limits(S, gs);
     set_output(S, rebase(S->u_q, old->dac_zero, gs->dac_zero, old->sU, gs->sU));
     if (!same) {        /* the new observer's rest for the output held and y_est (the same adc_zero) */
-        /* y_est moved up (a larger sX) may leave int64: fx_rshift_round saturates it as Python's align does */
-        settle(S, q32(y_est, old->sX - gs->sX));
+        settle(S, y_est);
     }
     return LOOP_OK;
 }
 
-/* sum_j a[j] x[j], j < n: a row of A (or C) times x (fx_mac's chain). */
-static __attribute__((noinline)) int64_t dot(const int32_t *a, const int32_t *x, int n)
+/* acc0 + sum_j a[j] x[j], j < n: a row of A (or C) times x, added to acc0 (fx_mac's chain). */
+static __attribute__((noinline)) int64_t dot(int64_t acc0, const int32_t *a, const int32_t *x, int n)
 {
-    uint64_t acc = 0;
+    uint64_t acc = (uint64_t)acc0;
 
     while (n-- > 0) {
         acc += (uint64_t)fx_mul(*a++, *x++);
@@ -186,10 +188,10 @@ static void predict(loop_q31_t *S)
     int n = gs->n, i;
 
     for (i = 0; i < n; i++, row += n) {
-        uint64_t acc = (uint64_t)fx_rshift_round(fx_mul(B[i], S->dac_prev), gs->sB - gs->sA - gs->sX)
-                       + (uint64_t)dot(row, S->xhat, n);                   /* Q(sA + sX) */
+        int64_t acc = dot(fx_rshift_round(fx_mul(B[i], S->dac_prev), gs->sB - gs->sA - gs->sX),
+                          row, S->xhat, n);                                 /* Q(sA + sX) */
 
-        S->x0[i] = q32(s64(acc), gs->sA);                                   /* Q sX */
+        S->x0[i] = q32(acc, gs->sA);                                        /* Q sX */
     }
 }
 
@@ -220,22 +222,27 @@ static __attribute__((noinline)) int64_t observe(loop_q31_t *S, int32_t innov, i
     int i;
 
     for (i = 0; i < gs->n; i++) {
-        int32_t x_new = add_q32(fx_mul(F[i], innov), gs->sF, S->x0[i]);
+        int32_t x_new = add_q32(fx_mul(F[i], innov), gs->sF, S->x0[i]), d = diff32(x_new, S->xhat[i]);
 
-        du -= (uint64_t)fx_mul(*++K, diff32(x_new, S->xhat[i]));                 /* fx_msub */
         S->xhat[i] = x_new;
+        du -= (uint64_t)fx_mul(*++K, d);                                        /* fx_msub */
     }
     return s64(du);
+}
+
+/* C x of S's gain set, Q sX (x in Q sX): local_unit.loop._output */
+static __attribute__((noinline)) int64_t output(const loop_q31_t *S, const int32_t *x)
+{
+    const gainset_t *gs = S->gs;
+
+    return fx_rshift_round(dot(0, gs_C(gs), x, gs->n), gs->sC);
 }
 
 /* predict, then the innovation sat32(yq - C x0) of (3.4), Q sX (yq: y in Q sX) */
 static __attribute__((noinline)) int32_t innovation(loop_q31_t *S, int32_t yq)
 {
-    uint64_t cx;
-
     predict(S);
-    cx = (uint64_t)fx_rshift_round(dot(gs_C(S->gs), S->x0, S->gs->n), S->gs->sC);       /* C x0, Q sX */
-    return fx_sat32(s64((uint64_t)(int64_t)yq - cx));
+    return fx_sat32(s64((uint64_t)(int64_t)yq - (uint64_t)output(S, S->x0)));
 }
 
 /* 4 n passes of the observer (3.4) on the one output yq with u(l-1) held (local_unit.loop._settle; n of the
