@@ -195,16 +195,6 @@ static void predict(loop_q31_t *S)
     }
 }
 
-void loop_coast(loop_q31_t *S)
-{
-    int i;
-
-    predict(S);
-    for (i = 0; i < S->gs->n; i++) {
-        S->xhat[i] = S->x0[i];
-    }
-}
-
 /* sat32(a - b) */
 static __attribute__((noinline)) int32_t diff32(int32_t a, int32_t b)
 {
@@ -217,17 +207,25 @@ static __attribute__((noinline)) int32_t diff32(int32_t a, int32_t b)
 static __attribute__((noinline)) int64_t observe(loop_q31_t *S, int32_t innov, int32_t e)
 {
     const gainset_t *gs = S->gs;
-    const int32_t *F = gs_F(gs), *K = F + gs->n;
+    const int32_t *F = gs_F(gs), *K = F + gs->n, *x0 = S->x0;
+    int32_t *x = S->xhat, *end = x + gs->n;
     uint64_t du = (uint64_t)fx_mul(*K, e);                                   /* Q(sK + sX) */
-    int i;
 
-    for (i = 0; i < gs->n; i++) {
-        int32_t x_new = add_q32(fx_mul(F[i], innov), gs->sF, S->x0[i]), d = diff32(x_new, S->xhat[i]);
+    while (x != end) {
+        int32_t x_new = add_q32(fx_mul(*F++, innov), gs->sF, *x0++), d = diff32(x_new, *x);
 
-        S->xhat[i] = x_new;
+        *x++ = x_new;
         du -= (uint64_t)fx_mul(*++K, d);                                        /* fx_msub */
     }
     return s64(du);
+}
+
+/* predict, then xhat = x0: observe with no innovation (rshift_round(F 0, sF) = 0, so xhat_i(l) = sat32(x0_i) =
+ * x0_i; its du goes unused) */
+void loop_coast(loop_q31_t *S)
+{
+    predict(S);
+    (void)observe(S, 0, 0);
 }
 
 /* C x of S's gain set, Q sX (x in Q sX): local_unit.loop._output */
