@@ -106,19 +106,27 @@ void loop_set_setpoint(loop_q31_t *S, int64_t y0_q)
 }
 
 /*
- * v, a Q s0 value relative to the count z0, as a Q s1 value relative to z1. local_unit.loop.switch takes
- * it through the absolute value, align(v + (z0 << s0), s0, s1) - (z1 << s1), in exact integers. That
- * equals align(v + ((z0 - z1) << s0), s0, s1): for s1 >= s0 the shift is exact, and for s1 < s0
- * z1 << s1 = (z1 << s0) / 2^(s0 - s1) is whole, so it passes through the rounding shift. Range: in a
+ * v, a Q s0 value relative to the count z0, as a Q s1 value relative to z1 (dz = z0 - z1, zdiff).
+ * local_unit.loop.switch takes it through the absolute value, align(v + (z0 << s0), s0, s1) - (z1 << s1),
+ * in exact integers. That equals align(v + (dz << s0), s0, s1): for s1 >= s0 the shift is exact, and for
+ * s1 < s0 z1 << s1 = (z1 << s0) / 2^(s0 - s1) is whole, so it passes through the rounding shift. Range: in a
  * checked gain set (contract.gainset.parse and sdo_check: q_format 0..24, zeros in 0..2^bits - 1,
  * 2^bits << s <= 2^30 for each set's own sX and sU) |v + ((z0 - z1) << s0)| < 2^31 + 2^40, and when
  * s1 > s0 it is < 2^31 + 2^31 (z1 << s0 < z1 << s1 <= 2^30) and moves up by at most 24 bits; Python's
  * intermediates are below 2^56 as well. No step leaves int64 on either side (the plain sum is exact),
  * so the two agree, and the result is saturated to int32 as the callers need.
  */
-static __attribute__((noinline)) int32_t rebase(int32_t v, int32_t z0, int32_t z1, int s0, int s1)
+static __attribute__((noinline)) int32_t rebase(int32_t v, int32_t dz, int s0, int s1)
 {
-    return q32(s64((uint64_t)(int64_t)v + (uint64_t)fx_rshift_round((int64_t)z0 - z1, -s0)), s0 - s1);
+    return q32(s64((uint64_t)(int64_t)v + (uint64_t)fx_rshift_round(dz, -s0)), s0 - s1);
+}
+
+/* z0 - z1 of two zeros: exact for a checked set's (0..2^16 - 1), else modulo 2^32 (defined, not meaningful) */
+static int32_t zdiff(int32_t z0, int32_t z1)
+{
+    uint32_t d = (uint32_t)z0 - (uint32_t)z1;
+
+    return d >> 31 ? -(int32_t)~d - 1 : (int32_t)d;       /* no implementation-defined conversion */
 }
 
 /* gs models the plant in the states of a (local_unit.loop.same_model): the same n, Q-formats of A, B, C and
@@ -160,9 +168,9 @@ int loop_switch(loop_q31_t *S, const gainset_t *gs)
         y_est = q32(output(S, S->xhat), dX);
         zero_estimate(S);
     }
-    S->y0_q = rebase(S->y0_q, old->adc_zero, gs->adc_zero, old->sX, gs->sX);
+    S->y0_q = rebase(S->y0_q, zdiff(old->adc_zero, gs->adc_zero), old->sX, gs->sX);
     load_limits(S, gs);
-    set_output(S, rebase(S->u_q, old->dac_zero, gs->dac_zero, old->sU, gs->sU));
+    set_output(S, rebase(S->u_q, zdiff(old->dac_zero, gs->dac_zero), old->sU, gs->sU));
     if (!same) {        /* the new observer's rest for the output held and y_est (the same adc_zero) */
         settle(S, y_est);
     }
