@@ -203,27 +203,27 @@ static void predict(loop_q31_t *S)
     }
 }
 
-/* sat32(a - b) */
-static __attribute__((noinline)) int32_t diff32(int32_t a, int32_t b)
+/* k sat32(a - b): a gain of (2.12) times a difference of two int32 */
+static __attribute__((noinline)) int64_t kdiff(int32_t k, int32_t a, int32_t b)
 {
-    return fx_sat32((int64_t)a - b);
+    return fx_mul(k, fx_sat32((int64_t)a - b));
 }
 
-/* xhat(l) = x0(l) + F innov (3.4), and du of (2.12), K1 e - sum_i K(i+1) (xhat_i(l) - xhat_i(l-1)) with
- * e = sat32(y0 - y) (settle's passes drop it). K is the block after F (found by an add: an offset of 3 n
- * words would be a multiply, see the MULS trace test). */
-static __attribute__((noinline)) int64_t observe(loop_q31_t *S, int32_t innov, int32_t e)
+/* xhat(l) = x0(l) + F innov (3.4), and du of (2.12), K1 sat32(y0 - y) - sum_i K(i+1) sat32(xhat_i(l) -
+ * xhat_i(l-1)) (yq: y in Q sX; coast and settle's passes drop du). K is the block after F (found by an add:
+ * an offset of 3 n words would be a multiply, see the MULS trace test). */
+static __attribute__((noinline)) int64_t observe(loop_q31_t *S, int32_t innov, int32_t yq)
 {
     const gainset_t *gs = S->gs;
     const int32_t *F = gs_F(gs), *K = F + gs->n, *x0 = S->x0;
     int32_t *x = S->xhat, *end = x + gs->n;
-    uint64_t du = (uint64_t)fx_mul(*K, e);                                   /* Q(sK + sX) */
+    uint64_t du = (uint64_t)kdiff(*K, S->y0_q, yq);                         /* Q(sK + sX) */
 
     while (x != end) {
-        int32_t x_new = add_q32(fx_mul(*F++, innov), gs->sF, *x0++), d = diff32(x_new, *x);
+        int32_t x_new = add_q32(fx_mul(*F++, innov), gs->sF, *x0++), x_old = *x;
 
         *x++ = x_new;
-        du -= (uint64_t)fx_mul(*++K, d);                                        /* fx_msub */
+        du -= (uint64_t)kdiff(*++K, x_new, x_old);                              /* fx_msub */
     }
     return s64(du);
 }
@@ -244,11 +244,12 @@ static __attribute__((noinline)) int64_t output(const loop_q31_t *S, const int32
     return fx_rshift_round(dot(0, gs_C(gs), x, gs->n), gs->sC);
 }
 
-/* predict, then the innovation sat32(yq - C x0) of (3.4), Q sX (yq: y in Q sX) */
-static __attribute__((noinline)) int32_t innovation(loop_q31_t *S, int32_t yq)
+/* One pass of the observer (3.4) on yq (y in Q sX): predict, the innovation sat32(yq - C x0), Q sX, and
+ * observe; du of (2.12) returned */
+static __attribute__((noinline)) int64_t pass(loop_q31_t *S, int32_t yq)
 {
     predict(S);
-    return fx_sat32(s64((uint64_t)(int64_t)yq - (uint64_t)output(S, S->x0)));
+    return observe(S, fx_sat32(s64((uint64_t)(int64_t)yq - (uint64_t)output(S, S->x0))), yq);
 }
 
 /* 4 n passes of the observer (3.4) on the one output yq with u(l-1) held (local_unit.loop._settle; n of the
@@ -258,7 +259,7 @@ static void settle(loop_q31_t *S, int32_t yq)
     int k;
 
     for (k = 0; k < 4 * S->gs->n; k++) {
-        (void)observe(S, innovation(S, yq), 0);
+        (void)pass(S, yq);
     }
 }
 
@@ -266,8 +267,7 @@ int32_t loop_step(loop_q31_t *S, int32_t adc)
 {
     const gainset_t *gs = S->gs;
     int32_t yq = count_q(adc, gs->adc_zero, gs->sX);                         /* Q sX */
-    int32_t innov = innovation(S, yq);
-    int64_t du = observe(S, innov, diff32(S->y0_q, yq));                      /* Q(sK + sX) */
+    int64_t du = pass(S, yq);                                                   /* Q(sK + sX) */
 
     set_output(S, add_q32(du, gs->sK + gs->sX - gs->sU, S->u_q));                     /* Q sU */
     /* u_q is clamped to the limits (u - dac_zero) << sU, whole multiples of 2^sU, so its rounding dac_prev
