@@ -16,7 +16,8 @@ static int64_t s64(uint64_t u)
     return u >> 63 ? -(int64_t)~u - 1 : (int64_t)u;
 }
 
-int32_t fx_sat32(int64_t v)
+/* noinline: with fewer callers GCC copies it into each (+36 B measured on core.elf) */
+__attribute__((noinline)) int32_t fx_sat32(int64_t v)
 {
     uint32_t lo = (uint32_t)((uint64_t)v & 0xFFFFFFFFu), hi = (uint32_t)((uint64_t)v >> 32);
 

@@ -152,7 +152,7 @@ static void settle(loop_q31_t *S, int32_t yq);
 int loop_switch(loop_q31_t *S, const gainset_t *gs)
 {
     const gainset_t *old = S->gs;
-    int same, i, dX = old->sX - gs->sX;
+    int same, dX = old->sX - gs->sX;
     int32_t y_est = 0;
 
     if (gs->n < 1 || gs->n > N_MAX) {
@@ -160,8 +160,11 @@ int loop_switch(loop_q31_t *S, const gainset_t *gs)
     }
     same = same_model(old, gs);
     if (same) {         /* the same model: the estimate re-expressed (the first n) */
-        for (i = 0; i < gs->n; i++) {
-            S->xhat[i] = q32(S->xhat[i], dX);
+        int32_t *x = S->xhat, *end = x + gs->n;
+
+        while (x != end) {
+            *x = q32(*x, dX);
+            x++;
         }
     } else {            /* C xhat of the running set (its C x0's chain: xhat is int32 as x0 is) in the new sX;
                          * moved up (dX < 0) it may leave int64: fx_rshift_round saturates as Python's align */
@@ -203,10 +206,17 @@ static void predict(loop_q31_t *S)
     }
 }
 
-/* k sat32(a - b): a gain of (2.12) times a difference of two int32 */
+/* k sat32(a - b): a gain of (2.12) times a difference of two int32. a - b on words: r = a - b modulo 2^32
+ * overflowed iff a and b differ in sign and r's sign is not a's; then INT32_MAX, or INT32_MIN for a
+ * negative a. */
 static __attribute__((noinline)) int64_t kdiff(int32_t k, int32_t a, int32_t b)
 {
-    return fx_mul(k, fx_sat32((int64_t)a - b));
+    uint32_t ua = (uint32_t)a, r = ua - (uint32_t)b;
+
+    if (((ua ^ (uint32_t)b) & (ua ^ r)) >> 31) {
+        r = 0x7FFFFFFFu + (ua >> 31);
+    }
+    return fx_mul(k, r >> 31 ? -(int32_t)~r - 1 : (int32_t)r);      /* no implementation-defined conversion */
 }
 
 /* xhat(l) = x0(l) + F innov (3.4), and du of (2.12), K1 sat32(y0 - y) - sum_i K(i+1) sat32(xhat_i(l) -
