@@ -162,10 +162,9 @@ int loop_switch(loop_q31_t *S, const gainset_t *gs)
     if (same) {         /* the same model: the estimate re-expressed (the first n) */
         int32_t *x = S->xhat, *end = x + gs->n;
 
-        while (x != end) {
+        do {                                        /* n >= 1, as dot's */
             *x = q32(*x, dX);
-            x++;
-        }
+        } while (++x != end);
     } else {            /* C xhat of the running set (its C x0's chain: xhat is int32 as x0 is) in the new sX;
                          * moved up (dX < 0) it may leave int64: fx_rshift_round saturates as Python's align */
         y_est = q32(output(S, S->xhat), dX);
@@ -185,9 +184,9 @@ static __attribute__((noinline)) int64_t dot(int64_t acc0, const int32_t *a, con
 {
     uint64_t acc = (uint64_t)acc0;
 
-    while (n-- > 0) {
+    do {                                            /* n >= 1: loop_init and loop_switch refuse others */
         acc += (uint64_t)fx_mul(*a++, *x++);
-    }
+    } while (--n);
     return s64(acc);
 }
 
@@ -196,14 +195,15 @@ static void predict(loop_q31_t *S)
 {
     const gainset_t *gs = S->gs;
     const int32_t *row = gs_A(gs), *B = gs->q;
-    int n = gs->n, i;
+    int n = gs->n, i = 0;
 
-    for (i = 0; i < n; i++, row += n) {
+    do {                                            /* n >= 1, as dot's */
         int64_t acc = dot(fx_rshift_round(fx_mul(B[i], S->dac_prev), gs->sB - gs->sA - gs->sX),
                           row, S->xhat, n);                                 /* Q(sA + sX) */
 
         S->x0[i] = q32(acc, gs->sA);                                        /* Q sX */
-    }
+        row += n;
+    } while (++i < n);
 }
 
 /* k sat32(a - b): a gain of (2.12) times a difference of two int32. a - b on words: r = a - b modulo 2^32
@@ -229,12 +229,12 @@ static __attribute__((noinline)) int64_t observe(loop_q31_t *S, int32_t innov, i
     int32_t *x = S->xhat, *end = x + gs->n;
     uint64_t du = (uint64_t)kdiff(*K, S->y0_q, yq);                         /* Q(sK + sX) */
 
-    while (x != end) {
+    do {                                            /* n >= 1, as dot's */
         int32_t x_new = add_q32(fx_mul(*F++, innov), gs->sF, *x0++), x_old = *x;
 
         *x++ = x_new;
         du -= (uint64_t)kdiff(*++K, x_new, x_old);                              /* fx_msub */
-    }
+    } while (x != end);
     return s64(du);
 }
 
@@ -268,9 +268,10 @@ static void settle(loop_q31_t *S, int32_t yq)
 {
     int k;
 
-    for (k = 0; k < 4 * S->gs->n; k++) {
+    k = 4 * S->gs->n;
+    do {                                            /* n >= 1, as dot's */
         (void)pass(S, yq);
-    }
+    } while (--k);
 }
 
 int32_t loop_step(loop_q31_t *S, int32_t adc)
