@@ -9,6 +9,9 @@
  * All of it is defined behaviour in C99: no signed overflow, no left shift of a
  * negative value, no right shift of a negative value (floor division is written
  * out), no shift by the width of the type or more.
+ *
+ * loop.c sums without the int64 saturation, which the int64 bound check of every set it runs makes
+ * unreachable there (see loop.c); its shifts are fx_rshift_round.
  */
 #ifndef FW_FIXED_H
 #define FW_FIXED_H

@@ -11,8 +11,9 @@
  * count, so Python's sat64 (local_unit/fixed.py) never acts on them and a plain sum is the same.
  * Modulo 2^64 only a sum's final value must be in range, so the order of its terms is free. On an
  * unchecked set (only the host tests make one) a sum wraps: defined, not meaningful. The shifts are
- * fx_rshift_round, which the download's check links anyway; its saturation, too, never acts on a
- * checked set but where Python's does (the switch's y_est moved up, loop_switch).
+ * fx_rshift_round, which the download's check (sdo.c) and the set-point's fx_align (unit_stage.c) link
+ * anyway; its saturation, too, never acts on a checked set but where Python's does (the switch's y_est
+ * moved up, loop_switch).
  */
 #include "loop.h"
 
@@ -266,9 +267,8 @@ static __attribute__((noinline)) int64_t pass(loop_q31_t *S, int32_t yq)
  * set, so the passes are the same at every N_MAX) */
 static void settle(loop_q31_t *S, int32_t yq)
 {
-    int k;
+    int k = 4 * S->gs->n;
 
-    k = 4 * S->gs->n;
     do {                                            /* n >= 1, as dot's */
         (void)pass(S, yq);
     } while (--k);
