@@ -77,16 +77,23 @@ static void set_output(loop_q31_t *S, int32_t v)
     S->dac_prev = q32(S->u_q, S->gs->sU);                  /* rshift_round of an int32 by sU >= 0: an int32 */
 }
 
+/* loop_init's work once the order is in range: one copy for its callers (the unit starts and loads a set) */
+static __attribute__((noinline)) void start(loop_q31_t *S, const gainset_t *gs, int reset_state)
+{
+    load_limits(S, gs);
+    if (reset_state) {          /* loop_reset(S, dac_zero): the zero count is 0 in any Q */
+        S->y0_q = 0;
+        zero_estimate(S);
+        set_output(S, 0);
+    }
+}
+
 int loop_init(loop_q31_t *S, const gainset_t *gs, int reset_state)
 {
     if (gs->n < 1 || gs->n > N_MAX) {
         return LOOP_ERR_N;
     }
-    load_limits(S, gs);
-    if (reset_state) {
-        S->y0_q = 0;
-        loop_reset(S, gs->dac_zero);
-    }
+    start(S, gs, reset_state);
     return LOOP_OK;
 }
 
