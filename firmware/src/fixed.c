@@ -6,7 +6,7 @@
  * the result is then shifted, clamped or saturated to int32: a sum that ran past int64
  * lands on the same side of every such limit either way. The download's bound check
  * (sdo.c) reads the saturation; loop.c's sums are plain instead (the check makes int64
- * unreachable there, see loop.c) and only its shifts come from here.
+ * unreachable there, see loop.c): it takes only fx_mul, fx_rshift_round and fx_sat32 from here.
  */
 #include "fixed.h"
 
