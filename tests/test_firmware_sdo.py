@@ -286,3 +286,143 @@ def test_the_download_under_asan_and_ubsan_is_silent_on_random_and_hostile_image
     out = res.stdout + res.stderr
     assert res.returncode == 0 and "Sanitizer" not in out and "runtime error" not in out, out[-3000:]
     assert " passed" in res.stdout and "failed" not in res.stdout, res.stdout[-1000:]
+
+
+# -- every chain of the int64 bound and every range of parse, one count inside and one just outside ----------
+
+W, INT64_MAX = 1 << 31, (1 << 63) - 1
+
+
+def _quiet_set(rng, n: int, **over):
+    """A set within every range of parse whose coefficients are all 0 (every chain fits), ``over`` applied."""
+    adc_bits, dac_bits = rng.randint(2, 16), rng.randint(2, 16)
+    sX, sU = rng.randint(0, min(24, 29 - adc_bits)), rng.randint(0, min(24, 29 - dac_bits))
+    dac_max = (1 << dac_bits) - 1
+    u_min = rng.randint(0, dac_max)
+    u_max = rng.randint(u_min, dac_max)
+    raw = dict(node=1, version=1, n=n, sA=rng.randint(0, 30), sB=rng.randint(0, 30), sC=rng.randint(0, 30),
+               sF=rng.randint(0, 30), sK=rng.randint(max(0, sU - sX), 30), sX=sX, sU=sU, adc_bits=adc_bits,
+               dac_bits=dac_bits, adc_zero=rng.randint(0, (1 << adc_bits) - 1), dac_zero=rng.randint(0, dac_max),
+               u_min=u_min, u_max=u_max, u_safe=rng.randint(u_min, u_max), A=(0,) * (n * n), B=(0,) * n,
+               C=(0,) * n, F=(0,) * n, K=(0,) * (n + 1))
+    raw.update(over)
+    return raw
+
+
+def _magnitudes(rng, total: int, k: int) -> tuple:
+    """k int32 whose magnitudes sum to ``total`` (<= k 2^31), signs drawn (a magnitude 2^31 is -2^31)."""
+    out = []
+    for j in range(k):
+        m = min(total, W, max(0, total - (k - j - 1) * (W - 1)) + rng.randrange(W))
+        m = min(m, total)
+        total -= m
+        out.append(-m if m == W or rng.random() < 0.5 else m)
+    assert total == 0
+    rng.shuffle(out)
+    return tuple(out)
+
+
+def _u(raw) -> int:
+    return max(raw["dac_zero"], (1 << raw["dac_bits"]) - 1 - raw["dac_zero"])
+
+
+def _edge_pairs(rng, n: int):
+    """(chain, set one count inside, set one count outside) for each chain of sdo.c's bounds_fit."""
+    for _ in range(40):                                    # predict row i: S W + b + 2^(sA-1), S = sum |A_i.|
+        raw, i = _quiet_set(rng, n), rng.randrange(n)
+        B = list(raw["B"])
+        B[i] = rng.choice([1, -1]) * rng.randrange(1 << rng.randrange(0, 32)) or 1
+        raw["B"] = tuple(B)
+        s, bu = raw["sB"] - raw["sA"] - raw["sX"], abs(B[i]) * _u(raw)
+        b = (bu >> s) + 1 if s > 0 else bu << -s
+        t = b + ((1 << raw["sA"]) >> 1)
+        if t > INT64_MAX:
+            continue
+        S = (INT64_MAX - t) // W
+        for total, side in ((S, 0), (S + 1, 1)):
+            if total <= n * W:
+                A = list(raw["A"])
+                A[i * n:(i + 1) * n] = _magnitudes(rng, total, n)
+                yield "predict", side, dict(raw, A=tuple(A))
+    for _ in range(40):                                    # the left shift of B_i U alone, and with 2^(sA-1)
+        raw, i = _quiet_set(rng, n, sB=0), rng.randrange(n)
+        k, U = raw["sA"] + raw["sX"], _u(raw)
+        top = INT64_MAX - ((1 << raw["sA"]) >> 1) if rng.random() < 0.5 else INT64_MAX
+        m = top // (U << k)                               # the largest |B_i| whose term fits
+        for v, side in ((m, 0), (m + 1, 1)):
+            if 0 < v < W:
+                B = list(raw["B"])
+                B[i] = rng.choice([v, -v])
+                yield "shift", side, dict(raw, B=tuple(B))
+    for _ in range(10):                                    # the innovation: sum |C| + (sC == 0) <= 2^32 - 1
+        raw = _quiet_set(rng, n, sC=rng.choice([0, 0, 1, rng.randint(1, 30)]))
+        S = (1 << 32) - 1 - (raw["sC"] == 0)
+        for total, side in ((S, 0), (S + 1, 1)):
+            if total <= n * W:
+                yield "innovation", side, dict(raw, C=_magnitudes(rng, total, n))
+    for _ in range(20):                                    # du: sum |K| + floor(2^(d-1) / W) <= 2^32 - 1
+        raw = _quiet_set(rng, n)
+        d = raw["sK"] + raw["sX"] - raw["sU"]
+        S = (1 << 32) - 1 - ((1 << d >> 1) >> 31 if d > 0 else 0)
+        for total, side in ((S, 0), (S + 1, 1)):
+            if total <= W + n * (W - 1):
+                K = _magnitudes(rng, total - min(total, W), n) if total > W else (0,) * n
+                k0 = min(total, W)
+                K = (-k0 if k0 == W or rng.random() < 0.5 else k0,) + K
+                if all(k != -W for k in K[1:]):
+                    yield "du", side, dict(raw, K=K)
+    for _ in range(4):                                     # -K[i], i >= 1 (K[0] = -2^31 is fine)
+        raw, i = _quiet_set(rng, n), rng.randrange(1, n + 1)
+        for v, side in ((-W + 1, 0), (-W, 1)):
+            K = list(raw["K"])
+            K[i] = v
+            yield "-K", side, dict(raw, K=tuple(K), sK=30, sX=0, sU=0)
+        yield "-K", 0, dict(raw, K=(-W,) + raw["K"][1:])
+
+
+def test_c_int64_bound_is_pythons_one_count_each_side_of_every_chain(lib):
+    rng = random.Random(301)
+    straddled = {}
+    for n in sorted({1, 2, lib.n_max}):
+        for chain, side, raw in _edge_pairs(rng, n):
+            gs = type("G", (), raw)
+            want = gi.verdict(gi.encode(gs), node=1, n_max=lib.n_max)
+            assert lib.sdo_check(lib.gainset(gs), 1) == want, (chain, side, raw)
+            if want == (Reason.NONE, Reason.OVERFLOW)[side]:
+                straddled[chain, side] = straddled.get((chain, side), 0) + 1
+    # each chain was met one count inside (fits) and one just outside (refused)
+    assert {(c, s) for c in ("predict", "shift", "innovation", "du", "-K") for s in (0, 1)} <= set(straddled), \
+        straddled
+
+
+def test_c_range_checks_are_pythons_at_every_limit(lib):
+    rng = random.Random(302)
+    checked = set()
+    for _ in range(12):
+        n = rng.randint(1, lib.n_max)
+        raw = _quiet_set(rng, n)
+        lim = {"node": (1, 127), "version": (1, INT64_MAX), "sA": (0, 30), "sB": (0, 30), "sC": (0, 30),
+               "sF": (0, 30), "sK": (max(0, raw["sU"] - raw["sX"]), 30), "sX": (0, min(24, 29 - raw["adc_bits"])),
+               "sU": (0, min(24, 29 - raw["dac_bits"], raw["sK"] + raw["sX"])),
+               "adc_bits": (2, min(16, 29 - raw["sX"])), "dac_bits": (2, min(16, 29 - raw["sU"])),
+               "adc_zero": (0, (1 << raw["adc_bits"]) - 1), "dac_zero": (0, (1 << raw["dac_bits"]) - 1),
+               "u_min": (0, raw["u_max"]), "u_max": (raw["u_safe"], (1 << raw["dac_bits"]) - 1),
+               "u_safe": (raw["u_min"], raw["u_max"])}
+        for name, (lo, hi) in lim.items():
+            for v in (lo - 1, lo, hi, hi + 1):
+                width = {"version": 64, "adc_zero": 32, "dac_zero": 32, "u_min": 32, "u_max": 32, "u_safe": 32}
+                bits = width.get(name, 8)
+                if bits == 32:
+                    v = (v + (1 << 31)) % (1 << 32) - (1 << 31)
+                else:
+                    v %= 1 << bits
+                image = gi.encode(type("G", (), dict(raw, **{name: v})))
+                want = gi.verdict(image, node=1, n_max=lib.n_max)
+                assert _verdict(fwsdo.HostUnit(lib), image) == want, (name, v, raw)
+                checked.add(want)
+        for m in sorted({0, 1, n, lib.n_max, min(lib.n_max + 1, gi.N_MAX)}):        # n: DIMENSIONS outside 1..N_MAX
+            image = gi.encode(type("G", (), _quiet_set(rng, m, **{k: raw[k] for k in lim if k != "sA"})))
+            want = gi.verdict(image, node=1, n_max=lib.n_max)
+            assert _verdict(fwsdo.HostUnit(lib), image) == want, (m, raw)
+            checked.add(want)
+    assert {Reason.NONE, Reason.OVERFLOW, Reason.NODE, Reason.DIMENSIONS} <= checked, checked
