@@ -210,7 +210,7 @@ __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, gainset_t *g, ca
         if (h->format == GSIMAGE_FORMAT && h->flags <= GSIMAGE_FLAG_APPLY_AT
             && (sp || (s->size == GSIMAGE_SIZE(g->n) && !g->reserved
                        && (r = (uint32_t)sdo_check(g, a->node)) == SDO_R_NONE))) {
-            next = a->started ? a->last_sample + 1u : 0u;
+            next = a->last_sample + 1u;                       /* 0 before any sample (app_init's -1) */
             d = (h->apply_at - next) & 0xFFFFu;
             at = next + d - ((d & 0x8000u) << 1);                 /* next + d as -32768..32767 */
             if (!sp) {
