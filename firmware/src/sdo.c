@@ -231,8 +231,8 @@ __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, gainset_t *g, ca
  * object either way). */
 static uint32_t initiate(sdo_t *s, const gainset_t *g, const can_frame_t *in)
 {
-    static const uint16_t lim[2][2] = {{GSIMAGE_SIZE_MIN, GSIMAGE_SIZE_MAX},          /* sizes of each object */
-                                       {GSIMAGE_SETPOINT_SIZE, GSIMAGE_SETPOINT_SIZE}};
+    static const uint16_t lim[2][2] = {{GSIMAGE_SIZE_MIN, GSIMAGE_SIZE_MAX - GSIMAGE_SIZE_MIN},  /* lowest, span */
+                                       {GSIMAGE_SETPOINT_SIZE, 0}};
     uint32_t size = can_word(in, 1);                           /* bytes 4..7: the image size */
     uint32_t sp = (can_word(in, 0) >> 8) - (SDO_INDEX | (uint32_t)SDO_SUBINDEX << 16);    /* index, subindex */
 
@@ -241,7 +241,7 @@ static uint32_t initiate(sdo_t *s, const gainset_t *g, const can_frame_t *in)
         return ABORT_NO_OBJECT;
     }
     s->setpoint = (uint8_t)sp;
-    if (size < lim[sp][0] || size > lim[sp][1]) {
+    if (size - lim[sp][0] > lim[sp][1]) {
         return ABORT_TOO_HIGH + (size < lim[sp][0]);        /* ABORT_TOO_LOW is ABORT_TOO_HIGH + 1 */
     }
     if (!sp && !g) {
