@@ -194,16 +194,15 @@ __attribute__((noinline)) static int reply(can_frame_t *out, const app_t *a, uin
     return 1;
 }
 
-/* The whole image is in: check it and stage it; a refusal of the image is acked at once (boundary 0).
- * app_stage's own refusal (a full box) comes as an ack of app_take_ack, as local_unit's does. A
+/* The whole image is in (h: its receiver head, s->head or g's): check it and stage it; a refusal of
+ * the image is acked at once (boundary 0). app_stage's own refusal (a full box) comes as an ack of app_take_ack, as local_unit's does. A
  * set-point before any gain set runs is the one app_init would have been given: taken and acked at
  * once (sample -1: none yet), so it takes no place in the stage box while the start set goes down.
  * apply_at travels mod 65536 and is taken as the sample nearest the unit's next (one past is due at
  * once, as in local_unit). */
-__attribute__((noinline)) static int finish(sdo_t *s, app_t *a, gainset_t *g, can_frame_t *out)
+__attribute__((noinline)) static int finish(sdo_t *s, app_t *a, gainset_t *g, const gs_head_t *h, can_frame_t *out)
 {
     uint32_t sp = s->setpoint, r = SDO_R_CHECKSUM, next, d, at;
-    const gs_head_t *h = sp ? &s->head : &g->head;
 
     if (s->crc == CRC32_RESIDUE) {
         r = SDO_R_MALFORMED;
@@ -298,7 +297,7 @@ int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_
                     return 1;
                 }
                 s->busy = 0;
-                return 1 + finish(s, a, g, &out[1]);
+                return 1 + finish(s, a, g, (const gs_head_t *)to, &out[1]);     /* to: the receiver's head */
             }
         }
     }
