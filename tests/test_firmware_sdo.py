@@ -344,6 +344,18 @@ def _edge_pairs(rng, n: int):
                 A = list(raw["A"])
                 A[i * n:(i + 1) * n] = _magnitudes(rng, total, n)
                 yield "predict", side, dict(raw, A=tuple(A))
+    for _ in range(40):                                    # B_i u >> s (s > 0) with its +1 carrying t to a multiple of W
+        s = rng.randint(1, 15)                             # U = 2^s (dac_zero 2^s - 1 of s + 1 bits): b = |B_i| + 1
+        raw = _quiet_set(rng, n, sX=0, dac_bits=s + 1, dac_zero=(1 << s) - 1, u_min=0, u_max=0, u_safe=0, sU=0)
+        raw["sA"] = rng.randint(0, 30 - s)
+        raw["sB"], i = raw["sA"] + s, rng.randrange(n)
+        B = list(raw["B"])
+        B[i] = rng.choice([1, -1]) * (W - 1 - ((1 << raw["sA"]) >> 1))      # t = b + 2^(sA-1) = W exactly
+        for total, side in (((1 << 32) - 2, 0), ((1 << 32) - 1, 1)):
+            if total <= n * W:
+                A = list(raw["A"])
+                A[i * n:(i + 1) * n] = _magnitudes(rng, total, n)
+                yield "round", side, dict(raw, A=tuple(A), B=tuple(B))
     for _ in range(40):                                    # the left shift of B_i U alone, and with 2^(sA-1)
         raw, i = _quiet_set(rng, n, sB=0), rng.randrange(n)
         k, U = raw["sA"] + raw["sX"], _u(raw)
@@ -391,7 +403,7 @@ def test_c_int64_bound_is_pythons_one_count_each_side_of_every_chain(lib):
             if want == (Reason.NONE, Reason.OVERFLOW)[side]:
                 straddled[chain, side] = straddled.get((chain, side), 0) + 1
     # each chain was met one count inside (fits) and one just outside (refused)
-    assert {(c, s) for c in ("predict", "shift", "innovation", "du", "-K") for s in (0, 1)} <= set(straddled), \
+    assert {(c, s) for c in ("predict", "round", "shift", "innovation", "du", "-K") for s in (0, 1)} <= set(straddled), \
         straddled
 
 
