@@ -87,7 +87,8 @@ uint32_t sdo_crc32(uint32_t crc, const uint8_t *p, uint32_t n)
  * (2^32 - q - 1) W + (W - 1 - r), so the chain fits iff S + q <= 2^32 - 1: a 32-bit sum that must
  * not carry (over). q: 2^(sC-1) < W gives 0 and W gives 1; for du, 2^(s-1) gives 2^(s-32) when
  * s >= 32 (s <= 30 + 24: q < 2^23) else 0, and U 2^sU < 2^(dac_bits + sU) <= 2^29 gives 0; for
- * predict q is formed in 64 bits from t = b + 2^(sA-1), once t < 2^63 - 1 is checked.
+ * predict q is formed in 64 bits from t = b + 2^(sA-1), once t < 2^63 is checked (plain uint64
+ * shifts and adds, no saturating primitive: every value is checked before it could wrap).
  */
 
 /* S + q > 2^32 - 1, S = sum |v_i| over k values: the chain S W + t (q = floor(t / W), t < 2^63)
@@ -113,21 +114,23 @@ static int bounds_fit(const gainset_t *g)
     int32_t top = (int32_t)(1u << g->dac_bits) - 1 - g->dac_zero;
     int32_t U = g->dac_zero > top ? g->dac_zero : top;            /* < 2^16 */
     int s = g->sB - g->sA - g->sX, d = g->sK + g->sX - g->sU;    /* -54..30, 0..54 (du's s above) */
-    int64_t hs = (int32_t)((1u << (s > 0 ? s : 0)) >> 1);       /* 2^(s-1), or 0 */
-    int64_t h = (1u << g->sA) >> 1;                             /* 2^(sA-1), or 0 */
+    uint32_t h = (1u << g->sA) >> 1;                            /* 2^(sA-1), or 0 */
     const int32_t *row = gs_A(g), *B = g->q, *K = gs_F(g) + n;             /* B, C, F, K, A (gainset.h) */
-    int32_t m;
-    int64_t t;
+    uint64_t t;
 
     for (i = 0; i < n; i++, row += n) {                            /* predict (3.4): A xhat + B u */
-        /* b = |B_i| U (< 2^47, fx_mac with hs) aligned by fx_rshift_round: << -s, exact or saturated to
-         * 2^63 - 1 past int64 (s <= 0), or floor((|B_i| U + 2^(s-1) + 2^(s-1)) / 2^s) = (|B_i| U >> s) + 1
-         * (s > 0); t = b + 2^(sA-1), saturated too. t = 2^63 - 1 iff the exact b + 2^(sA-1) leaves int64:
-         * it is never 2^63 - 1 itself (for s > 0 it is below 2^48; for s <= 0, b is below 2^47 or even,
-         * and an odd sum would take 2^(sA-1) = 1 and b = 2^63 - 2, |B_i| U = 2^62 - 1 > 2^47) */
-        m = -(int32_t)((uint32_t)B[i] >> 31);                /* -1 for a negative B_i, else 0 */
-        t = fx_add64(fx_rshift_round(fx_mac(hs, B[i], (U ^ m) - m), s), h);   /* U signed as B_i: >= 0 */
-        if (t == FX_INT64_MAX || over(row, n, (uint32_t)((uint64_t)t >> 31))) {
+        /* b, exact in uint64: (|B_i| U >> s) + 1 for s > 0 (bounds._rounded's result), else |B_i| U << -s
+         * once the term itself is below 2^63 (63 + s >= 9); then t = b + 2^(sA-1) < 2^63 + 2^29 */
+        t = (uint64_t)fx_mul(B[i] < 0 ? -U : U, B[i]);             /* |B_i| U < 2^47 (signs alike: >= 0) */
+        if (s > 0) {
+            t = (t >> s) + 1u;
+        } else if (t >> (63 + s)) {
+            return 0;
+        } else {
+            t <<= -s;
+        }
+        t += h;
+        if (t >> 63 || over(row, n, (uint32_t)(t >> 31))) {       /* t < 2^63: q = floor(t / W) < 2^32 */
             return 0;
         }
     }
