@@ -32,14 +32,13 @@ enum { SDO_R_NONE = 0, SDO_R_MALFORMED = 1, SDO_R_CHECKSUM = 3, SDO_R_NODE = 5, 
        SDO_R_OVERFLOW = 7 };
 
 typedef struct {
-    uint16_t size;              /* bytes announced by the initiate */
+    uint16_t size;              /* bytes announced by the initiate; 0: no transfer under way */
     uint16_t pos;               /* bytes received */
     gs_head_t head;             /* a set-point image as it arrives (its bytes 0..15 land on head, */
     int64_t y0_q16;             /* y0_q16 and crc, as a gain-set image's land on the staging gainset_t) */
     uint32_t crc;               /* CRC-32 register of the bytes so far (before the final inversion) */
-    uint8_t busy;               /* a transfer is under way */
     uint8_t setpoint;           /* ... of the set-point image (object 0x2001), else of a gain set */
-    uint8_t toggle;             /* the toggle bit the next segment must carry */
+    uint8_t toggle;             /* the toggle bit the next segment must carry, in its place (0 or 0x10) */
 } sdo_t;
 
 /* No transfer under way. A zeroed sdo_t is in the same state (main_unit.c's static one needs no call). */

@@ -30,6 +30,7 @@ typedef char sdo_setpoint_at[offsetof(sdo_t, y0_q16) == offsetof(sdo_t, head) + 
                              && GSIMAGE_SETPOINT_SIZE - GSIMAGE_TRAILER == GSIMAGE_SETPOINT_AT_Y0 + 8u
                              && offsetof(sdo_t, crc) == offsetof(sdo_t, head) + GSIMAGE_SETPOINT_AT_Y0 + 8u ? 1 : -1];
 typedef char sdo_flags[GSIMAGE_FLAG_APPLY_AT == 1u ? 1 : -1];
+typedef char sdo_kinds[APP_STAGE_GAINSET == 1 && APP_STAGE_SETPOINT == 2 ? 1 : -1];     /* sdo_poll_ack */
 typedef char sdo_n_max[N_MAX >= 1 && N_MAX <= 32 ? 1 : -1];       /* n's span in sdo_check's 5 bits */
 
 size_t sdo_sizeof(void)
@@ -39,7 +40,7 @@ size_t sdo_sizeof(void)
 
 void sdo_init(sdo_t *s)
 {
-    s->busy = 0;
+    s->size = 0;
     s->setpoint = 0;
 }
 
@@ -210,7 +211,7 @@ __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, gainset_t *g, co
     if (s->crc == CRC32_RESIDUE) {
         r = SDO_R_MALFORMED;
         if (h->format == GSIMAGE_FORMAT && h->flags <= GSIMAGE_FLAG_APPLY_AT
-            && (sp || (s->size == GSIMAGE_SIZE(g->n) && !g->reserved
+            && (sp || (s->pos == GSIMAGE_SIZE(g->n) && !g->reserved
                        && (r = (uint32_t)sdo_check(g, a->node)) == SDO_R_NONE))) {
             next = a->last_sample + 1u;                       /* 0 before any sample (app_init's -1) */
             d = (h->apply_at - next) & 0xFFFFu;
@@ -269,16 +270,16 @@ int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_
         return 0;
     }
     if (in->len == 8u && c == CMD_ABORT) {
-        s->busy = 0;
+        s->size = 0;
         return 0;
     }
     if (in->len == 8u && c == CMD_INITIATE) {
         if ((code = initiate(s, g, in)) == 0) {
             cmd = CMD_INITIATE_OK;
         }
-    } else if (in->len == 8u && (c & 0xE0u) == 0 && s->busy) {
+    } else if (in->len == 8u && (c & 0xE0u) == 0 && s->size) {
         code = ABORT_TOGGLE;
-        if ((c >> 4 & 1u) == s->toggle) {
+        if ((c & 0x10u) == s->toggle) {
             code = ABORT_LENGTH;
             if (end <= s->size && (!(c & 1u) || end == s->size)) {   /* the last one ends the image */
                 for (; pos < end; pos++) {      /* into the CRC (its own CRC-32 too: then the residue) */
@@ -294,17 +295,19 @@ int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_
                 }
                 s->pos = (uint16_t)pos;
                 s->crc = crc;
-                reply(out, a, CMD_SEGMENT_OK | (uint32_t)s->toggle << 4, 0);
-                s->toggle ^= 1u;
+                reply(out, a, CMD_SEGMENT_OK | s->toggle, 0);
+                s->toggle ^= 0x10u;
                 if (!(c & 1u)) {
                     return 1;
                 }
-                s->busy = 0;
+                s->size = 0;
                 return 1 + finish(s, a, g, (const gs_head_t *)to, &out[1]);     /* to: the receiver's head */
             }
         }
     }
-    s->busy = code == 0;
+    if (code) {
+        s->size = 0;
+    }
     return reply(out, a, cmd | ((SDO_INDEX + s->setpoint) | (uint32_t)SDO_SUBINDEX << 16) << 8, code);
 }
 
@@ -315,6 +318,6 @@ int sdo_poll_ack(app_t *a, can_frame_t *out)
     if (!app_take_ack(a, &k)) {
         return 0;
     }
-    return reply(out, a, CMD_ACK | (uint32_t)(k.kind == APP_STAGE_SETPOINT) << 1 | 1u | (uint32_t)k.reason << 8
-                 | k.sample << 16, (uint32_t)k.value);
+    /* kind | 1: APP_STAGE_GAINSET (1) gives 1, APP_STAGE_SETPOINT (2) 3, the set-point bit and the boundary bit */
+    return reply(out, a, CMD_ACK | k.kind | 1u | (uint32_t)k.reason << 8 | k.sample << 16, (uint32_t)k.value);
 }
