@@ -24,7 +24,9 @@ item is acked with ``boundary`` 1 once its boundary came: reason 0 and the sampl
 with it, or the reason it was refused there (or at once when the unit's stage box is full, with
 its last sample). Command specifier 7 (``0xE0``..``0xFF``) is left unused by CiA 301; this
 contract uses it for the ack. A transfer error is an Abort (:data:`ABORT_CODES`); a new
-Initiate abandons a transfer under way. Codes are CiA 301's.
+Initiate abandons a transfer under way. Codes are CiA 301's; a size outside the object's
+images is ``ABORT_LENGTH`` (until 2026-12 the server told a size above the largest image,
+``0x06070012``, from one below the smallest, ``0x06070013``).
 
 A unit with no gain set running has no boundary to wait for: it applies the first set at once
 and takes a set-point as its start value at once (both acked with ``boundary`` 1; the sample
@@ -55,14 +57,11 @@ ABORT_TOGGLE = 0x05030000       # toggle bit not alternated
 ABORT_TIMEOUT = 0x05040000      # SDO protocol timed out (the client gave up waiting)
 ABORT_COMMAND = 0x05040001      # command specifier not valid, unknown, or no transfer under way
 ABORT_NO_OBJECT = 0x06020000    # object does not exist (another index or subindex)
-ABORT_LENGTH = 0x06070010       # the segments do not add up to the size announced
-ABORT_TOO_HIGH = 0x06070012     # size announced above the largest image
-ABORT_TOO_LOW = 0x06070013      # size announced below the smallest image
+ABORT_LENGTH = 0x06070010       # the size announced is no image's of the object, or the segments do not add up to it
 ABORT_STATE = 0x08000022        # not now: no staging buffer free (sets staged and not yet applied)
 ABORT_CODES = {ABORT_TOGGLE: "toggle bit not alternated", ABORT_TIMEOUT: "SDO protocol timed out",
                ABORT_COMMAND: "command specifier not valid", ABORT_NO_OBJECT: "object does not exist",
-               ABORT_LENGTH: "length does not match", ABORT_TOO_HIGH: "length too high",
-               ABORT_TOO_LOW: "length too low", ABORT_STATE: "no staging buffer free"}
+               ABORT_LENGTH: "length does not match", ABORT_STATE: "no staging buffer free"}
 
 
 @dataclass(frozen=True)

@@ -160,8 +160,11 @@ def test_transfer_errors_are_cia_301_aborts(lib):
     image = gi.encode(paper_gainset())
     assert _send(unit, sdo.Segment(1, 0, b"1234567")) == [sdo.Abort(1, sdo.ABORT_COMMAND)]   # none under way
     assert _send(unit, sdo.Initiate(1, len(image), index=0x2002)) == [sdo.Abort(1, sdo.ABORT_NO_OBJECT)]
-    assert _send(unit, sdo.Initiate(1, gi.SIZE_MAX + 1)) == [sdo.Abort(1, sdo.ABORT_TOO_HIGH)]
-    assert _send(unit, sdo.Initiate(1, gi.SIZE_MIN - 1)) == [sdo.Abort(1, sdo.ABORT_TOO_LOW)]
+    for size in (gi.SIZE_MAX + 1, gi.SIZE_MIN - 1, 0, 1 << 16, (1 << 32) - 1):     # no image's size
+        assert _send(unit, sdo.Initiate(1, size)) == [sdo.Abort(1, sdo.ABORT_LENGTH)]
+    for size in (gi.SETPOINT_SIZE - 1, gi.SETPOINT_SIZE + 1, gi.SIZE_MIN):
+        assert _send(unit, sdo.Initiate(1, size, index=sdo.SETPOINT_INDEX)) == [
+            sdo.Abort(1, sdo.ABORT_LENGTH, index=sdo.SETPOINT_INDEX)]
     assert _send(unit, sdo.Initiate(1, len(image))) == [sdo.InitiateOk(1)]
     assert _send(unit, sdo.Segment(1, 1, image[:7])) == [sdo.Abort(1, sdo.ABORT_TOGGLE)]
     assert _send(unit, sdo.Initiate(1, 10 + gi.SIZE_MIN)) == [sdo.InitiateOk(1)]

@@ -15,8 +15,6 @@
 #define ABORT_COMMAND 0x05040001ul
 #define ABORT_NO_OBJECT 0x06020000ul
 #define ABORT_LENGTH 0x06070010ul
-#define ABORT_TOO_HIGH 0x06070012ul
-#define ABORT_TOO_LOW 0x06070013ul
 #define ABORT_STATE 0x08000022ul
 
 #define CRC32_RESIDUE 0xDEBB20E3u              /* the register after a message and its own CRC-32 */
@@ -206,16 +204,17 @@ __attribute__((noinline)) static int reply(can_frame_t *out, const app_t *a, uin
  * once, as in local_unit). */
 __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, gainset_t *g, const gs_head_t *h, can_frame_t *out)
 {
-    uint32_t sp = s->setpoint, r = SDO_R_CHECKSUM, next, d, at;
+    uint32_t sp = s->setpoint, r = SDO_R_CHECKSUM, lo, at;
 
     if (s->crc == CRC32_RESIDUE) {
         r = SDO_R_MALFORMED;
         if (h->format == GSIMAGE_FORMAT && h->flags <= GSIMAGE_FLAG_APPLY_AT
             && (sp || (s->pos == GSIMAGE_SIZE(g->n) && !g->reserved
                        && (r = (uint32_t)sdo_check(g, a->node)) == SDO_R_NONE))) {
-            next = a->last_sample + 1u;                       /* 0 before any sample (app_init's -1) */
-            d = (h->apply_at - next) & 0xFFFFu;
-            at = next + d - ((d & 0x8000u) << 1);                 /* next + d as -32768..32767 */
+            /* the one of next - 32768 .. next + 32767 that is apply_at mod 65536, next = last_sample + 1 (0
+             * before any sample: app_init's -1) */
+            lo = a->last_sample - 0x7FFFu;
+            at = lo + ((h->apply_at - lo) & 0xFFFFu);
             if (!sp) {
                 (void)app_stage(a, g, at, h->flags);
             } else if (a->loop.gs) {
@@ -244,8 +243,8 @@ static uint32_t initiate(sdo_t *s, const gainset_t *g, const can_frame_t *in)
         return ABORT_NO_OBJECT;
     }
     s->setpoint = (uint8_t)sp;
-    if (size - lim[sp][0] > lim[sp][1]) {
-        return ABORT_TOO_HIGH + (size < lim[sp][0]);        /* ABORT_TOO_LOW is ABORT_TOO_HIGH + 1 */
+    if (size - lim[sp][0] > lim[sp][1]) {                     /* below the lowest wraps above the span */
+        return ABORT_LENGTH;
     }
     if (!sp && !g) {
         return ABORT_STATE;
