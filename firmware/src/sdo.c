@@ -220,8 +220,8 @@ __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, gainset_t *g, co
             } else if (a->loop.gs) {
                 (void)app_stage_setpoint(a, s->y0_q16, at, h->flags);
             } else {                              /* pre-operational: the start set-point, as app_init's */
-                a->y0_q16 = s->y0_q16;            /* acked at once: reason 0, sample -1 (none yet) */
-                return reply(out, a, CMD_ACK | 3u | 0xFFFF0000u, (uint32_t)s->y0_q16);
+                a->y0_q16 = s->y0_q16;            /* acked at once: reason 0, the last sample (-1: none yet) */
+                return reply(out, a, CMD_ACK | 3u | a->last_sample << 16, (uint32_t)s->y0_q16);
             }
             return 0;
         }
