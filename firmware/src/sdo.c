@@ -233,8 +233,6 @@ __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, gainset_t *g, co
  * object either way). */
 static uint32_t initiate(sdo_t *s, const gainset_t *g, const can_frame_t *in)
 {
-    static const uint16_t lim[2][2] = {{GSIMAGE_SIZE_MIN, GSIMAGE_SIZE_MAX - GSIMAGE_SIZE_MIN},  /* lowest, span */
-                                       {GSIMAGE_SETPOINT_SIZE, 0}};
     uint32_t size = can_word(in, 1);                           /* bytes 4..7: the image size */
     uint32_t sp = (can_word(in, 0) >> 8) - (SDO_INDEX | (uint32_t)SDO_SUBINDEX << 16);    /* index, subindex */
 
@@ -243,7 +241,10 @@ static uint32_t initiate(sdo_t *s, const gainset_t *g, const can_frame_t *in)
         return ABORT_NO_OBJECT;
     }
     s->setpoint = (uint8_t)sp;
-    if (size - lim[sp][0] > lim[sp][1]) {                     /* below the lowest wraps above the span */
+    /* the object's sizes, lo .. lo + span (size below lo wraps above the span): a gain set's
+     * GSIMAGE_SIZE_MIN .. GSIMAGE_SIZE_MAX, a set-point's GSIMAGE_SETPOINT_SIZE alone ((sp - 1) & span: 0) */
+    if (size - (GSIMAGE_SIZE_MIN - sp * (GSIMAGE_SIZE_MIN - GSIMAGE_SETPOINT_SIZE))
+        > ((sp - 1u) & (GSIMAGE_SIZE_MAX - GSIMAGE_SIZE_MIN))) {
         return ABORT_LENGTH;
     }
     if (!sp && !g) {
