@@ -273,7 +273,8 @@ def test_c_int64_bound_at_the_exact_edges_of_the_innovation_term():
         assert lib.sdo_check(lib.gainset(gs), 1) == want
 
 
-ASAN_TESTS = "verdict or leave_int64 or drawn_at_the_edges or aborts or another_node or apply_at or second_set or setpoint"
+ASAN_TESTS = ("verdict or leave_int64 or drawn_at_the_edges or aborts or another_node or apply_at or second_set or setpoint"
+              " or every_chain or every_limit")
 
 
 @pytest.mark.slow
