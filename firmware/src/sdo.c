@@ -197,9 +197,10 @@ __attribute__((noinline)) static int reply(can_frame_t *out, const app_t *a, uin
 }
 
 /* The whole image is in (h: its receiver head, s->head or g's): check it and stage it; a refusal of
- * the image is acked at once (boundary 0). app_stage's own refusal (a full box) comes as an ack of app_take_ack, as local_unit's does. A
- * set-point before any gain set runs is the one app_init would have been given: taken and acked at
- * once (sample -1: none yet), so it takes no place in the stage box while the start set goes down.
+ * the image is acked at once (boundary 0). app_stage's own refusal (a full box) comes as an ack of
+ * app_take_ack, as local_unit's does. A set-point before any gain set runs is the one app_init would
+ * have been given: taken and acked at once (sample -1: none yet), so it takes no place in the stage
+ * box while the start set goes down.
  * apply_at travels mod 65536 and is taken as the sample nearest the unit's next (one past is due at
  * once, as in local_unit). */
 __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, gainset_t *g, const gs_head_t *h, can_frame_t *out)
@@ -318,6 +319,6 @@ int sdo_poll_ack(app_t *a, can_frame_t *out)
     if (!app_take_ack(a, &k)) {
         return 0;
     }
-    /* kind | 1: APP_STAGE_GAINSET (1) gives 1, APP_STAGE_SETPOINT (2) 3, the set-point bit and the boundary bit */
+    /* kind | 1: APP_STAGE_GAINSET (1) gives 1, APP_STAGE_SETPOINT (2) 3: the set-point and boundary bits */
     return reply(out, a, CMD_ACK | k.kind | 1u | (uint32_t)k.reason << 8 | k.sample << 16, (uint32_t)k.value);
 }
