@@ -196,28 +196,32 @@ __attribute__((noinline)) static int reply(can_frame_t *out, const app_t *a, uin
     return 1;
 }
 
-/* The whole image is in (h: its receiver head, s->head or g's): check it and stage it; a refusal of
+/* The whole image is in (to: its receiver, s->head or the staging set): check it and stage it; a refusal of
  * the image is acked at once (boundary 0). app_stage's own refusal (a full box) comes as an ack of
  * app_take_ack, as local_unit's does. A set-point before any gain set runs is the one app_init would
  * have been given: taken and acked at once (sample -1: none yet), so it takes no place in the stage
  * box while the start set goes down.
  * apply_at travels mod 65536 and is taken as the sample nearest the unit's next (one past is due at
  * once, as in local_unit). */
-__attribute__((noinline)) static int finish(sdo_t *s, app_t *a, gainset_t *g, const gs_head_t *h, can_frame_t *out)
+/* the staging set that to points at, for a gain-set transfer (!sp) only: for a set-point to is s->head */
+#define STAGING(to) ((gainset_t *)(void *)(to))
+
+__attribute__((noinline)) static int finish(sdo_t *s, app_t *a, uint8_t *to, can_frame_t *out)
 {
+    const gs_head_t *h = (const gs_head_t *)(void *)to;      /* s->head, or the staging set's head */
     uint32_t sp = s->setpoint, r = SDO_R_CHECKSUM, lo, at;
 
     if (s->crc == CRC32_RESIDUE) {
         r = SDO_R_MALFORMED;
         if (h->format == GSIMAGE_FORMAT && h->flags <= GSIMAGE_FLAG_APPLY_AT
-            && (sp || (s->pos == GSIMAGE_SIZE(g->n) && !g->reserved
-                       && (r = (uint32_t)sdo_check(g, a->node)) == SDO_R_NONE))) {
+            && (sp || (s->pos == GSIMAGE_SIZE(STAGING(to)->n) && !STAGING(to)->reserved
+                       && (r = (uint32_t)sdo_check(STAGING(to), a->node)) == SDO_R_NONE))) {
             /* the one of next - 32768 .. next + 32767 that is apply_at mod 65536, next = last_sample + 1 (0
              * before any sample: app_init's -1) */
             lo = a->last_sample - 0x7FFFu;
             at = lo + ((h->apply_at - lo) & 0xFFFFu);
             if (!sp) {
-                (void)app_stage(a, g, at, h->flags);
+                (void)app_stage(a, STAGING(to), at, h->flags);
             } else if (a->loop.gs) {
                 (void)app_stage_setpoint(a, s->y0_q16, at, h->flags);
             } else {                              /* pre-operational: the start set-point, as app_init's */
@@ -227,7 +231,8 @@ __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, gainset_t *g, co
             return 0;
         }
     }
-    return reply(out, a, CMD_ACK | sp << 1 | r << 8, sp ? (uint32_t)s->y0_q16 : (uint32_t)g->version);
+    return reply(out, a, CMD_ACK | sp << 1 | r << 8,
+                 sp ? (uint32_t)s->y0_q16 : (uint32_t)STAGING(to)->version);
 }
 
 /* An initiate into g (app_staging's): the transfer set up, or the abort code (s->setpoint names the
@@ -302,7 +307,7 @@ int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_
                     return 1;
                 }
                 s->size = 0;
-                return 1 + finish(s, a, g, (const gs_head_t *)to, &out[1]);     /* to: the receiver's head */
+                return 1 + finish(s, a, to, &out[1]);
             }
         }
     }
