@@ -67,7 +67,8 @@ uint32_t sdo_crc32(uint32_t crc, const uint8_t *p, uint32_t n)
 /* -- the int64 bounds of contract/bounds.py ------------------------------------------------------
  *
  * For a set whose ranges sdo_check has passed (shifts 0..30, sX and sU 0..24, converters 2..16
- * bits, zeros inside their converters, bits + sX and bits + sU below 30, sK + sX >= sU), these
+ * bits, zeros inside their converters, bits + sX and bits + sU below 30) and sK + sX >= sU (the
+ * check of contract.gainset_fields.check_headroom, made first below: du's shift shares it), these
  * terms of bounds.loop_terms can leave int64 (W = 2^31; U < 2^16):
  *
  *   predict, row i:  a = sum_j |A_ij| W,  b = B_i u aligned (|B_i| U << (sA+sX-sB), or >> with
@@ -117,6 +118,9 @@ static int bounds_fit(const gainset_t *g)
     const int32_t *row = gs_A(g), *B = g->q, *K = gs_F(g) + n;             /* B, C, F, K, A (gainset.h) */
     uint64_t t;
 
+    if (d < 0) {                                                   /* sK + sX < sU: OVERFLOW too */
+        return 0;
+    }
     for (i = 0; i < n; i++, row += n) {                            /* predict (3.4): A xhat + B u */
         /* b, exact in uint64: (|B_i| U >> s) + 1 for s > 0 (bounds._rounded's result), else |B_i| U << -s
          * once the term itself is below 2^63 (63 + s >= 9); then t = b + 2^(sA-1) < 2^63 + 2^29 */
@@ -180,7 +184,7 @@ __attribute__((noinline)) int sdo_check(const gainset_t *g, uint8_t node)
         || ((uint32_t)g->dac_zero | (uint32_t)g->u_min | (uint32_t)g->u_max) >> g->dac_bits
         || g->u_safe < g->u_min || g->u_max < g->u_safe
         || g->adc_bits + g->sX >= 30 || g->dac_bits + g->sU >= 30            /* 2^(bits+s) > 2^30 - 1 */
-        || g->sK + g->sX < g->sU || !bounds_fit(g)) {
+        || !bounds_fit(g)) {
         return SDO_R_OVERFLOW;
     }
     return SDO_R_NONE;
