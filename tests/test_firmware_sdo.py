@@ -170,6 +170,12 @@ def test_transfer_errors_are_cia_301_aborts(lib):
     assert _send(unit, sdo.Initiate(1, 10 + gi.SIZE_MIN)) == [sdo.InitiateOk(1)]
     assert _send(unit, sdo.Segment(1, 0, image[:7], last=True)) == [sdo.Abort(1, sdo.ABORT_LENGTH)]
     assert unit.sdo(0x601, bytes(3)) == [sdo.encode(sdo.Abort(1, sdo.ABORT_COMMAND))]
+    for k, last in ((4, False), (2, True)):              # past the size before the last, or the last short of it
+        assert _send(unit, sdo.Initiate(1, gi.SIZE_MIN)) == [sdo.InitiateOk(1)]
+        for i in range(7):                               # 49 of 52 bytes
+            assert _send(unit, sdo.Segment(1, i & 1, image[7 * i:7 * i + 7])) == [sdo.SegmentOk(1, i & 1)]
+        assert _send(unit, sdo.Segment(1, 1, image[:k], last=last)) == [sdo.Abort(1, sdo.ABORT_LENGTH)]
+        assert _send(unit, sdo.Segment(1, 0, image[:1])) == [sdo.Abort(1, sdo.ABORT_COMMAND)]     # none under way
 
 
 def test_another_nodes_requests_and_the_clients_abort_get_no_answer(lib):

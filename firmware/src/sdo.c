@@ -291,7 +291,9 @@ int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_
         code = ABORT_TOGGLE;
         if ((c & 0x10u) == s->toggle) {
             code = ABORT_LENGTH;
-            if (end <= s->size && (!(c & 1u) || end == s->size)) {   /* the last one ends the image */
+            /* end <= size (past it, size - end wraps above 0xFFFF), and the last one ends the image (its
+             * limit (1 - 1) & 0xFFFF is 0; another's 0xFFFF) */
+            if (s->size - end <= (0xFFFFu & ((c & 1u) - 1u))) {
                 for (; pos < end; pos++) {      /* into the CRC (its own CRC-32 too: then the residue) */
                     crc = crc_step(crc, *++d);
                     /* inside the target: a set-point image's 16 bytes are its receiver's head, y0_q16 and
