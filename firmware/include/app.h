@@ -110,6 +110,9 @@ typedef struct {                /* the small fields first: Thumb-1 loads reach t
  */
 int app_init(app_t *a, uint8_t node, const gainset_t *gs, int64_t y0_q16, uint8_t fault_limit);
 
+/* app_init on an app_t that is all zero but for its buffers already (a static one at reset): no zeroing. */
+int app_start(app_t *a, uint8_t node, const gainset_t *gs, int64_t y0_q16, uint8_t fault_limit);
+
 /* A buffer for a gain set being received: neither the running nor a staged one; NULL if both are taken. */
 gainset_t *app_staging(app_t *a);
 

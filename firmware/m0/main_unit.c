@@ -23,7 +23,7 @@
 extern const gainset_t *const gainset_default;     /* NULL unless built with GAINSET=doc.json */
 extern const int64_t setpoint_default;           /* Q16 ADC counts from adc_zero */
 
-static app_t app;
+static app_t app;                               /* zero at start: app_start needs no zeroing */
 static sdo_t sdo;                               /* zero at start: sdo_init's state (sdo.h) */
 static uint32_t deadline_for;                    /* ~(the sample the deadline was started for); 0: none */
 
@@ -50,7 +50,7 @@ int main(void)
     can_frame_t in, out[APP_OUT_MAX > SDO_OUT_MAX ? APP_OUT_MAX : SDO_OUT_MAX];
     int event, n, i;
 
-    (void)app_init(&app, UNIT_NODE, gainset_default, setpoint_default, UNIT_FAULT_LIMIT);
+    (void)app_start(&app, UNIT_NODE, gainset_default, setpoint_default, UNIT_FAULT_LIMIT);
     deadline_init();
     can_link_init();
     for (;;) {

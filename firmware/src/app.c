@@ -18,14 +18,8 @@
 #define RESUME_ITERATIONS 32            /* local_unit.loop.RESUME_ITERATIONS: 4 * contract N_MAX (8) */
 #define ADC_APPLIED 0x40u               /* ADC status bit 6: bytes 6-7 carry the applied DAC count */
 
-int app_init(app_t *a, uint8_t node, const gainset_t *gs, int64_t y0_q16, uint8_t fault_limit)
+int app_start(app_t *a, uint8_t node, const gainset_t *gs, int64_t y0_q16, uint8_t fault_limit)
 {
-    uint8_t *p = (uint8_t *)a;
-    unsigned i;
-
-    for (i = 0; i < sizeof(app_t) - sizeof(a->buf); i++) {      /* all but the buffers (gs may be one) */
-        p[i] = 0;
-    }
     a->last_sample = 0xFFFFFFFFu;       /* -1: no sample closed yet */
     a->fresh = 1;
     a->node = node;
@@ -41,6 +35,17 @@ int app_init(app_t *a, uint8_t node, const gainset_t *gs, int64_t y0_q16, uint8_
         unit_load_setpoint(a);
     }
     return APP_OK;
+}
+
+int app_init(app_t *a, uint8_t node, const gainset_t *gs, int64_t y0_q16, uint8_t fault_limit)
+{
+    uint8_t *p = (uint8_t *)a;
+    unsigned i;
+
+    for (i = 0; i < sizeof(app_t) - sizeof(a->buf); i++) {      /* all but the buffers (gs may be one) */
+        p[i] = 0;
+    }
+    return app_start(a, node, gs, y0_q16, fault_limit);
 }
 
 void app_count(app_t *a, int fault)
