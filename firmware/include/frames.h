@@ -109,4 +109,13 @@ int frames_decode_pdo(const can_frame_t *in, int check_crc, frame_t *out);
 int frames_decode_heartbeat(const can_frame_t *in, frame_t *out);
 int frames_decode_emcy(const can_frame_t *in, frame_t *out);
 
+/*
+ * The receive path of a unit that has the kind already (frames_kind_of's: SYNC, ADC or DAC, the node checked
+ * by the caller): what frames_decode_sync / _pdo do after it, in contract.frames.decode's order: the length,
+ * then (ADC, DAC) the CRC when check_crc, the reserved fields. Writes sample, value, version, counter and
+ * status (not kind, node) whatever it returns: only a FRAME_OK frame's own fields mean anything (a SYNC's:
+ * sample), no frame_t need be zeroed first.
+ */
+int frames_decode_rx(const can_frame_t *in, int kind, int check_crc, frame_t *out);
+
 #endif

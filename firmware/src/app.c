@@ -197,13 +197,13 @@ int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
     static const uint8_t fault_of[4] = {APP_F_UNKNOWN_ID, APP_F_LENGTH, APP_F_CRC, APP_F_FIELD};
     frame_t f;
     uint32_t l;
-    int rc = frames_kind_of(in->id, &f.node), fault, is_past;     /* the node, as the decoder sets it */
+    int kind = frames_kind_of(in->id, &f.node), rc = kind, fault, is_past;
 
-    if (rc >= 0) {
-        if (rc != FRAME_SYNC && (rc != FRAME_ADC || f.node != a->node)) {
+    if (kind >= 0) {
+        if (kind != FRAME_SYNC && (kind != FRAME_ADC || f.node != a->node)) {
             return 0;                   /* another node's or another kind of traffic: not ours */
         }
-        rc = rc == FRAME_SYNC ? frames_decode_sync(in, &f) : frames_decode_pdo(in, 1, &f);   /* CRC before fields */
+        rc = frames_decode_rx(in, kind, 1, &f);     /* the length, the CRC before the fields */
     }
     if (rc < 0) {
         fault = fault_of[-1 - rc];      /* FRAME_ERR_ID from kind_of: unknown_id */
@@ -211,7 +211,7 @@ int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
         return 0;                       /* pre-operational: no loop to run */
     } else {
         is_past = past(a, f.sample, &l);
-        rc = f.kind == FRAME_SYNC ? on_sync(a, f.sample, l, is_past, out) : on_adc(a, &f, l, is_past, out);
+        rc = kind == FRAME_SYNC ? on_sync(a, f.sample, l, is_past, out) : on_adc(a, &f, l, is_past, out);
         if (rc >= 0) {
             return rc;
         }

@@ -132,6 +132,35 @@ static int head(uint32_t id, size_t len, unsigned kinds, frame_t *out)
     return kind;
 }
 
+int frames_decode_rx(const can_frame_t *in, int kind, int check_crc, frame_t *out)
+{
+    /* crc, status | counter, value; sample, version: read before the length is checked (a shorter frame's other
+     * bytes are unspecified, never undefined: uint32_t has no trap representation) */
+    uint32_t lo = can_word(in, 0), hi = can_word(in, 1);
+    uint32_t status = lo >> 8 & 0xFFu;                      /* status bits | alive counter */
+
+    /* every field first, whatever the verdict, so that every path writes them (the unit's reads need no zeroed
+     * frame); a SYNC's sample is bytes 0..1, its other fields its bytes past its length */
+    out->version = (uint16_t)(hi >> 16);
+    out->counter = (uint8_t)(status & 0x0Fu);
+    out->status = (uint8_t)(status & 0xF0u);
+    out->value = (uint16_t)(lo >> 16);
+    out->sample = (uint16_t)(kind == FRAME_SYNC ? lo : hi);
+    if (in->len != (layout[kind] & 0x0Fu)) {
+        return FRAME_ERR_LENGTH;
+    }
+    if (kind == FRAME_SYNC) {
+        return FRAME_OK;
+    }
+    if (check_crc && in->data[0] != pdo_crc(in->id, in->data)) {
+        return FRAME_ERR_CRC;
+    }
+    if ((status & 0x80u) || (kind == FRAME_ADC && out->version && !(status & 0x40u))) {
+        return FRAME_ERR_FIELD;
+    }
+    return FRAME_OK;
+}
+
 int frames_decode_sync(const can_frame_t *in, frame_t *out)
 {
     int kind = head(in->id, in->len, 1u << FRAME_SYNC, out);
@@ -175,26 +204,8 @@ int frames_decode_emcy(const can_frame_t *in, frame_t *out)
 int frames_decode_pdo(const can_frame_t *in, int check_crc, frame_t *out)
 {
     int kind = head(in->id, in->len, 1u << FRAME_ADC | 1u << FRAME_DAC, out);
-    /* crc, status | counter, value; sample, version (used only once the length is 8; a shorter frame's other
-     * bytes are unspecified, never undefined: uint32_t has no trap representation) */
-    uint32_t lo = can_word(in, 0), hi = can_word(in, 1);
-    uint32_t status = lo >> 8 & 0xFFu;                      /* status bits | alive counter */
 
-    if (kind < 0) {
-        return kind;
-    }
-    if (check_crc && in->data[0] != pdo_crc(in->id, in->data)) {
-        return FRAME_ERR_CRC;
-    }
-    out->version = (uint16_t)(hi >> 16);
-    if ((status & 0x80u) || (kind == FRAME_ADC && out->version && !(status & 0x40u))) {
-        return FRAME_ERR_FIELD;
-    }
-    out->counter = (uint8_t)(status & 0x0Fu);
-    out->status = (uint8_t)(status & 0xF0u);
-    out->value = (uint16_t)(lo >> 16);
-    out->sample = (uint16_t)hi;
-    return FRAME_OK;
+    return kind < 0 ? kind : frames_decode_rx(in, kind, check_crc, out);
 }
 
 int frames_decode(uint32_t id, const uint8_t *data, size_t len, int check_crc, frame_t *out)
