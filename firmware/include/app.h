@@ -47,7 +47,7 @@ enum {
 /* contract/frames.py: MODE_*; local_unit/staged.py: StageKind; contract/reasons.py: Reason (the ones used here) */
 enum { APP_MODE_NORMAL = 0, APP_MODE_HOLD = 1, APP_MODE_SAFE = 2 };
 enum { APP_STAGE_GAINSET = 1, APP_STAGE_SETPOINT = 2 };
-enum { APP_R_NONE = 0, APP_R_NODE = 5, APP_R_DIMENSIONS = 6, APP_R_REPLAY = 8, APP_R_IO = 9, APP_R_REJECTED = 13 };
+enum { APP_R_NONE = 0, APP_R_NODE = 5, APP_R_REPLAY = 8, APP_R_IO = 9, APP_R_REJECTED = 13 };
 
 #define APP_EMCY_NO_ERROR 0x0000u
 #define APP_EMCY_SAFE_OUTPUT 0xFF10u
@@ -120,7 +120,8 @@ gainset_t *app_staging(app_t *a);
  * Stage a complete gain set (kept unchanged by the caller until its ack) for the first sample
  * boundary >= apply_at (has_apply_at 0: the next). APP_R_NONE, or APP_R_REJECTED when the box
  * is full (also queued as an ack and counted, as Unit.stage does). The checks of the running
- * set (node, version, converters, order) are made at the boundary.
+ * set (node, version, converters) are made at the boundary. gs is a checked set (sdo_check or
+ * contract.gainset.parse), of an order 1..N_MAX: its order is not checked again.
  */
 int app_stage(app_t *a, const gainset_t *gs, uint32_t apply_at, int has_apply_at);
 

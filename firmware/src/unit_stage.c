@@ -53,8 +53,9 @@ int app_take_ack(app_t *a, app_ack_t *ack)
     return 1;
 }
 
-/* Unit._apply_gainset with staged.refusal (and the order this build holds): switch bumplessly, or
- * refuse (counted); the reason. */
+/* Unit._apply_gainset with staged.refusal: switch bumplessly, or refuse (counted); the reason. The order
+ * is not checked again: every set staged is of order 1..N_MAX (app_stage's precondition: sdo_check's verdict,
+ * or contract.gainset.parse's and fwharness's N_MAX on the host). */
 static int apply_gainset(app_t *a, const gainset_t *gs)
 {
     const gainset_t *run = a->loop.gs;
@@ -72,10 +73,6 @@ static int apply_gainset(app_t *a, const gainset_t *gs)
             reason = APP_R_IO;
             value = 0;
         }
-    }
-    if (reason == APP_R_NONE && (gs->n < 1 || gs->n > N_MAX)) {
-        reason = APP_R_DIMENSIONS;
-        value = gs->n;
     }
     if (reason != APP_R_NONE) {
         app_count(a, APP_F_REJECTED_GAINSET);
