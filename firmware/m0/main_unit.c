@@ -19,6 +19,7 @@
 #ifndef UNIT_ADC_TIMEOUT_US
 #define UNIT_ADC_TIMEOUT_US 500000u     /* after SYNC opens a sample (local-unit --adc-timeout 0.5) */
 #endif
+typedef char unit_adc_timeout[UNIT_ADC_TIMEOUT_US < 1u << 21 ? 1 : -1];    /* what the deadline holds (timer.h) */
 
 extern const gainset_t *const gainset_default;     /* NULL unless built with GAINSET=doc.json */
 extern const int64_t setpoint_default;           /* Q16 ADC counts from adc_zero */
@@ -28,18 +29,17 @@ static sdo_t sdo;                               /* zero at start: sdo_init's sta
 static uint32_t deadline_for;                    /* ~(the sample the deadline was started for); 0: none */
 
 /*
- * Node._track_deadline: a newly opened sample starts the deadline, none open stops it. A sample
- * opens only forward of every sample before it (app.h), so a number other than the one the
- * deadline was started for is a newly opened sample; the first one opened is below 2^16 (no
- * history), never 2^32 - 1, the sample deadline_for's 0 names. Only app_on_frame and app_expire
- * open or close a sample, and each is followed by this: the deadline runs exactly while
- * app.is_open (no flag of its own; app_expire itself closes only an open sample).
+ * Node._track_deadline: a newly opened sample starts the deadline. A sample opens only forward of
+ * every sample before it (app.h), so a number other than the one the deadline was started for is a
+ * newly opened sample; the first one opened is below 2^16 (no history), never 2^32 - 1, the sample
+ * deadline_for's 0 names. Only app_on_frame and app_expire open or close a sample, and each is
+ * followed by this. The deadline is not stopped when the sample closes (Node drops it): it passes
+ * later (and every 2^16 counts after, timer.h) with nothing open, where app_expire closes nothing and
+ * sends nothing, so the frames are Node's. A sample opened is always the last one started for.
  */
 static void track_deadline(void)
 {
-    if (!app.is_open) {
-        deadline_stop();
-    } else if (deadline_for != ~app.open_sample) {
+    if (app.is_open && deadline_for != ~app.open_sample) {
         deadline_for = ~app.open_sample;
         deadline_start(UNIT_ADC_TIMEOUT_US);
     }
@@ -64,7 +64,7 @@ int main(void)
         } else if (event != CAN_LINK_NONE) {
             app_count(&app, event == CAN_LINK_REMOTE ? APP_F_REMOTE : APP_F_UNKNOWN_ID);
             continue;
-        } else if (deadline_passed()) {             /* it runs only while a sample is open */
+        } else if (deadline_take()) {               /* the last sample opened is due, if still open */
             n = app_expire(&app, out);
         } else {
             can_link_wait();
