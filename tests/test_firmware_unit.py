@@ -147,7 +147,7 @@ def test_a_pre_operational_unit_counts_bad_frames_and_runs_its_first_gain_set_at
     lib8.app_heartbeat(ct.byref(app), 0, ct.byref(hb))
     assert bytes(hb.data[:1]) == bytes([fr.NMT_OPERATIONAL])
     ack = lib8.Ack()
-    assert lib8.app_take_ack(ct.byref(app), ct.byref(ack)) == 1 and (ack.ok, ack.value) == (1, paper.version)
+    assert lib8.app_take_ack(ct.byref(app), ct.byref(ack)) == 1 and (ack.reason, ack.value) == (0, paper.version)
     assert len(_frames(lib8, app, *_adc(paper, paper.adc_zero, 2, 0))) == 1
 
 

@@ -70,8 +70,7 @@ typedef struct {                /* the answer to one staged item (local_unit/sta
     int64_t value;              /* applied: the version / the set-point's y0_q16; refused: the offending value or 0 */
     uint32_t sample;            /* the boundary it was applied or refused at (last_sample when the box was full) */
     uint8_t kind;               /* APP_STAGE_* */
-    uint8_t ok;                 /* 1 applied, 0 refused */
-    uint8_t reason;             /* APP_R_* (contract Reason), 0 when applied */
+    uint8_t reason;             /* APP_R_* (contract Reason): APP_R_NONE (0) exactly when applied (AckRecord.ok) */
 } app_ack_t;
 
 typedef struct {                /* the small fields first: Thumb-1 loads reach them with short offsets */

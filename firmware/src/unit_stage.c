@@ -38,7 +38,6 @@ static void push_ack(app_t *a, unsigned how, int64_t value)
     k->sample = (how & ACK_AT_LAST) || !a->is_open ? a->last_sample : a->open_sample;
     k->kind = (uint8_t)(how >> 8);
     k->reason = (uint8_t)how;
-    k->ok = k->reason == APP_R_NONE;
     a->n_ack++;
 }
 

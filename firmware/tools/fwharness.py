@@ -92,7 +92,7 @@ def _structs(n: int, stage_max: int, ack_max: int) -> dict:
         _fields_ = [("v", ItemValue), ("apply_at", u32), ("kind", u8), ("has_apply_at", u8)]
 
     class Ack(ct.Structure):
-        _fields_ = [("value", ct.c_int64), ("sample", u32), ("kind", u8), ("ok", u8), ("reason", u8)]
+        _fields_ = [("value", ct.c_int64), ("sample", u32), ("kind", u8), ("reason", u8)]
 
     class App(ct.Structure):
         _fields_ = [(k, u8) for k in ("node", "fault_limit", "consecutive", "mode", "is_open", "started",

@@ -82,7 +82,7 @@ class Twin:
         while (rec := self.unit.acks.pop()) is not None:
             py.append((rec.token, int(rec.ok), int(rec.reason), rec.value, rec.sample & U32))
         while self.lib.app_take_ack(ct.byref(self.app), ct.byref(ack)):
-            c.append((ack.kind, ack.ok, ack.reason, ack.value, ack.sample))
+            c.append((ack.kind, int(ack.reason == Reason.NONE), ack.reason, ack.value, ack.sample))   # ok: reason 0
         if py != c:
             raise Mismatch(f"call {self.calls} take acks: Python {py}, C {c}")
         for rec in py:
