@@ -11,8 +11,11 @@
 /* A controller's mailbox registers, in the peripheral region (not RAM, as on a part with a CAN
  * controller); 0x4001F000 is a page no nRF51 peripheral uses. core.elf is weighed, never run. */
 #define MAILBOX 0x4001F000u
-#define rx (*(volatile can_frame_t *)MAILBOX)               /* receive mailbox */
-#define tx (*(volatile can_frame_t *)(MAILBOX + 0x10u))     /* transmit mailbox */
+typedef struct {                    /* words, as a CAN controller's mailbox (bxCAN's RIR, RDTR, RDLR, RDHR) */
+    uint32_t id, len, lo, hi;       /* identifier, length (all 32 bits taken: any 0..255 reaches the unit), data */
+} mailbox_t;
+#define rx (*(volatile mailbox_t *)MAILBOX)                 /* receive mailbox */
+#define tx (*(volatile mailbox_t *)(MAILBOX + 0x10u))      /* transmit mailbox */
 #define rx_event (*(volatile int *)(MAILBOX + 0x20u))       /* CAN_LINK_* */
 
 void can_link_init(void)
@@ -21,26 +24,19 @@ void can_link_init(void)
 
 int can_link_recv(can_frame_t *f, int *event)
 {
-    unsigned i;
-
     *event = rx_event;
     f->id = rx.id;
-    f->len = rx.len;
-    for (i = 0; i < 8u; i++) {
-        f->data[i] = rx.data[i];
-    }
+    f->len = (uint8_t)rx.len;
+    can_set_words(f, rx.lo, rx.hi);
     return *event == CAN_LINK_NONE && f->id != 0;
 }
 
 int can_link_send(const can_frame_t *f)
 {
-    unsigned i;
-
     tx.id = f->id;
     tx.len = f->len;
-    for (i = 0; i < 8u; i++) {
-        tx.data[i] = f->data[i];
-    }
+    tx.lo = can_word(f, 0);
+    tx.hi = can_word(f, 1);
     return rx_event < 0 ? -1 : 0;   /* a controller's error flag: a send error the unit counts */
 }
 
