@@ -104,6 +104,15 @@ int frames_encode_sync(const frame_t *f, can_frame_t *out);
 int frames_encode_pdo(const frame_t *f, can_frame_t *out);          /* ADC or DAC */
 int frames_encode_heartbeat(const frame_t *f, can_frame_t *out);
 int frames_encode_emcy(const frame_t *f, can_frame_t *out);
+
+/* The encoders without their checks (node 1..127, a PDO's kind, a heartbeat's state) and a PDO's masks
+ * (status only bits 4..6, counter 0..15), for a sender whose frames are valid by construction (the unit:
+ * app_start refuses a node outside 1..127 and then runs no set, every checked set being of a node 1..127;
+ * its DAC status bits and counter are in range). */
+void frames_put_pdo(const frame_t *f, can_frame_t *out);
+void frames_put_heartbeat(const frame_t *f, can_frame_t *out);
+void frames_put_emcy(const frame_t *f, can_frame_t *out);
+
 int frames_decode_sync(const can_frame_t *in, frame_t *out);           /* of a received frame (its id, len, data) */
 int frames_decode_pdo(const can_frame_t *in, int check_crc, frame_t *out);
 int frames_decode_heartbeat(const can_frame_t *in, frame_t *out);

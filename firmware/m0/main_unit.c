@@ -19,6 +19,7 @@
 #ifndef UNIT_ADC_TIMEOUT_US
 #define UNIT_ADC_TIMEOUT_US 500000u     /* after SYNC opens a sample (local-unit --adc-timeout 0.5) */
 #endif
+typedef char unit_node[UNIT_NODE >= 1 && UNIT_NODE <= 127 ? 1 : -1];       /* app_start's range */
 typedef char unit_adc_timeout[UNIT_ADC_TIMEOUT_US < 1u << 21 ? 1 : -1];    /* what the deadline holds (timer.h) */
 
 extern const gainset_t *const gainset_default;     /* NULL unless built with GAINSET=doc.json */

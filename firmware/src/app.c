@@ -233,5 +233,5 @@ void app_heartbeat(const app_t *a, int boot, can_frame_t *out)
     f.kind = FRAME_HEARTBEAT;
     f.node = a->node;
     f.state = boot ? NMT_BOOTUP : a->loop.gs ? NMT_OPERATIONAL : NMT_PREOPERATIONAL;
-    (void)frames_encode_heartbeat(&f, out);
+    frames_put_heartbeat(&f, out);
 }

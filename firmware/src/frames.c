@@ -58,18 +58,33 @@ int frames_encode_sync(const frame_t *f, can_frame_t *out)
     return FRAME_OK;
 }
 
+void frames_put_pdo(const frame_t *f, can_frame_t *out)
+{
+    uint32_t cob = FRAME_ADC_BASE + (uint32_t)(f->kind - FRAME_ADC) * (FRAME_DAC_BASE - FRAME_ADC_BASE) + f->node;
+
+    can_put8(out, cob, ((uint32_t)f->status | f->counter) << 8 | (uint32_t)f->value << 16,  /* status | counter */
+             f->sample | (uint32_t)((f->kind == FRAME_DAC || (f->status & 0x40u)) ? f->version : 0u) << 16);
+    out->data[0] = pdo_crc(cob, out->data);                                     /* e2e_protect, in place */
+}
+
 int frames_encode_pdo(const frame_t *f, can_frame_t *out)
 {
-    uint32_t cob;
+    frame_t g = *f;
 
     if (bad_node(f) || (f->kind != FRAME_ADC && f->kind != FRAME_DAC)) {
         return FRAME_ERR_FIELD;
     }
-    cob = FRAME_ADC_BASE + (uint32_t)(f->kind - FRAME_ADC) * (FRAME_DAC_BASE - FRAME_ADC_BASE) + f->node;  /* ADC or DAC */
-    can_put8(out, cob, ((f->status & 0x70u) | (f->counter & 0x0Fu)) << 8 | (uint32_t)f->value << 16,  /* status | counter */
-             f->sample | (uint32_t)((f->kind == FRAME_DAC || (f->status & 0x40u)) ? f->version : 0u) << 16);
-    out->data[0] = pdo_crc(cob, out->data);                                     /* e2e_protect, in place */
+    g.status &= 0x70u;                  /* the status bits of the wire, and the counter mod 16 (put's precondition) */
+    g.counter &= 0x0Fu;
+    frames_put_pdo(&g, out);
     return FRAME_OK;
+}
+
+void frames_put_heartbeat(const frame_t *f, can_frame_t *out)
+{
+    out->id = FRAME_HEARTBEAT_BASE + f->node;
+    out->len = 1;
+    out->data[0] = f->state;
 }
 
 int frames_encode_heartbeat(const frame_t *f, can_frame_t *out)
@@ -77,21 +92,24 @@ int frames_encode_heartbeat(const frame_t *f, can_frame_t *out)
     if (bad_node(f) || f->state > 0x7Fu) {
         return FRAME_ERR_FIELD;
     }
-    out->id = FRAME_HEARTBEAT_BASE + f->node;
-    out->len = 1;
-    out->data[0] = f->state;
+    frames_put_heartbeat(f, out);
     return FRAME_OK;
+}
+
+void frames_put_emcy(const frame_t *f, can_frame_t *out)
+{
+    uint32_t faults = f->faults > 0xFFFFu ? 0xFFFFu : f->faults;       /* sent saturated */
+
+    can_put8(out, FRAME_EMCY_BASE + f->node, f->code | (uint32_t)f->reg << 16 | faults << 24,
+             faults >> 8 | (uint32_t)f->sample << 8 | (uint32_t)f->mode << 24);
 }
 
 int frames_encode_emcy(const frame_t *f, can_frame_t *out)
 {
-    uint32_t faults = f->faults > 0xFFFFu ? 0xFFFFu : f->faults;       /* sent saturated */
-
     if (bad_node(f)) {
         return FRAME_ERR_FIELD;
     }
-    can_put8(out, FRAME_EMCY_BASE + f->node, f->code | (uint32_t)f->reg << 16 | faults << 24,
-             faults >> 8 | (uint32_t)f->sample << 8 | (uint32_t)f->mode << 24);
+    frames_put_emcy(f, out);
     return FRAME_OK;
 }
 

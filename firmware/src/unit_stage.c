@@ -173,7 +173,7 @@ static __attribute__((noinline)) can_frame_t *emit(app_t *a, uint32_t v, can_fra
         f.reg = f.code ? 0x11u : 0u;
         f.faults = sum;
         f.mode = a->mode;
-        (void)frames_encode_emcy(&f, out);
+        frames_put_emcy(&f, out);
     } else {
         f.kind = FRAME_DAC;
         f.value = (uint16_t)v;
@@ -182,7 +182,7 @@ static __attribute__((noinline)) can_frame_t *emit(app_t *a, uint32_t v, can_fra
                              | (S->u_q == S->u_min_q || S->u_q == S->u_max_q ? FRAME_DAC_SATURATED : 0u));
         f.version = (uint16_t)S->gs->version;
         a->dac_counter = (uint8_t)((a->dac_counter + 1u) & 0x0Fu);
-        (void)frames_encode_pdo(&f, out);
+        frames_put_pdo(&f, out);
     }
     return out + 1;
 }
