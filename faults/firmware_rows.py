@@ -82,7 +82,7 @@ class CUnit:
 
     @property
     def adc_rx(self):
-        last = self.app.adc_rx.last
+        last = self.app.adc_last
         return SimpleNamespace(last=None if last == _NONE else last)
 
     @property

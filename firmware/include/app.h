@@ -86,11 +86,12 @@ typedef struct {                /* the small fields first: Thumb-1 loads reach t
     uint8_t n_stage;            /* items in stage[] */
     uint8_t ack_head;           /* oldest ack in ack[] */
     uint8_t n_ack;              /* acks in ack[] */
+    uint8_t adc_last;           /* E2E counter of the last ADC frame taken (0..15), E2E_NONE before one (its lost */
+                                /* count is faults[APP_F_LOST]: the E2E receiver of contract.e2e, app.c) */
     uint16_t resync_s16;        /* the last past SYNC's number (a restarted producer) */
     uint32_t open_sample;       /* the sample awaiting its ADC frame (when is_open) */
     uint32_t last_sample;       /* the last sample closed (when started) */
-    uint32_t adc_sample;        /* sample of the last accepted ADC frame (when adc_rx.last is a counter) */
-    e2e_rx_t adc_rx;            /* E2E state of this node's ADC frames */
+    uint32_t adc_sample;        /* sample of the last accepted ADC frame (when adc_last is a counter) */
     int32_t rejected_seen;      /* faults[APP_F_REJECTED_GAINSET] already told in an EMCY */
     int32_t ack_dropped;        /* acks lost to a full ring (saturates) */
     int32_t faults[APP_FAULTS]; /* fault counters by kind, saturating at INT32_MAX */

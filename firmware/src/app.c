@@ -25,7 +25,7 @@ int app_start(app_t *a, uint8_t node, const gainset_t *gs, int64_t y0_q16, uint8
     a->node = node;
     a->fault_limit = fault_limit;
     a->y0_q16 = y0_q16;
-    (void)e2e_rx_init(&a->adc_rx, frames_data_id(FRAME_ADC_BASE + node), APP_MAX_DELTA);
+    a->adc_last = E2E_NONE;             /* the E2E receiver of the ADC frames: no counter yet, none lost */
     if (node < FRAME_NODE_MIN || node > FRAME_NODE_MAX || fault_limit < 1
         || (gs && loop_init(&a->loop, gs, 1) != LOOP_OK)) {
         a->loop.gs = 0;
@@ -76,28 +76,30 @@ static int past(const app_t *a, uint16_t s16, uint32_t *l)
 /*
  * contract.e2e.E2EReceiver classify, then accept (or resync) at once, for span due frames (the CRC
  * is checked): 0 when accepted, counting the frames lost; else the fault (REPEATED or WRONG_SEQUENCE).
+ * The receiver is a->adc_last (its last counter) and a->faults[APP_F_LOST] (its lost count: Unit
+ * copies min(lost, INT32_MAX) there, and only this writes it; no edge counts APP_F_LOST).
  * The window max(max_delta, span) is under 16 exactly when span is (max_delta is APP_MAX_DELTA, 3),
  * and then an accepted delta is 1..15: _lost's "delta == span" gives delta - 1 = span - 1 as well.
  */
-static inline __attribute__((always_inline)) int rx_take(e2e_rx_t *rx, uint8_t ctr, uint32_t span)
+static inline __attribute__((always_inline)) int rx_take(app_t *a, uint8_t ctr, uint32_t span)
 {
-    uint32_t delta = (uint32_t)(ctr - rx->last) & 0x0Fu;
-    uint32_t lost = span - 1u;
+    uint32_t delta = (uint32_t)(ctr - a->adc_last) & 0x0Fu;
+    uint32_t lost = span - 1u, have = (uint32_t)a->faults[APP_F_LOST];      /* 0..INT32_MAX */
 
-    if (rx->last != E2E_NONE) {
+    if (a->adc_last != E2E_NONE) {
         if (span < 16u) {
             if (!delta) {
                 return APP_F_REPEATED;
             }
             if (delta > span && delta > APP_MAX_DELTA) {        /* beyond max(max_delta, span) */
-                rx->last = ctr;         /* resync: the next in-sequence frame is OK */
+                a->adc_last = ctr;      /* resync: the next in-sequence frame is OK */
                 return APP_F_WRONG_SEQUENCE;
             }
             lost = delta - 1u;
         }
-        rx->lost = lost > (uint32_t)FX_INT32_MAX - rx->lost ? (uint32_t)FX_INT32_MAX : rx->lost + lost;
+        a->faults[APP_F_LOST] = (int32_t)(lost > (uint32_t)FX_INT32_MAX - have ? (uint32_t)FX_INT32_MAX : have + lost);
     }
-    rx->last = ctr;
+    a->adc_last = ctr;
     return 0;
 }
 
@@ -125,7 +127,7 @@ static int on_sync(app_t *a, uint16_t s16, uint32_t l, int is_past, can_frame_t 
         if (!producer_restarted(a, s16)) {
             return -APP_F_LATE;
         }
-        a->adc_rx.last = E2E_NONE;      /* a restarted I/O node's counter starts over too */
+        a->adc_last = E2E_NONE;         /* a restarted I/O node's counter starts over too */
     }
     a->resync_run = 0;
     n = unit_close(a, ~APP_F_TIMEOUT, out);     /* a sample still open: its ADC frame never came */
@@ -156,13 +158,12 @@ static void take_over(app_t *a, const frame_t *f, int good)
 
 /*
  * Unit._on_adc: an ADC frame of this node with a good CRC: sample number, E2E counter, then step or
- * hold; frames written, or -fault. adc_sample is valid exactly when rx->last is not E2E_NONE (it starts
+ * hold; frames written, or -fault. adc_sample is valid exactly when adc_last is not E2E_NONE (it starts
  * so, a restarted producer resets it, an accepted frame sets both, a resync needs a counter already):
- * with no ADC frame taken, the counter (0..15) never equals rx->last and rx_take ignores the span.
+ * with no ADC frame taken, the counter (0..15) never equals adc_last and rx_take ignores the span.
  */
 static int on_adc(app_t *a, const frame_t *f, uint32_t l, int is_past, can_frame_t *out)
 {
-    e2e_rx_t *rx = &a->adc_rx;
     int32_t adc = f->value;             /* the count, or ~APP_F_SENSOR for no valid measurement */
     int fault;
 
@@ -172,13 +173,12 @@ static int on_adc(app_t *a, const frame_t *f, uint32_t l, int is_past, can_frame
     }
     if (is_past) {
         /* a past sample's: late; a copy of the last frame taken (its sample and counter): repeated */
-        return f->sample == (uint16_t)a->adc_sample && f->counter == rx->last ? -APP_F_REPEATED : -APP_F_LATE;
+        return f->sample == (uint16_t)a->adc_sample && f->counter == a->adc_last ? -APP_F_REPEATED : -APP_F_LATE;
     }
-    fault = rx_take(rx, f->counter, l - a->adc_sample);
+    fault = rx_take(a, f->counter, l - a->adc_sample);
     if (fault) {
         return -fault;
     }
-    a->faults[APP_F_LOST] = (int32_t)rx->lost;
     a->adc_sample = a->open_sample = l;
     a->is_open = 1;                   /* open until unit_close: its boundary acks at the open sample */
     a->resync_run = 0;
@@ -197,10 +197,11 @@ int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
     static const uint8_t fault_of[4] = {APP_F_UNKNOWN_ID, APP_F_LENGTH, APP_F_CRC, APP_F_FIELD};
     frame_t f;
     uint32_t l;
-    int kind = frames_kind_of(in->id, &f.node), rc = kind, fault, is_past;
+    uint8_t node;
+    int kind = frames_kind_of(in->id, &node), rc = kind, fault, is_past;
 
     if (kind >= 0) {
-        if (kind != FRAME_SYNC && (kind != FRAME_ADC || f.node != a->node)) {
+        if (kind != FRAME_SYNC && in->id != FRAME_ADC_BASE + a->node) {     /* kind ADC, of this node */
             return 0;                   /* another node's or another kind of traffic: not ours */
         }
         rc = frames_decode_rx(in, kind, 1, &f);     /* the length, the CRC before the fields */
