@@ -147,12 +147,13 @@ gainset_t *app_staging(app_t *a)
     return 0;
 }
 
-#define EMIT_EMCY 0x10000u              /* emit's v: EMIT_EMCY | an EMCY code, else a DAC count */
+#define EMIT_EMCY 0x1000000u            /* emit's v: EMCY(code), else a DAC count */
+#define EMCY(code) (EMIT_EMCY | ((code) ? 0x11u << 16 : 0u) | (code))    /* | its error register (Unit._emcy) */
 #define MODE_BITS (FRAME_DAC_SAFE << 16 | FRAME_DAC_HELD << 8)  /* a DAC's status bits, byte APP_MODE_* */
 
 /*
- * Unit._dac and Unit._emcy: the frame of v for the open sample in mode a->mode, the EMCY with the
- * fault total (sent saturated); the next slot of out.
+ * Unit._dac and Unit._emcy: the frame of v (EMCY(code), else a DAC count) for the open sample in mode
+ * a->mode, the EMCY with the fault total (sent saturated); the next slot of out.
  */
 static __attribute__((noinline)) can_frame_t *emit(app_t *a, uint32_t v, can_frame_t *out)
 {
@@ -170,7 +171,7 @@ static __attribute__((noinline)) can_frame_t *emit(app_t *a, uint32_t v, can_fra
         }
         f.kind = FRAME_EMCY;
         f.code = (uint16_t)v;
-        f.reg = f.code ? 0x11u : 0u;
+        f.reg = (uint8_t)(v >> 16);
         f.faults = sum;
         f.mode = a->mode;
         frames_put_emcy(&f, out);
@@ -216,7 +217,7 @@ static can_frame_t *boundary(app_t *a, can_frame_t *out)
         return out;
     }
     a->rejected_seen = a->faults[APP_F_REJECTED_GAINSET];
-    return emit(a, EMIT_EMCY | APP_EMCY_GAINSET_REJECTED, out);
+    return emit(a, EMCY(APP_EMCY_GAINSET_REJECTED), out);
 }
 
 /*
@@ -241,7 +242,7 @@ int unit_close(app_t *a, int32_t adc, can_frame_t *out)
         a->mode = APP_MODE_NORMAL;
         a->consecutive = 0;
         if (was == APP_MODE_SAFE) {
-            o = emit(a, EMIT_EMCY | APP_EMCY_NO_ERROR, o);
+            o = emit(a, EMCY(APP_EMCY_NO_ERROR), o);
         }
         dac = loop_step(S, adc);
     } else {
@@ -253,7 +254,7 @@ int unit_close(app_t *a, int32_t adc, can_frame_t *out)
             if (a->consecutive == a->fault_limit) {
                 loop_hold(S, S->gs->u_safe);
                 a->mode = APP_MODE_SAFE;
-                o = emit(a, EMIT_EMCY | APP_EMCY_SAFE_OUTPUT, o);
+                o = emit(a, EMCY(APP_EMCY_SAFE_OUTPUT), o);
             }
         }
         dac = S->dac_prev + S->gs->dac_zero;
