@@ -149,7 +149,11 @@ gainset_t *app_staging(app_t *a)
 
 #define EMIT_EMCY 0x1000000u            /* emit's v: EMCY(code), else a DAC count */
 #define EMCY(code) (EMIT_EMCY | ((code) ? 0x11u << 16 : 0u) | (code))    /* | its error register (Unit._emcy) */
-#define MODE_BITS (FRAME_DAC_SAFE << 16 | FRAME_DAC_HELD << 8)  /* a DAC's status bits, byte APP_MODE_* */
+/* A DAC's mode bits, MODE_BITS(a->mode): 0x40 >> m is 0x40, 0x20, 0x10 for normal, hold, safe; of them & 0x30
+ * keeps nothing, HELD, SAFE (unit_mode_bits checks it) */
+#define MODE_BITS(m) (0x40u >> (m) & 0x30u)
+typedef char unit_mode_bits[!MODE_BITS(APP_MODE_NORMAL) && MODE_BITS(APP_MODE_HOLD) == FRAME_DAC_HELD
+                            && MODE_BITS(APP_MODE_SAFE) == FRAME_DAC_SAFE ? 1 : -1];
 
 /*
  * Unit._dac and Unit._emcy: the frame of v (EMCY(code), else a DAC count) for the open sample in mode
@@ -179,7 +183,7 @@ static __attribute__((noinline)) can_frame_t *emit(app_t *a, uint32_t v, can_fra
         f.kind = FRAME_DAC;
         f.value = (uint16_t)v;
         f.counter = a->dac_counter;
-        f.status = (uint8_t)(MODE_BITS >> 8 * a->mode
+        f.status = (uint8_t)(MODE_BITS(a->mode)
                              | (S->u_q == S->u_min_q || S->u_q == S->u_max_q ? FRAME_DAC_SATURATED : 0u));
         f.version = (uint16_t)S->gs->version;
         a->dac_counter = (uint8_t)((a->dac_counter + 1u) & 0x0Fu);
