@@ -106,7 +106,8 @@ typedef struct {                /* the small fields first: Thumb-1 loads reach t
 /*
  * Start as node with gain set gs (the caller's, unchanged while it runs; NULL: pre-operational,
  * the first gain set staged is then applied at once), set-point y0_q16 (Q16 ADC counts from
- * adc_zero) and fault_limit (1..255). APP_OK or APP_ERR_ARG.
+ * adc_zero) and fault_limit (1..255). APP_OK or APP_ERR_ARG (an app_t refused takes no other call: the
+ * unit's frames rely on its node being 1..127).
  */
 int app_init(app_t *a, uint8_t node, const gainset_t *gs, int64_t y0_q16, uint8_t fault_limit);
 

@@ -198,13 +198,15 @@ int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
     frame_t f;
     uint32_t l;
     uint8_t node;
-    int kind = frames_kind_of(in->id, &node), rc = kind, fault, is_past;
+    int kind = in->id == FRAME_SYNC_ID ? FRAME_SYNC : FRAME_ADC, rc, fault, is_past;
 
-    if (kind >= 0) {
-        if (kind != FRAME_SYNC && in->id != FRAME_ADC_BASE + a->node) {     /* kind ADC, of this node */
-            return 0;                   /* another node's or another kind of traffic: not ours */
-        }
+    /* SYNC, or this node's ADC frame (kind_of's ADC of node a->node: a node 1..127, as app_start takes) */
+    if (kind == FRAME_SYNC || in->id == FRAME_ADC_BASE + a->node) {
         rc = frames_decode_rx(in, kind, 1, &f);     /* the length, the CRC before the fields */
+    } else if (frames_kind_of(in->id, &node) >= 0) {
+        return 0;                       /* another node's or another kind of traffic: not ours */
+    } else {
+        rc = FRAME_ERR_ID;
     }
     if (rc < 0) {
         fault = fault_of[-1 - rc];      /* FRAME_ERR_ID from kind_of: unknown_id */
