@@ -77,7 +77,7 @@ $(BUILD)/asan/selftest: $(CORE) $(APP) $(SELFTEST) host/io_host.c $(wildcard inc
 	$(HOST_CC) $(HOST_CFLAGS) $(ASAN_FLAGS) -o $@ $(CORE) $(APP) $(SELFTEST) host/io_host.c
 
 # M0: one object per source, per image kind (stack-usage files beside each object)
-$(BUILD)/m0/obj/%.o: %.c $(wildcard include/*.h) | $(BUILD)/m0/obj/src/ $(BUILD)/m0/obj/m0/
+$(BUILD)/m0/obj/%.o: %.c $(wildcard include/*.h) $(wildcard m0/*.h) | $(BUILD)/m0/obj/src/ $(BUILD)/m0/obj/m0/
 	$(ARM_CC) $(M0_CFLAGS) -c -o $@ $<
 
 $(BUILD)/m0/obj/m0/libc_min.o: m0/libc_min.c | $(BUILD)/m0/obj/m0/

@@ -11,8 +11,9 @@
 void can_link_init(void);
 
 /* What can_link_recv saw when it returns 0: nothing, the bus just came up, or a frame the unit
- * does not take (counted as local_unit/node.py counts them: remote, extended). */
-enum { CAN_LINK_NONE = 0, CAN_LINK_OPENED = 1, CAN_LINK_REMOTE = 2, CAN_LINK_EXTENDED = 3 };
+ * does not take, by the fault index it is counted as (local_unit/node.py counts them: remote, an
+ * extended frame as unknown_id; app.h's APP_F_REMOTE and APP_F_UNKNOWN_ID, checked in main_unit.c). */
+enum { CAN_LINK_NONE = 0, CAN_LINK_OPENED = 0x80, CAN_LINK_REMOTE = 13, CAN_LINK_EXTENDED = 6 };
 
 /* 1 and a received standard data frame in *f, else 0 and *event (never blocks). */
 int can_link_recv(can_frame_t *f, int *event);

@@ -20,6 +20,8 @@
 #define UNIT_ADC_TIMEOUT_US 500000u     /* after SYNC opens a sample (local-unit --adc-timeout 0.5) */
 #endif
 typedef char unit_node[UNIT_NODE >= 1 && UNIT_NODE <= 127 ? 1 : -1];       /* app_start's range */
+typedef char unit_link_events[(int)CAN_LINK_REMOTE == (int)APP_F_REMOTE && (int)CAN_LINK_EXTENDED == (int)APP_F_UNKNOWN_ID
+                              && (int)CAN_LINK_OPENED >= (int)APP_FAULTS ? 1 : -1];     /* canlink.h's events */
 typedef char unit_adc_timeout[UNIT_ADC_TIMEOUT_US < 1u << 21 ? 1 : -1];    /* what the deadline holds (timer.h) */
 
 extern const gainset_t *const gainset_default;     /* NULL unless built with GAINSET=doc.json */
@@ -63,7 +65,7 @@ int main(void)
             app_heartbeat(&app, 0, &out[1]);
             n = 2;
         } else if (event != CAN_LINK_NONE) {
-            app_count(&app, event == CAN_LINK_REMOTE ? APP_F_REMOTE : APP_F_UNKNOWN_ID);
+            app_count(&app, event);                 /* the fault it names (canlink.h) */
             continue;
         } else if (deadline_take()) {               /* the last sample opened is due, if still open */
             n = app_expire(&app, out);
