@@ -80,7 +80,7 @@ typedef struct {                /* the small fields first: Thumb-1 loads reach t
     uint8_t mode;               /* APP_MODE_* */
     uint8_t is_open;            /* a sample is open */
     uint8_t started;            /* a sample has closed (last_sample is valid) */
-    uint8_t fresh;              /* no ADC frame taken yet: the first gives u(l-1) */
+    uint8_t taken;              /* an ADC frame was taken (0: the first gives u(l-1); 0 at start, no store) */
     uint8_t resync_run;         /* past SYNCs in sequence */
     uint8_t dac_counter;        /* E2E alive counter of the DAC frames */
     uint8_t n_stage;            /* items in stage[] */

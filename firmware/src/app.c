@@ -21,7 +21,6 @@
 int app_start(app_t *a, uint8_t node, const gainset_t *gs, int64_t y0_q16, uint8_t fault_limit)
 {
     a->last_sample = 0xFFFFFFFFu;       /* -1: no sample closed yet */
-    a->fresh = 1;
     a->node = node;
     a->fault_limit = fault_limit;
     a->y0_q16 = y0_q16;
@@ -153,7 +152,7 @@ static void take_over(app_t *a, const frame_t *f, int good)
             loop_hold(S, f->version);   /* with u held: the same u_q and dac_prev again */
         }
     }
-    a->fresh = 0;
+    a->taken = 1;
 }
 
 /*
@@ -186,7 +185,7 @@ static int on_adc(app_t *a, const frame_t *f, uint32_t l, int is_past, can_frame
     if ((f->status & (FRAME_ADC_OVERRANGE | FRAME_ADC_SENSOR_FAULT)) | f->value >> a->loop.gs->adc_bits) {
         adc = ~APP_F_SENSOR;
     }
-    if (a->fresh) {
+    if (!a->taken) {
         take_over(a, f, adc >= 0);
     }
     return unit_close(a, adc, out);
