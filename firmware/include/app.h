@@ -91,11 +91,11 @@ typedef struct {                /* the small fields first: Thumb-1 loads reach t
     uint16_t resync_s16;        /* the last past SYNC's number (a restarted producer) */
     uint32_t open_sample;       /* the sample awaiting its ADC frame (when is_open) */
     uint32_t last_sample;       /* the last sample closed (when started) */
+    int64_t y0_q16;             /* set-point in force, ADC counts from adc_zero, Q16 */
     uint32_t adc_sample;        /* sample of the last accepted ADC frame (when adc_last is a counter) */
     int32_t rejected_seen;      /* faults[APP_F_REJECTED_GAINSET] already told in an EMCY */
     int32_t ack_dropped;        /* acks lost to a full ring (saturates) */
     int32_t faults[APP_FAULTS]; /* fault counters by kind, saturating at INT32_MAX */
-    int64_t y0_q16;             /* set-point in force, ADC counts from adc_zero, Q16 */
     loop_q31_t loop;            /* the running loop; loop.gs is the running set, NULL before the first */
     app_item_t stage[APP_STAGE_MAX];    /* staged items in arrival order */
     app_ack_t ack[APP_ACK_MAX]; /* a ring of acks not taken yet */

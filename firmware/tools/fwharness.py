@@ -98,9 +98,9 @@ def _structs(n: int, stage_max: int, ack_max: int) -> dict:
         _fields_ = [(k, u8) for k in ("node", "fault_limit", "consecutive", "mode", "is_open", "started",
                                       "taken", "resync_run", "dac_counter", "n_stage", "ack_head", "n_ack",
                                       "adc_last")] + \
-                   [("resync_s16", u16), ("open_sample", u32), ("last_sample", u32), ("adc_sample", u32),
-                    ("rejected_seen", i32), ("ack_dropped", i32), ("faults", i32 * APP_FAULTS),
-                    ("y0_q16", ct.c_int64), ("loop", Loop), ("stage", Item * stage_max), ("ack", Ack * ack_max),
+                   [("resync_s16", u16), ("open_sample", u32), ("last_sample", u32), ("y0_q16", ct.c_int64),
+                    ("adc_sample", u32), ("rejected_seen", i32), ("ack_dropped", i32), ("faults", i32 * APP_FAULTS),
+                    ("loop", Loop), ("stage", Item * stage_max), ("ack", Ack * ack_max),
                     ("buf", Gainset * 2)]
 
     return {"Gainset": Gainset, "Loop": Loop, "Frame": Frame, "CanFrame": CanFrame, "E2eRx": E2eRx,
