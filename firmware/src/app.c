@@ -2,7 +2,7 @@
  * app.c - the sample state machine of app.h, frame for frame the twin of local_unit/unit.py.
  *
  * The staged items, their boundary and the acks are in unit_stage.c; the E2E counter
- * window that follows an outage is unit_rx_*. Sample numbers are uint32: a 16-bit number
+ * window that follows an outage is rx_take. Sample numbers are uint32: a 16-bit number
  * s16 extends forward from a reference as contract.frames.extend_sample does, and
  * "ahead" (sample_ahead) is a difference below SAMPLE_WINDOW, which wraps correctly.
  */
