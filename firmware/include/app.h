@@ -47,7 +47,7 @@ enum {
 /* contract/frames.py: MODE_*; local_unit/staged.py: StageKind; contract/reasons.py: Reason (the ones used here) */
 enum { APP_MODE_NORMAL = 0, APP_MODE_HOLD = 1, APP_MODE_SAFE = 2 };
 enum { APP_STAGE_GAINSET = 1, APP_STAGE_SETPOINT = 2 };
-enum { APP_R_NONE = 0, APP_R_NODE = 5, APP_R_DIMENSIONS = 6, APP_R_REPLAY = 8, APP_R_IO = 9, APP_R_REJECTED = 13 };
+enum { APP_R_NONE = 0, APP_R_NODE = 5, APP_R_REPLAY = 8, APP_R_IO = 9, APP_R_REJECTED = 13 };
 
 #define APP_EMCY_NO_ERROR 0x0000u
 #define APP_EMCY_SAFE_OUTPUT 0xFF10u
@@ -70,8 +70,7 @@ typedef struct {                /* the answer to one staged item (local_unit/sta
     int64_t value;              /* applied: the version / the set-point's y0_q16; refused: the offending value or 0 */
     uint32_t sample;            /* the boundary it was applied or refused at (last_sample when the box was full) */
     uint8_t kind;               /* APP_STAGE_* */
-    uint8_t ok;                 /* 1 applied, 0 refused */
-    uint8_t reason;             /* APP_R_* (contract Reason), 0 when applied */
+    uint8_t reason;             /* APP_R_* (contract Reason): APP_R_NONE (0) exactly when applied (AckRecord.ok) */
 } app_ack_t;
 
 typedef struct {                /* the small fields first: Thumb-1 loads reach them with short offsets */
@@ -81,21 +80,22 @@ typedef struct {                /* the small fields first: Thumb-1 loads reach t
     uint8_t mode;               /* APP_MODE_* */
     uint8_t is_open;            /* a sample is open */
     uint8_t started;            /* a sample has closed (last_sample is valid) */
-    uint8_t fresh;              /* no ADC frame taken yet: the first gives u(l-1) */
+    uint8_t taken;              /* an ADC frame was taken (0: the first gives u(l-1); 0 at start, no store) */
     uint8_t resync_run;         /* past SYNCs in sequence */
     uint8_t dac_counter;        /* E2E alive counter of the DAC frames */
     uint8_t n_stage;            /* items in stage[] */
     uint8_t ack_head;           /* oldest ack in ack[] */
     uint8_t n_ack;              /* acks in ack[] */
+    uint8_t adc_last;           /* E2E counter of the last ADC frame taken (0..15), E2E_NONE before one (its lost */
+                                /* count is faults[APP_F_LOST]: the E2E receiver of contract.e2e, app.c) */
     uint16_t resync_s16;        /* the last past SYNC's number (a restarted producer) */
     uint32_t open_sample;       /* the sample awaiting its ADC frame (when is_open) */
     uint32_t last_sample;       /* the last sample closed (when started) */
-    uint32_t adc_sample;        /* sample of the last accepted ADC frame (when adc_rx.last is a counter) */
-    e2e_rx_t adc_rx;            /* E2E state of this node's ADC frames */
+    int64_t y0_q16;             /* set-point in force, ADC counts from adc_zero, Q16 */
+    uint32_t adc_sample;        /* sample of the last accepted ADC frame (when adc_last is a counter) */
     int32_t rejected_seen;      /* faults[APP_F_REJECTED_GAINSET] already told in an EMCY */
     int32_t ack_dropped;        /* acks lost to a full ring (saturates) */
     int32_t faults[APP_FAULTS]; /* fault counters by kind, saturating at INT32_MAX */
-    int64_t y0_q16;             /* set-point in force, ADC counts from adc_zero, Q16 */
     loop_q31_t loop;            /* the running loop; loop.gs is the running set, NULL before the first */
     app_item_t stage[APP_STAGE_MAX];    /* staged items in arrival order */
     app_ack_t ack[APP_ACK_MAX]; /* a ring of acks not taken yet */
@@ -106,9 +106,13 @@ typedef struct {                /* the small fields first: Thumb-1 loads reach t
 /*
  * Start as node with gain set gs (the caller's, unchanged while it runs; NULL: pre-operational,
  * the first gain set staged is then applied at once), set-point y0_q16 (Q16 ADC counts from
- * adc_zero) and fault_limit (1..255). APP_OK or APP_ERR_ARG.
+ * adc_zero) and fault_limit (1..255). APP_OK or APP_ERR_ARG (an app_t refused takes no other call: the
+ * unit's frames rely on its node being 1..127).
  */
 int app_init(app_t *a, uint8_t node, const gainset_t *gs, int64_t y0_q16, uint8_t fault_limit);
+
+/* app_init on an app_t that is all zero but for its buffers already (a static one at reset): no zeroing. */
+int app_start(app_t *a, uint8_t node, const gainset_t *gs, int64_t y0_q16, uint8_t fault_limit);
 
 /* A buffer for a gain set being received: neither the running nor a staged one; NULL if both are taken. */
 gainset_t *app_staging(app_t *a);
@@ -117,7 +121,8 @@ gainset_t *app_staging(app_t *a);
  * Stage a complete gain set (kept unchanged by the caller until its ack) for the first sample
  * boundary >= apply_at (has_apply_at 0: the next). APP_R_NONE, or APP_R_REJECTED when the box
  * is full (also queued as an ack and counted, as Unit.stage does). The checks of the running
- * set (node, version, converters, order) are made at the boundary.
+ * set (node, version, converters) are made at the boundary. gs is a checked set (sdo_check or
+ * contract.gainset.parse), of an order 1..N_MAX: its order is not checked again.
  */
 int app_stage(app_t *a, const gainset_t *gs, uint32_t apply_at, int has_apply_at);
 

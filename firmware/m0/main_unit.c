@@ -19,27 +19,30 @@
 #ifndef UNIT_ADC_TIMEOUT_US
 #define UNIT_ADC_TIMEOUT_US 500000u     /* after SYNC opens a sample (local-unit --adc-timeout 0.5) */
 #endif
+typedef char unit_node[UNIT_NODE >= 1 && UNIT_NODE <= 127 ? 1 : -1];       /* app_start's range */
+typedef char unit_link_events[(int)CAN_LINK_REMOTE == (int)APP_F_REMOTE && (int)CAN_LINK_EXTENDED == (int)APP_F_UNKNOWN_ID
+                              && (int)CAN_LINK_OPENED >= (int)APP_FAULTS ? 1 : -1];     /* canlink.h's events */
+typedef char unit_adc_timeout[UNIT_ADC_TIMEOUT_US < 1u << 21 ? 1 : -1];    /* what the deadline holds (timer.h) */
 
 extern const gainset_t *const gainset_default;     /* NULL unless built with GAINSET=doc.json */
 extern const int64_t setpoint_default;           /* Q16 ADC counts from adc_zero */
 
-static app_t app;
+static app_t app;                               /* zero at start: app_start needs no zeroing */
 static sdo_t sdo;                               /* zero at start: sdo_init's state (sdo.h) */
 static uint32_t deadline_for;                    /* ~(the sample the deadline was started for); 0: none */
 
 /*
- * Node._track_deadline: a newly opened sample starts the deadline, none open stops it. A sample
- * opens only forward of every sample before it (app.h), so a number other than the one the
- * deadline was started for is a newly opened sample; the first one opened is below 2^16 (no
- * history), never 2^32 - 1, the sample deadline_for's 0 names. Only app_on_frame and app_expire
- * open or close a sample, and each is followed by this: the deadline runs exactly while
- * app.is_open (no flag of its own; app_expire itself closes only an open sample).
+ * Node._track_deadline: a newly opened sample starts the deadline. A sample opens only forward of
+ * every sample before it (app.h), so a number other than the one the deadline was started for is a
+ * newly opened sample; the first one opened is below 2^16 (no history), never 2^32 - 1, the sample
+ * deadline_for's 0 names. Only app_on_frame and app_expire open or close a sample, and each is
+ * followed by this. The deadline is not stopped when the sample closes (Node drops it): it passes
+ * later (and every 2^16 counts after, timer.h) with nothing open, where app_expire closes nothing and
+ * sends nothing, so the frames are Node's. A sample opened is always the last one started for.
  */
 static void track_deadline(void)
 {
-    if (!app.is_open) {
-        deadline_stop();
-    } else if (deadline_for != ~app.open_sample) {
+    if (app.is_open && deadline_for != ~app.open_sample) {
         deadline_for = ~app.open_sample;
         deadline_start(UNIT_ADC_TIMEOUT_US);
     }
@@ -50,7 +53,7 @@ int main(void)
     can_frame_t in, out[APP_OUT_MAX > SDO_OUT_MAX ? APP_OUT_MAX : SDO_OUT_MAX];
     int event, n, i;
 
-    (void)app_init(&app, UNIT_NODE, gainset_default, setpoint_default, UNIT_FAULT_LIMIT);
+    (void)app_start(&app, UNIT_NODE, gainset_default, setpoint_default, UNIT_FAULT_LIMIT);
     deadline_init();
     can_link_init();
     for (;;) {
@@ -62,9 +65,9 @@ int main(void)
             app_heartbeat(&app, 0, &out[1]);
             n = 2;
         } else if (event != CAN_LINK_NONE) {
-            app_count(&app, event == CAN_LINK_REMOTE ? APP_F_REMOTE : APP_F_UNKNOWN_ID);
+            app_count(&app, event);                 /* the fault it names (canlink.h) */
             continue;
-        } else if (deadline_passed()) {             /* it runs only while a sample is open */
+        } else if (deadline_take()) {               /* the last sample opened is due, if still open */
             n = app_expire(&app, out);
         } else {
             can_link_wait();

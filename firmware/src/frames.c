@@ -58,18 +58,33 @@ int frames_encode_sync(const frame_t *f, can_frame_t *out)
     return FRAME_OK;
 }
 
+void frames_put_pdo(const frame_t *f, can_frame_t *out)
+{
+    uint32_t cob = FRAME_ADC_BASE + (uint32_t)(f->kind - FRAME_ADC) * (FRAME_DAC_BASE - FRAME_ADC_BASE) + f->node;
+
+    can_put8(out, cob, ((uint32_t)f->status | f->counter) << 8 | (uint32_t)f->value << 16,  /* status | counter */
+             f->sample | (uint32_t)((f->kind == FRAME_DAC || (f->status & 0x40u)) ? f->version : 0u) << 16);
+    out->data[0] = pdo_crc(cob, out->data);                                     /* e2e_protect, in place */
+}
+
 int frames_encode_pdo(const frame_t *f, can_frame_t *out)
 {
-    uint32_t cob;
+    frame_t g = *f;
 
     if (bad_node(f) || (f->kind != FRAME_ADC && f->kind != FRAME_DAC)) {
         return FRAME_ERR_FIELD;
     }
-    cob = FRAME_ADC_BASE + (uint32_t)(f->kind - FRAME_ADC) * (FRAME_DAC_BASE - FRAME_ADC_BASE) + f->node;  /* ADC or DAC */
-    can_put8(out, cob, ((f->status & 0x70u) | (f->counter & 0x0Fu)) << 8 | (uint32_t)f->value << 16,  /* status | counter */
-             f->sample | (uint32_t)((f->kind == FRAME_DAC || (f->status & 0x40u)) ? f->version : 0u) << 16);
-    out->data[0] = pdo_crc(cob, out->data);                                     /* e2e_protect, in place */
+    g.status &= 0x70u;                  /* the status bits of the wire, and the counter mod 16 (put's precondition) */
+    g.counter &= 0x0Fu;
+    frames_put_pdo(&g, out);
     return FRAME_OK;
+}
+
+void frames_put_heartbeat(const frame_t *f, can_frame_t *out)
+{
+    out->id = FRAME_HEARTBEAT_BASE + f->node;
+    out->len = 1;
+    out->data[0] = f->state;
 }
 
 int frames_encode_heartbeat(const frame_t *f, can_frame_t *out)
@@ -77,21 +92,24 @@ int frames_encode_heartbeat(const frame_t *f, can_frame_t *out)
     if (bad_node(f) || f->state > 0x7Fu) {
         return FRAME_ERR_FIELD;
     }
-    out->id = FRAME_HEARTBEAT_BASE + f->node;
-    out->len = 1;
-    out->data[0] = f->state;
+    frames_put_heartbeat(f, out);
     return FRAME_OK;
+}
+
+void frames_put_emcy(const frame_t *f, can_frame_t *out)
+{
+    uint32_t faults = f->faults > 0xFFFFu ? 0xFFFFu : f->faults;       /* sent saturated */
+
+    can_put8(out, FRAME_EMCY_BASE + f->node, f->code | (uint32_t)f->reg << 16 | faults << 24,
+             faults >> 8 | (uint32_t)f->sample << 8 | (uint32_t)f->mode << 24);
 }
 
 int frames_encode_emcy(const frame_t *f, can_frame_t *out)
 {
-    uint32_t faults = f->faults > 0xFFFFu ? 0xFFFFu : f->faults;       /* sent saturated */
-
     if (bad_node(f)) {
         return FRAME_ERR_FIELD;
     }
-    can_put8(out, FRAME_EMCY_BASE + f->node, f->code | (uint32_t)f->reg << 16 | faults << 24,
-             faults >> 8 | (uint32_t)f->sample << 8 | (uint32_t)f->mode << 24);
+    frames_put_emcy(f, out);
     return FRAME_OK;
 }
 
@@ -130,6 +148,35 @@ static int head(uint32_t id, size_t len, unsigned kinds, frame_t *out)
     }
     out->kind = (uint8_t)kind;
     return kind;
+}
+
+int frames_decode_rx(const can_frame_t *in, int kind, int check_crc, frame_t *out)
+{
+    /* crc, status | counter, value; sample, version: read before the length is checked (a shorter frame's other
+     * bytes are unspecified, never undefined: uint32_t has no trap representation) */
+    uint32_t lo = can_word(in, 0), hi = can_word(in, 1);
+    uint32_t status = lo >> 8 & 0xFFu;                      /* status bits | alive counter */
+
+    /* every field first, whatever the verdict, so that every path writes them (the unit's reads need no zeroed
+     * frame); a SYNC's sample is bytes 0..1, its other fields its bytes past its length */
+    out->version = (uint16_t)(hi >> 16);
+    out->counter = (uint8_t)(status & 0x0Fu);
+    out->status = (uint8_t)(status & 0xF0u);
+    out->value = (uint16_t)(lo >> 16);
+    out->sample = (uint16_t)(kind == FRAME_SYNC ? lo : hi);
+    if (in->len != (layout[kind] & 0x0Fu)) {
+        return FRAME_ERR_LENGTH;
+    }
+    if (kind == FRAME_SYNC) {
+        return FRAME_OK;
+    }
+    if (check_crc && in->data[0] != pdo_crc(in->id, in->data)) {
+        return FRAME_ERR_CRC;
+    }
+    if ((status & 0x80u) || (kind == FRAME_ADC && out->version && !(status & 0x40u))) {
+        return FRAME_ERR_FIELD;
+    }
+    return FRAME_OK;
 }
 
 int frames_decode_sync(const can_frame_t *in, frame_t *out)
@@ -175,26 +222,8 @@ int frames_decode_emcy(const can_frame_t *in, frame_t *out)
 int frames_decode_pdo(const can_frame_t *in, int check_crc, frame_t *out)
 {
     int kind = head(in->id, in->len, 1u << FRAME_ADC | 1u << FRAME_DAC, out);
-    /* crc, status | counter, value; sample, version (used only once the length is 8; a shorter frame's other
-     * bytes are unspecified, never undefined: uint32_t has no trap representation) */
-    uint32_t lo = can_word(in, 0), hi = can_word(in, 1);
-    uint32_t status = lo >> 8 & 0xFFu;                      /* status bits | alive counter */
 
-    if (kind < 0) {
-        return kind;
-    }
-    if (check_crc && in->data[0] != pdo_crc(in->id, in->data)) {
-        return FRAME_ERR_CRC;
-    }
-    out->version = (uint16_t)(hi >> 16);
-    if ((status & 0x80u) || (kind == FRAME_ADC && out->version && !(status & 0x40u))) {
-        return FRAME_ERR_FIELD;
-    }
-    out->counter = (uint8_t)(status & 0x0Fu);
-    out->status = (uint8_t)(status & 0xF0u);
-    out->value = (uint16_t)(lo >> 16);
-    out->sample = (uint16_t)hi;
-    return FRAME_OK;
+    return kind < 0 ? kind : frames_decode_rx(in, kind, check_crc, out);
 }
 
 int frames_decode(uint32_t id, const uint8_t *data, size_t len, int check_crc, frame_t *out)

@@ -15,8 +15,6 @@
 #define ABORT_COMMAND 0x05040001ul
 #define ABORT_NO_OBJECT 0x06020000ul
 #define ABORT_LENGTH 0x06070010ul
-#define ABORT_TOO_HIGH 0x06070012ul
-#define ABORT_TOO_LOW 0x06070013ul
 #define ABORT_STATE 0x08000022ul
 
 #define CRC32_RESIDUE 0xDEBB20E3u              /* the register after a message and its own CRC-32 */
@@ -30,6 +28,7 @@ typedef char sdo_setpoint_at[offsetof(sdo_t, y0_q16) == offsetof(sdo_t, head) + 
                              && GSIMAGE_SETPOINT_SIZE - GSIMAGE_TRAILER == GSIMAGE_SETPOINT_AT_Y0 + 8u
                              && offsetof(sdo_t, crc) == offsetof(sdo_t, head) + GSIMAGE_SETPOINT_AT_Y0 + 8u ? 1 : -1];
 typedef char sdo_flags[GSIMAGE_FLAG_APPLY_AT == 1u ? 1 : -1];
+typedef char sdo_kinds[APP_STAGE_GAINSET == 1 && APP_STAGE_SETPOINT == 2 ? 1 : -1];     /* sdo_poll_ack */
 typedef char sdo_n_max[N_MAX >= 1 && N_MAX <= 32 ? 1 : -1];       /* n's span in sdo_check's 5 bits */
 
 size_t sdo_sizeof(void)
@@ -39,7 +38,7 @@ size_t sdo_sizeof(void)
 
 void sdo_init(sdo_t *s)
 {
-    s->busy = 0;
+    s->size = 0;
     s->setpoint = 0;
 }
 
@@ -68,7 +67,8 @@ uint32_t sdo_crc32(uint32_t crc, const uint8_t *p, uint32_t n)
 /* -- the int64 bounds of contract/bounds.py ------------------------------------------------------
  *
  * For a set whose ranges sdo_check has passed (shifts 0..30, sX and sU 0..24, converters 2..16
- * bits, zeros inside their converters, bits + sX and bits + sU below 30, sK + sX >= sU), these
+ * bits, zeros inside their converters, bits + sX and bits + sU below 30) and sK + sX >= sU (the
+ * check of contract.gainset_fields.check_headroom, made first below: du's shift shares it), these
  * terms of bounds.loop_terms can leave int64 (W = 2^31; U < 2^16):
  *
  *   predict, row i:  a = sum_j |A_ij| W,  b = B_i u aligned (|B_i| U << (sA+sX-sB), or >> with
@@ -87,7 +87,8 @@ uint32_t sdo_crc32(uint32_t crc, const uint8_t *p, uint32_t n)
  * (2^32 - q - 1) W + (W - 1 - r), so the chain fits iff S + q <= 2^32 - 1: a 32-bit sum that must
  * not carry (over). q: 2^(sC-1) < W gives 0 and W gives 1; for du, 2^(s-1) gives 2^(s-32) when
  * s >= 32 (s <= 30 + 24: q < 2^23) else 0, and U 2^sU < 2^(dac_bits + sU) <= 2^29 gives 0; for
- * predict q is formed in 64 bits from t = b + 2^(sA-1), once t < 2^63 - 1 is checked.
+ * predict q is formed in 64 bits from t = b + 2^(sA-1), once t < 2^63 is checked (plain uint64
+ * shifts and adds, no saturating primitive: every value is checked before it could wrap).
  */
 
 /* S + q > 2^32 - 1, S = sum |v_i| over k values: the chain S W + t (q = floor(t / W), t < 2^63)
@@ -113,21 +114,26 @@ static int bounds_fit(const gainset_t *g)
     int32_t top = (int32_t)(1u << g->dac_bits) - 1 - g->dac_zero;
     int32_t U = g->dac_zero > top ? g->dac_zero : top;            /* < 2^16 */
     int s = g->sB - g->sA - g->sX, d = g->sK + g->sX - g->sU;    /* -54..30, 0..54 (du's s above) */
-    int64_t hs = (int32_t)((1u << (s > 0 ? s : 0)) >> 1);       /* 2^(s-1), or 0 */
-    int64_t h = (1u << g->sA) >> 1;                             /* 2^(sA-1), or 0 */
+    uint32_t h = (1u << g->sA) >> 1;                            /* 2^(sA-1), or 0 */
     const int32_t *row = gs_A(g), *B = g->q, *K = gs_F(g) + n;             /* B, C, F, K, A (gainset.h) */
-    int32_t m;
-    int64_t t;
+    uint64_t t;
 
+    if (d < 0) {                                                   /* sK + sX < sU: OVERFLOW too */
+        return 0;
+    }
     for (i = 0; i < n; i++, row += n) {                            /* predict (3.4): A xhat + B u */
-        /* b = |B_i| U (< 2^47, fx_mac with hs) aligned by fx_rshift_round: << -s, exact or saturated to
-         * 2^63 - 1 past int64 (s <= 0), or floor((|B_i| U + 2^(s-1) + 2^(s-1)) / 2^s) = (|B_i| U >> s) + 1
-         * (s > 0); t = b + 2^(sA-1), saturated too. t = 2^63 - 1 iff the exact b + 2^(sA-1) leaves int64:
-         * it is never 2^63 - 1 itself (for s > 0 it is below 2^48; for s <= 0, b is below 2^47 or even,
-         * and an odd sum would take 2^(sA-1) = 1 and b = 2^63 - 2, |B_i| U = 2^62 - 1 > 2^47) */
-        m = -(int32_t)((uint32_t)B[i] >> 31);                /* -1 for a negative B_i, else 0 */
-        t = fx_add64(fx_rshift_round(fx_mac(hs, B[i], (U ^ m) - m), s), h);   /* U signed as B_i: >= 0 */
-        if (t == FX_INT64_MAX || over(row, n, (uint32_t)((uint64_t)t >> 31))) {
+        /* b, exact in uint64: (|B_i| U >> s) + 1 for s > 0 (bounds._rounded's result), else |B_i| U << -s
+         * once the term itself is below 2^63 (63 + s >= 9); then t = b + 2^(sA-1) < 2^63 + 2^29 */
+        t = (uint64_t)fx_mul(B[i] < 0 ? -U : U, B[i]);             /* |B_i| U < 2^47 (signs alike: >= 0) */
+        if (s > 0) {
+            t = (t >> s) + 1u;
+        } else if (t >> (63 + s)) {
+            return 0;
+        } else {
+            t <<= -s;
+        }
+        t += h;
+        if (t >> 63 || over(row, n, (uint32_t)(t >> 31))) {       /* t < 2^63: q = floor(t / W) < 2^32 */
             return 0;
         }
     }
@@ -178,7 +184,7 @@ __attribute__((noinline)) int sdo_check(const gainset_t *g, uint8_t node)
         || ((uint32_t)g->dac_zero | (uint32_t)g->u_min | (uint32_t)g->u_max) >> g->dac_bits
         || g->u_safe < g->u_min || g->u_max < g->u_safe
         || g->adc_bits + g->sX >= 30 || g->dac_bits + g->sU >= 30            /* 2^(bits+s) > 2^30 - 1 */
-        || g->sK + g->sX < g->sU || !bounds_fit(g)) {
+        || !bounds_fit(g)) {
         return SDO_R_OVERFLOW;
     }
     return SDO_R_NONE;
@@ -194,45 +200,49 @@ __attribute__((noinline)) static int reply(can_frame_t *out, const app_t *a, uin
     return 1;
 }
 
-/* The whole image is in: check it and stage it; a refusal of the image is acked at once (boundary 0).
- * app_stage's own refusal (a full box) comes as an ack of app_take_ack, as local_unit's does. A
- * set-point before any gain set runs is the one app_init would have been given: taken and acked at
- * once (sample -1: none yet), so it takes no place in the stage box while the start set goes down.
+/* The whole image is in (to: its receiver, s->head or the staging set): check it and stage it; a refusal of
+ * the image is acked at once (boundary 0). app_stage's own refusal (a full box) comes as an ack of
+ * app_take_ack, as local_unit's does. A set-point before any gain set runs is the one app_init would
+ * have been given: taken and acked at once (sample -1: none yet), so it takes no place in the stage
+ * box while the start set goes down.
  * apply_at travels mod 65536 and is taken as the sample nearest the unit's next (one past is due at
  * once, as in local_unit). */
-__attribute__((noinline)) static int finish(sdo_t *s, app_t *a, gainset_t *g, can_frame_t *out)
+/* the staging set that to points at, for a gain-set transfer (!sp) only: for a set-point to is s->head */
+#define STAGING(to) ((gainset_t *)(void *)(to))
+
+__attribute__((noinline)) static int finish(sdo_t *s, app_t *a, uint8_t *to, can_frame_t *out)
 {
-    uint32_t sp = s->setpoint, r = SDO_R_CHECKSUM, next, d, at;
-    const gs_head_t *h = sp ? &s->head : &g->head;
+    const gs_head_t *h = (const gs_head_t *)(void *)to;      /* s->head, or the staging set's head */
+    uint32_t sp = s->setpoint, r = SDO_R_CHECKSUM, lo, at;
 
     if (s->crc == CRC32_RESIDUE) {
         r = SDO_R_MALFORMED;
         if (h->format == GSIMAGE_FORMAT && h->flags <= GSIMAGE_FLAG_APPLY_AT
-            && (sp || (s->size == GSIMAGE_SIZE(g->n) && !g->reserved
-                       && (r = (uint32_t)sdo_check(g, a->node)) == SDO_R_NONE))) {
-            next = a->started ? a->last_sample + 1u : 0u;
-            d = (h->apply_at - next) & 0xFFFFu;
-            at = next + d - ((d & 0x8000u) << 1);                 /* next + d as -32768..32767 */
+            && (sp || (s->pos == GSIMAGE_SIZE(STAGING(to)->n) && !STAGING(to)->reserved
+                       && (r = (uint32_t)sdo_check(STAGING(to), a->node)) == SDO_R_NONE))) {
+            /* the one of next - 32768 .. next + 32767 that is apply_at mod 65536, next = last_sample + 1 (0
+             * before any sample: app_init's -1) */
+            lo = a->last_sample - 0x7FFFu;
+            at = lo + ((h->apply_at - lo) & 0xFFFFu);
             if (!sp) {
-                (void)app_stage(a, g, at, h->flags);
+                (void)app_stage(a, STAGING(to), at, h->flags);
             } else if (a->loop.gs) {
                 (void)app_stage_setpoint(a, s->y0_q16, at, h->flags);
             } else {                              /* pre-operational: the start set-point, as app_init's */
-                a->y0_q16 = s->y0_q16;            /* acked at once: reason 0, sample -1 (none yet) */
-                return reply(out, a, CMD_ACK | 3u | 0xFFFF0000u, (uint32_t)s->y0_q16);
+                a->y0_q16 = s->y0_q16;            /* acked at once: reason 0, the last sample (-1: none yet) */
+                return reply(out, a, CMD_ACK | 3u | a->last_sample << 16, (uint32_t)s->y0_q16);
             }
             return 0;
         }
     }
-    return reply(out, a, CMD_ACK | sp << 1 | r << 8, sp ? (uint32_t)s->y0_q16 : (uint32_t)g->version);
+    return reply(out, a, CMD_ACK | sp << 1 | r << 8,
+                 sp ? (uint32_t)s->y0_q16 : (uint32_t)STAGING(to)->version);
 }
 
 /* An initiate into g (app_staging's): the transfer set up, or the abort code (s->setpoint names the
  * object either way). */
 static uint32_t initiate(sdo_t *s, const gainset_t *g, const can_frame_t *in)
 {
-    static const uint16_t lim[2][2] = {{GSIMAGE_SIZE_MIN, GSIMAGE_SIZE_MAX},          /* sizes of each object */
-                                       {GSIMAGE_SETPOINT_SIZE, GSIMAGE_SETPOINT_SIZE}};
     uint32_t size = can_word(in, 1);                           /* bytes 4..7: the image size */
     uint32_t sp = (can_word(in, 0) >> 8) - (SDO_INDEX | (uint32_t)SDO_SUBINDEX << 16);    /* index, subindex */
 
@@ -241,8 +251,11 @@ static uint32_t initiate(sdo_t *s, const gainset_t *g, const can_frame_t *in)
         return ABORT_NO_OBJECT;
     }
     s->setpoint = (uint8_t)sp;
-    if (size < lim[sp][0] || size > lim[sp][1]) {
-        return ABORT_TOO_HIGH + (size < lim[sp][0]);        /* ABORT_TOO_LOW is ABORT_TOO_HIGH + 1 */
+    /* the object's sizes, lo .. lo + span (size below lo wraps above the span): a gain set's
+     * GSIMAGE_SIZE_MIN .. GSIMAGE_SIZE_MAX, a set-point's GSIMAGE_SETPOINT_SIZE alone ((sp - 1) & span: 0) */
+    if (size - (GSIMAGE_SIZE_MIN - sp * (GSIMAGE_SIZE_MIN - GSIMAGE_SETPOINT_SIZE))
+        > ((sp - 1u) & (GSIMAGE_SIZE_MAX - GSIMAGE_SIZE_MIN))) {
+        return ABORT_LENGTH;
     }
     if (!sp && !g) {
         return ABORT_STATE;
@@ -267,18 +280,20 @@ int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_
         return 0;
     }
     if (in->len == 8u && c == CMD_ABORT) {
-        s->busy = 0;
+        s->size = 0;
         return 0;
     }
     if (in->len == 8u && c == CMD_INITIATE) {
         if ((code = initiate(s, g, in)) == 0) {
             cmd = CMD_INITIATE_OK;
         }
-    } else if (in->len == 8u && (c & 0xE0u) == 0 && s->busy) {
+    } else if (in->len == 8u && (c & 0xE0u) == 0 && s->size) {
         code = ABORT_TOGGLE;
-        if ((c >> 4 & 1u) == s->toggle) {
+        if ((c & 0x10u) == s->toggle) {
             code = ABORT_LENGTH;
-            if (end <= s->size && (!(c & 1u) || end == s->size)) {   /* the last one ends the image */
+            /* end <= size (past it, size - end wraps above 0xFFFF), and the last one ends the image (its
+             * limit (1 - 1) & 0xFFFF is 0; another's 0xFFFF) */
+            if (s->size - end <= (0xFFFFu & ((c & 1u) - 1u))) {
                 for (; pos < end; pos++) {      /* into the CRC (its own CRC-32 too: then the residue) */
                     crc = crc_step(crc, *++d);
                     /* inside the target: a set-point image's 16 bytes are its receiver's head, y0_q16 and
@@ -292,17 +307,19 @@ int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_
                 }
                 s->pos = (uint16_t)pos;
                 s->crc = crc;
-                reply(out, a, CMD_SEGMENT_OK | (uint32_t)s->toggle << 4, 0);
-                s->toggle ^= 1u;
+                reply(out, a, CMD_SEGMENT_OK | s->toggle, 0);
+                s->toggle ^= 0x10u;
                 if (!(c & 1u)) {
                     return 1;
                 }
-                s->busy = 0;
-                return 1 + finish(s, a, g, &out[1]);
+                s->size = 0;
+                return 1 + finish(s, a, to, &out[1]);
             }
         }
     }
-    s->busy = code == 0;
+    if (code) {
+        s->size = 0;
+    }
     return reply(out, a, cmd | ((SDO_INDEX + s->setpoint) | (uint32_t)SDO_SUBINDEX << 16) << 8, code);
 }
 
@@ -313,6 +330,6 @@ int sdo_poll_ack(app_t *a, can_frame_t *out)
     if (!app_take_ack(a, &k)) {
         return 0;
     }
-    return reply(out, a, CMD_ACK | (uint32_t)(k.kind == APP_STAGE_SETPOINT) << 1 | 1u | (uint32_t)k.reason << 8
-                 | k.sample << 16, (uint32_t)k.value);
+    /* kind | 1: APP_STAGE_GAINSET (1) gives 1, APP_STAGE_SETPOINT (2) 3: the set-point and boundary bits */
+    return reply(out, a, CMD_ACK | k.kind | 1u | (uint32_t)k.reason << 8 | k.sample << 16, (uint32_t)k.value);
 }

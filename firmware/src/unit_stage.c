@@ -38,7 +38,6 @@ static void push_ack(app_t *a, unsigned how, int64_t value)
     k->sample = (how & ACK_AT_LAST) || !a->is_open ? a->last_sample : a->open_sample;
     k->kind = (uint8_t)(how >> 8);
     k->reason = (uint8_t)how;
-    k->ok = k->reason == APP_R_NONE;
     a->n_ack++;
 }
 
@@ -53,8 +52,9 @@ int app_take_ack(app_t *a, app_ack_t *ack)
     return 1;
 }
 
-/* Unit._apply_gainset with staged.refusal (and the order this build holds): switch bumplessly, or
- * refuse (counted); the reason. */
+/* Unit._apply_gainset with staged.refusal: switch bumplessly, or refuse (counted); the reason. The order
+ * is not checked again: every set staged is of order 1..N_MAX (app_stage's precondition: sdo_check's verdict,
+ * or contract.gainset.parse's and fwharness's N_MAX on the host). */
 static int apply_gainset(app_t *a, const gainset_t *gs)
 {
     const gainset_t *run = a->loop.gs;
@@ -72,10 +72,6 @@ static int apply_gainset(app_t *a, const gainset_t *gs)
             reason = APP_R_IO;
             value = 0;
         }
-    }
-    if (reason == APP_R_NONE && (gs->n < 1 || gs->n > N_MAX)) {
-        reason = APP_R_DIMENSIONS;
-        value = gs->n;
     }
     if (reason != APP_R_NONE) {
         app_count(a, APP_F_REJECTED_GAINSET);
@@ -151,12 +147,17 @@ gainset_t *app_staging(app_t *a)
     return 0;
 }
 
-#define EMIT_EMCY 0x10000u              /* emit's v: EMIT_EMCY | an EMCY code, else a DAC count */
-#define MODE_BITS (FRAME_DAC_SAFE << 16 | FRAME_DAC_HELD << 8)  /* a DAC's status bits, byte APP_MODE_* */
+#define EMIT_EMCY 0x1000000u            /* emit's v: EMCY(code), else a DAC count */
+#define EMCY(code) (EMIT_EMCY | ((code) ? 0x11u << 16 : 0u) | (code))    /* | its error register (Unit._emcy) */
+/* A DAC's mode bits, MODE_BITS(a->mode): 0x40 >> m is 0x40, 0x20, 0x10 for normal, hold, safe; of them & 0x30
+ * keeps nothing, HELD, SAFE (unit_mode_bits checks it) */
+#define MODE_BITS(m) (0x40u >> (m) & 0x30u)
+typedef char unit_mode_bits[!MODE_BITS(APP_MODE_NORMAL) && MODE_BITS(APP_MODE_HOLD) == FRAME_DAC_HELD
+                            && MODE_BITS(APP_MODE_SAFE) == FRAME_DAC_SAFE ? 1 : -1];
 
 /*
- * Unit._dac and Unit._emcy: the frame of v for the open sample in mode a->mode, the EMCY with the
- * fault total (sent saturated); the next slot of out.
+ * Unit._dac and Unit._emcy: the frame of v (EMCY(code), else a DAC count) for the open sample in mode
+ * a->mode, the EMCY with the fault total (sent saturated); the next slot of out.
  */
 static __attribute__((noinline)) can_frame_t *emit(app_t *a, uint32_t v, can_frame_t *out)
 {
@@ -174,19 +175,19 @@ static __attribute__((noinline)) can_frame_t *emit(app_t *a, uint32_t v, can_fra
         }
         f.kind = FRAME_EMCY;
         f.code = (uint16_t)v;
-        f.reg = f.code ? 0x11u : 0u;
+        f.reg = (uint8_t)(v >> 16);
         f.faults = sum;
         f.mode = a->mode;
-        (void)frames_encode_emcy(&f, out);
+        frames_put_emcy(&f, out);
     } else {
         f.kind = FRAME_DAC;
         f.value = (uint16_t)v;
         f.counter = a->dac_counter;
-        f.status = (uint8_t)(MODE_BITS >> 8 * a->mode
+        f.status = (uint8_t)(MODE_BITS(a->mode)
                              | (S->u_q == S->u_min_q || S->u_q == S->u_max_q ? FRAME_DAC_SATURATED : 0u));
         f.version = (uint16_t)S->gs->version;
         a->dac_counter = (uint8_t)((a->dac_counter + 1u) & 0x0Fu);
-        (void)frames_encode_pdo(&f, out);
+        frames_put_pdo(&f, out);
     }
     return out + 1;
 }
@@ -220,7 +221,7 @@ static can_frame_t *boundary(app_t *a, can_frame_t *out)
         return out;
     }
     a->rejected_seen = a->faults[APP_F_REJECTED_GAINSET];
-    return emit(a, EMIT_EMCY | APP_EMCY_GAINSET_REJECTED, out);
+    return emit(a, EMCY(APP_EMCY_GAINSET_REJECTED), out);
 }
 
 /*
@@ -245,7 +246,7 @@ int unit_close(app_t *a, int32_t adc, can_frame_t *out)
         a->mode = APP_MODE_NORMAL;
         a->consecutive = 0;
         if (was == APP_MODE_SAFE) {
-            o = emit(a, EMIT_EMCY | APP_EMCY_NO_ERROR, o);
+            o = emit(a, EMCY(APP_EMCY_NO_ERROR), o);
         }
         dac = loop_step(S, adc);
     } else {
@@ -257,7 +258,7 @@ int unit_close(app_t *a, int32_t adc, can_frame_t *out)
             if (a->consecutive == a->fault_limit) {
                 loop_hold(S, S->gs->u_safe);
                 a->mode = APP_MODE_SAFE;
-                o = emit(a, EMIT_EMCY | APP_EMCY_SAFE_OUTPUT, o);
+                o = emit(a, EMCY(APP_EMCY_SAFE_OUTPUT), o);
             }
         }
         dac = S->dac_prev + S->gs->dac_zero;
