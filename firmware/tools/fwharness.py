@@ -92,14 +92,15 @@ def _structs(n: int, stage_max: int, ack_max: int) -> dict:
         _fields_ = [("v", ItemValue), ("apply_at", u32), ("kind", u8), ("has_apply_at", u8)]
 
     class Ack(ct.Structure):
-        _fields_ = [("value", ct.c_int64), ("sample", u32), ("kind", u8), ("ok", u8), ("reason", u8)]
+        _fields_ = [("value", ct.c_int64), ("sample", u32), ("kind", u8), ("reason", u8)]
 
     class App(ct.Structure):
         _fields_ = [(k, u8) for k in ("node", "fault_limit", "consecutive", "mode", "is_open", "started",
-                                      "fresh", "resync_run", "dac_counter", "n_stage", "ack_head", "n_ack")] + \
-                   [("resync_s16", u16), ("open_sample", u32), ("last_sample", u32), ("adc_sample", u32),
-                    ("adc_rx", E2eRx), ("rejected_seen", i32), ("ack_dropped", i32), ("faults", i32 * APP_FAULTS),
-                    ("y0_q16", ct.c_int64), ("loop", Loop), ("stage", Item * stage_max), ("ack", Ack * ack_max),
+                                      "taken", "resync_run", "dac_counter", "n_stage", "ack_head", "n_ack",
+                                      "adc_last")] + \
+                   [("resync_s16", u16), ("open_sample", u32), ("last_sample", u32), ("y0_q16", ct.c_int64),
+                    ("adc_sample", u32), ("rejected_seen", i32), ("ack_dropped", i32), ("faults", i32 * APP_FAULTS),
+                    ("loop", Loop), ("stage", Item * stage_max), ("ack", Ack * ack_max),
                     ("buf", Gainset * 2)]
 
     return {"Gainset": Gainset, "Loop": Loop, "Frame": Frame, "CanFrame": CanFrame, "E2eRx": E2eRx,
