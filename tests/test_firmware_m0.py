@@ -37,7 +37,8 @@ def cases():
 def test_m0_images_link_no_float_helper_and_no_heap(m0):
     for elf in [*m0.glob("*.elf"), *(fw.build_dir(8) / "m0").glob("*.elf")]:
         symbols = subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True, text=True, check=True).stdout
-        assert "loop_step" in symbols or "app_on_frame" in symbols, elf
+        # the loop's or the unit's code is there (LTO may inline loop_step into unit_close, its one caller)
+        assert re.search(r"\b(loop_step|app_on_frame|unit_close)\b", symbols), elf
         assert FLOAT_OR_HEAP.findall(symbols) == [], elf
 
 

@@ -50,6 +50,13 @@ void loop_set_setpoint(loop_q31_t *S, int64_t y0_q);
 /* Move S to the gain set gs between two samples, bumplessly (output and estimate carried over). */
 int loop_switch(loop_q31_t *S, const gainset_t *gs);
 
+/* local_unit.loop.RESUME_ITERATIONS: 4 * contract N_MAX (8), the same at every N_MAX here */
+#define LOOP_RESUME_PASSES 32
+
+/* Take over a running plant, after loop_hold(S, dac) of the count it applies: LOOP_RESUME_PASSES observer
+ * passes on the one ADC count adc with that output held (local_unit.loop.resume is the two). */
+void loop_resume(loop_q31_t *S, int32_t adc);
+
 /* A sample with no valid measurement: run the model open loop, output held. */
 void loop_coast(loop_q31_t *S);
 

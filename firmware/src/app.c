@@ -15,7 +15,6 @@
 #define NMT_OPERATIONAL 0x05u
 #define NMT_PREOPERATIONAL 0x7Fu
 #define SAMPLE_WINDOW 0x8000u           /* contract.frames.SAMPLE_WINDOW */
-#define RESUME_ITERATIONS 32            /* local_unit.loop.RESUME_ITERATIONS: 4 * contract N_MAX (8) */
 #define ADC_APPLIED 0x40u               /* ADC status bit 6: bytes 6-7 carry the applied DAC count */
 
 int app_start(app_t *a, uint8_t node, const gainset_t *gs, int64_t y0_q16, uint8_t fault_limit)
@@ -140,17 +139,13 @@ static int on_sync(app_t *a, uint16_t s16, uint32_t l, int is_past, can_frame_t 
 static void take_over(app_t *a, const frame_t *f, int good)
 {
     loop_q31_t *S = &a->loop;
-    int i;
 
     if ((f->status & ADC_APPLIED) && f->version != S->gs->dac_zero) {
         loop_hold(S, f->version);
         if (!good) {
             return;                 /* the output only, until a valid measurement */
         }
-        for (i = 0; i < RESUME_ITERATIONS; i++) {   /* loop.resume: the observer run on (adc, dac) */
-            (void)loop_step(S, f->value);
-            loop_hold(S, f->version);   /* with u held: the same u_q and dac_prev again */
-        }
+        loop_resume(S, f->value);   /* loop.resume: the observer run on (adc, dac) */
     }
     a->taken = 1;
 }

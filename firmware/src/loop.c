@@ -155,7 +155,7 @@ static int same_model(const gainset_t *a, const gainset_t *gs)
 }
 
 static int64_t output(const loop_q31_t *S, const int32_t *x);
-static void settle(loop_q31_t *S, int32_t yq);
+static void settle(loop_q31_t *S, int32_t yq, int k);
 
 int loop_switch(loop_q31_t *S, const gainset_t *gs)
 {
@@ -182,7 +182,7 @@ int loop_switch(loop_q31_t *S, const gainset_t *gs)
     load_limits(S, gs);
     set_output(S, rebase(S->u_q, zdiff(old->dac_zero, gs->dac_zero), old->sU, gs->sU));
     if (!same) {        /* the new observer's rest for the output held and y_est (the same adc_zero) */
-        settle(S, y_est);
+        settle(S, y_est, 4 * gs->n);   /* SETTLE_PASSES * n: n of the set, the same passes at every N_MAX */
     }
     return LOOP_OK;
 }
@@ -270,15 +270,19 @@ static __attribute__((noinline)) int64_t pass(loop_q31_t *S, int32_t yq)
     return observe(S, fx_sat32(s64((uint64_t)(int64_t)yq - (uint64_t)output(S, S->x0))), yq);
 }
 
-/* 4 n passes of the observer (3.4) on the one output yq with u(l-1) held (local_unit.loop._settle; n of the
- * set, so the passes are the same at every N_MAX) */
-static void settle(loop_q31_t *S, int32_t yq)
+/* k >= 1 passes of the observer (3.4) on the one output yq with u(l-1) held (local_unit.loop._settle) */
+static void settle(loop_q31_t *S, int32_t yq, int k)
 {
-    int k = 4 * S->gs->n;
-
-    do {                                            /* n >= 1, as dot's */
+    do {
         (void)pass(S, yq);
     } while (--k);
+}
+
+void loop_resume(loop_q31_t *S, int32_t adc)
+{
+    const gainset_t *gs = S->gs;
+
+    settle(S, count_q(adc, gs->adc_zero, gs->sX), LOOP_RESUME_PASSES);
 }
 
 int32_t loop_step(loop_q31_t *S, int32_t adc)
