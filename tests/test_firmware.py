@@ -185,6 +185,38 @@ def test_n_max_4_build_matches_for_small_plants_and_refuses_larger_ones(lib4, ca
         lib4.gainset(big.gs)
 
 
+def test_load_setpoint_matches_python_for_every_sx_and_any_int64(lib8, cases):
+    """sat32(align(y0_q16, 16, sX)) (local_unit.loop.load_setpoint) for any int64, where Python's sat64 acts
+    too (moved up by 8 bits, or rounded at INT64_MAX): loop.c's plain shift and saturation give the same."""
+    rng = random.Random(13)
+    cg = lib8.gainset(cases[0].gs)
+    S, P = lib8.Loop(), loop.LoopQ31()
+    values = _edge_values(rng, *I64, 300)
+    for sX in range(25):
+        cg.sX = P.sX = sX
+        assert lib8.loop_init(ct.byref(S), ct.byref(cg), 1) == 0
+        for y in values:
+            lib8.loop_load_setpoint(ct.byref(S), y)
+            loop.load_setpoint(P, y)
+            assert S.y0_q == P.y0_q, (sX, y)
+
+
+def test_resume_after_hold_is_local_unit_resume(lib8, cases):
+    """loop_hold then loop_resume (the unit's take-over) leaves the state local_unit.loop.resume does."""
+    rng = random.Random(14)
+    for case in cases[:40]:
+        gs = case.gs
+        cg = lib8.gainset(gs)
+        S, P = lib8.Loop(), loop.LoopQ31()
+        assert lib8.loop_init(ct.byref(S), ct.byref(cg), 1) == 0
+        loop.init(P, gs)
+        adc, dac = rng.randint(0, case.adc.max_count), rng.randint(gs.u_min, gs.u_max)
+        lib8.loop_hold(ct.byref(S), dac)
+        lib8.loop_resume(ct.byref(S), adc)
+        loop.resume(P, adc, dac)
+        assert _state(lib8, S, 8) == _py_state(P, 8), gs.n
+
+
 def test_switch_to_another_model_settles_the_estimate_as_the_python_unit_does_and_keeps_the_output(lib8, cases):
     """Another plant order (another model): the estimate is the new observer's rest for the output held and
     the old estimate's C xhat (local_unit.loop.switch), the same integers as the Python twin's."""

@@ -10,8 +10,9 @@
  * negative value, no right shift of a negative value (floor division is written
  * out), no shift by the width of the type or more.
  *
- * loop.c sums without the int64 saturation, which the int64 bound check of every set it runs makes
- * unreachable there (see loop.c); its shifts are fx_rshift_round.
+ * loop.c sums and shifts without the int64 saturation, which the int64 bound check of every set it runs
+ * makes unreachable there (see loop.c): the unit links fx_mul and fx_sat32 alone from here (the rest is the
+ * twin of local_unit/fixed.py for the host tests and the selftest).
  */
 #ifndef FW_FIXED_H
 #define FW_FIXED_H

@@ -47,6 +47,12 @@ void loop_hold(loop_q31_t *S, int32_t dac);
 /* Set y0: ADC counts relative to adc_zero, in Q sX (saturated to int32). */
 void loop_set_setpoint(loop_q31_t *S, int64_t y0_q);
 
+/* contract.scaling.SETPOINT_SHIFT: set-points travel as ADC counts from adc_zero in Q16 */
+#define LOOP_SETPOINT_SHIFT 16
+
+/* Set y0 from y0_q16 (any int64), re-expressed in the Q sX of S's gain set (local_unit.loop.load_setpoint). */
+void loop_load_setpoint(loop_q31_t *S, int64_t y0_q16);
+
 /* Move S to the gain set gs between two samples, bumplessly (output and estimate carried over). */
 int loop_switch(loop_q31_t *S, const gainset_t *gs);
 

@@ -5,8 +5,8 @@
  * each sum saturates at int64 instead, as local_unit's sat64 does. The two agree wherever
  * the result is then shifted, clamped or saturated to int32: a sum that ran past int64
  * lands on the same side of every such limit either way. The download's bound check
- * (sdo.c) reads the saturation; loop.c's sums are plain instead (the check makes int64
- * unreachable there, see loop.c): it takes only fx_mul, fx_rshift_round and fx_sat32 from here.
+ * (sdo.c) and loop.c sum and shift plainly instead (the check makes int64 unreachable there,
+ * see loop.c): the unit takes only fx_mul and fx_sat32 from here.
  */
 #include "fixed.h"
 

@@ -11,9 +11,10 @@
  * count, so Python's sat64 (local_unit/fixed.py) never acts on them and a plain sum is the same.
  * Modulo 2^64 only a sum's final value must be in range, so the order of its terms is free. On an
  * unchecked set (only the host tests make one) a sum wraps: defined, not meaningful. The shifts are
- * fx_rshift_round, which the download's check (sdo.c) and the set-point's fx_align (unit_stage.c) link
- * anyway; its saturation, too, never acts on a checked set but where Python's does (the switch's y_est
- * moved up, loop_switch).
+ * plain too (rr: local_unit's rshift_round on the exact integers, whose sat64 the same check keeps
+ * from acting), and q32's saturation to int32 is exact for any int64 where Python's sat64 may act: the
+ * switch's y_est moved up (loop_switch) and a set-point (loop_load_setpoint). No 64-bit saturating
+ * primitive of fixed.c is linked into the unit.
  */
 #include "loop.h"
 
@@ -25,17 +26,43 @@ static int64_t s64(uint64_t u)
     return u >> 63 ? -(int64_t)~u - 1 : (int64_t)u;
 }
 
+/*
+ * rshift_round(v, s) of local_unit.fixed on the exact integers, its sat64 left out. For s > 0 it is
+ * floor((v + 2^(s-1)) / 2^s) = floor((t + 1) / 2) = ceil(t / 2), t = floor(v / 2^(s-1)): for v >= 0,
+ * w = t and (w + 1) >> 1; for v < 0, w = ~t = -t - 1 >= 0 (the floor without shifting a negative value)
+ * and -((w + 1) >> 1) = -floor(-t / 2) = ceil(t / 2); w + 1 <= 2^63 does not wrap, so no sum can leave
+ * int64. For s <= 0, v * 2^-s modulo 2^64. Python's sat64 never acts where loop.c calls it on a checked set
+ * (see the top). Shift counts are taken modulo 64: a checked set's are -54..54 (shifts 0..30, sX and sU
+ * 0..24); an unchecked set's others give a defined, meaningless value.
+ */
+static __attribute__((noinline)) int64_t rr(int64_t v, int s)
+{
+    uint64_t u = (uint64_t)v, neg = 0u - (u >> 63);                  /* neg: all ones for a negative v */
+
+    if (s <= 0) {
+        u <<= (0u - (unsigned)s) & 63u;
+    } else {
+        u = (((u ^ neg) >> ((unsigned)(s - 1) & 63u)) + 1u) >> 1;     /* (w + 1) >> 1 */
+        u = (u ^ neg) - neg;                                             /* negated for a negative v */
+    }
+    return s64(u);
+}
+
 /* sat32(a + rshift_round(v, s)): a term re-expressed s bits down (up for s < 0) and added to an int32, as
  * (3.4) and (2.13) add theirs. */
 static __attribute__((noinline)) int32_t add_q32(int64_t v, int s, int32_t a)
 {
-    return fx_sat32(s64((uint64_t)a + (uint64_t)fx_rshift_round(v, s)));
+    return fx_sat32(s64((uint64_t)a + (uint64_t)rr(v, s)));
 }
 
-/* sat32(rshift_round(v, s)): v re-expressed s bits down (up for s < 0) and saturated to int32. */
+/* sat32(rshift_round(v, s)): v re-expressed s bits down (up for s < 0) and saturated to int32, exact for any
+ * int64 v with s >= -32 and s <= 31, where Python's sat64 may act (a set-point, the switch's y_est): moved up,
+ * sat32(v 2^k) = sat32(sat32(v) 2^k) (a v outside int32 saturates to its own side either way; an int32 v
+ * times 2^k, k <= 32, is exact in int64), and so is sat32(sat64(v 2^k)); moved down, sat64(v + 2^(s-1)) only
+ * acts for v > 2^63 - 2^(s-1) - 1, where both quotients are at least 2^(63-s) - 1 > INT32_MAX. */
 static __attribute__((noinline)) int32_t q32(int64_t v, int s)
 {
-    return fx_sat32(fx_rshift_round(v, s));
+    return fx_sat32(rr(s < 0 ? fx_sat32(v) : v, s));
 }
 
 /* A converter count (absolute) relative to zero in Q s, saturated to int32: fx_align(count - zero, 0, s). */
@@ -113,6 +140,11 @@ void loop_set_setpoint(loop_q31_t *S, int64_t y0_q)
     S->y0_q = fx_sat32(y0_q);
 }
 
+void loop_load_setpoint(loop_q31_t *S, int64_t y0_q16)
+{
+    S->y0_q = q32(y0_q16, LOOP_SETPOINT_SHIFT - S->gs->sX);        /* sat32(align(y0_q16, 16, sX)), any y0_q16 */
+}
+
 /*
  * v, a Q s0 value relative to the count z0, as a Q s1 value relative to z1 (dz = z0 - z1, zdiff).
  * local_unit.loop.switch takes it through the absolute value, align(v + (z0 << s0), s0, s1) - (z1 << s1),
@@ -126,7 +158,7 @@ void loop_set_setpoint(loop_q31_t *S, int64_t y0_q)
  */
 static __attribute__((noinline)) int32_t rebase(int32_t v, int32_t dz, int s0, int s1)
 {
-    return q32(s64((uint64_t)(int64_t)v + (uint64_t)fx_rshift_round(dz, -s0)), s0 - s1);
+    return q32(s64((uint64_t)(int64_t)v + (uint64_t)rr(dz, -s0)), s0 - s1);
 }
 
 /* z0 - z1 of two zeros: exact for a checked set's (0..2^16 - 1), else modulo 2^32 (defined, not meaningful) */
@@ -174,7 +206,7 @@ int loop_switch(loop_q31_t *S, const gainset_t *gs)
             *x = q32(*x, dX);
         } while (++x != end);
     } else {            /* C xhat of the running set (its C x0's chain: xhat is int32 as x0 is) in the new sX;
-                         * moved up (dX < 0) it may leave int64: fx_rshift_round saturates as Python's align */
+                         * moved up (dX < 0) it may leave int64: q32 saturates as Python's sat32 of align */
         y_est = q32(output(S, S->xhat), dX);
         zero_estimate(S);
     }
@@ -206,7 +238,7 @@ static void predict(loop_q31_t *S)
     int n = gs->n, i = 0;
 
     do {                                            /* n >= 1, as dot's */
-        int64_t acc = dot(fx_rshift_round(fx_mul(B[i], S->dac_prev), gs->sB - gs->sA - gs->sX),
+        int64_t acc = dot(rr(fx_mul(B[i], S->dac_prev), gs->sB - gs->sA - gs->sX),
                           row, S->xhat, n);                                 /* Q(sA + sX) */
 
         S->x0[i] = q32(acc, gs->sA);                                        /* Q sX */
@@ -259,7 +291,7 @@ static __attribute__((noinline)) int64_t output(const loop_q31_t *S, const int32
 {
     const gainset_t *gs = S->gs;
 
-    return fx_rshift_round(dot(0, gs_C(gs), x, gs->n), gs->sC);
+    return rr(dot(0, gs_C(gs), x, gs->n), gs->sC);
 }
 
 /* One pass of the observer (3.4) on yq (y in Q sX): predict, the innovation sat32(yq - C x0), Q sX, and

@@ -10,9 +10,9 @@
 
 #define SERIAL_HALF 0x80000000u         /* apply_at <= l: l - apply_at, mod 2^32, below half the range */
 
-void unit_load_setpoint(app_t *a)
+__attribute__((noinline)) void unit_load_setpoint(app_t *a)      /* three callers: one copy */
 {
-    loop_set_setpoint(&a->loop, fx_align(a->y0_q16, 16, a->loop.gs->sX));
+    loop_load_setpoint(&a->loop, a->y0_q16);
 }
 
 #define ACK(kind, reason) ((unsigned)(kind) << 8 | (reason))

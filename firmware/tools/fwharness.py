@@ -122,6 +122,8 @@ _SIGNATURES = {
     "loop_reset": (None, ["Loop*", ct.c_int32]),
     "loop_hold": (None, ["Loop*", ct.c_int32]),
     "loop_set_setpoint": (None, ["Loop*", ct.c_int64]),
+    "loop_load_setpoint": (None, ["Loop*", ct.c_int64]),
+    "loop_resume": (None, ["Loop*", ct.c_int32]),
     "loop_switch": (ct.c_int, ["Loop*", "Gainset*"]),
     "loop_coast": (None, ["Loop*"]),
     "loop_step": (ct.c_int32, ["Loop*", ct.c_int32]),
