@@ -1,5 +1,6 @@
 """The C loop core (firmware/src/fixed.c, loop.c, host build) against local_unit, count for count."""
 import ctypes as ct
+import dataclasses
 import random
 import sys
 from pathlib import Path
@@ -215,6 +216,46 @@ def test_resume_after_hold_is_local_unit_resume(lib8, cases):
         lib8.loop_resume(ct.byref(S), adc)
         loop.resume(P, adc, dac)
         assert _state(lib8, S, 8) == _py_state(P, 8), gs.n
+
+
+def _other_q_formats(gs, rng):
+    """gs with another sX and sU that pass contract.gainset's checks (headroom, the int64 bounds), or gs."""
+    from contract import bounds
+    keys = ("n", "A", "sA", "B", "sB", "C", "sC", "F", "sF", "K", "sK", "sX", "sU", "adc_bits", "adc_zero",
+            "dac_bits", "dac_zero")
+    for _ in range(50):
+        g = dataclasses.replace(gs, sX=rng.randint(0, 29 - gs.adc_bits), sU=rng.randint(0, 29 - gs.dac_bits))
+        if g.sK + g.sX >= g.sU and bounds.first_overflow(**{k: getattr(g, k) for k in keys}) is None:
+            return g
+    return gs
+
+
+def test_the_units_switch_then_set_point_is_local_unit_switch_then_load_setpoint(lib8, cases):
+    """loop_switch_gains (no y0 re-expressed, the same zeros) and the set-point loaded after it, as
+    Unit._apply_gainset does: the state of local_unit.loop.switch then load_setpoint."""
+    rng, nrng, done = random.Random(15), np.random.default_rng(15), 0
+    for i, case in enumerate(cases[:60]):
+        target = fwcases.switch_target(case, cases[(i + 7) % len(cases)], nrng, case.gs.version + 1)
+        if target is None:
+            continue
+        target = _other_q_formats(target, rng) if i % 2 else target      # the pipeline keeps sX and sU
+        cg, ct_ = lib8.gainset(case.gs), lib8.gainset(target)
+        S, P = lib8.Loop(), loop.LoopQ31()
+        assert lib8.loop_init(ct.byref(S), ct.byref(cg), 1) == 0
+        loop.init(P, case.gs)
+        y0_q16 = rng.randint(-(1 << 24), 1 << 24)
+        lib8.loop_load_setpoint(ct.byref(S), y0_q16)
+        loop.load_setpoint(P, y0_q16)
+        for _ in range(5):
+            adc = rng.randint(0, case.adc.max_count)
+            assert lib8.loop_step(ct.byref(S), adc) == loop.step(P, adc)
+        assert lib8.loop_switch_gains(ct.byref(S), ct.byref(ct_)) == 0
+        lib8.loop_load_setpoint(ct.byref(S), y0_q16)
+        loop.switch(P, target)
+        loop.load_setpoint(P, y0_q16)
+        assert _state(lib8, S, 8) == _py_state(P, 8), (case.gs.n, target.n)
+        done += 1
+    assert done >= 40
 
 
 def test_switch_to_another_model_settles_the_estimate_as_the_python_unit_does_and_keeps_the_output(lib8, cases):

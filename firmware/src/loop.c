@@ -189,10 +189,12 @@ static int same_model(const gainset_t *a, const gainset_t *gs)
 static int64_t output(const loop_q31_t *S, const int32_t *x);
 static void settle(loop_q31_t *S, int32_t yq, int k);
 
-int loop_switch(loop_q31_t *S, const gainset_t *gs)
+/* loop_switch, and with general 0 loop_switch_gains (the same zeros, y0 left to the caller): always_inline,
+ * so each keeps only its own path (the unit links the second alone) */
+static inline __attribute__((always_inline)) int switch_set(loop_q31_t *S, const gainset_t *gs, int general)
 {
     const gainset_t *old = S->gs;
-    int same, dX = old->sX - gs->sX;
+    int same, dX = old->sX - gs->sX, dU = old->sU - gs->sU;
     int32_t y_est = 0;
 
     if (gs->n < 1 || gs->n > N_MAX) {
@@ -210,13 +212,28 @@ int loop_switch(loop_q31_t *S, const gainset_t *gs)
         y_est = q32(output(S, S->xhat), dX);
         zero_estimate(S);
     }
-    S->y0_q = rebase(S->y0_q, zdiff(old->adc_zero, gs->adc_zero), old->sX, gs->sX);
+    if (general) {
+        S->y0_q = rebase(S->y0_q, zdiff(old->adc_zero, gs->adc_zero), old->sX, gs->sX);
+        dU = rebase(S->u_q, zdiff(old->dac_zero, gs->dac_zero), old->sU, gs->sU);
+    } else {            /* rebase(u_q, 0, ...) with the same dac_zero */
+        dU = q32(S->u_q, dU);
+    }
     load_limits(S, gs);
-    set_output(S, rebase(S->u_q, zdiff(old->dac_zero, gs->dac_zero), old->sU, gs->sU));
+    set_output(S, dU);
     if (!same) {        /* the new observer's rest for the output held and y_est (the same adc_zero) */
         settle(S, y_est, 4 * gs->n);   /* SETTLE_PASSES * n: n of the set, the same passes at every N_MAX */
     }
     return LOOP_OK;
+}
+
+int loop_switch(loop_q31_t *S, const gainset_t *gs)
+{
+    return switch_set(S, gs, 1);
+}
+
+int loop_switch_gains(loop_q31_t *S, const gainset_t *gs)
+{
+    return switch_set(S, gs, 0);
 }
 
 /* acc0 + sum_j a[j] x[j], j < n: a row of A (or C) times x, added to acc0 (fx_mac's chain). */
