@@ -230,9 +230,10 @@ def _other_q_formats(gs, rng):
     return gs
 
 
-def test_the_units_switch_then_set_point_is_local_unit_switch_then_load_setpoint(lib8, cases):
-    """loop_switch_gains (no y0 re-expressed, the same zeros) and the set-point loaded after it, as
-    Unit._apply_gainset does: the state of local_unit.loop.switch then load_setpoint."""
+def test_loop_apply_then_the_set_point_is_local_unit_init_or_switch_then_load_setpoint(lib8, cases):
+    """loop_apply (from no set: init at rest; then the switch with no y0 re-expressed, the same zeros) and the
+    set-point loaded after it, as Unit._apply_gainset does: the state of local_unit.loop's init, or switch,
+    then load_setpoint."""
     rng, nrng, done = random.Random(15), np.random.default_rng(15), 0
     for i, case in enumerate(cases[:60]):
         target = fwcases.switch_target(case, cases[(i + 7) % len(cases)], nrng, case.gs.version + 1)
@@ -241,15 +242,17 @@ def test_the_units_switch_then_set_point_is_local_unit_switch_then_load_setpoint
         target = _other_q_formats(target, rng) if i % 2 else target      # the pipeline keeps sX and sU
         cg, ct_ = lib8.gainset(case.gs), lib8.gainset(target)
         S, P = lib8.Loop(), loop.LoopQ31()
-        assert lib8.loop_init(ct.byref(S), ct.byref(cg), 1) == 0
+        S.u_q, S.xhat[0] = 5, 7                             # loop_apply from no set starts at rest
+        lib8.loop_apply(ct.byref(S), ct.byref(cg))
         loop.init(P, case.gs)
         y0_q16 = rng.randint(-(1 << 24), 1 << 24)
         lib8.loop_load_setpoint(ct.byref(S), y0_q16)
         loop.load_setpoint(P, y0_q16)
+        assert _state(lib8, S, 8) == _py_state(P, 8)
         for _ in range(5):
             adc = rng.randint(0, case.adc.max_count)
             assert lib8.loop_step(ct.byref(S), adc) == loop.step(P, adc)
-        assert lib8.loop_switch_gains(ct.byref(S), ct.byref(ct_)) == 0
+        lib8.loop_apply(ct.byref(S), ct.byref(ct_))
         lib8.loop_load_setpoint(ct.byref(S), y0_q16)
         loop.switch(P, target)
         loop.load_setpoint(P, y0_q16)

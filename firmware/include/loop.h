@@ -56,9 +56,10 @@ void loop_load_setpoint(loop_q31_t *S, int64_t y0_q16);
 /* Move S to the gain set gs between two samples, bumplessly (output and estimate carried over). */
 int loop_switch(loop_q31_t *S, const gainset_t *gs);
 
-/* loop_switch to a gs with S's adc_zero and dac_zero, y0 left as it is (the caller loads a set-point next):
- * the unit's switch (Unit._apply_gainset refuses a set that changes the converters, then loads y0). */
-int loop_switch_gains(loop_q31_t *S, const gainset_t *gs);
+/* The unit's change of gain set (Unit._apply_gainset), to a gs of order 1..N_MAX (a checked set): with no set
+ * yet (S->gs NULL) loop_init(S, gs, 1); else loop_switch to a gs with S's adc_zero and dac_zero (the unit
+ * refuses a set that changes the converters), y0 left as it is (the unit loads its set-point next). */
+void loop_apply(loop_q31_t *S, const gainset_t *gs);
 
 /* local_unit.loop.RESUME_ITERATIONS: 4 * contract N_MAX (8), the same at every N_MAX here */
 #define LOOP_RESUME_PASSES 32

@@ -104,15 +104,14 @@ static void set_output(loop_q31_t *S, int32_t v)
     S->dac_prev = q32(S->u_q, S->gs->sU);                  /* rshift_round of an int32 by sU >= 0: an int32 */
 }
 
-/* loop_init's work once the order is in range: one copy for its callers (the unit starts and loads a set) */
-static __attribute__((noinline)) void start(loop_q31_t *S, const gainset_t *gs, int reset_state)
+/* loop_init's work with reset_state once the order is in range: one copy for its callers (the unit starts
+ * and loads a set, both at rest) */
+static __attribute__((noinline)) void start(loop_q31_t *S, const gainset_t *gs)
 {
     load_limits(S, gs);
-    if (reset_state) {          /* loop_reset(S, dac_zero): the zero count is 0 in any Q */
-        S->y0_q = 0;
-        zero_estimate(S);
-        set_output(S, 0);
-    }
+    S->y0_q = 0;                /* loop_reset(S, dac_zero): the zero count is 0 in any Q */
+    zero_estimate(S);
+    set_output(S, 0);
 }
 
 int loop_init(loop_q31_t *S, const gainset_t *gs, int reset_state)
@@ -120,7 +119,11 @@ int loop_init(loop_q31_t *S, const gainset_t *gs, int reset_state)
     if (gs->n < 1 || gs->n > N_MAX) {
         return LOOP_ERR_N;
     }
-    start(S, gs, reset_state);
+    if (reset_state) {
+        start(S, gs);
+    } else {
+        load_limits(S, gs);
+    }
     return LOOP_OK;
 }
 
@@ -189,15 +192,15 @@ static int same_model(const gainset_t *a, const gainset_t *gs)
 static int64_t output(const loop_q31_t *S, const int32_t *x);
 static void settle(loop_q31_t *S, int32_t yq, int k);
 
-/* loop_switch, and with general 0 loop_switch_gains (the same zeros, y0 left to the caller): always_inline,
- * so each keeps only its own path (the unit links the second alone) */
+/* loop_switch, and with general 0 loop_apply's switch (an order in range, the same zeros, y0 left to the
+ * caller): always_inline, so each keeps only its own path (the unit links the second alone) */
 static inline __attribute__((always_inline)) int switch_set(loop_q31_t *S, const gainset_t *gs, int general)
 {
     const gainset_t *old = S->gs;
     int same, dX = old->sX - gs->sX, dU = old->sU - gs->sU;
     int32_t y_est = 0;
 
-    if (gs->n < 1 || gs->n > N_MAX) {
+    if (general && (gs->n < 1 || gs->n > N_MAX)) {
         return LOOP_ERR_N;
     }
     same = same_model(old, gs);
@@ -231,9 +234,13 @@ int loop_switch(loop_q31_t *S, const gainset_t *gs)
     return switch_set(S, gs, 1);
 }
 
-int loop_switch_gains(loop_q31_t *S, const gainset_t *gs)
+void loop_apply(loop_q31_t *S, const gainset_t *gs)
 {
-    return switch_set(S, gs, 0);
+    if (!S->gs) {
+        start(S, gs);
+    } else {
+        (void)switch_set(S, gs, 0);
+    }
 }
 
 /* acc0 + sum_j a[j] x[j], j < n: a row of A (or C) times x, added to acc0 (fx_mac's chain). */

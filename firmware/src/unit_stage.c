@@ -76,7 +76,7 @@ static int apply_gainset(app_t *a, const gainset_t *gs)
     if (reason != APP_R_NONE) {
         app_count(a, APP_F_REJECTED_GAINSET);
     } else {
-        (void)(run ? loop_switch_gains(&a->loop, gs) : loop_init(&a->loop, gs, 1));
+        loop_apply(&a->loop, gs);       /* loop_init at rest, or loop_switch (the same converters) */
         unit_load_setpoint(a);
     }
     push_ack(a, ACK(APP_STAGE_GAINSET, reason), value);

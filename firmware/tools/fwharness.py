@@ -125,7 +125,7 @@ _SIGNATURES = {
     "loop_load_setpoint": (None, ["Loop*", ct.c_int64]),
     "loop_resume": (None, ["Loop*", ct.c_int32]),
     "loop_switch": (ct.c_int, ["Loop*", "Gainset*"]),
-    "loop_switch_gains": (ct.c_int, ["Loop*", "Gainset*"]),
+    "loop_apply": (None, ["Loop*", "Gainset*"]),
     "loop_coast": (None, ["Loop*"]),
     "loop_step": (ct.c_int32, ["Loop*", ct.c_int32]),
     "e2e_crc8": (ct.c_uint8, [ct.c_char_p, ct.c_size_t, ct.c_uint8]),
