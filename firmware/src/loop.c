@@ -197,8 +197,8 @@ static void settle(loop_q31_t *S, int32_t yq, int k);
 static inline __attribute__((always_inline)) int switch_set(loop_q31_t *S, const gainset_t *gs, int general)
 {
     const gainset_t *old = S->gs;
-    int same, dX = old->sX - gs->sX, dU = old->sU - gs->sU;
-    int32_t y_est = 0;
+    int same, dX = old->sX - gs->sX, dU = old->sU - gs->sU;     /* dU here: -8 B against at its use */
+    int32_t y_est = 0, u;
 
     if (general && (gs->n < 1 || gs->n > N_MAX)) {
         return LOOP_ERR_N;
@@ -217,12 +217,12 @@ static inline __attribute__((always_inline)) int switch_set(loop_q31_t *S, const
     }
     if (general) {
         S->y0_q = rebase(S->y0_q, zdiff(old->adc_zero, gs->adc_zero), old->sX, gs->sX);
-        dU = rebase(S->u_q, zdiff(old->dac_zero, gs->dac_zero), old->sU, gs->sU);
+        u = rebase(S->u_q, zdiff(old->dac_zero, gs->dac_zero), old->sU, gs->sU);
     } else {            /* rebase(u_q, 0, ...) with the same dac_zero */
-        dU = q32(S->u_q, dU);
+        u = q32(S->u_q, dU);
     }
     load_limits(S, gs);
-    set_output(S, dU);
+    set_output(S, u);
     if (!same) {        /* the new observer's rest for the output held and y_est (the same adc_zero) */
         settle(S, y_est, 4 * gs->n);   /* SETTLE_PASSES * n: n of the set, the same passes at every N_MAX */
     }
