@@ -47,8 +47,26 @@ void loop_hold(loop_q31_t *S, int32_t dac);
 /* Set y0: ADC counts relative to adc_zero, in Q sX (saturated to int32). */
 void loop_set_setpoint(loop_q31_t *S, int64_t y0_q);
 
+/* contract.scaling.SETPOINT_SHIFT: set-points travel as ADC counts from adc_zero in Q16 */
+#define LOOP_SETPOINT_SHIFT 16
+
+/* Set y0 from y0_q16 (any int64), re-expressed in the Q sX of S's gain set (local_unit.loop.load_setpoint). */
+void loop_load_setpoint(loop_q31_t *S, int64_t y0_q16);
+
 /* Move S to the gain set gs between two samples, bumplessly (output and estimate carried over). */
 int loop_switch(loop_q31_t *S, const gainset_t *gs);
+
+/* The unit's change of gain set (Unit._apply_gainset), to a gs of order 1..N_MAX (a checked set): with no set
+ * yet (S->gs NULL) loop_init(S, gs, 1); else loop_switch to a gs with S's adc_zero and dac_zero (the unit
+ * refuses a set that changes the converters), y0 left as it is (the unit loads its set-point next). */
+void loop_apply(loop_q31_t *S, const gainset_t *gs);
+
+/* local_unit.loop.RESUME_ITERATIONS: 4 * contract N_MAX (8), the same at every N_MAX here */
+#define LOOP_RESUME_PASSES 32
+
+/* Take over a running plant, after loop_hold(S, dac) of the count it applies: LOOP_RESUME_PASSES observer
+ * passes on the one ADC count adc with that output held (local_unit.loop.resume is the two). */
+void loop_resume(loop_q31_t *S, int32_t adc);
 
 /* A sample with no valid measurement: run the model open loop, output held. */
 void loop_coast(loop_q31_t *S);
