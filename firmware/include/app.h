@@ -84,8 +84,8 @@ typedef struct {                /* the small fields first: Thumb-1 loads reach t
     uint8_t resync_run;         /* past SYNCs in sequence */
     uint8_t dac_counter;        /* E2E alive counter of the DAC frames */
     uint8_t n_stage;            /* items in stage[] */
-    uint8_t ack_head;           /* oldest ack in ack[] */
-    uint8_t n_ack;              /* acks in ack[] */
+    uint8_t ack_out;            /* acks taken, mod 256: the oldest is ack[ack_out % APP_ACK_MAX] */
+    uint8_t ack_in;             /* acks pushed, mod 256: ack_in - ack_out of them in ack[] */
     uint8_t adc_last;           /* E2E counter of the last ADC frame taken (0..15), E2E_NONE before one (its lost */
                                 /* count is faults[APP_F_LOST]: the E2E receiver of contract.e2e, app.c) */
     uint16_t resync_s16;        /* the last past SYNC's number (a restarted producer) */
@@ -128,6 +128,11 @@ int app_stage(app_t *a, const gainset_t *gs, uint32_t apply_at, int has_apply_at
 
 /* Stage a set-point (Q16 ADC counts from adc_zero), as app_stage. */
 int app_stage_setpoint(app_t *a, int64_t y0_q16, uint32_t apply_at, int has_apply_at);
+
+/* StageBox.put, the half of app_stage and app_stage_setpoint that is not the value (for sdo.c): the new
+ * item of kind (APP_STAGE_*, the box not pre-operational for a gain set), its v for the caller to write
+ * before any other call; NULL when the box is full: refused at once (an ack, and a gain set is counted). */
+app_item_t *app_put(app_t *a, unsigned kind, uint32_t apply_at, int has_apply_at);
 
 /* One received frame (standard id, data frame); returns the number of frames written to out. */
 int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX]);

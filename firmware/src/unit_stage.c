@@ -18,14 +18,17 @@ void unit_load_setpoint(app_t *a)
 #define ACK(kind, reason) ((unsigned)(kind) << 8 | (reason))
 #define ACK_AT_LAST 0x10000u            /* the ack's sample is last_sample, even with one open */
 
+/* ack_in and ack_out count modulo 256, a multiple of APP_ACK_MAX: ack_in - ack_out (mod 256) is the number
+ * of acks in the ring and a count mod APP_ACK_MAX its slot, across the wrap too */
+typedef char unit_ack_max[APP_ACK_MAX >= 1 && APP_ACK_MAX <= 128 && !(APP_ACK_MAX & (APP_ACK_MAX - 1)) ? 1 : -1];
+
 /* AckQueue.push of ACK(kind, reason) [| ACK_AT_LAST]: a full ring drops the new ack and counts it. The
  * sample: the open one (a boundary), else the last one closed. */
 static void push_ack(app_t *a, unsigned how, int64_t value)
 {
     app_ack_t *k;
-    unsigned i = a->ack_head + a->n_ack;
 
-    if (a->n_ack == APP_ACK_MAX) {
+    if ((uint8_t)(a->ack_in - a->ack_out) == APP_ACK_MAX) {
         uint32_t dropped = (uint32_t)a->ack_dropped + 1u;     /* a count 0..INT32_MAX, plus one */
 
         if (!(dropped >> 31)) {
@@ -33,22 +36,21 @@ static void push_ack(app_t *a, unsigned how, int64_t value)
         }
         return;
     }
-    k = &a->ack[i >= APP_ACK_MAX ? i - APP_ACK_MAX : i];
+    k = &a->ack[a->ack_in % APP_ACK_MAX];
     k->value = value;
     k->sample = (how & ACK_AT_LAST) || !a->is_open ? a->last_sample : a->open_sample;
     k->kind = (uint8_t)(how >> 8);
     k->reason = (uint8_t)how;
-    a->n_ack++;
+    a->ack_in++;
 }
 
 int app_take_ack(app_t *a, app_ack_t *ack)
 {
-    if (!a->n_ack) {
+    if (a->ack_in == a->ack_out) {
         return 0;
     }
-    *ack = a->ack[a->ack_head];
-    a->ack_head = (uint8_t)(a->ack_head + 1u == APP_ACK_MAX ? 0u : a->ack_head + 1u);
-    a->n_ack--;
+    *ack = a->ack[a->ack_out % APP_ACK_MAX];
+    a->ack_out++;
     return 1;
 }
 
@@ -83,9 +85,9 @@ static int apply_gainset(app_t *a, const gainset_t *gs)
     return reason;
 }
 
-/* StageBox.put: the new item's slot; NULL when the box is full: refused at once (an ack, and a gain
- * set is counted), as Unit.stage does. */
-static inline __attribute__((always_inline)) app_item_t *put(app_t *a, uint8_t kind, uint32_t apply_at, int has_apply_at)
+/* always_inline: its callers (app_stage, app_stage_setpoint, sdo.c's finish; the M0 image links only finish's
+ * copy) get their own; an out-of-line one measured +8 B */
+__attribute__((always_inline)) inline app_item_t *app_put(app_t *a, unsigned kind, uint32_t apply_at, int has_apply_at)
 {
     app_item_t *item = &a->stage[a->n_stage];
 
@@ -98,7 +100,7 @@ static inline __attribute__((always_inline)) app_item_t *put(app_t *a, uint8_t k
     }
     a->n_stage++;
     item->apply_at = apply_at;
-    item->kind = kind;
+    item->kind = (uint8_t)kind;
     item->has_apply_at = has_apply_at != 0;
     return item;
 }
@@ -110,7 +112,7 @@ int app_stage(app_t *a, const gainset_t *gs, uint32_t apply_at, int has_apply_at
     if (!a->loop.gs) {                  /* pre-operational: no sample boundary to wait for */
         return apply_gainset(a, gs);    /* no sample yet, none open: acked at last_sample */
     }
-    item = put(a, APP_STAGE_GAINSET, apply_at, has_apply_at);
+    item = app_put(a, APP_STAGE_GAINSET, apply_at, has_apply_at);
     if (!item) {
         return APP_R_REJECTED;
     }
@@ -120,7 +122,7 @@ int app_stage(app_t *a, const gainset_t *gs, uint32_t apply_at, int has_apply_at
 
 int app_stage_setpoint(app_t *a, int64_t y0_q16, uint32_t apply_at, int has_apply_at)
 {
-    app_item_t *item = put(a, APP_STAGE_SETPOINT, apply_at, has_apply_at);
+    app_item_t *item = app_put(a, APP_STAGE_SETPOINT, apply_at, has_apply_at);
 
     if (!item) {
         return APP_R_REJECTED;

@@ -96,7 +96,7 @@ def _structs(n: int, stage_max: int, ack_max: int) -> dict:
 
     class App(ct.Structure):
         _fields_ = [(k, u8) for k in ("node", "fault_limit", "consecutive", "mode", "is_open", "started",
-                                      "taken", "resync_run", "dac_counter", "n_stage", "ack_head", "n_ack",
+                                      "taken", "resync_run", "dac_counter", "n_stage", "ack_out", "ack_in",
                                       "adc_last")] + \
                    [("resync_s16", u16), ("open_sample", u32), ("last_sample", u32), ("y0_q16", ct.c_int64),
                     ("adc_sample", u32), ("rejected_seen", i32), ("ack_dropped", i32), ("faults", i32 * APP_FAULTS),
