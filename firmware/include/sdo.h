@@ -39,6 +39,7 @@ typedef struct {
     uint32_t crc;               /* CRC-32 register of the bytes so far (before the final inversion) */
     uint8_t setpoint;           /* ... of the set-point image (object 0x2001), else of a gain set */
     uint8_t toggle;             /* the toggle bit the next segment must carry, in its place (0 or 0x10) */
+    uint8_t *to;                /* where image byte k goes (when size): head's, or app_staging()'s at the initiate */
 } sdo_t;
 
 /* No transfer under way. A zeroed sdo_t is in the same state (main_unit.c's static one needs no call). */

@@ -248,10 +248,11 @@ __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, uint8_t *to, can
                  sp ? (uint32_t)s->y0_q16 : (uint32_t)STAGING(to)->version);
 }
 
-/* An initiate into g (app_staging's): the transfer set up, or the abort code (s->setpoint names the
- * object either way). */
-static uint32_t initiate(sdo_t *s, const gainset_t *g, const can_frame_t *in)
+/* An initiate: the transfer set up into its receiver (s->to: the set-point's, or app_staging's buffer, chosen
+ * once for the transfer), or the abort code (s->setpoint names the object either way). */
+static uint32_t initiate(sdo_t *s, app_t *a, const can_frame_t *in)
 {
+    gainset_t *g = app_staging(a);
     uint32_t size = can_word(in, 1);                           /* bytes 4..7: the image size */
     uint32_t sp = (can_word(in, 0) >> 8) - (SDO_INDEX | (uint32_t)SDO_SUBINDEX << 16);    /* index, subindex */
 
@@ -269,6 +270,7 @@ static uint32_t initiate(sdo_t *s, const gainset_t *g, const can_frame_t *in)
     if (!sp && !g) {
         return ABORT_STATE;
     }
+    s->to = sp ? (uint8_t *)s + offsetof(sdo_t, head) : (uint8_t *)g;
     s->toggle = 0;
     s->pos = 0;
     s->size = (uint16_t)size;
@@ -279,9 +281,8 @@ static uint32_t initiate(sdo_t *s, const gainset_t *g, const can_frame_t *in)
 int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_OUT_MAX])
 {
     const uint8_t *d = in->data;
-    gainset_t *g = app_staging(a);
     /* where image byte k goes: byte k of the set-point receiver (head, y0_q16) or of the staging set */
-    uint8_t *to = s->setpoint ? (uint8_t *)s + offsetof(sdo_t, head) : (uint8_t *)g;
+    uint8_t *to = s->to;
     uint32_t c = d[0], code = ABORT_COMMAND, cmd = CMD_ABORT, pos = s->pos, crc = s->crc;
     uint32_t end = pos + (7u - (c >> 1 & 7u));
 
@@ -293,7 +294,7 @@ int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_
         return 0;
     }
     if (in->len == 8u && c == CMD_INITIATE) {
-        if ((code = initiate(s, g, in)) == 0) {
+        if ((code = initiate(s, a, in)) == 0) {
             cmd = CMD_INITIATE_OK;
         }
     } else if (in->len == 8u && (c & 0xE0u) == 0 && s->size) {

@@ -15,7 +15,7 @@ SDO_OUT_MAX = 2          # sdo.h
 
 class Sdo(ct.Structure):
     _fields_ = [("size", ct.c_uint16), ("pos", ct.c_uint16), ("head", ct.c_uint8 * 4), ("y0_q16", ct.c_int64),
-                ("crc", ct.c_uint32), ("setpoint", ct.c_uint8), ("toggle", ct.c_uint8)]
+                ("crc", ct.c_uint32), ("setpoint", ct.c_uint8), ("toggle", ct.c_uint8), ("to", ct.c_void_p)]
 
 
 def attach(lib):
