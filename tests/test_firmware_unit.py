@@ -165,6 +165,18 @@ def test_the_staging_buffer_is_never_the_running_or_a_staged_set(lib8, paper):
     assert not lib8.app_staging(ct.byref(app))                              # both buffers taken
 
 
+def test_the_staging_buffer_skips_a_staged_set_and_not_a_staged_setpoint(lib8, paper):
+    app, running = lib8.App(), lib8.gainset(paper)
+    lib8.app_init(ct.byref(app), paper.node, ct.byref(running), 0, 3)     # the caller's set runs
+    first = lib8.app_staging(ct.byref(app))
+    assert ct.addressof(first.contents) == ct.addressof(app.buf[0])
+    ct.memmove(first, ct.byref(lib8.gainset(paper)), ct.sizeof(lib8.Gainset))
+    first.contents.version = paper.version + 1
+    assert lib8.app_stage(ct.byref(app), first, 100, 1) == 0               # staged, waiting
+    assert lib8.app_stage_setpoint(ct.byref(app), 0, 100, 1) == 0          # a set-point takes no buffer
+    assert ct.addressof(lib8.app_staging(ct.byref(app)).contents) == ct.addressof(app.buf[1])
+
+
 @pytest.mark.parametrize("node, limit", [(0, 3), (128, 3), (1, 0)])
 def test_app_init_refuses_a_node_or_a_fault_limit_out_of_range(lib8, paper, node, limit):
     app, cgs = lib8.App(), lib8.gainset(paper)

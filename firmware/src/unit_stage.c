@@ -134,16 +134,15 @@ int app_stage_setpoint(app_t *a, int64_t y0_q16, uint32_t apply_at, int has_appl
 gainset_t *app_staging(app_t *a)
 {
     gainset_t *g;
-    int i;
+    const gainset_t *p;
+    unsigned i;
 
     for (g = a->buf; g < a->buf + 2; g++) {
-        int used = a->loop.gs == g;     /* the running set, or a staged one */
-
-        for (i = 0; i < a->n_stage; i++) {
-            used |= a->stage[i].kind == APP_STAGE_GAINSET && a->stage[i].v.gs == g;
-        }
-        if (!used) {
-            return g;
+        for (p = a->loop.gs, i = 0; p != g; i++) {     /* the running set, then each staged one */
+            if (i == a->n_stage) {
+                return g;               /* neither */
+            }
+            p = a->stage[i].kind == APP_STAGE_GAINSET ? a->stage[i].v.gs : 0;
         }
     }
     return 0;
