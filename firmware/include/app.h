@@ -143,6 +143,10 @@ int app_expire(app_t *a, can_frame_t out[APP_OUT_MAX]);
 /* The oldest ack not taken yet into *ack; 1, or 0 if there is none. */
 int app_take_ack(app_t *a, app_ack_t *ack);
 
+/* app_take_ack without the copy: the oldest ack's slot, taken (NULL if there is none); it stays as it is
+ * until the next call that may push an ack (app_stage*, app_on_frame, app_expire). */
+const app_ack_t *app_next_ack(app_t *a);
+
 /* Count a fault the edge saw (APP_F_BUS_ERROR, _REMOTE, _UNKNOWN_ID, _SEND_ERROR, _REJECTED_GAINSET). */
 void app_count(app_t *a, int fault);
 

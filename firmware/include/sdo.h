@@ -51,7 +51,7 @@ size_t sdo_sizeof(void);
 /* One received frame: an SDO request of a's node is answered (frames written to out, 0..2); others: 0. */
 int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_OUT_MAX]);
 
-/* The ack frame of the oldest item applied or refused since the last call (app_take_ack): 1, else 0. */
+/* The ack frame of the oldest item applied or refused since the last call (app_next_ack): 1, else 0. */
 int sdo_poll_ack(app_t *a, can_frame_t *out);
 
 /* contract.gainset.parse's verdict on the integers of g for a unit of node (a contract/reasons.py code). */

@@ -335,11 +335,11 @@ int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_
 
 int sdo_poll_ack(app_t *a, can_frame_t *out)
 {
-    app_ack_t k;
+    const app_ack_t *k = app_next_ack(a);
 
-    if (!app_take_ack(a, &k)) {
+    if (!k) {
         return 0;
     }
     /* kind | 1: APP_STAGE_GAINSET (1) gives 1, APP_STAGE_SETPOINT (2) 3: the set-point and boundary bits */
-    return reply(out, a, CMD_ACK | k.kind | 1u | (uint32_t)k.reason << 8 | k.sample << 16, (uint32_t)k.value);
+    return reply(out, a, CMD_ACK | k->kind | 1u | (uint32_t)k->reason << 8 | k->sample << 16, (uint32_t)k->value);
 }

@@ -44,13 +44,22 @@ static void push_ack(app_t *a, unsigned how, int64_t value)
     a->ack_in++;
 }
 
-int app_take_ack(app_t *a, app_ack_t *ack)
+const app_ack_t *app_next_ack(app_t *a)
 {
     if (a->ack_in == a->ack_out) {
         return 0;
     }
-    *ack = a->ack[a->ack_out % APP_ACK_MAX];
-    a->ack_out++;
+    return &a->ack[a->ack_out++ % APP_ACK_MAX];
+}
+
+int app_take_ack(app_t *a, app_ack_t *ack)
+{
+    const app_ack_t *k = app_next_ack(a);
+
+    if (!k) {
+        return 0;
+    }
+    *ack = *k;
     return 1;
 }
 
