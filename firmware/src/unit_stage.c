@@ -16,14 +16,14 @@ void unit_load_setpoint(app_t *a)
 }
 
 #define ACK(kind, reason) ((unsigned)(kind) << 8 | (reason))
-#define ACK_AT_LAST 0x10000u            /* the ack's sample is last_sample, even with one open */
 
 /* ack_in and ack_out count modulo 256, a multiple of APP_ACK_MAX: ack_in - ack_out (mod 256) is the number
  * of acks in the ring and a count mod APP_ACK_MAX its slot, across the wrap too */
 typedef char unit_ack_max[APP_ACK_MAX >= 1 && APP_ACK_MAX <= 128 && !(APP_ACK_MAX & (APP_ACK_MAX - 1)) ? 1 : -1];
 
-/* AckQueue.push of ACK(kind, reason) [| ACK_AT_LAST]: a full ring drops the new ack and counts it. The
- * sample: the open one (a boundary), else the last one closed. */
+/* AckQueue.push of ACK(kind, reason) at last_sample: a full ring drops the new ack and counts it. The
+ * sample is a boundary's l (boundary sets last_sample first), else the last one closed (a full box, or a
+ * set run at once: no sample open). */
 static void push_ack(app_t *a, unsigned how, int64_t value)
 {
     app_ack_t *k;
@@ -38,7 +38,7 @@ static void push_ack(app_t *a, unsigned how, int64_t value)
     }
     k = &a->ack[a->ack_in % APP_ACK_MAX];
     k->value = value;
-    k->sample = (how & ACK_AT_LAST) || !a->is_open ? a->last_sample : a->open_sample;
+    k->sample = a->last_sample;
     k->kind = (uint8_t)(how >> 8);
     k->reason = (uint8_t)how;
     a->ack_in++;
@@ -104,7 +104,7 @@ __attribute__((always_inline)) inline app_item_t *app_put(app_t *a, unsigned kin
         if (kind == APP_STAGE_GAINSET) {
             app_count(a, APP_F_REJECTED_GAINSET);
         }
-        push_ack(a, ACK(kind, APP_R_REJECTED) | ACK_AT_LAST, 0);
+        push_ack(a, ACK(kind, APP_R_REJECTED), 0);
         return 0;
     }
     a->n_stage++;
@@ -209,6 +209,7 @@ static can_frame_t *boundary(app_t *a, can_frame_t *out)
 {
     app_item_t *item, *kept = a->stage;
 
+    a->last_sample = a->open_sample;    /* l closes: the acks of its boundary are at l (push_ack) */
     for (item = a->stage; item < a->stage + a->n_stage; item++) {
         if (item->has_apply_at && a->open_sample - item->apply_at >= SERIAL_HALF) {     /* not due at l */
             if (kept != item) {         /* member by member: a struct copy would link memcpy for it alone */
