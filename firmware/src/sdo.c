@@ -20,7 +20,7 @@
 #define CRC32_RESIDUE 0xDEBB20E3u              /* the register after a message and its own CRC-32 */
 
 /* the object of a transfer is SDO_INDEX + s->setpoint; a set-point image's y0 follows the receiver's head */
-typedef char sdo_setpoint_index[SDO_SETPOINT_INDEX == SDO_INDEX + 1u ? 1 : -1];
+typedef char sdo_setpoint_index[SDO_SETPOINT_INDEX == SDO_INDEX + 1u && !(SDO_INDEX & 1u) ? 1 : -1];
 typedef char sdo_setpoint_y0[GSIMAGE_SETPOINT_AT_Y0 == GSIMAGE_RECEIVER_HEAD ? 1 : -1];
 /* a set-point image is sdo_t's head, y0_q16 and crc byte for byte, as a gain-set image is the gainset_t's
  * (its own CRC-32 lands on crc, which the register's value overwrites after each segment) */
@@ -330,7 +330,10 @@ int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_
     if (code) {
         s->size = 0;
     }
-    return reply(out, a, cmd | ((SDO_INDEX + s->setpoint) | (uint32_t)SDO_SUBINDEX << 16) << 8, code);
+    /* the object's index SDO_INDEX + setpoint (its bit 0 clear: + is |, sdo_setpoint_index), the subindex: one
+     * constant ORed */
+    return reply(out, a, cmd | (uint32_t)s->setpoint << 8 | ((uint32_t)SDO_INDEX << 8 | (uint32_t)SDO_SUBINDEX << 24),
+                 code);
 }
 
 int sdo_poll_ack(app_t *a, can_frame_t *out)
