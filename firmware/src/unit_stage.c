@@ -212,12 +212,10 @@ static can_frame_t *boundary(app_t *a, can_frame_t *out)
     a->last_sample = a->open_sample;    /* l closes: the acks of its boundary are at l (push_ack) */
     for (item = a->stage; item < a->stage + a->n_stage; item++) {
         if (item->has_apply_at && a->open_sample - item->apply_at >= SERIAL_HALF) {     /* not due at l */
-            if (kept != item) {         /* member by member: a struct copy would link memcpy for it alone */
-                kept->v = item->v;
-                kept->apply_at = item->apply_at;
-                kept->kind = item->kind;
-                kept->has_apply_at = item->has_apply_at;
-            }
+            kept->v = item->v;          /* member by member: a struct copy would link memcpy for it alone; */
+            kept->apply_at = item->apply_at;    /* onto itself while none was taken */
+            kept->kind = item->kind;
+            kept->has_apply_at = item->has_apply_at;
             kept++;
         } else if (item->kind == APP_STAGE_GAINSET) {
             apply_gainset(a, item->v.gs);
