@@ -15,7 +15,7 @@ void unit_load_setpoint(app_t *a)
     loop_set_setpoint(&a->loop, fx_align(a->y0_q16, 16, a->loop.gs->sX));
 }
 
-#define ACK(kind, reason) ((unsigned)(kind) << 8 | (reason))
+#define ACK(kind, reason) ((unsigned)(reason) << 8 | (kind))     /* app_ack_t's kind, reason: one halfword */
 
 /* ack_in and ack_out count modulo 256, a multiple of APP_ACK_MAX: ack_in - ack_out (mod 256) is the number
  * of acks in the ring and a count mod APP_ACK_MAX its slot, across the wrap too */
@@ -39,8 +39,8 @@ static void push_ack(app_t *a, unsigned how, int64_t value)
     k = &a->ack[a->ack_in % APP_ACK_MAX];
     k->value = value;
     k->sample = a->last_sample;
-    k->kind = (uint8_t)(how >> 8);
-    k->reason = (uint8_t)how;
+    k->kind = (uint8_t)how;
+    k->reason = (uint8_t)(how >> 8);
     a->ack_in++;
 }
 
