@@ -338,11 +338,12 @@ int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_
 
 int sdo_poll_ack(app_t *a, can_frame_t *out)
 {
-    const app_ack_t *k = app_next_ack(a);
+    const app_ack_t *k;
 
-    if (!k) {
-        return 0;
+    if (a->ack_in == a->ack_out) {      /* no ack (app.h's ring), tested here: app_next_ack's slot is then */
+        return 0;                       /* never tested for NULL */
     }
+    k = app_next_ack(a);
     /* kind | 1: APP_STAGE_GAINSET (1) gives 1, APP_STAGE_SETPOINT (2) 3: the set-point and boundary bits */
     return reply(out, a, CMD_ACK | k->kind | 1u | (uint32_t)k->reason << 8 | k->sample << 16, (uint32_t)k->value);
 }
