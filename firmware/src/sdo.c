@@ -114,7 +114,7 @@ static int bounds_fit(const gainset_t *g)
     int32_t top = (int32_t)(1u << g->dac_bits) - 1 - g->dac_zero;
     int32_t U = g->dac_zero > top ? g->dac_zero : top;            /* < 2^16 */
     int s = g->sB - g->sA - g->sX, d = g->sK + g->sX - g->sU;    /* -54..30, 0..54 (du's s above) */
-    uint32_t h = (1u << g->sA) >> 1;                            /* 2^(sA-1), or 0 */
+    uint64_t h = (1u << g->sA) >> 1;                            /* 2^(sA-1), or 0 */
     const int32_t *row = gs_A(g), *B = g->q, *K = gs_F(g) + n;             /* B, C, F, K, A (gainset.h) */
     uint64_t t;
 
