@@ -202,6 +202,8 @@ static __attribute__((noinline)) can_frame_t *emit(app_t *a, uint32_t v, can_fra
     return out + 1;
 }
 
+typedef char unit_item_words[sizeof(app_item_t) == 4u * sizeof(can_word_t) ? 1 : -1];    /* boundary's copy */
+
 /* Unit._boundary: apply what is due at l, the open sample, the oldest first (StageBox.take_due), and
  * keep the others in their order; an EMCY 0xFF20 if a gain set was refused since the last one. The
  * next slot of out. */
@@ -212,10 +214,15 @@ static can_frame_t *boundary(app_t *a, can_frame_t *out)
     a->last_sample = a->open_sample;    /* l closes: the acks of its boundary are at l (push_ack) */
     for (item = a->stage; item < a->stage + a->n_stage; item++) {
         if (item->has_apply_at && a->open_sample - item->apply_at >= SERIAL_HALF) {     /* not due at l */
-            kept->v = item->v;          /* member by member: a struct copy would link memcpy for it alone; */
-            kept->apply_at = item->apply_at;    /* onto itself while none was taken */
-            kept->kind = item->kind;
-            kept->has_apply_at = item->has_apply_at;
+            /* its four words (unit_item_words; a struct copy would link memcpy for it alone), onto itself
+             * while none was taken */
+            const can_word_t *from = (const can_word_t *)(const void *)item;
+            can_word_t *to = (can_word_t *)(void *)kept;
+
+            to[0] = from[0];
+            to[1] = from[1];
+            to[2] = from[2];
+            to[3] = from[3];
             kept++;
         } else if (item->kind == APP_STAGE_GAINSET) {
             apply_gainset(a, item->v.gs);
