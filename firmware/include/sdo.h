@@ -8,7 +8,7 @@
  * of contract.gainset_image.verdict: CRC, format and flags, size for n, then sdo_check (the
  * checks of contract.gainset.parse on the integers, the int64 bounds of contract/bounds.py
  * included), then app_stage (app_stage_setpoint). A refusal is an ack frame (0xE0 | setpoint << 1)
- * at once; a staged item is acked (| 1) from app_take_ack once its boundary came (sdo_poll_ack).
+ * at once; a staged item is acked (| 1) from app_next_ack once its boundary came (sdo_poll_ack).
  * apply_at travels mod 65536 and is taken as the sample nearest the unit's next one.
  */
 #ifndef FW_SDO_H

@@ -201,8 +201,8 @@ __attribute__((noinline)) static int reply(can_frame_t *out, const app_t *a, uin
 }
 
 /* The whole image is in (to: its receiver, s->head or the staging set): check it and stage it; a refusal of
- * the image is acked at once (boundary 0). app_stage's own refusal (a full box) comes as an ack of
- * app_take_ack, as local_unit's does. A set-point before any gain set runs is the one app_init would
+ * the image is acked at once (boundary 0). The stage box's own refusal (app_put's, a full box) comes as an ack
+ * of app_next_ack, as local_unit's does. A set-point before any gain set runs is the one app_init would
  * have been given: taken and acked at once (sample -1: none yet), so it takes no place in the stage
  * box while the start set goes down.
  * apply_at travels mod 65536 and is taken as the sample nearest the unit's next (one past is due at
