@@ -8,7 +8,7 @@
  * of contract.gainset_image.verdict: CRC, format and flags, size for n, then sdo_check (the
  * checks of contract.gainset.parse on the integers, the int64 bounds of contract/bounds.py
  * included), then app_stage (app_stage_setpoint). A refusal is an ack frame (0xE0 | setpoint << 1)
- * at once; a staged item is acked (| 1) from app_take_ack once its boundary came (sdo_poll_ack).
+ * at once; a staged item is acked (| 1) from app_next_ack once its boundary came (sdo_poll_ack).
  * apply_at travels mod 65536 and is taken as the sample nearest the unit's next one.
  */
 #ifndef FW_SDO_H
@@ -39,6 +39,7 @@ typedef struct {
     uint32_t crc;               /* CRC-32 register of the bytes so far (before the final inversion) */
     uint8_t setpoint;           /* ... of the set-point image (object 0x2001), else of a gain set */
     uint8_t toggle;             /* the toggle bit the next segment must carry, in its place (0 or 0x10) */
+    uint8_t *to;                /* where image byte k goes (when size): head's, or app_staging()'s at the initiate */
 } sdo_t;
 
 /* No transfer under way. A zeroed sdo_t is in the same state (main_unit.c's static one needs no call). */
@@ -50,7 +51,7 @@ size_t sdo_sizeof(void);
 /* One received frame: an SDO request of a's node is answered (frames written to out, 0..2); others: 0. */
 int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_OUT_MAX]);
 
-/* The ack frame of the oldest item applied or refused since the last call (app_take_ack): 1, else 0. */
+/* The ack frame of the oldest item applied or refused since the last call (app_next_ack): 1, else 0. */
 int sdo_poll_ack(app_t *a, can_frame_t *out);
 
 /* contract.gainset.parse's verdict on the integers of g for a unit of node (a contract/reasons.py code). */

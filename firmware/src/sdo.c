@@ -20,7 +20,7 @@
 #define CRC32_RESIDUE 0xDEBB20E3u              /* the register after a message and its own CRC-32 */
 
 /* the object of a transfer is SDO_INDEX + s->setpoint; a set-point image's y0 follows the receiver's head */
-typedef char sdo_setpoint_index[SDO_SETPOINT_INDEX == SDO_INDEX + 1u ? 1 : -1];
+typedef char sdo_setpoint_index[SDO_SETPOINT_INDEX == SDO_INDEX + 1u && !(SDO_INDEX & 1u) ? 1 : -1];
 typedef char sdo_setpoint_y0[GSIMAGE_SETPOINT_AT_Y0 == GSIMAGE_RECEIVER_HEAD ? 1 : -1];
 /* a set-point image is sdo_t's head, y0_q16 and crc byte for byte, as a gain-set image is the gainset_t's
  * (its own CRC-32 lands on crc, which the register's value overwrites after each segment) */
@@ -28,7 +28,7 @@ typedef char sdo_setpoint_at[offsetof(sdo_t, y0_q16) == offsetof(sdo_t, head) + 
                              && GSIMAGE_SETPOINT_SIZE - GSIMAGE_TRAILER == GSIMAGE_SETPOINT_AT_Y0 + 8u
                              && offsetof(sdo_t, crc) == offsetof(sdo_t, head) + GSIMAGE_SETPOINT_AT_Y0 + 8u ? 1 : -1];
 typedef char sdo_flags[GSIMAGE_FLAG_APPLY_AT == 1u ? 1 : -1];
-typedef char sdo_kinds[APP_STAGE_GAINSET == 1 && APP_STAGE_SETPOINT == 2 ? 1 : -1];     /* sdo_poll_ack */
+typedef char sdo_kinds[APP_STAGE_GAINSET == 1 && APP_STAGE_SETPOINT == 2 ? 1 : -1];     /* finish, sdo_poll_ack */
 typedef char sdo_n_max[N_MAX >= 1 && N_MAX <= 32 ? 1 : -1];       /* n's span in sdo_check's 5 bits */
 
 size_t sdo_sizeof(void)
@@ -114,7 +114,7 @@ static int bounds_fit(const gainset_t *g)
     int32_t top = (int32_t)(1u << g->dac_bits) - 1 - g->dac_zero;
     int32_t U = g->dac_zero > top ? g->dac_zero : top;            /* < 2^16 */
     int s = g->sB - g->sA - g->sX, d = g->sK + g->sX - g->sU;    /* -54..30, 0..54 (du's s above) */
-    uint32_t h = (1u << g->sA) >> 1;                            /* 2^(sA-1), or 0 */
+    uint64_t h = (1u << g->sA) >> 1;                            /* 2^(sA-1), or 0 */
     const int32_t *row = gs_A(g), *B = g->q, *K = gs_F(g) + n;             /* B, C, F, K, A (gainset.h) */
     uint64_t t;
 
@@ -201,8 +201,8 @@ __attribute__((noinline)) static int reply(can_frame_t *out, const app_t *a, uin
 }
 
 /* The whole image is in (to: its receiver, s->head or the staging set): check it and stage it; a refusal of
- * the image is acked at once (boundary 0). app_stage's own refusal (a full box) comes as an ack of
- * app_take_ack, as local_unit's does. A set-point before any gain set runs is the one app_init would
+ * the image is acked at once (boundary 0). The stage box's own refusal (app_put's, a full box) comes as an ack
+ * of app_next_ack, as local_unit's does. A set-point before any gain set runs is the one app_init would
  * have been given: taken and acked at once (sample -1: none yet), so it takes no place in the stage
  * box while the start set goes down.
  * apply_at travels mod 65536 and is taken as the sample nearest the unit's next (one past is due at
@@ -214,6 +214,7 @@ __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, uint8_t *to, can
 {
     const gs_head_t *h = (const gs_head_t *)(void *)to;      /* s->head, or the staging set's head */
     uint32_t sp = s->setpoint, r = SDO_R_CHECKSUM, lo, at;
+    app_item_t *item;
 
     if (s->crc == CRC32_RESIDUE) {
         r = SDO_R_MALFORMED;
@@ -224,13 +225,21 @@ __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, uint8_t *to, can
              * before any sample: app_init's -1) */
             lo = a->last_sample - 0x7FFFu;
             at = lo + ((h->apply_at - lo) & 0xFFFFu);
-            if (!sp) {
-                (void)app_stage(a, STAGING(to), at, h->flags);
-            } else if (a->loop.gs) {
-                (void)app_stage_setpoint(a, s->y0_q16, at, h->flags);
-            } else {                              /* pre-operational: the start set-point, as app_init's */
-                a->y0_q16 = s->y0_q16;            /* acked at once: reason 0, the last sample (-1: none yet) */
+            if (!a->loop.gs) {                    /* pre-operational */
+                if (!sp) {                        /* the gain set runs at once (app_stage) */
+                    (void)app_stage(a, STAGING(to), at, h->flags);
+                    return 0;
+                }
+                /* the start set-point, as app_init's, acked at once: reason 0, the last sample (-1: none yet) */
+                a->y0_q16 = s->y0_q16;
                 return reply(out, a, CMD_ACK | 3u | a->last_sample << 16, (uint32_t)s->y0_q16);
+            }
+            /* app_stage or app_stage_setpoint (kind APP_STAGE_GAINSET + sp, sdo_kinds) with one app_put */
+            item = app_put(a, APP_STAGE_GAINSET + sp, at, h->flags);
+            if (item && sp) {
+                item->v.y0_q16 = s->y0_q16;
+            } else if (item) {
+                item->v.gs = STAGING(to);
             }
             return 0;
         }
@@ -239,10 +248,11 @@ __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, uint8_t *to, can
                  sp ? (uint32_t)s->y0_q16 : (uint32_t)STAGING(to)->version);
 }
 
-/* An initiate into g (app_staging's): the transfer set up, or the abort code (s->setpoint names the
- * object either way). */
-static uint32_t initiate(sdo_t *s, const gainset_t *g, const can_frame_t *in)
+/* An initiate: the transfer set up into its receiver (s->to: the set-point's, or app_staging's buffer, chosen
+ * once for the transfer), or the abort code (s->setpoint names the object either way). */
+static uint32_t initiate(sdo_t *s, app_t *a, const can_frame_t *in)
 {
+    gainset_t *g = app_staging(a);
     uint32_t size = can_word(in, 1);                           /* bytes 4..7: the image size */
     uint32_t sp = (can_word(in, 0) >> 8) - (SDO_INDEX | (uint32_t)SDO_SUBINDEX << 16);    /* index, subindex */
 
@@ -260,6 +270,7 @@ static uint32_t initiate(sdo_t *s, const gainset_t *g, const can_frame_t *in)
     if (!sp && !g) {
         return ABORT_STATE;
     }
+    s->to = sp ? (uint8_t *)s + offsetof(sdo_t, head) : (uint8_t *)g;
     s->toggle = 0;
     s->pos = 0;
     s->size = (uint16_t)size;
@@ -270,9 +281,8 @@ static uint32_t initiate(sdo_t *s, const gainset_t *g, const can_frame_t *in)
 int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_OUT_MAX])
 {
     const uint8_t *d = in->data;
-    gainset_t *g = app_staging(a);
     /* where image byte k goes: byte k of the set-point receiver (head, y0_q16) or of the staging set */
-    uint8_t *to = s->setpoint ? (uint8_t *)s + offsetof(sdo_t, head) : (uint8_t *)g;
+    uint8_t *to = s->to;
     uint32_t c = d[0], code = ABORT_COMMAND, cmd = CMD_ABORT, pos = s->pos, crc = s->crc;
     uint32_t end = pos + (7u - (c >> 1 & 7u));
 
@@ -284,7 +294,7 @@ int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_
         return 0;
     }
     if (in->len == 8u && c == CMD_INITIATE) {
-        if ((code = initiate(s, g, in)) == 0) {
+        if ((code = initiate(s, a, in)) == 0) {
             cmd = CMD_INITIATE_OK;
         }
     } else if (in->len == 8u && (c & 0xE0u) == 0 && s->size) {
@@ -320,16 +330,20 @@ int sdo_on_frame(sdo_t *s, app_t *a, const can_frame_t *in, can_frame_t out[SDO_
     if (code) {
         s->size = 0;
     }
-    return reply(out, a, cmd | ((SDO_INDEX + s->setpoint) | (uint32_t)SDO_SUBINDEX << 16) << 8, code);
+    /* the object's index SDO_INDEX + setpoint (its bit 0 clear: + is |, sdo_setpoint_index), the subindex: one
+     * constant ORed */
+    return reply(out, a, cmd | (uint32_t)s->setpoint << 8 | ((uint32_t)SDO_INDEX << 8 | (uint32_t)SDO_SUBINDEX << 24),
+                 code);
 }
 
 int sdo_poll_ack(app_t *a, can_frame_t *out)
 {
-    app_ack_t k;
+    const app_ack_t *k;
 
-    if (!app_take_ack(a, &k)) {
-        return 0;
+    if (a->ack_in == a->ack_out) {      /* no ack (app.h's ring), tested here: app_next_ack's slot is then */
+        return 0;                       /* never tested for NULL */
     }
+    k = app_next_ack(a);
     /* kind | 1: APP_STAGE_GAINSET (1) gives 1, APP_STAGE_SETPOINT (2) 3: the set-point and boundary bits */
-    return reply(out, a, CMD_ACK | k.kind | 1u | (uint32_t)k.reason << 8 | k.sample << 16, (uint32_t)k.value);
+    return reply(out, a, CMD_ACK | k->kind | 1u | (uint32_t)k->reason << 8 | k->sample << 16, (uint32_t)k->value);
 }

@@ -15,17 +15,20 @@ __attribute__((noinline)) void unit_load_setpoint(app_t *a)      /* three caller
     loop_load_setpoint(&a->loop, a->y0_q16);
 }
 
-#define ACK(kind, reason) ((unsigned)(kind) << 8 | (reason))
-#define ACK_AT_LAST 0x10000u            /* the ack's sample is last_sample, even with one open */
+#define ACK(kind, reason) ((unsigned)(reason) << 8 | (kind))     /* app_ack_t's kind, reason: one halfword */
 
-/* AckQueue.push of ACK(kind, reason) [| ACK_AT_LAST]: a full ring drops the new ack and counts it. The
- * sample: the open one (a boundary), else the last one closed. */
+/* ack_in and ack_out count modulo 256, a multiple of APP_ACK_MAX: ack_in - ack_out (mod 256) is the number
+ * of acks in the ring and a count mod APP_ACK_MAX its slot, across the wrap too */
+typedef char unit_ack_max[APP_ACK_MAX >= 1 && APP_ACK_MAX <= 128 && !(APP_ACK_MAX & (APP_ACK_MAX - 1)) ? 1 : -1];
+
+/* AckQueue.push of ACK(kind, reason) at last_sample: a full ring drops the new ack and counts it. The
+ * sample is a boundary's l (boundary sets last_sample first), else the last one closed (a full box, or a
+ * set run at once: no sample open). */
 static void push_ack(app_t *a, unsigned how, int64_t value)
 {
     app_ack_t *k;
-    unsigned i = a->ack_head + a->n_ack;
 
-    if (a->n_ack == APP_ACK_MAX) {
+    if ((uint8_t)(a->ack_in - a->ack_out) == APP_ACK_MAX) {
         uint32_t dropped = (uint32_t)a->ack_dropped + 1u;     /* a count 0..INT32_MAX, plus one */
 
         if (!(dropped >> 31)) {
@@ -33,22 +36,30 @@ static void push_ack(app_t *a, unsigned how, int64_t value)
         }
         return;
     }
-    k = &a->ack[i >= APP_ACK_MAX ? i - APP_ACK_MAX : i];
+    k = &a->ack[a->ack_in % APP_ACK_MAX];
     k->value = value;
-    k->sample = (how & ACK_AT_LAST) || !a->is_open ? a->last_sample : a->open_sample;
-    k->kind = (uint8_t)(how >> 8);
-    k->reason = (uint8_t)how;
-    a->n_ack++;
+    k->sample = a->last_sample;
+    k->kind = (uint8_t)how;
+    k->reason = (uint8_t)(how >> 8);
+    a->ack_in++;
+}
+
+const app_ack_t *app_next_ack(app_t *a)
+{
+    if (a->ack_in == a->ack_out) {
+        return 0;
+    }
+    return &a->ack[a->ack_out++ % APP_ACK_MAX];
 }
 
 int app_take_ack(app_t *a, app_ack_t *ack)
 {
-    if (!a->n_ack) {
+    const app_ack_t *k = app_next_ack(a);
+
+    if (!k) {
         return 0;
     }
-    *ack = a->ack[a->ack_head];
-    a->ack_head = (uint8_t)(a->ack_head + 1u == APP_ACK_MAX ? 0u : a->ack_head + 1u);
-    a->n_ack--;
+    *ack = *k;
     return 1;
 }
 
@@ -83,9 +94,9 @@ static int apply_gainset(app_t *a, const gainset_t *gs)
     return reason;
 }
 
-/* StageBox.put: the new item's slot; NULL when the box is full: refused at once (an ack, and a gain
- * set is counted), as Unit.stage does. */
-static inline __attribute__((always_inline)) app_item_t *put(app_t *a, uint8_t kind, uint32_t apply_at, int has_apply_at)
+/* always_inline: its callers (app_stage, app_stage_setpoint, sdo.c's finish; the M0 image links only finish's
+ * copy) get their own; an out-of-line one measured +8 B */
+__attribute__((always_inline)) inline app_item_t *app_put(app_t *a, unsigned kind, uint32_t apply_at, int has_apply_at)
 {
     app_item_t *item = &a->stage[a->n_stage];
 
@@ -93,12 +104,12 @@ static inline __attribute__((always_inline)) app_item_t *put(app_t *a, uint8_t k
         if (kind == APP_STAGE_GAINSET) {
             app_count(a, APP_F_REJECTED_GAINSET);
         }
-        push_ack(a, ACK(kind, APP_R_REJECTED) | ACK_AT_LAST, 0);
+        push_ack(a, ACK(kind, APP_R_REJECTED), 0);
         return 0;
     }
     a->n_stage++;
     item->apply_at = apply_at;
-    item->kind = kind;
+    item->kind = (uint8_t)kind;
     item->has_apply_at = has_apply_at != 0;
     return item;
 }
@@ -110,7 +121,7 @@ int app_stage(app_t *a, const gainset_t *gs, uint32_t apply_at, int has_apply_at
     if (!a->loop.gs) {                  /* pre-operational: no sample boundary to wait for */
         return apply_gainset(a, gs);    /* no sample yet, none open: acked at last_sample */
     }
-    item = put(a, APP_STAGE_GAINSET, apply_at, has_apply_at);
+    item = app_put(a, APP_STAGE_GAINSET, apply_at, has_apply_at);
     if (!item) {
         return APP_R_REJECTED;
     }
@@ -120,7 +131,7 @@ int app_stage(app_t *a, const gainset_t *gs, uint32_t apply_at, int has_apply_at
 
 int app_stage_setpoint(app_t *a, int64_t y0_q16, uint32_t apply_at, int has_apply_at)
 {
-    app_item_t *item = put(a, APP_STAGE_SETPOINT, apply_at, has_apply_at);
+    app_item_t *item = app_put(a, APP_STAGE_SETPOINT, apply_at, has_apply_at);
 
     if (!item) {
         return APP_R_REJECTED;
@@ -132,16 +143,15 @@ int app_stage_setpoint(app_t *a, int64_t y0_q16, uint32_t apply_at, int has_appl
 gainset_t *app_staging(app_t *a)
 {
     gainset_t *g;
-    int i;
+    const gainset_t *p;
+    unsigned i;
 
     for (g = a->buf; g < a->buf + 2; g++) {
-        int used = a->loop.gs == g;     /* the running set, or a staged one */
-
-        for (i = 0; i < a->n_stage; i++) {
-            used |= a->stage[i].kind == APP_STAGE_GAINSET && a->stage[i].v.gs == g;
-        }
-        if (!used) {
-            return g;
+        for (p = a->loop.gs, i = 0; p != g; i++) {     /* the running set, then each staged one */
+            if (i == a->n_stage) {
+                return g;               /* neither */
+            }
+            p = a->stage[i].kind == APP_STAGE_GAINSET ? a->stage[i].v.gs : 0;
         }
     }
     return 0;
@@ -192,6 +202,8 @@ static __attribute__((noinline)) can_frame_t *emit(app_t *a, uint32_t v, can_fra
     return out + 1;
 }
 
+typedef char unit_item_words[sizeof(app_item_t) == 4u * sizeof(can_word_t) ? 1 : -1];    /* boundary's copy */
+
 /* Unit._boundary: apply what is due at l, the open sample, the oldest first (StageBox.take_due), and
  * keep the others in their order; an EMCY 0xFF20 if a gain set was refused since the last one. The
  * next slot of out. */
@@ -199,14 +211,18 @@ static can_frame_t *boundary(app_t *a, can_frame_t *out)
 {
     app_item_t *item, *kept = a->stage;
 
+    a->last_sample = a->open_sample;    /* l closes: the acks of its boundary are at l (push_ack) */
     for (item = a->stage; item < a->stage + a->n_stage; item++) {
         if (item->has_apply_at && a->open_sample - item->apply_at >= SERIAL_HALF) {     /* not due at l */
-            if (kept != item) {         /* member by member: a struct copy would link memcpy for it alone */
-                kept->v = item->v;
-                kept->apply_at = item->apply_at;
-                kept->kind = item->kind;
-                kept->has_apply_at = item->has_apply_at;
-            }
+            /* its four words (unit_item_words; a struct copy would link memcpy for it alone), onto itself
+             * while none was taken */
+            const can_word_t *from = (const can_word_t *)(const void *)item;
+            can_word_t *to = (can_word_t *)(void *)kept;
+
+            to[0] = from[0];
+            to[1] = from[1];
+            to[2] = from[2];
+            to[3] = from[3];
             kept++;
         } else if (item->kind == APP_STAGE_GAINSET) {
             apply_gainset(a, item->v.gs);
