@@ -105,13 +105,23 @@ int frames_encode_pdo(const frame_t *f, can_frame_t *out);          /* ADC or DA
 int frames_encode_heartbeat(const frame_t *f, can_frame_t *out);
 int frames_encode_emcy(const frame_t *f, can_frame_t *out);
 
-/* The encoders without their checks (node 1..127, a PDO's kind, a heartbeat's state) and a PDO's masks
- * (status only bits 4..6, counter 0..15), for a sender whose frames are valid by construction (the unit:
- * app_start refuses a node outside 1..127 and then runs no set, every checked set being of a node 1..127;
- * its DAC status bits and counter are in range). */
-void frames_put_pdo(const frame_t *f, can_frame_t *out);
+/* The payload words of a frame from its fields (each in its range; an EMCY's faults saturated at 0xFFFF):
+ * bytes 0..3 (lo) and 4..7 (hi), as the table above lays them out. A PDO's lo leaves byte 0 (the CRC's) 0. */
+#define FRAME_PDO_LO(status_counter, value) ((uint32_t)(status_counter) << 8 | (uint32_t)(value) << 16)
+#define FRAME_PDO_HI(sample, version) ((uint32_t)(sample) | (uint32_t)(version) << 16)
+#define FRAME_EMCY_LO(code, reg, faults) ((uint32_t)(code) | (uint32_t)(reg) << 16 | (uint32_t)(faults) << 24)
+#define FRAME_EMCY_HI(faults, sample, mode) ((uint32_t)(faults) >> 8 | (uint32_t)(sample) << 8 | (uint32_t)(mode) << 24)
+
+/* The E2E CRC of an 8-byte PDO with identifier cob (its data id 0xD000 | cob): over data[1..7]. */
+uint8_t frames_pdo_crc(uint32_t cob, const uint8_t *data);
+
+/* A PDO (ADC or DAC) of identifier cob with the payload words lo (FRAME_PDO_LO) and hi (FRAME_PDO_HI), its CRC
+ * written into byte 0 (e2e_protect): frames_encode_pdo without its checks and masks, for a sender whose frames
+ * are valid by construction (the unit: app_start refuses a node outside 1..127 and then runs no set, every
+ * checked set being of a node 1..127; its DAC status bits and counter are in range). The unit's other frames
+ * are can_put8 of the FRAME_EMCY_* words and frames_put_heartbeat. */
+void frames_put_pdo(can_frame_t *out, uint32_t cob, uint32_t lo, uint32_t hi);
 void frames_put_heartbeat(const frame_t *f, can_frame_t *out);
-void frames_put_emcy(const frame_t *f, can_frame_t *out);
 
 int frames_decode_sync(const can_frame_t *in, frame_t *out);           /* of a received frame (its id, len, data) */
 int frames_decode_pdo(const can_frame_t *in, int check_crc, frame_t *out);

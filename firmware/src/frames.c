@@ -39,8 +39,7 @@ int frames_kind_of(uint32_t id, uint8_t *node)
     return FRAME_ERR_ID;
 }
 
-/* The E2E CRC of an 8-byte PDO with identifier cob (its data id 0xD000 | cob). */
-static __attribute__((noinline)) uint8_t pdo_crc(uint32_t cob, const uint8_t *data)
+__attribute__((noinline)) uint8_t frames_pdo_crc(uint32_t cob, const uint8_t *data)
 {
     return e2e_frame_crc(frames_data_id(cob), data, 8);
 }
@@ -58,25 +57,22 @@ int frames_encode_sync(const frame_t *f, can_frame_t *out)
     return FRAME_OK;
 }
 
-void frames_put_pdo(const frame_t *f, can_frame_t *out)
+void frames_put_pdo(can_frame_t *out, uint32_t cob, uint32_t lo, uint32_t hi)
 {
-    uint32_t cob = FRAME_ADC_BASE + (uint32_t)(f->kind - FRAME_ADC) * (FRAME_DAC_BASE - FRAME_ADC_BASE) + f->node;
-
-    can_put8(out, cob, ((uint32_t)f->status | f->counter) << 8 | (uint32_t)f->value << 16,  /* status | counter */
-             f->sample | (uint32_t)((f->kind == FRAME_DAC || (f->status & 0x40u)) ? f->version : 0u) << 16);
-    out->data[0] = pdo_crc(cob, out->data);                                     /* e2e_protect, in place */
+    can_put8(out, cob, lo, hi);
+    out->data[0] = frames_pdo_crc(cob, out->data);                              /* e2e_protect, in place */
 }
 
 int frames_encode_pdo(const frame_t *f, can_frame_t *out)
 {
-    frame_t g = *f;
+    uint32_t status = f->status & 0x70u;        /* the status bits of the wire, and the counter mod 16 */
 
     if (bad_node(f) || (f->kind != FRAME_ADC && f->kind != FRAME_DAC)) {
         return FRAME_ERR_FIELD;
     }
-    g.status &= 0x70u;                  /* the status bits of the wire, and the counter mod 16 (put's precondition) */
-    g.counter &= 0x0Fu;
-    frames_put_pdo(&g, out);
+    frames_put_pdo(out, FRAME_ADC_BASE + (uint32_t)(f->kind - FRAME_ADC) * (FRAME_DAC_BASE - FRAME_ADC_BASE) + f->node,
+                   FRAME_PDO_LO(status | (f->counter & 0x0Fu), f->value),
+                   FRAME_PDO_HI(f->sample, (f->kind == FRAME_DAC || (status & 0x40u)) ? f->version : 0u));
     return FRAME_OK;
 }
 
@@ -96,20 +92,15 @@ int frames_encode_heartbeat(const frame_t *f, can_frame_t *out)
     return FRAME_OK;
 }
 
-void frames_put_emcy(const frame_t *f, can_frame_t *out)
+int frames_encode_emcy(const frame_t *f, can_frame_t *out)
 {
     uint32_t faults = f->faults > 0xFFFFu ? 0xFFFFu : f->faults;       /* sent saturated */
 
-    can_put8(out, FRAME_EMCY_BASE + f->node, f->code | (uint32_t)f->reg << 16 | faults << 24,
-             faults >> 8 | (uint32_t)f->sample << 8 | (uint32_t)f->mode << 24);
-}
-
-int frames_encode_emcy(const frame_t *f, can_frame_t *out)
-{
     if (bad_node(f)) {
         return FRAME_ERR_FIELD;
     }
-    frames_put_emcy(f, out);
+    can_put8(out, FRAME_EMCY_BASE + f->node, FRAME_EMCY_LO(f->code, f->reg, faults),
+             FRAME_EMCY_HI(faults, f->sample, f->mode));
     return FRAME_OK;
 }
 
@@ -170,7 +161,7 @@ int frames_decode_rx(const can_frame_t *in, int kind, int check_crc, frame_t *ou
     if (kind == FRAME_SYNC) {
         return FRAME_OK;
     }
-    if (check_crc && in->data[0] != pdo_crc(in->id, in->data)) {
+    if (check_crc && in->data[0] != frames_pdo_crc(in->id, in->data)) {
         return FRAME_ERR_CRC;
     }
     if ((status & 0x80u) || (kind == FRAME_ADC && out->version && !(status & 0x40u))) {

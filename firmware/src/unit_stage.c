@@ -162,32 +162,25 @@ typedef char unit_mode_bits[!MODE_BITS(APP_MODE_NORMAL) && MODE_BITS(APP_MODE_HO
 static __attribute__((noinline)) can_frame_t *emit(app_t *a, uint32_t v, can_frame_t *out)
 {
     const loop_q31_t *S = &a->loop;
-    frame_t f;
-    uint32_t sum = 0;
+    uint32_t sum = 0, sample = (uint16_t)a->open_sample;
     int i;
 
-    f.node = a->node;
-    f.sample = (uint16_t)a->open_sample;
     if (v & EMIT_EMCY) {
         for (i = 0; i < APP_FAULTS; i++) {
             sum += (uint32_t)a->faults[i];
             sum = sum >> 16 ? 0xFFFFu : sum;   /* > 0xFFFF; counters below 2^31: the sum never wraps */
         }
-        f.kind = FRAME_EMCY;
-        f.code = (uint16_t)v;
-        f.reg = (uint8_t)(v >> 16);
-        f.faults = sum;
-        f.mode = a->mode;
-        frames_put_emcy(&f, out);
+        can_put8(out, FRAME_EMCY_BASE + a->node, FRAME_EMCY_LO((uint16_t)v, v >> 16 & 0xFFu, sum),
+                 FRAME_EMCY_HI(sum, sample, a->mode));
     } else {
-        f.kind = FRAME_DAC;
-        f.value = (uint16_t)v;
-        f.counter = a->dac_counter;
-        f.status = (uint8_t)(MODE_BITS(a->mode)
-                             | (S->u_q == S->u_min_q || S->u_q == S->u_max_q ? FRAME_DAC_SATURATED : 0u));
-        f.version = (uint16_t)S->gs->version;
-        a->dac_counter = (uint8_t)((a->dac_counter + 1u) & 0x0Fu);
-        frames_put_pdo(&f, out);
+        uint32_t status = MODE_BITS(a->mode)
+                          | (S->u_q == S->u_min_q || S->u_q == S->u_max_q ? FRAME_DAC_SATURATED : 0u);
+
+        uint32_t counter = a->dac_counter;
+
+        a->dac_counter = (uint8_t)((counter + 1u) & 0x0Fu);
+        frames_put_pdo(out, FRAME_DAC_BASE + a->node, FRAME_PDO_LO(status | counter, v),
+                       FRAME_PDO_HI(sample, (uint16_t)S->gs->version));
     }
     return out + 1;
 }
