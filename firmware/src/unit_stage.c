@@ -58,19 +58,16 @@ int app_take_ack(app_t *a, app_ack_t *ack)
 static int apply_gainset(app_t *a, const gainset_t *gs)
 {
     const gainset_t *run = a->loop.gs;
-    int64_t value = (int64_t)gs->version;     /* applied, or refused as a replay */
     uint8_t reason = APP_R_NONE;
 
     if (gs->node != a->node) {
         reason = APP_R_NODE;
-        value = gs->node;
     } else if (run) {                   /* pre-operational: nothing to compare the first set with */
         if (gs->version <= run->version) {
             reason = APP_R_REPLAY;
         } else if (gs->adc_bits != run->adc_bits || gs->adc_zero != run->adc_zero
                    || gs->dac_bits != run->dac_bits || gs->dac_zero != run->dac_zero) {
             reason = APP_R_IO;
-            value = 0;
         }
     }
     if (reason != APP_R_NONE) {
@@ -79,7 +76,9 @@ static int apply_gainset(app_t *a, const gainset_t *gs)
         (void)(run ? loop_switch(&a->loop, gs) : loop_init(&a->loop, gs, 1));
         unit_load_setpoint(a);
     }
-    push_ack(a, ACK(APP_STAGE_GAINSET, reason), value);
+    /* the value: applied, or refused as a replay, the version; the node; no value for the converters */
+    push_ack(a, ACK(APP_STAGE_GAINSET, reason),
+             reason == APP_R_IO ? 0 : reason == APP_R_NODE ? gs->node : (int64_t)gs->version);
     return reason;
 }
 
