@@ -15,7 +15,8 @@ from local_unit.fixed import align
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "firmware" / "tools"))
 import fwharness as fw  # noqa: E402
 
-KIND_ERRORS = {-1: "id", -2: "length", -3: "crc", -4: "field"}
+KIND_ERRORS = {-6: "id", -4: "length", -1: "crc", -5: "field"}     # frames.h: minus the fault each counts as
+FIELD = -5                      # FRAME_ERR_FIELD
 KINDS = {0: fr.Sync, 1: fr.Emergency, 2: fr.Adc, 3: fr.Dac, 4: fr.Heartbeat}
 STATUS = {"ok": 1, "some_lost": 2, "initial": 0, "repeated": 3, "wrong_sequence": 4, "wrong_crc": 5}
 
@@ -133,7 +134,7 @@ def test_encode_refuses_a_bad_node_or_heartbeat_state_as_contract_frames_does(li
                   fr.Heartbeat(node=1, state=0x80), fr.Emergency(node=200, code=1)):
         with pytest.raises(FrameError, match="expected"):
             fr.encode(frame)
-        assert lib.frames_encode(ct.byref(_to_c(lib, frame)), ct.byref(lib.CanFrame())) == -4
+        assert lib.frames_encode(ct.byref(_to_c(lib, frame)), ct.byref(lib.CanFrame())) == FIELD
 
 
 def _fuzz_input(rng):

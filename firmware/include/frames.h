@@ -28,12 +28,14 @@
 
 enum { FRAME_SYNC = 0, FRAME_EMCY = 1, FRAME_ADC = 2, FRAME_DAC = 3, FRAME_HEARTBEAT = 4 };
 
-/* error kinds of contract.errors.FrameError.kind; encode reports a bad field as FIELD */
+/* error kinds of contract.errors.FrameError.kind; encode reports a bad field as FIELD. Each is minus the index
+ * of the fault the unit counts it as (local_unit/faults.py: Fault unknown_id 6, length 4, crc 1, field 5), so
+ * that the unit counts -rc (app.c checks them against app.h's APP_F_*) */
 #define FRAME_OK 0
-#define FRAME_ERR_ID (-1)
-#define FRAME_ERR_LENGTH (-2)
-#define FRAME_ERR_CRC (-3)
-#define FRAME_ERR_FIELD (-4)
+#define FRAME_ERR_ID (-6)
+#define FRAME_ERR_LENGTH (-4)
+#define FRAME_ERR_CRC (-1)
+#define FRAME_ERR_FIELD (-5)
 
 /* status bits (the high nibble of byte 1, as on the wire) */
 #define FRAME_ADC_OVERRANGE 0x10u

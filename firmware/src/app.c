@@ -17,6 +17,8 @@
 #define SAMPLE_WINDOW 0x8000u           /* contract.frames.SAMPLE_WINDOW */
 #define RESUME_ITERATIONS 32            /* local_unit.loop.RESUME_ITERATIONS: 4 * contract N_MAX (8) */
 #define ADC_APPLIED 0x40u               /* ADC status bit 6: bytes 6-7 carry the applied DAC count */
+typedef char app_frame_errors[FRAME_ERR_ID == -APP_F_UNKNOWN_ID && FRAME_ERR_LENGTH == -APP_F_LENGTH
+                              && FRAME_ERR_CRC == -APP_F_CRC && FRAME_ERR_FIELD == -APP_F_FIELD ? 1 : -1];   /* frames.h */
 
 int app_start(app_t *a, uint8_t node, const gainset_t *gs, int64_t y0_q16, uint8_t fault_limit)
 {
@@ -193,7 +195,6 @@ static int on_adc(app_t *a, const frame_t *f, uint32_t l, int is_past, can_frame
 
 int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
 {
-    static const uint8_t fault_of[4] = {APP_F_UNKNOWN_ID, APP_F_LENGTH, APP_F_CRC, APP_F_FIELD};
     frame_t f;
     uint32_t l;
     uint8_t node;
@@ -208,7 +209,7 @@ int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
         rc = FRAME_ERR_ID;
     }
     if (rc < 0) {
-        fault = fault_of[-1 - rc];      /* FRAME_ERR_ID from kind_of: unknown_id */
+        fault = -rc;                    /* the fault a FRAME_ERR_* names (frames.h); FRAME_ERR_ID from kind_of */
     } else if (!a->loop.gs) {
         return 0;                       /* pre-operational: no loop to run */
     } else {
