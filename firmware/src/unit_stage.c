@@ -146,41 +146,41 @@ gainset_t *app_staging(app_t *a)
     return 0;
 }
 
-#define EMIT_EMCY 0x1000000u            /* emit's v: EMCY(code), else a DAC count */
-#define EMCY(code) (EMIT_EMCY | ((code) ? 0x11u << 16 : 0u) | (code))    /* | its error register (Unit._emcy) */
+#define EMCY(code) (((code) ? 0x11u << 16 : 0u) | (code))    /* | its error register (Unit._emcy) */
 /* A DAC's mode bits, MODE_BITS(a->mode): 0x40 >> m is 0x40, 0x20, 0x10 for normal, hold, safe; of them & 0x30
  * keeps nothing, HELD, SAFE (unit_mode_bits checks it) */
 #define MODE_BITS(m) (0x40u >> (m) & 0x30u)
 typedef char unit_mode_bits[!MODE_BITS(APP_MODE_NORMAL) && MODE_BITS(APP_MODE_HOLD) == FRAME_DAC_HELD
                             && MODE_BITS(APP_MODE_SAFE) == FRAME_DAC_SAFE ? 1 : -1];
 
-/*
- * Unit._dac and Unit._emcy: the frame of v (EMCY(code), else a DAC count) for the open sample in mode
- * a->mode, the EMCY with the fault total (sent saturated); the next slot of out.
- */
-static __attribute__((noinline)) can_frame_t *emit(app_t *a, uint32_t v, can_frame_t *out)
+/* Unit._emcy: the EMCY of v (EMCY(code): the code, its error register in bits 16..23) for the open sample in
+ * mode a->mode with the fault total (sent saturated); the next slot of out. */
+static __attribute__((noinline)) can_frame_t *emit_emcy(app_t *a, uint32_t v, can_frame_t *out)
 {
-    const loop_q31_t *S = &a->loop;
-    uint32_t sum = 0, sample = (uint16_t)a->open_sample;
+    uint32_t sum = 0;
     int i;
 
-    if (v & EMIT_EMCY) {
-        for (i = 0; i < APP_FAULTS; i++) {
-            sum += (uint32_t)a->faults[i];
-            sum = sum >> 16 ? 0xFFFFu : sum;   /* > 0xFFFF; counters below 2^31: the sum never wraps */
-        }
-        can_put8(out, FRAME_EMCY_BASE + a->node, FRAME_EMCY_LO((uint16_t)v, v >> 16 & 0xFFu, sum),
-                 FRAME_EMCY_HI(sum, sample, a->mode));
-    } else {
-        uint32_t status = MODE_BITS(a->mode)
-                          | (S->u_q == S->u_min_q || S->u_q == S->u_max_q ? FRAME_DAC_SATURATED : 0u);
-
-        uint32_t counter = a->dac_counter;
-
-        a->dac_counter = (uint8_t)((counter + 1u) & 0x0Fu);
-        frames_put_pdo(out, FRAME_DAC_BASE + a->node, FRAME_PDO_LO(status | counter, v),
-                       FRAME_PDO_HI(sample, (uint16_t)S->gs->version));
+    for (i = 0; i < APP_FAULTS; i++) {
+        sum += (uint32_t)a->faults[i];
+        sum = sum >> 16 ? 0xFFFFu : sum;   /* > 0xFFFF; counters below 2^31: the sum never wraps */
     }
+    can_put8(out, FRAME_EMCY_BASE + a->node, FRAME_EMCY_LO((uint16_t)v, v >> 16 & 0xFFu, sum),
+             FRAME_EMCY_HI(sum, (uint16_t)a->open_sample, a->mode));
+    return out + 1;
+}
+
+/* Unit._dac: the DAC frame of the loop's output (the count loop_step returns, loop_hold's too: dac_prev +
+ * dac_zero) for the open sample in mode a->mode; the next slot of out. */
+static can_frame_t *emit_dac(app_t *a, can_frame_t *out)
+{
+    const loop_q31_t *S = &a->loop;
+    uint32_t status = MODE_BITS(a->mode) | (S->u_q == S->u_min_q || S->u_q == S->u_max_q ? FRAME_DAC_SATURATED : 0u);
+    uint32_t counter = a->dac_counter;
+
+    a->dac_counter = (uint8_t)((counter + 1u) & 0x0Fu);
+    frames_put_pdo(out, FRAME_DAC_BASE + a->node,
+                   FRAME_PDO_LO(status | counter, (uint16_t)(S->dac_prev + S->gs->dac_zero)),
+                   FRAME_PDO_HI((uint16_t)a->open_sample, (uint16_t)S->gs->version));
     return out + 1;
 }
 
@@ -213,7 +213,7 @@ static can_frame_t *boundary(app_t *a, can_frame_t *out)
         return out;
     }
     a->rejected_seen = a->faults[APP_F_REJECTED_GAINSET];
-    return emit(a, EMCY(APP_EMCY_GAINSET_REJECTED), out);
+    return emit_emcy(a, EMCY(APP_EMCY_GAINSET_REJECTED), out);
 }
 
 /*
@@ -226,7 +226,6 @@ int unit_close(app_t *a, int32_t adc, can_frame_t *out)
 {
     loop_q31_t *S = &a->loop;
     can_frame_t *o;
-    int32_t dac;
 
     if (!a->is_open) {
         return 0;                       /* none open (a sample opens only with a running set) */
@@ -238,9 +237,9 @@ int unit_close(app_t *a, int32_t adc, can_frame_t *out)
         a->mode = APP_MODE_NORMAL;
         a->consecutive = 0;
         if (was == APP_MODE_SAFE) {
-            o = emit(a, EMCY(APP_EMCY_NO_ERROR), o);
+            o = emit_emcy(a, EMCY(APP_EMCY_NO_ERROR), o);
         }
-        dac = loop_step(S, adc);
+        (void)loop_step(S, adc);
     } else {
         app_count(a, ~adc);
         loop_coast(S);      /* x(l) from u(l-1), the output the plant had, before any safe output */
@@ -250,12 +249,11 @@ int unit_close(app_t *a, int32_t adc, can_frame_t *out)
             if (a->consecutive == a->fault_limit) {
                 loop_hold(S, S->gs->u_safe);
                 a->mode = APP_MODE_SAFE;
-                o = emit(a, EMCY(APP_EMCY_SAFE_OUTPUT), o);
+                o = emit_emcy(a, EMCY(APP_EMCY_SAFE_OUTPUT), o);
             }
         }
-        dac = S->dac_prev + S->gs->dac_zero;
     }
-    o = emit(a, (uint16_t)dac, o);
+    o = emit_dac(a, o);
     a->last_sample = a->open_sample;   /* l, the sample closed */
     a->started = 1;
     a->is_open = 0;
