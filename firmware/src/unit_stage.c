@@ -146,14 +146,14 @@ gainset_t *app_staging(app_t *a)
     return 0;
 }
 
-#define EMCY(code) (((code) ? 0x11u << 16 : 0u) | (code))    /* | its error register (Unit._emcy) */
+#define EMCY(code) FRAME_EMCY_LO(code, (code) ? 0x11u : 0u, 0u)    /* and its error register (Unit._emcy) */
 /* A DAC's mode bits, MODE_BITS(a->mode): 0x40 >> m is 0x40, 0x20, 0x10 for normal, hold, safe; of them & 0x30
  * keeps nothing, HELD, SAFE (unit_mode_bits checks it) */
 #define MODE_BITS(m) (0x40u >> (m) & 0x30u)
 typedef char unit_mode_bits[!MODE_BITS(APP_MODE_NORMAL) && MODE_BITS(APP_MODE_HOLD) == FRAME_DAC_HELD
                             && MODE_BITS(APP_MODE_SAFE) == FRAME_DAC_SAFE ? 1 : -1];
 
-/* Unit._emcy: the EMCY of v (EMCY(code): the code, its error register in bits 16..23) for the open sample in
+/* Unit._emcy: the EMCY of v (EMCY(code): the code and its error register, bits 0..23) for the open sample in
  * mode a->mode with the fault total (sent saturated); the next slot of out. */
 static __attribute__((noinline)) can_frame_t *emit_emcy(app_t *a, uint32_t v, can_frame_t *out)
 {
@@ -164,8 +164,9 @@ static __attribute__((noinline)) can_frame_t *emit_emcy(app_t *a, uint32_t v, ca
         sum += (uint32_t)a->faults[i];
         sum = sum >> 16 ? 0xFFFFu : sum;   /* > 0xFFFF; counters below 2^31: the sum never wraps */
     }
-    can_put8(out, FRAME_EMCY_BASE + a->node, FRAME_EMCY_LO((uint16_t)v, v >> 16 & 0xFFu, sum),
-             FRAME_EMCY_HI(sum, (uint16_t)a->open_sample, a->mode));
+    /* v is FRAME_EMCY_LO(code, register, 0); the sample's low 16 bits shifted up by 8 as (l << 16) >> 8 (no mask) */
+    can_put8(out, FRAME_EMCY_BASE + a->node, v | FRAME_EMCY_LO(0u, 0u, sum),
+             FRAME_EMCY_HI(sum, 0u, a->mode) | (a->open_sample << 16 >> 8));
     return out + 1;
 }
 
