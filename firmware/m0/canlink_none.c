@@ -14,9 +14,14 @@
 typedef struct {                    /* words, as a CAN controller's mailbox (bxCAN's RIR, RDTR, RDLR, RDHR) */
     uint32_t id, len, lo, hi;       /* identifier, length (all 32 bits taken: any 0..255 reaches the unit), data */
 } mailbox_t;
-#define rx (*(volatile mailbox_t *)MAILBOX)                 /* receive mailbox */
-#define tx (*(volatile mailbox_t *)(MAILBOX + 0x10u))      /* transmit mailbox */
-#define rx_event (*(volatile int *)(MAILBOX + 0x20u))       /* CAN_LINK_* */
+typedef struct {                    /* one block off one base address, as a controller's registers */
+    mailbox_t rx, tx;               /* receive and transmit mailbox */
+    int event;                      /* CAN_LINK_* */
+} can_regs_t;
+#define CAN (*(volatile can_regs_t *)MAILBOX)
+#define rx CAN.rx
+#define tx CAN.tx
+#define rx_event CAN.event
 
 void can_link_init(void)
 {

@@ -13,7 +13,7 @@ static inline __attribute__((always_inline)) uint8_t crc8_byte(uint8_t crc, uint
 
     crc ^= b;
     for (bit = 0; bit < 8; bit++) {
-        crc = (uint8_t)((crc << 1) ^ (crc & 0x80u ? 0x1Du : 0u));
+        crc = (uint8_t)((crc << 1) ^ (0x1Du & (0u - (crc >> 7))));   /* 0 - top bit: all ones when set */
     }
     return crc;
 }
