@@ -85,7 +85,7 @@ static int past(const app_t *a, uint16_t s16, uint32_t *l)
 static inline __attribute__((always_inline)) int rx_take(app_t *a, uint8_t ctr, uint32_t span)
 {
     uint32_t delta = (uint32_t)(ctr - a->adc_last) & 0x0Fu;
-    uint32_t lost = span - 1u, have = (uint32_t)a->faults[APP_F_LOST];      /* 0..INT32_MAX */
+    uint32_t lost = span - 1u, have;
 
     if (a->adc_last != E2E_NONE) {
         if (span < 16u) {
@@ -98,6 +98,7 @@ static inline __attribute__((always_inline)) int rx_take(app_t *a, uint8_t ctr, 
             }
             lost = delta - 1u;
         }
+        have = (uint32_t)a->faults[APP_F_LOST];        /* 0..INT32_MAX */
         a->faults[APP_F_LOST] = (int32_t)(lost > (uint32_t)FX_INT32_MAX - have ? (uint32_t)FX_INT32_MAX : have + lost);
     }
     a->adc_last = ctr;
