@@ -15,6 +15,7 @@
 #define NMT_OPERATIONAL 0x05u
 #define NMT_PREOPERATIONAL 0x7Fu
 #define SAMPLE_WINDOW 0x8000u           /* contract.frames.SAMPLE_WINDOW */
+typedef char app_sample_window[SAMPLE_WINDOW == 1u << 15 ? 1 : -1];    /* past()'s shift */
 #define RESUME_ITERATIONS 32            /* local_unit.loop.RESUME_ITERATIONS: 4 * contract N_MAX (8) */
 #define ADC_APPLIED 0x40u               /* ADC status bit 6: bytes 6-7 carry the applied DAC count */
 typedef char app_frame_errors[FRAME_ERR_ID == -APP_F_UNKNOWN_ID && FRAME_ERR_LENGTH == -APP_F_LENGTH
@@ -69,9 +70,10 @@ void app_count(app_t *a, int fault)
 static int past(const app_t *a, uint16_t s16, uint32_t *l)
 {
     uint32_t ref = a->is_open ? a->open_sample : a->last_sample;
+    uint32_t ahead = ((s16 - ref - 1u) & 0xFFFFu) + 1u;       /* *l - ref: 1..2^16 */
 
-    *l = ref + 1u + ((s16 - ref - 1u) & 0xFFFFu);
-    return (a->is_open || a->started) && *l - ref >= SAMPLE_WINDOW;
+    *l = ref + ahead;
+    return (a->is_open || a->started) && ahead >> 15;         /* >= SAMPLE_WINDOW, 2^15 */
 }
 
 /*
