@@ -232,7 +232,21 @@ int unit_close(app_t *a, int32_t adc, can_frame_t *out)
         return 0;                       /* none open (a sample opens only with a running set) */
     }
     o = boundary(a, out);
-    if (adc >= 0) {
+    if (adc < 0) {
+        unsigned c = a->consecutive + 1u;           /* stored only up to fault_limit (255) */
+
+        app_count(a, ~adc);
+        loop_coast(S);      /* x(l) from u(l-1), the output the plant had, before any safe output */
+        if (c <= a->fault_limit) {                  /* else safe already */
+            a->consecutive = (uint8_t)c;
+            a->mode = APP_MODE_HOLD;
+            if (c == a->fault_limit) {
+                loop_hold(S, S->gs->u_safe);
+                a->mode = APP_MODE_SAFE;
+                o = emit_emcy(a, EMCY(APP_EMCY_SAFE_OUTPUT), o);
+            }
+        }
+    } else {
         unsigned was = a->mode;
 
         a->mode = APP_MODE_NORMAL;
@@ -241,18 +255,6 @@ int unit_close(app_t *a, int32_t adc, can_frame_t *out)
             o = emit_emcy(a, EMCY(APP_EMCY_NO_ERROR), o);
         }
         (void)loop_step(S, adc);
-    } else {
-        app_count(a, ~adc);
-        loop_coast(S);      /* x(l) from u(l-1), the output the plant had, before any safe output */
-        if (a->consecutive < a->fault_limit) {     /* else safe already */
-            a->consecutive++;
-            a->mode = APP_MODE_HOLD;
-            if (a->consecutive == a->fault_limit) {
-                loop_hold(S, S->gs->u_safe);
-                a->mode = APP_MODE_SAFE;
-                o = emit_emcy(a, EMCY(APP_EMCY_SAFE_OUTPUT), o);
-            }
-        }
     }
     o = emit_dac(a, o);
     a->last_sample = a->open_sample;   /* l, the sample closed */
