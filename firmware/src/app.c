@@ -30,8 +30,7 @@ int app_start(app_t *a, uint8_t node, const gainset_t *gs, int64_t y0_q16, uint8
     a->adc_last = E2E_NONE;             /* the E2E receiver of the ADC frames: no counter yet, none lost */
     if (node < FRAME_NODE_MIN || node > FRAME_NODE_MAX || fault_limit < 1
         || (gs && loop_init(&a->loop, gs, 1) != LOOP_OK)) {
-        a->loop.gs = 0;
-        return APP_ERR_ARG;
+        return APP_ERR_ARG;             /* loop.gs still NULL: a->loop is zero, and loop_init refuses untouched */
     }
     if (gs) {
         unit_load_setpoint(a);
