@@ -175,7 +175,12 @@ static __attribute__((noinline)) can_frame_t *emit_emcy(app_t *a, uint32_t v, ca
 static can_frame_t *emit_dac(app_t *a, can_frame_t *out)
 {
     const loop_q31_t *S = &a->loop;
-    uint32_t status = MODE_BITS(a->mode) | (S->u_q == S->u_min_q || S->u_q == S->u_max_q ? FRAME_DAC_SATURATED : 0u);
+    /* saturated: u_q == u_min_q or u_max_q. u_q is always set_output's clamp to the limits in force (loop.c: every
+     * load_limits is followed by one), so it lies in [u_min_q, u_max_q], or is one of the two if min > max; then
+     * u_q - min - 1 (mod 2^32) is below max - min - 1 exactly when u_q is neither (u_q == min: 2^32 - 1) */
+    uint32_t lo = (uint32_t)S->u_min_q + 1u;
+    uint32_t status = MODE_BITS(a->mode)
+                      | ((uint32_t)S->u_q - lo >= (uint32_t)S->u_max_q - lo ? FRAME_DAC_SATURATED : 0u);
     uint32_t counter = a->dac_counter;
 
     a->dac_counter = (uint8_t)((counter + 1u) & 0x0Fu);
