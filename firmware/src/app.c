@@ -15,7 +15,10 @@
 #define NMT_OPERATIONAL 0x05u
 #define NMT_PREOPERATIONAL 0x7Fu
 #define SAMPLE_WINDOW 0x8000u           /* contract.frames.SAMPLE_WINDOW */
+typedef char app_sample_window[SAMPLE_WINDOW == 1u << 15 ? 1 : -1];    /* past()'s shift */
 #define ADC_APPLIED 0x40u               /* ADC status bit 6: bytes 6-7 carry the applied DAC count */
+typedef char app_frame_errors[FRAME_ERR_ID == -APP_F_UNKNOWN_ID && FRAME_ERR_LENGTH == -APP_F_LENGTH
+                              && FRAME_ERR_CRC == -APP_F_CRC && FRAME_ERR_FIELD == -APP_F_FIELD ? 1 : -1];   /* frames.h */
 
 int app_start(app_t *a, uint8_t node, const gainset_t *gs, int64_t y0_q16, uint8_t fault_limit)
 {
@@ -26,8 +29,7 @@ int app_start(app_t *a, uint8_t node, const gainset_t *gs, int64_t y0_q16, uint8
     a->adc_last = E2E_NONE;             /* the E2E receiver of the ADC frames: no counter yet, none lost */
     if (node < FRAME_NODE_MIN || node > FRAME_NODE_MAX || fault_limit < 1
         || (gs && loop_init(&a->loop, gs, 1) != LOOP_OK)) {
-        a->loop.gs = 0;
-        return APP_ERR_ARG;
+        return APP_ERR_ARG;             /* loop.gs still NULL: a->loop is zero, and loop_init refuses untouched */
     }
     if (gs) {
         unit_load_setpoint(a);
@@ -66,9 +68,10 @@ void app_count(app_t *a, int fault)
 static int past(const app_t *a, uint16_t s16, uint32_t *l)
 {
     uint32_t ref = a->is_open ? a->open_sample : a->last_sample;
+    uint32_t ahead = ((s16 - ref - 1u) & 0xFFFFu) + 1u;       /* *l - ref: 1..2^16 */
 
-    *l = ref + 1u + ((s16 - ref - 1u) & 0xFFFFu);
-    return (a->is_open || a->started) && *l - ref >= SAMPLE_WINDOW;
+    *l = ref + ahead;
+    return (a->is_open || a->started) && ahead >> 15;         /* >= SAMPLE_WINDOW, 2^15 */
 }
 
 /*
@@ -82,7 +85,7 @@ static int past(const app_t *a, uint16_t s16, uint32_t *l)
 static inline __attribute__((always_inline)) int rx_take(app_t *a, uint8_t ctr, uint32_t span)
 {
     uint32_t delta = (uint32_t)(ctr - a->adc_last) & 0x0Fu;
-    uint32_t lost = span - 1u, have = (uint32_t)a->faults[APP_F_LOST];      /* 0..INT32_MAX */
+    uint32_t lost = span - 1u, have;
 
     if (a->adc_last != E2E_NONE) {
         if (span < 16u) {
@@ -95,6 +98,7 @@ static inline __attribute__((always_inline)) int rx_take(app_t *a, uint8_t ctr, 
             }
             lost = delta - 1u;
         }
+        have = (uint32_t)a->faults[APP_F_LOST];        /* 0..INT32_MAX */
         a->faults[APP_F_LOST] = (int32_t)(lost > (uint32_t)FX_INT32_MAX - have ? (uint32_t)FX_INT32_MAX : have + lost);
     }
     a->adc_last = ctr;
@@ -188,7 +192,6 @@ static int on_adc(app_t *a, const frame_t *f, uint32_t l, int is_past, can_frame
 
 int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
 {
-    static const uint8_t fault_of[4] = {APP_F_UNKNOWN_ID, APP_F_LENGTH, APP_F_CRC, APP_F_FIELD};
     frame_t f;
     uint32_t l;
     uint8_t node;
@@ -203,7 +206,7 @@ int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
         rc = FRAME_ERR_ID;
     }
     if (rc < 0) {
-        fault = fault_of[-1 - rc];      /* FRAME_ERR_ID from kind_of: unknown_id */
+        fault = -rc;                    /* the fault a FRAME_ERR_* names (frames.h); FRAME_ERR_ID from kind_of */
     } else if (!a->loop.gs) {
         return 0;                       /* pre-operational: no loop to run */
     } else {

@@ -69,19 +69,16 @@ int app_take_ack(app_t *a, app_ack_t *ack)
 static int apply_gainset(app_t *a, const gainset_t *gs)
 {
     const gainset_t *run = a->loop.gs;
-    int64_t value = (int64_t)gs->version;     /* applied, or refused as a replay */
     uint8_t reason = APP_R_NONE;
 
     if (gs->node != a->node) {
         reason = APP_R_NODE;
-        value = gs->node;
     } else if (run) {                   /* pre-operational: nothing to compare the first set with */
         if (gs->version <= run->version) {
             reason = APP_R_REPLAY;
         } else if (gs->adc_bits != run->adc_bits || gs->adc_zero != run->adc_zero
                    || gs->dac_bits != run->dac_bits || gs->dac_zero != run->dac_zero) {
             reason = APP_R_IO;
-            value = 0;
         }
     }
     if (reason != APP_R_NONE) {
@@ -90,7 +87,9 @@ static int apply_gainset(app_t *a, const gainset_t *gs)
         loop_apply(&a->loop, gs);       /* loop_init at rest, or loop_switch (the same converters) */
         unit_load_setpoint(a);
     }
-    push_ack(a, ACK(APP_STAGE_GAINSET, reason), value);
+    /* the value: applied, or refused as a replay, the version; the node; no value for the converters */
+    push_ack(a, ACK(APP_STAGE_GAINSET, reason),
+             reason == APP_R_IO ? 0 : reason == APP_R_NODE ? gs->node : (int64_t)gs->version);
     return reason;
 }
 
@@ -157,48 +156,47 @@ gainset_t *app_staging(app_t *a)
     return 0;
 }
 
-#define EMIT_EMCY 0x1000000u            /* emit's v: EMCY(code), else a DAC count */
-#define EMCY(code) (EMIT_EMCY | ((code) ? 0x11u << 16 : 0u) | (code))    /* | its error register (Unit._emcy) */
+#define EMCY(code) FRAME_EMCY_LO(code, (code) ? 0x11u : 0u, 0u)    /* and its error register (Unit._emcy) */
 /* A DAC's mode bits, MODE_BITS(a->mode): 0x40 >> m is 0x40, 0x20, 0x10 for normal, hold, safe; of them & 0x30
  * keeps nothing, HELD, SAFE (unit_mode_bits checks it) */
 #define MODE_BITS(m) (0x40u >> (m) & 0x30u)
 typedef char unit_mode_bits[!MODE_BITS(APP_MODE_NORMAL) && MODE_BITS(APP_MODE_HOLD) == FRAME_DAC_HELD
                             && MODE_BITS(APP_MODE_SAFE) == FRAME_DAC_SAFE ? 1 : -1];
 
-/*
- * Unit._dac and Unit._emcy: the frame of v (EMCY(code), else a DAC count) for the open sample in mode
- * a->mode, the EMCY with the fault total (sent saturated); the next slot of out.
- */
-static __attribute__((noinline)) can_frame_t *emit(app_t *a, uint32_t v, can_frame_t *out)
+/* Unit._emcy: the EMCY of v (EMCY(code): the code and its error register, bits 0..23) for the open sample in
+ * mode a->mode with the fault total (sent saturated); the next slot of out. */
+static __attribute__((noinline)) can_frame_t *emit_emcy(app_t *a, uint32_t v, can_frame_t *out)
 {
-    const loop_q31_t *S = &a->loop;
-    frame_t f;
     uint32_t sum = 0;
     int i;
 
-    f.node = a->node;
-    f.sample = (uint16_t)a->open_sample;
-    if (v & EMIT_EMCY) {
-        for (i = 0; i < APP_FAULTS; i++) {
-            sum += (uint32_t)a->faults[i];
-            sum = sum >> 16 ? 0xFFFFu : sum;   /* > 0xFFFF; counters below 2^31: the sum never wraps */
-        }
-        f.kind = FRAME_EMCY;
-        f.code = (uint16_t)v;
-        f.reg = (uint8_t)(v >> 16);
-        f.faults = sum;
-        f.mode = a->mode;
-        frames_put_emcy(&f, out);
-    } else {
-        f.kind = FRAME_DAC;
-        f.value = (uint16_t)v;
-        f.counter = a->dac_counter;
-        f.status = (uint8_t)(MODE_BITS(a->mode)
-                             | (S->u_q == S->u_min_q || S->u_q == S->u_max_q ? FRAME_DAC_SATURATED : 0u));
-        f.version = (uint16_t)S->gs->version;
-        a->dac_counter = (uint8_t)((a->dac_counter + 1u) & 0x0Fu);
-        frames_put_pdo(&f, out);
+    for (i = 0; i < APP_FAULTS; i++) {
+        sum += (uint32_t)a->faults[i];
+        sum = sum >> 16 ? 0xFFFFu : sum;   /* > 0xFFFF; counters below 2^31: the sum never wraps */
     }
+    /* v is FRAME_EMCY_LO(code, register, 0); the sample's low 16 bits shifted up by 8 as (l << 16) >> 8 (no mask) */
+    can_put8(out, FRAME_EMCY_BASE + a->node, v | FRAME_EMCY_LO(0u, 0u, sum),
+             FRAME_EMCY_HI(sum, 0u, a->mode) | (a->open_sample << 16 >> 8));
+    return out + 1;
+}
+
+/* Unit._dac: the DAC frame of the loop's output (the count loop_step returns, loop_hold's too: dac_prev +
+ * dac_zero) for the open sample in mode a->mode; the next slot of out. */
+static can_frame_t *emit_dac(app_t *a, can_frame_t *out)
+{
+    const loop_q31_t *S = &a->loop;
+    /* saturated: u_q == u_min_q or u_max_q. u_q is always set_output's clamp to the limits in force (loop.c: every
+     * load_limits is followed by one), so it lies in [u_min_q, u_max_q], or is one of the two if min > max; then
+     * u_q - min - 1 (mod 2^32) is below max - min - 1 exactly when u_q is neither (u_q == min: 2^32 - 1) */
+    uint32_t lo = (uint32_t)S->u_min_q + 1u;
+    uint32_t status = MODE_BITS(a->mode)
+                      | ((uint32_t)S->u_q - lo >= (uint32_t)S->u_max_q - lo ? FRAME_DAC_SATURATED : 0u);
+    uint32_t counter = a->dac_counter;
+
+    a->dac_counter = (uint8_t)((counter + 1u) & 0x0Fu);
+    frames_put_pdo(out, FRAME_DAC_BASE + a->node,
+                   FRAME_PDO_LO(status | counter, (uint16_t)(S->dac_prev + S->gs->dac_zero)),
+                   FRAME_PDO_HI((uint16_t)a->open_sample, (uint16_t)S->gs->version));
     return out + 1;
 }
 
@@ -237,7 +235,7 @@ static can_frame_t *boundary(app_t *a, can_frame_t *out)
         return out;
     }
     a->rejected_seen = a->faults[APP_F_REJECTED_GAINSET];
-    return emit(a, EMCY(APP_EMCY_GAINSET_REJECTED), out);
+    return emit_emcy(a, EMCY(APP_EMCY_GAINSET_REJECTED), out);
 }
 
 /*
@@ -250,36 +248,36 @@ int unit_close(app_t *a, int32_t adc, can_frame_t *out)
 {
     loop_q31_t *S = &a->loop;
     can_frame_t *o;
-    int32_t dac;
 
     if (!a->is_open) {
         return 0;                       /* none open (a sample opens only with a running set) */
     }
     o = boundary(a, out);
-    if (adc >= 0) {
+    if (adc < 0) {
+        unsigned c = a->consecutive + 1u;           /* stored only up to fault_limit (255) */
+
+        app_count(a, ~adc);
+        loop_coast(S);      /* x(l) from u(l-1), the output the plant had, before any safe output */
+        if (c <= a->fault_limit) {                  /* else safe already */
+            a->consecutive = (uint8_t)c;
+            a->mode = APP_MODE_HOLD;
+            if (c == a->fault_limit) {
+                loop_hold(S, S->gs->u_safe);
+                a->mode = APP_MODE_SAFE;
+                o = emit_emcy(a, EMCY(APP_EMCY_SAFE_OUTPUT), o);
+            }
+        }
+    } else {
         unsigned was = a->mode;
 
         a->mode = APP_MODE_NORMAL;
         a->consecutive = 0;
         if (was == APP_MODE_SAFE) {
-            o = emit(a, EMCY(APP_EMCY_NO_ERROR), o);
+            o = emit_emcy(a, EMCY(APP_EMCY_NO_ERROR), o);
         }
-        dac = loop_step(S, adc);
-    } else {
-        app_count(a, ~adc);
-        loop_coast(S);      /* x(l) from u(l-1), the output the plant had, before any safe output */
-        if (a->consecutive < a->fault_limit) {     /* else safe already */
-            a->consecutive++;
-            a->mode = APP_MODE_HOLD;
-            if (a->consecutive == a->fault_limit) {
-                loop_hold(S, S->gs->u_safe);
-                a->mode = APP_MODE_SAFE;
-                o = emit(a, EMCY(APP_EMCY_SAFE_OUTPUT), o);
-            }
-        }
-        dac = S->dac_prev + S->gs->dac_zero;
+        (void)loop_step(S, adc);
     }
-    o = emit(a, (uint16_t)dac, o);
+    o = emit_dac(a, o);
     a->last_sample = a->open_sample;   /* l, the sample closed */
     a->started = 1;
     a->is_open = 0;
