@@ -63,3 +63,35 @@ def test_python_can_slcan_opens_the_m0_unit_and_gets_local_unit_dac_frames_back(
         assert got is not None and fr.decode(got.arbitration_id, bytes(got.data)).sample == 31
     finally:
         bus.shutdown()
+
+
+def test_a_built_in_gain_set_the_chips_check_refuses_leaves_the_m0_unit_pre_operational(tmp_path):
+    """GAINSET= is copied into the image as it is; the unit runs it only once its own check (sdo_check) passed,
+    as a downloaded one: a set whose du chain leaves int64 boots pre-operational and answers no ADC frame."""
+    import can
+    fw.need(fw.M0_TOOLS)
+    from loophelpers import paper_doc
+    doc = paper_doc("r02")
+    from contract import gainset
+    doc["K"]["q"] = [(1 << 31) - 1] * len(doc["K"]["q"])       # sum |K_i| W past 2^63: contract.bounds refuses it
+    doc = gainset.seal(doc)
+    with pytest.raises(gainset.GainSetError, match="beyond int64"):
+        gainset.parse(doc)
+    (tmp_path / "gainset.json").write_text(json.dumps(doc))
+    fw.make("m0", build=tmp_path / "build", GAINSET=tmp_path / "gainset.json", SETPOINT_Q=0)
+    proc, port = fw.start_qemu_tcp(tmp_path / "build" / "m0" / "unit.elf")
+    try:
+        bus = can.Bus(interface="slcan", channel=f"socket://127.0.0.1:{port}", bitrate=500000, sleep_after_open=0)
+        try:
+            boot, state = bus.recv(timeout=10), bus.recv(timeout=10)
+            assert (boot.arbitration_id, bytes(boot.data)) == fr.encode(fr.Heartbeat(node=1, state=fr.NMT_BOOTUP))
+            assert (state.arbitration_id, bytes(state.data)) == fr.encode(
+                fr.Heartbeat(node=1, state=fr.NMT_PREOPERATIONAL))
+            for msg in (fr.Sync(sample=0), fr.Adc(node=1, value=100, sample=0, counter=0)):
+                cob, data = fr.encode(msg)
+                bus.send(can.Message(arbitration_id=cob, data=data, is_extended_id=False))
+            assert bus.recv(timeout=3) is None                                  # no loop to run: no DAC frame
+        finally:
+            bus.shutdown()
+    finally:
+        fw.stop(proc)

@@ -24,7 +24,7 @@ typedef char unit_link_events[(int)CAN_LINK_REMOTE == (int)APP_F_REMOTE && (int)
                               && (int)CAN_LINK_OPENED >= (int)APP_FAULTS ? 1 : -1];     /* canlink.h's events */
 typedef char unit_adc_timeout[UNIT_ADC_TIMEOUT_US < 1u << 21 ? 1 : -1];    /* what the deadline holds (timer.h) */
 
-extern const gainset_t *const gainset_default;     /* NULL unless built with GAINSET=doc.json */
+extern const gainset_t *const gainset_default;     /* NULL unless built with GAINSET=doc.json (copied, unchecked) */
 extern const int64_t setpoint_default;           /* Q16 ADC counts from adc_zero */
 
 static app_t app;                               /* zero at start: app_start needs no zeroing */
@@ -53,7 +53,10 @@ int main(void)
     can_frame_t in, out[APP_OUT_MAX > SDO_OUT_MAX ? APP_OUT_MAX : SDO_OUT_MAX];
     int event, n, i;
 
-    (void)app_start(&app, UNIT_NODE, gainset_default, setpoint_default, UNIT_FAULT_LIMIT);
+    /* the built-in set runs only once the chip's own check of a downloaded one passed it (the loop's sums rely on
+     * its int64 bounds, loop.c): else pre-operational, waiting for a download */
+    (void)app_start(&app, UNIT_NODE, gainset_default && sdo_check(gainset_default, UNIT_NODE) == SDO_R_NONE
+                    ? gainset_default : 0, setpoint_default, UNIT_FAULT_LIMIT);
     deadline_init();
     can_link_init();
     for (;;) {
