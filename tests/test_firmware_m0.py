@@ -42,6 +42,17 @@ def test_m0_images_link_no_float_helper_and_no_heap(m0):
         assert FLOAT_OR_HEAP.findall(symbols) == [], elf
 
 
+def test_the_unit_core_enables_no_interrupt_only_the_sleeping_link_does(m0):
+    """The vector table has 4 entries (startup.c): an interrupt taken would fetch a vector from code. The core
+    never writes NVIC_ISER (0xE000E100); unit.elf's SLCAN link does, with PRIMASK set (cpsid) so it only wakes WFI."""
+    def dis(elf):
+        return subprocess.run(["arm-none-eabi-objdump", "-d", str(elf)], capture_output=True, text=True,
+                              check=True).stdout
+    core, unit = dis(m0 / "core.elf"), dis(m0 / "unit.elf")
+    assert "e000e100" not in core and "cpsie" not in core
+    assert "e000e100" in unit and "cpsid" in unit and "cpsie" not in unit
+
+
 def _paper_script(samples=200):
     """The paper's disk design (r = 0.2, alpha = 0.8) in a closed loop around its model (3.2)."""
     from loophelpers import A, B, C, paper_gainset

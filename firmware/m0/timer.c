@@ -13,8 +13,6 @@
 #define MODE REG(0x504)
 #define PRESCALER REG(0x510)
 #define CC0 REG(0x540)
-#define TIMER0_IRQ 8u
-#define NVIC_ISER (*(volatile uint32_t *)0xE000E100u)
 #define NVIC_ICPR (*(volatile uint32_t *)0xE000E280u)
 
 void deadline_init(void)
@@ -23,15 +21,14 @@ void deadline_init(void)
     PRESCALER = 9;              /* 16 MHz / 2^9: 32 us per count, 2.09 s in 16 bits (QEMU resets it to 0, the part to 4) */
     /* SHORTS: none, its reset value: the count runs on and wraps (every 2.1 s), and COMPARE[0] comes again
      * until the next start; main_unit.c's expiry of a sample no longer open closes nothing */
-    INTENSET = 1u << 16;        /* COMPARE[0]: wakes WFI */
-    NVIC_ISER = 1u << TIMER0_IRQ;
+    INTENSET = 1u << 16;        /* COMPARE[0] on the interrupt line (the NVIC enables it only where WFI sleeps: timer.h) */
 }
 
 void deadline_start(uint32_t us)
 {
     TASKS_CLEAR = 1;
     EVENTS_COMPARE0 = 0;
-    NVIC_ICPR = 1u << TIMER0_IRQ;
+    NVIC_ICPR = 1u << DEADLINE_IRQ;
     CC0 = us >> 5;              /* 32 us per count (us < 2^21, timer.h) */
     TASKS_START = 1;
 }
@@ -42,6 +39,6 @@ int deadline_take(void)
         return 0;
     }
     EVENTS_COMPARE0 = 0;
-    NVIC_ICPR = 1u << TIMER0_IRQ;
+    NVIC_ICPR = 1u << DEADLINE_IRQ;
     return 1;
 }

@@ -3,6 +3,8 @@
  */
 #include "uart.h"
 
+#include "timer.h"
+
 #define UART0 0x40002000u
 #define REG(off) (*(volatile uint32_t *)(UART0 + (off)))
 #define STARTRX REG(0x000)
@@ -37,7 +39,7 @@ void uart_wait_init(void)
 {
     __asm volatile ("cpsid i" ::: "memory");        /* taken by no handler: it only wakes WFI */
     INTENSET = 1u << 2;                              /* RXDRDY */
-    NVIC_ISER = 1u << UART0_IRQ;
+    NVIC_ISER = 1u << UART0_IRQ | 1u << DEADLINE_IRQ;   /* a byte or the deadline wakes WFI (timer.h) */
 }
 
 void uart_wait(void)
