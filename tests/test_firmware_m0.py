@@ -149,9 +149,6 @@ def _size(n_max, **variables):
     return json.loads(out.strip().splitlines()[-1])
 
 
-@pytest.mark.xfail(strict=True, reason="issue 12 open: with the SDO gain-set download and its on-chip int64 check the "
-                   "unit core measures 4928 B flash (964 B RAM) at N_MAX = 4, over the paper's 4096 B; see "
-                   "docs/firmware.md, Footprint. Strict: the day it fits, this XPASS fails and the mark goes.")
 def test_make_size_puts_the_unit_core_within_4_kib_flash_and_1_kib_ram_at_n_max_4(m0):
     rep = _size(4, BUDGET="")
     core = rep["core"]
