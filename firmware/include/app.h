@@ -89,7 +89,7 @@ typedef struct {                /* the small fields first: Thumb-1 loads reach t
     uint8_t adc_last;           /* E2E counter of the last ADC frame taken (0..15), E2E_NONE before one (its lost */
                                 /* count is faults[APP_F_LOST]: the E2E receiver of contract.e2e, app.c) */
     uint16_t resync_s16;        /* the last past SYNC's number (a restarted producer) */
-    uint32_t open_sample;       /* the sample awaiting its ADC frame (when is_open) */
+    uint32_t open_sample;       /* awaiting its ADC frame (when is_open), else the last opened (2^32 - 1: none) */
     uint32_t last_sample;       /* the last sample closed (when started) */
     int64_t y0_q16;             /* set-point in force, ADC counts from adc_zero, Q16 */
     uint32_t adc_sample;        /* sample of the last accepted ADC frame (when adc_last is a counter) */

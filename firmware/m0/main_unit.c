@@ -32,17 +32,19 @@ static sdo_t sdo;                               /* zero at start: sdo_init's sta
 static uint32_t deadline_for;                    /* ~(the sample the deadline was started for); 0: none */
 
 /*
- * Node._track_deadline: a newly opened sample starts the deadline. A sample opens only forward of
- * every sample before it (app.h), so a number other than the one the deadline was started for is a
- * newly opened sample; the first one opened is below 2^16 (no history), never 2^32 - 1, the sample
- * deadline_for's 0 names. Only app_on_frame and app_expire open or close a sample, and each is
- * followed by this. The deadline is not stopped when the sample closes (Node drops it): it passes
- * later (and every 2^16 counts after, timer.h) with nothing open, where app_expire closes nothing and
- * sends nothing, so the frames are Node's. A sample opened is always the last one started for.
+ * Node._track_deadline: a newly opened sample starts the deadline. app.open_sample is the last sample opened
+ * (2^32 - 1 before any, app_start: the number deadline_for's 0 names; the first one opened is below 2^16, no
+ * history), and a sample opens only forward of every sample before it (app.h), so a number other than the
+ * one the deadline was started for is a newly opened sample. Only app_on_frame and app_expire open or close
+ * a sample, and each is followed by this. The deadline is not stopped when the sample closes (Node drops it),
+ * and an ADC frame with no SYNC opens and closes its sample in one call (its deadline starts all the same):
+ * such a deadline passes (and every 2^16 counts after, timer.h) with nothing open, where app_expire closes
+ * nothing and sends nothing (no ack waits either: every pass sends them), so the frames are Node's. A sample
+ * still open is always the last one started for.
  */
 static void track_deadline(void)
 {
-    if (app.is_open && deadline_for != ~app.open_sample) {
+    if (deadline_for != ~app.open_sample) {
         deadline_for = ~app.open_sample;
         deadline_start(UNIT_ADC_TIMEOUT_US);
     }

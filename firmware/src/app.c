@@ -24,6 +24,7 @@ typedef char app_frame_errors[FRAME_ERR_ID == -APP_F_UNKNOWN_ID && FRAME_ERR_LEN
 int app_start(app_t *a, uint8_t node, const gainset_t *gs, int64_t y0_q16, uint8_t fault_limit)
 {
     a->last_sample = 0xFFFFFFFFu;       /* -1: no sample closed yet */
+    a->open_sample = 0xFFFFFFFFu;       /* none opened yet (read only while one is open; main_unit.c's deadline) */
     a->node = node;
     a->fault_limit = fault_limit;
     a->y0_q16 = y0_q16;
