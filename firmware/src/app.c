@@ -18,8 +18,9 @@
 typedef char app_sample_window[SAMPLE_WINDOW == 1u << 15 ? 1 : -1];    /* past()'s shift */
 #define RESUME_ITERATIONS 32            /* local_unit.loop.RESUME_ITERATIONS: 4 * contract N_MAX (8) */
 #define ADC_APPLIED 0x40u               /* ADC status bit 6: bytes 6-7 carry the applied DAC count */
+/* frames.h: each FRAME_ERR_* is minus the fault it is counted as */
 typedef char app_frame_errors[FRAME_ERR_ID == -APP_F_UNKNOWN_ID && FRAME_ERR_LENGTH == -APP_F_LENGTH
-                              && FRAME_ERR_CRC == -APP_F_CRC && FRAME_ERR_FIELD == -APP_F_FIELD ? 1 : -1];   /* frames.h */
+                              && FRAME_ERR_CRC == -APP_F_CRC && FRAME_ERR_FIELD == -APP_F_FIELD ? 1 : -1];
 
 int app_start(app_t *a, uint8_t node, const gainset_t *gs, int64_t y0_q16, uint8_t fault_limit)
 {
