@@ -5,7 +5,6 @@
  */
 #include "app.h"
 
-#include "fixed.h"
 #include "unit.h"
 
 #define SERIAL_HALF 0x80000000u         /* apply_at <= l: l - apply_at, mod 2^32, below half the range */
@@ -278,8 +277,7 @@ int unit_close(app_t *a, int32_t adc, can_frame_t *out)
         (void)loop_step(S, adc);
     }
     o = emit_dac(a, o);
-    a->last_sample = a->open_sample;   /* l, the sample closed */
-    a->started = 1;
+    a->started = 1;                     /* last_sample is l since boundary (nothing between reads it) */
     a->is_open = 0;
     return (int)(o - out);
 }
