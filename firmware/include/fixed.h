@@ -24,6 +24,17 @@
 #define FX_INT64_MAX ((int64_t)0x7FFFFFFFFFFFFFFFLL)
 #define FX_INT64_MIN (-FX_INT64_MAX - 1)
 
+/* u as int64, u as int32, without an implementation-defined conversion (GCC compiles each to nothing). */
+static inline int64_t fx_s64(uint64_t u)
+{
+    return u >> 63 ? -(int64_t)~u - 1 : (int64_t)u;
+}
+
+static inline int32_t fx_s32(uint32_t u)
+{
+    return u >> 31 ? -(int32_t)~u - 1 : (int32_t)u;
+}
+
 /* Saturate to int32 (__SSAT(v, 32)). */
 int32_t fx_sat32(int64_t v);
 

@@ -10,12 +10,6 @@
  */
 #include "fixed.h"
 
-/* u as int64 without an implementation-defined conversion (GCC compiles it to nothing) */
-static int64_t s64(uint64_t u)
-{
-    return u >> 63 ? -(int64_t)~u - 1 : (int64_t)u;
-}
-
 /* noinline: with fewer callers GCC copies it into each (+36 B measured on core.elf) */
 __attribute__((noinline)) int32_t fx_sat32(int64_t v)
 {
@@ -24,7 +18,7 @@ __attribute__((noinline)) int32_t fx_sat32(int64_t v)
     if (hi != 0u - (lo >> 31)) {                        /* v is in int32 iff hi is lo's sign spread */
         lo = 0x7FFFFFFFu + (hi >> 31);                  /* INT32_MAX, or INT32_MIN for a negative v */
     }
-    return lo >> 31 ? -(int32_t)~lo - 1 : (int32_t)lo;  /* as int32 without an implementation-defined conversion */
+    return fx_s32(lo);
 }
 
 static uint32_t high(uint64_t v)
@@ -41,7 +35,7 @@ static inline __attribute__((always_inline)) int64_t sat_wrap(uint64_t r, uint32
 
         r = (uint64_t)(0x7FFFFFFFu + neg) << 32 | (neg - 1u);      /* INT64_MAX, or INT64_MIN for a negative a */
     }
-    return s64(r);
+    return fx_s64(r);
 }
 
 int64_t fx_add64(int64_t a, int64_t b)
@@ -88,9 +82,9 @@ static int64_t lsl_sat64(uint64_t u, int k)
     uint64_t neg = 0u - (u >> 63);                       /* all ones for a negative v */
 
     if ((u ^ neg) >> (63 - k)) {
-        return s64(neg ^ 0x7FFFFFFFFFFFFFFFull);         /* INT64_MAX, or INT64_MIN for a negative v */
+        return fx_s64(neg ^ 0x7FFFFFFFFFFFFFFFull);         /* INT64_MAX, or INT64_MIN for a negative v */
     }
-    return s64(u << k);                                  /* in range: exact */
+    return fx_s64(u << k);                                  /* in range: exact */
 }
 
 int64_t fx_rshift_round(int64_t v, int s)
@@ -103,9 +97,9 @@ int64_t fx_rshift_round(int64_t v, int s)
     if (s >= 64) {
         return 0;     /* v + 2^(s-1) saturates (v >= 0) or stays in [0, 2^63): floor is 0 */
     }
-    u = (uint64_t)fx_add64(v, s64((uint64_t)1 << (s - 1)));
+    u = (uint64_t)fx_add64(v, fx_s64((uint64_t)1 << (s - 1)));
     neg = 0u - (u >> 63);                                /* all ones for a negative sum */
-    return s64(((u ^ neg) >> s) ^ neg);                  /* floor(sum / 2^s): no shift of a negative value */
+    return fx_s64(((u ^ neg) >> s) ^ neg);                  /* floor(sum / 2^s): no shift of a negative value */
 }
 
 int64_t fx_align(int64_t v, int from_shift, int to_shift)

@@ -4,7 +4,7 @@
  * Every sum of products is an int64 accumulator, shifted once and saturated to int32.
  * Storing the clamped u is the anti-windup: the integral never runs past the limits.
  *
- * The sums are plain, formed modulo 2^64 on uint64_t and read back with s64, where local_unit
+ * The sums are plain, formed modulo 2^64 on uint64_t and read back with fx_s64, where local_unit
  * saturates at int64: every set the unit runs has passed the int64 bound check (sdo_check in sdo.c,
  * the chains of contract/bounds.py), which proves that no sum of predict, the innovation, observe
  * (with du of (2.12)), set_output, hold, switch and settle leaves int64 for any int32 state and any
@@ -19,12 +19,6 @@
 #include "loop.h"
 
 #include "fixed.h"
-
-/* u as int64 without an implementation-defined conversion (GCC compiles it to nothing) */
-static int64_t s64(uint64_t u)
-{
-    return u >> 63 ? -(int64_t)~u - 1 : (int64_t)u;
-}
 
 /*
  * rshift_round(v, s) of local_unit.fixed on the exact integers, its sat64 left out. For s > 0 it is
@@ -45,14 +39,14 @@ static __attribute__((noinline)) int64_t rr(int64_t v, int s)
         u = (((u ^ neg) >> ((unsigned)(s - 1) & 63u)) + 1u) >> 1;     /* (w + 1) >> 1 */
         u = (u ^ neg) - neg;                                             /* negated for a negative v */
     }
-    return s64(u);
+    return fx_s64(u);
 }
 
 /* sat32(a + rshift_round(v, s)): a term re-expressed s bits down (up for s < 0) and added to an int32, as
  * (3.4) and (2.13) add theirs. */
 static __attribute__((noinline)) int32_t add_q32(int64_t v, int s, int32_t a)
 {
-    return fx_sat32(s64((uint64_t)a + (uint64_t)rr(v, s)));
+    return fx_sat32(fx_s64((uint64_t)a + (uint64_t)rr(v, s)));
 }
 
 /* sat32(rshift_round(v, s)): v re-expressed s bits down (up for s < 0) and saturated to int32, exact for any
@@ -161,15 +155,13 @@ void loop_load_setpoint(loop_q31_t *S, int64_t y0_q16)
  */
 static __attribute__((noinline)) int32_t rebase(int32_t v, int32_t dz, int s0, int s1)
 {
-    return q32(s64((uint64_t)(int64_t)v + (uint64_t)rr(dz, -s0)), s0 - s1);
+    return q32(fx_s64((uint64_t)(int64_t)v + (uint64_t)rr(dz, -s0)), s0 - s1);
 }
 
 /* z0 - z1 of two zeros: exact for a checked set's (0..2^16 - 1), else modulo 2^32 (defined, not meaningful) */
 static int32_t zdiff(int32_t z0, int32_t z1)
 {
-    uint32_t d = (uint32_t)z0 - (uint32_t)z1;
-
-    return d >> 31 ? -(int32_t)~d - 1 : (int32_t)d;       /* no implementation-defined conversion */
+    return fx_s32((uint32_t)z0 - (uint32_t)z1);
 }
 
 /* gs models the plant in the states of a (local_unit.loop.same_model): the same n, Q-formats of A, B, C and
@@ -251,7 +243,7 @@ static __attribute__((noinline)) int64_t dot(int64_t acc0, const int32_t *a, con
     do {                                            /* n >= 1: loop_init and loop_switch refuse others */
         acc += (uint64_t)fx_mul(*a++, *x++);
     } while (--n);
-    return s64(acc);
+    return fx_s64(acc);
 }
 
 /* x0 = A xhat + B u(l-1), in Q sX (the prediction half of (3.4)). */
@@ -280,7 +272,7 @@ static __attribute__((noinline)) int64_t kdiff(int32_t k, int32_t a, int32_t b)
     if (((ua ^ (uint32_t)b) & (ua ^ r)) >> 31) {
         r = 0x7FFFFFFFu + (ua >> 31);
     }
-    return fx_mul(k, r >> 31 ? -(int32_t)~r - 1 : (int32_t)r);      /* no implementation-defined conversion */
+    return fx_mul(k, fx_s32(r));
 }
 
 /* xhat(l) = x0(l) + F innov (3.4), and du of (2.12), K1 sat32(y0 - y) - sum_i K(i+1) sat32(xhat_i(l) -
@@ -299,7 +291,7 @@ static __attribute__((noinline)) int64_t observe(loop_q31_t *S, int32_t innov, i
         *x++ = x_new;
         du -= (uint64_t)kdiff(*++K, x_new, x_old);                              /* fx_msub */
     } while (x != end);
-    return s64(du);
+    return fx_s64(du);
 }
 
 /* predict, then xhat = x0: observe with no innovation (rshift_round(F 0, sF) = 0, so xhat_i(l) = sat32(x0_i) =
@@ -323,7 +315,7 @@ static __attribute__((noinline)) int64_t output(const loop_q31_t *S, const int32
 static __attribute__((noinline)) int64_t pass(loop_q31_t *S, int32_t yq)
 {
     predict(S);
-    return observe(S, fx_sat32(s64((uint64_t)(int64_t)yq - (uint64_t)output(S, S->x0))), yq);
+    return observe(S, fx_sat32(fx_s64((uint64_t)(int64_t)yq - (uint64_t)output(S, S->x0))), yq);
 }
 
 /* k >= 1 passes of the observer (3.4) on the one output yq with u(l-1) held (local_unit.loop._settle) */
