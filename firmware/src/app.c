@@ -197,7 +197,7 @@ int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
     frame_t f;
     uint32_t l;
     uint8_t node;
-    int kind = in->id == FRAME_SYNC_ID ? FRAME_SYNC : FRAME_ADC, rc, fault, is_past;
+    int kind = in->id == FRAME_SYNC_ID ? FRAME_SYNC : FRAME_ADC, rc, is_past;
 
     /* SYNC, or this node's ADC frame (kind_of's ADC of node a->node: a node 1..127, as app_start takes) */
     if (kind == FRAME_SYNC || in->id == FRAME_ADC_BASE + a->node) {
@@ -207,19 +207,18 @@ int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX])
     } else {
         rc = FRAME_ERR_ID;
     }
-    if (rc < 0) {
-        fault = -rc;                    /* the fault a FRAME_ERR_* names (frames.h); FRAME_ERR_ID from kind_of */
-    } else if (!a->loop.gs) {
-        return 0;                       /* pre-operational: no loop to run */
-    } else {
+    if (rc >= 0) {
+        if (!a->loop.gs) {
+            return 0;                   /* pre-operational: no loop to run */
+        }
         is_past = past(a, f.sample, &l);
         rc = kind == FRAME_SYNC ? on_sync(a, f.sample, l, is_past, out) : on_adc(a, &f, l, is_past, out);
         if (rc >= 0) {
             return rc;
         }
-        fault = -rc;                    /* dropped */
     }
-    app_count(a, fault);
+    /* dropped: -rc is the fault, a FRAME_ERR_* (frames.h; FRAME_ERR_ID from kind_of) or on_sync/on_adc's */
+    app_count(a, -rc);
     return 0;
 }
 
