@@ -129,11 +129,6 @@ int app_stage(app_t *a, const gainset_t *gs, uint32_t apply_at, int has_apply_at
 /* Stage a set-point (Q16 ADC counts from adc_zero), as app_stage. */
 int app_stage_setpoint(app_t *a, int64_t y0_q16, uint32_t apply_at, int has_apply_at);
 
-/* StageBox.put, the half of app_stage and app_stage_setpoint that is not the value (for sdo.c): the new
- * item of kind (APP_STAGE_*, the box not pre-operational for a gain set), its v for the caller to write
- * before any other call; NULL when the box is full: refused at once (an ack, and a gain set is counted). */
-app_item_t *app_put(app_t *a, unsigned kind, uint32_t apply_at, int has_apply_at);
-
 /* One received frame (standard id, data frame); returns the number of frames written to out. */
 int app_on_frame(app_t *a, const can_frame_t *in, can_frame_t out[APP_OUT_MAX]);
 

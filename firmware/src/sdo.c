@@ -28,7 +28,7 @@ typedef char sdo_setpoint_at[offsetof(sdo_t, y0_q16) == offsetof(sdo_t, head) + 
                              && GSIMAGE_SETPOINT_SIZE - GSIMAGE_TRAILER == GSIMAGE_SETPOINT_AT_Y0 + 8u
                              && offsetof(sdo_t, crc) == offsetof(sdo_t, head) + GSIMAGE_SETPOINT_AT_Y0 + 8u ? 1 : -1];
 typedef char sdo_flags[GSIMAGE_FLAG_APPLY_AT == 1u ? 1 : -1];
-typedef char sdo_kinds[APP_STAGE_GAINSET == 1 && APP_STAGE_SETPOINT == 2 ? 1 : -1];     /* finish, sdo_poll_ack */
+typedef char sdo_kinds[APP_STAGE_GAINSET == 1 && APP_STAGE_SETPOINT == 2 ? 1 : -1];     /* sdo_poll_ack */
 typedef char sdo_n_max[N_MAX >= 1 && N_MAX <= 32 ? 1 : -1];       /* n's span in sdo_check's 5 bits */
 
 size_t sdo_sizeof(void)
@@ -201,7 +201,7 @@ __attribute__((noinline)) static int reply(can_frame_t *out, const app_t *a, uin
 }
 
 /* The whole image is in (to: its receiver, s->head or the staging set): check it and stage it; a refusal of
- * the image is acked at once (boundary 0). The stage box's own refusal (app_put's, a full box) comes as an ack
+ * the image is acked at once (boundary 0). The stage box's own refusal (a full box) comes as an ack
  * of app_next_ack, as local_unit's does. A set-point before any gain set runs is the one app_init would
  * have been given: taken and acked at once (sample -1: none yet), so it takes no place in the stage
  * box while the start set goes down.
@@ -214,7 +214,6 @@ __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, uint8_t *to, can
 {
     const gs_head_t *h = (const gs_head_t *)(void *)to;      /* s->head, or the staging set's head */
     uint32_t sp = s->setpoint, r = SDO_R_CHECKSUM, lo, at;
-    app_item_t *item;
 
     if (s->crc == CRC32_RESIDUE) {
         r = SDO_R_MALFORMED;
@@ -225,21 +224,13 @@ __attribute__((noinline)) static int finish(sdo_t *s, app_t *a, uint8_t *to, can
              * before any sample: app_init's -1) */
             lo = a->last_sample - 0x7FFFu;
             at = lo + ((h->apply_at - lo) & 0xFFFFu);
-            if (!a->loop.gs) {                    /* pre-operational */
-                if (!sp) {                        /* the gain set runs at once (app_stage) */
-                    (void)app_stage(a, STAGING(to), at, h->flags);
-                    return 0;
-                }
-                /* the start set-point, as app_init's, acked at once: reason 0, the last sample (-1: none yet) */
+            if (!sp) {
+                (void)app_stage(a, STAGING(to), at, h->flags);    /* pre-operational: it runs at once */
+            } else if (a->loop.gs) {
+                (void)app_stage_setpoint(a, s->y0_q16, at, h->flags);
+            } else {    /* the start set-point, as app_init's, acked at once: reason 0, the last sample (-1: none yet) */
                 a->y0_q16 = s->y0_q16;
                 return reply(out, a, CMD_ACK | 3u | a->last_sample << 16, (uint32_t)s->y0_q16);
-            }
-            /* app_stage or app_stage_setpoint (kind APP_STAGE_GAINSET + sp, sdo_kinds) with one app_put */
-            item = app_put(a, APP_STAGE_GAINSET + sp, at, h->flags);
-            if (item && sp) {
-                item->v.y0_q16 = s->y0_q16;
-            } else if (item) {
-                item->v.gs = STAGING(to);
             }
             return 0;
         }

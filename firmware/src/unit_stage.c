@@ -92,9 +92,11 @@ static int apply_gainset(app_t *a, const gainset_t *gs)
     return reason;
 }
 
-/* always_inline: its callers (app_stage, app_stage_setpoint, sdo.c's finish; the M0 image links only finish's
- * copy) get their own; an out-of-line one measured +8 B */
-__attribute__((always_inline)) inline app_item_t *app_put(app_t *a, unsigned kind, uint32_t apply_at, int has_apply_at)
+/* StageBox.put, the half of app_stage and app_stage_setpoint that is not the value: the new item of kind, its v
+ * for the caller to write; NULL when the box is full: refused at once (an ack, and a gain set is counted).
+ * always_inline: each of the two callers gets its own copy (an out-of-line one measured +8 B) */
+static inline __attribute__((always_inline)) app_item_t *app_put(app_t *a, unsigned kind, uint32_t apply_at,
+                                                                  int has_apply_at)
 {
     app_item_t *item = &a->stage[a->n_stage];
 
